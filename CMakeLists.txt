@@ -1,0 +1,51 @@
+# RDAR — Reward-Driven Agent Relevance: a distributed multi-process C++ system over Fast DDS.
+cmake_minimum_required(VERSION 3.22)
+project(rdar VERSION 0.1.0 LANGUAGES CXX)
+
+option(RDAR_BUILD_TESTS "Build the GoogleTest suites and benchmarks" ON)
+option(RDAR_WITH_SUMO "Build the SUMO-backed simulator (needs libsumo)" ON)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+# -O2 with native-independent flags: CI machines are of one kind, but binaries may be copied.
+set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(RdarHelpers)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(fmt REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(Threads REQUIRED)
+find_package(fastcdr REQUIRED)
+find_package(fastrtps 2.9 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+if(RDAR_WITH_SUMO)
+  find_package(SUMO CONFIG REQUIRED)
+endif()
+
+if(RDAR_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  find_package(benchmark REQUIRED)
+endif()
+
+# Where the real-city scenarios live when ../shared exists (tests skip when it does not).
+set(RDAR_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH "Optional shared data folder")
+
+add_subdirectory(idl)
+add_subdirectory(common)
+add_subdirectory(services)
+if(RDAR_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,103 @@
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+
+namespace rdar {
+namespace {
+
+Result<int> Half(int x) {
+  if (x % 2) return Status::InvalidArgument("odd");
+  return x / 2;
+}
+Status UseHalf(int x, int* out) {
+  RDAR_ASSIGN_OR_RETURN(*out, Half(x));
+  return Status::Ok();
+}
+
+TEST(Status, KindsAndMessages) {
+  EXPECT_TRUE(Status::Ok().ok());
+  Status s = Status::Corruption("bad checksum");
+  EXPECT_TRUE(s.IsCorruption());
+  EXPECT_FALSE(s.IsNotFound());
+  EXPECT_EQ(s.ToString(), "Corruption: bad checksum");
+  EXPECT_EQ(s.WithContext("ckpt").message(), "ckpt: bad checksum");
+  int v = 0;
+  EXPECT_TRUE(UseHalf(4, &v).ok());
+  EXPECT_EQ(v, 2);
+  EXPECT_TRUE(UseHalf(3, &v).IsInvalidArgument());
+}
+
+struct DemoOptions {
+  int batch = 8;
+  double lr = 1e-3;
+  std::string name = "x";
+  Status LoadFrom(ConfigSection& s) {
+    RDAR_RETURN_IF_ERROR(s.Read("batch", &batch));
+    RDAR_RETURN_IF_ERROR(s.Read("lr", &lr));
+    RDAR_RETURN_IF_ERROR(s.Read("name", &name));
+    return Status::Ok();
+  }
+  Status Validate() const { return CheckRange("demo.batch", batch, 1, 64); }
+};
+
+std::string WriteTemp(const std::string& text) {
+  std::string path = ::testing::TempDir() + "/cfg_" + std::to_string(std::rand()) + ".yaml";
+  std::ofstream(path) << text;
+  return path;
+}
+
+Status LoadDemo(const std::string& text, DemoOptions* o) {
+  std::string path = WriteTemp(text);
+  RDAR_ASSIGN_OR_RETURN(YAML::Node root, LoadYamlFile(path));
+  ConfigSection top(root, path);
+  RDAR_ASSIGN_OR_RETURN(ConfigSection demo, top.Section("demo"));
+  return LoadAndValidate(demo, o);
+}
+
+TEST(Config, ReadsValuesAndKeepsDefaults) {
+  DemoOptions o;
+  ASSERT_TRUE(LoadDemo("demo:\n  batch: 16\n", &o).ok());
+  EXPECT_EQ(o.batch, 16);
+  EXPECT_DOUBLE_EQ(o.lr, 1e-3);
+}
+
+TEST(Config, UnknownKeyNamesFileAndKey) {
+  DemoOptions o;
+  Status s = LoadDemo("demo:\n  bacth: 16\n", &o);
+  ASSERT_TRUE(s.IsInvalidArgument());
+  EXPECT_NE(s.message().find("demo.bacth"), std::string::npos) << s;
+  EXPECT_NE(s.message().find("unknown key"), std::string::npos) << s;
+  EXPECT_NE(s.message().find(".yaml"), std::string::npos) << s;
+}
+
+TEST(Config, WrongTypeNamesExpectation) {
+  DemoOptions o;
+  Status s = LoadDemo("demo:\n  batch: many\n", &o);
+  ASSERT_TRUE(s.IsInvalidArgument());
+  EXPECT_NE(s.message().find("expected an integer"), std::string::npos) << s;
+  EXPECT_NE(s.message().find("'many'"), std::string::npos) << s;
+}
+
+TEST(Config, OutOfRangeNamesKeyAndRange) {
+  DemoOptions o;
+  Status s = LoadDemo("demo:\n  batch: 1000\n", &o);
+  ASSERT_TRUE(s.IsOutOfRange());
+  EXPECT_NE(s.message().find("demo.batch"), std::string::npos) << s;
+  EXPECT_NE(s.message().find("[1, 64]"), std::string::npos) << s;
+}
+
+TEST(Config, MissingFileAndSyntaxError) {
+  EXPECT_TRUE(LoadYamlFile("/nonexistent/x.yaml").status().IsNotFound());
+  auto r = LoadYamlFile(WriteTemp("a: [1, 2\n"));
+  ASSERT_FALSE(r.ok());
+  EXPECT_TRUE(r.status().IsCorruption());
+  EXPECT_NE(r.status().message().find("line"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace rdar

@@ -1,0 +1,1 @@
+# IDL types: generated at build time (see idl/CMakeLists.txt once written).

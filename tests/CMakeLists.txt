@@ -1,0 +1,6 @@
+# Multi-process and integration tests, and benchmarks under bench/.
+foreach(sub integration bench)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
+    add_subdirectory(${sub})
+  endif()
+endforeach()
