@@ -12,7 +12,7 @@ PACKAGES=(
   sumo sumo-tools
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  libcairo2-dev
+  libcairo2-dev libxxhash-dev
   iproute2 procps python3
 )
 
