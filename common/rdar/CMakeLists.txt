@@ -1,0 +1,8 @@
+# RDAR learning core (issue 6): sampling, V-trace, loss, unrolls; model and learner on rdar_nn.
+# No DDS in any of these targets.
+rdar_library(rdar_rl SOURCES rl_options.cc sampling.cc vtrace.cc loss.cc unroll.cc
+  DEPS rdar_core rdar_scene Eigen3::Eigen)
+rdar_test(rdar_sampling_test SOURCES sampling_test.cc DEPS rdar_rl)
+rdar_test(rdar_vtrace_test SOURCES vtrace_test.cc DEPS rdar_rl)
+rdar_test(rdar_loss_test SOURCES loss_test.cc DEPS rdar_rl)
+rdar_test(rdar_unroll_test SOURCES unroll_test.cc DEPS rdar_rl)

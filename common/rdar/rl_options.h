@@ -1,0 +1,53 @@
+// Options of the RDAR learning core (DESIGN.md §1, paper §3–4): k-sample range, V-trace clipping
+// and discount, loss weights, optimiser. Every field documents its unit and default; defaults are
+// the paper's where it gives one. Plain values; load at start-up from one thread.
+#pragma once
+
+#include <cstdint>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+
+namespace rdar::rl {
+
+// How many agents an action selects. k is drawn once per scenario (episode), uniform on
+// [k_min, k_max]; a scene with fewer present agents than k selects all of them.
+struct SamplingOptions {
+  int k_min = 1;   // agents, ≥ 1
+  int k_max = 16;  // agents, ≥ k_min; also the width of one sample_idx row in a Trajectory
+
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// V-trace (IMPALA, Espeholt et al. 2018) and the four-term loss
+// L = L_policy + critic_weight·L_critic + entropy_weight·L_entropy + smooth_weight·L_smooth.
+struct LossOptions {
+  double discount = 0.99;        // γ per step, in [0, 1]
+  double rho_bar = 1.0;          // ρ̄: clip of the importance weight in the v-target (> 0)
+  double c_bar = 1.0;            // c̄: clip of the trace-cutting coefficient (> 0, usually ≤ ρ̄)
+  double pg_rho_bar = 1.0;       // clip of ρ in the policy-gradient advantage (> 0)
+  double critic_weight = 0.1;    // λ_c (paper)
+  double entropy_weight = 0.2;   // λ_e (paper); the minimised term is −H(p): favours uniform p
+  double smooth_weight = 0.05;   // λ_s (paper)
+
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// Learner: batching, optimiser and admission of unrolls.
+struct LearnerOptions {
+  int batch_size = 16;             // unrolls per update, ≥ 1
+  double learning_rate = 2e-5;     // Adam step size (paper)
+  double adam_beta1 = 0.9;         // Adam first-moment decay
+  double adam_beta2 = 0.999;       // Adam second-moment decay
+  double adam_eps = 1e-8;          // Adam denominator epsilon
+  double max_grad_norm = 40.0;     // global-norm gradient clip; 0 disables
+  int64_t max_policy_lag = 0;      // reject unrolls older than this many versions; 0 = any age
+  LossOptions loss;                // section "loss"
+
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+}  // namespace rdar::rl
