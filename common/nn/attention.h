@@ -1,0 +1,96 @@
+// Multi-head attention (self and cross) with key masks, and the pre-norm transformer block,
+// with explicit forward/backward passes (scheme in layers.h, token conventions in tensor.h).
+// Absent keys get zero attention weight; a query whose keys are ALL absent attends to nothing
+// (its attention weights and head outputs are 0, so the result is the output bias: finite,
+// never NaN) and passes no gradient.
+// Thread-safety: as layers.h — immutable layer objects; per-call caches/outputs/grads.
+#pragma once
+
+#include <string>
+
+#include "common/nn/layers.h"
+
+namespace rdar::nn {
+
+// Queries from xq ((B*Tq) × d_model), keys/values from xkv ((B*Tk) × d_kv); key_mask B × Tk.
+// Projections "<name>.q|k|v|o" (Linear with bias), heads of width d_model / heads, scaled dot
+// product 1/sqrt(d_head). Self-attention: pass the same matrix as xq and xkv.
+class MultiHeadAttention {
+ public:
+  MultiHeadAttention() = default;
+  // d_kv = 0 means d_kv = d_model. d_model must be divisible by heads (else invalid_argument).
+  MultiHeadAttention(ParamLayout* layout, const std::string& name, int d_model, int heads, int d_kv = 0);
+
+  template <typename T>
+  struct Cache {
+    typename Linear::template Cache<T> q, k, v, o;
+    Mat<T> Q, K, V;  // projected, (B*Tq|Tk) × d_model
+    Mat<T> A;        // attention weights, (B*H*Tq) × Tk: row (b*H + h)*Tq + i
+    Mat<T> O;        // concatenated head outputs, (B*Tq) × d_model
+    Mask key_mask;
+    int batch = 0, tq = 0, tk = 0;
+  };
+
+  template <typename T>
+  void Forward(const Params<T>& p, int batch, const Mat<T>& xq, const Mat<T>& xkv,
+               const Mask& key_mask, Mat<T>* y, Cache<T>* cache) const;
+  // For self-attention (xq == xkv) the caller adds dxq + dxkv.
+  template <typename T>
+  void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
+                Mat<T>* dxq, Mat<T>* dxkv) const;
+
+  int d_model() const { return d_model_; }
+  int heads() const { return heads_; }
+  int d_kv() const { return d_kv_; }
+
+ private:
+  int d_model_ = 0, heads_ = 1, d_kv_ = 0;
+  Linear q_, k_, v_, o_;
+};
+
+// Pre-norm transformer block:
+//   self:  h = x + MHA(LN1(x), LN1(x); mask);           y = h + MLP(LN2(h))
+//   cross: h = x + MHA(LN1(x), LNc(ctx); ctx_mask);     y = h + MLP(LN2(h))
+// Parameters "<name>.ln1|attn|ln2|mlp" (+ "<name>.lnc" for cross). MLP: d_model → mlp_hidden →
+// d_model with `act`. Tokens of x that are absent are still transformed (their outputs are
+// finite and should be masked downstream); only keys are masked.
+class TransformerBlock {
+ public:
+  TransformerBlock() = default;
+  // d_ctx = 0: self-attention block; d_ctx > 0: cross-attention block over a context of width d_ctx.
+  TransformerBlock(ParamLayout* layout, const std::string& name, int d_model, int heads,
+                   int mlp_hidden, Activation act = Activation::kGELU, int d_ctx = 0);
+
+  template <typename T>
+  struct Cache {
+    typename LayerNorm::template Cache<T> ln1, lnc, ln2;
+    typename MultiHeadAttention::template Cache<T> attn;
+    typename MLP::template Cache<T> mlp;
+    Mat<T> h1, hc, h, g;  // LN1(x), LNc(ctx), residual after attention, LN2(h)
+  };
+
+  // Self-attention block; x (B*T) × d_model, mask B × T (keys).
+  template <typename T>
+  void Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mask& mask, Mat<T>* y,
+               Cache<T>* cache) const;
+  // Cross-attention block; ctx (B*Tc) × d_ctx, ctx_mask B × Tc.
+  template <typename T>
+  void Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mat<T>& ctx,
+               const Mask& ctx_mask, Mat<T>* y, Cache<T>* cache) const;
+  // dctx is only written by a cross block (may be null).
+  template <typename T>
+  void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
+                Mat<T>* dx, Mat<T>* dctx = nullptr) const;
+
+  bool is_cross() const { return cross_; }
+  int d_model() const { return attn_.d_model(); }
+  const MultiHeadAttention& attention() const { return attn_; }
+
+ private:
+  bool cross_ = false;
+  LayerNorm ln1_, lnc_, ln2_;
+  MultiHeadAttention attn_;
+  MLP mlp_;
+};
+
+}  // namespace rdar::nn
