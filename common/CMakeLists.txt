@@ -1,13 +1,13 @@
 # Core libraries: no DDS in any of them except transport/.
-rdar_library(rdar_core SOURCES core/status.cc core/log.cc core/config.cc
-  DEPS yaml-cpp spdlog::spdlog fmt::fmt)
+rdar_library(rdar_core SOURCES core/status.cc core/log.cc core/config.cc core/checksum.cc core/weights.cc
+  DEPS yaml-cpp spdlog::spdlog fmt::fmt xxhash)
 rdar_test(core_test SOURCES core/core_test.cc DEPS rdar_core)
 
 rdar_library(rdar_scene SOURCES scene/scene_spec.cc DEPS rdar_core)
 rdar_test(scene_test SOURCES scene/scene_test.cc DEPS rdar_scene)
 
 # Each component adds itself here when it exists.
-foreach(sub nn rdar sim driving transport eval)
+foreach(sub nn rdar sim driving transport testing service eval)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()

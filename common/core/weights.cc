@@ -1,0 +1,133 @@
+#include "common/core/weights.h"
+
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include "common/core/checksum.h"
+
+namespace rdar {
+
+namespace {
+constexpr char kMagic[8] = {'R', 'D', 'A', 'R', 'W', 'T', 'S', '1'};
+constexpr uint32_t kFormat = 1;
+
+template <typename T>
+void Put(std::string* b, T v) {
+  b->append(reinterpret_cast<const char*>(&v), sizeof(T));
+}
+void PutStr(std::string* b, const std::string& s) {
+  Put<uint32_t>(b, static_cast<uint32_t>(s.size()));
+  b->append(s);
+}
+
+struct Cursor {
+  const std::string& b;
+  size_t pos = 0;
+  bool Get(void* out, size_t n) {
+    if (pos + n > b.size()) return false;
+    std::memcpy(out, b.data() + pos, n);
+    pos += n;
+    return true;
+  }
+  template <typename T>
+  bool Get(T* v) { return Get(v, sizeof(T)); }
+  bool GetStr(std::string* s) {
+    uint32_t n = 0;
+    if (!Get(&n) || n > (1u << 20) || pos + n > b.size()) return false;
+    s->assign(b.data() + pos, n);
+    pos += n;
+    return true;
+  }
+};
+
+Status FsyncPath(const std::string& path, int flags) {
+  int fd = ::open(path.c_str(), flags);
+  if (fd < 0) return Status::IoError(fmt::format("cannot open '{}' for fsync: {}", path, std::strerror(errno)));
+  int r = ::fsync(fd);
+  ::close(fd);
+  if (r != 0) return Status::IoError(fmt::format("fsync '{}': {}", path, std::strerror(errno)));
+  return Status::Ok();
+}
+}  // namespace
+
+void WeightSnapshotData::Seal() { checksum = ChecksumFloats(params); }
+
+Status WeightSnapshotData::Verify() const {
+  const uint64_t sum = ChecksumFloats(params);
+  if (sum != checksum) {
+    return Status::Corruption(fmt::format("snapshot '{}' v{}: params checksum {:016x} != recorded {:016x}", model_name,
+                                          version, sum, checksum));
+  }
+  return Status::Ok();
+}
+
+Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s) {
+  std::string b;
+  b.reserve(s.params.size() * 4 + 256);
+  b.append(kMagic, 8);
+  Put<uint32_t>(&b, kFormat);
+  PutStr(&b, s.model_name);
+  Put<uint64_t>(&b, s.arch_hash);
+  Put<uint64_t>(&b, s.version);
+  Put<int64_t>(&b, s.created_unix_ns);
+  PutStr(&b, s.producer);
+  Put<uint64_t>(&b, s.params.size());
+  Put<uint64_t>(&b, s.checksum);
+  b.append(reinterpret_cast<const char*>(s.params.data()), s.params.size() * sizeof(float));
+  Put<uint64_t>(&b, Checksum64(b.data(), b.size()));
+
+  const std::filesystem::path p(path);
+  std::error_code ec;
+  std::filesystem::create_directories(p.parent_path(), ec);
+  const std::string tmp = path + ".tmp";
+  {
+    std::FILE* f = std::fopen(tmp.c_str(), "wb");
+    if (!f) return Status::IoError(fmt::format("cannot create '{}': {}", tmp, std::strerror(errno)));
+    const size_t n = std::fwrite(b.data(), 1, b.size(), f);
+    const bool ok = n == b.size() && std::fflush(f) == 0 && ::fsync(fileno(f)) == 0;
+    std::fclose(f);
+    if (!ok) {
+      std::remove(tmp.c_str());
+      return Status::IoError(fmt::format("cannot write '{}' (disk full?)", tmp));
+    }
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    return Status::IoError(fmt::format("cannot rename '{}' to '{}': {}", tmp, path, std::strerror(errno)));
+  }
+  return FsyncPath(p.parent_path().empty() ? "." : p.parent_path().string(), O_RDONLY | O_DIRECTORY);
+}
+
+Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return Status::NotFound(fmt::format("checkpoint '{}' cannot be opened", path));
+  std::string b((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  auto bad = [&path](const std::string& why) { return Status::Corruption(fmt::format("checkpoint '{}': {}", path, why)); };
+  if (b.size() < 8 + 4 + 8 || std::memcmp(b.data(), kMagic, 8) != 0) return bad("not an RDAR weight file (bad magic)");
+  uint64_t file_sum = 0;
+  std::memcpy(&file_sum, b.data() + b.size() - 8, 8);
+  if (Checksum64(b.data(), b.size() - 8) != file_sum) return bad("file checksum mismatch (truncated or modified)");
+  Cursor c{b, 8};
+  uint32_t format = 0;
+  WeightSnapshotData s;
+  uint64_t n = 0;
+  if (!c.Get(&format) || format != kFormat) return bad(fmt::format("unsupported format {}", format));
+  if (!c.GetStr(&s.model_name) || !c.Get(&s.arch_hash) || !c.Get(&s.version) || !c.Get(&s.created_unix_ns) ||
+      !c.GetStr(&s.producer) || !c.Get(&n) || !c.Get(&s.checksum)) {
+    return bad("truncated header");
+  }
+  if (c.pos + n * sizeof(float) + 8 != b.size()) return bad(fmt::format("{} params do not fit the file size", n));
+  s.params.resize(n);
+  c.Get(s.params.data(), n * sizeof(float));
+  Status v = s.Verify();
+  if (!v.ok()) return v.WithContext(path);
+  return s;
+}
+
+}  // namespace rdar

@@ -1,0 +1,122 @@
+#include "common/service/service.h"
+
+#include <csignal>
+#include <cstdio>
+#include <thread>
+
+#include <fmt/format.h>
+#include <pthread.h>
+
+#include "common/core/log.h"
+
+namespace rdar::service {
+
+const std::vector<std::string>& KnownSections() {
+  static const std::vector<std::string> k = {"experiment", "scene",    "param_server", "learner", "actor",
+                                             "sim_worker", "sim",      "evaluator",    "monitor", "driving",
+                                             "rdar",       "scenarios", "deploy",      "eval"};
+  return k;
+}
+
+Status LoadServiceConfig(const std::string& path, const std::string& role, ServiceContext* ctx,
+                         std::unique_ptr<ConfigSection>* root, std::unique_ptr<ConfigSection>* own) {
+  YAML::Node node(YAML::NodeType::Map);
+  std::string file = path.empty() ? "<defaults>" : path;
+  if (!path.empty()) {
+    RDAR_ASSIGN_OR_RETURN(node, LoadYamlFile(path));
+  }
+  *root = std::make_unique<ConfigSection>(node, file);
+  RDAR_ASSIGN_OR_RETURN(ConfigSection ex, (*root)->Section("experiment"));
+  RDAR_RETURN_IF_ERROR(LoadAndValidate(ex, &ctx->experiment));
+  RDAR_ASSIGN_OR_RETURN(ConfigSection sc, (*root)->Section("scene"));
+  RDAR_RETURN_IF_ERROR(LoadAndValidate(sc, &ctx->scene));
+  RDAR_ASSIGN_OR_RETURN(ConfigSection mine, (*root)->Section(role));
+  *own = std::make_unique<ConfigSection>(std::move(mine));
+  (*root)->Allow(KnownSections());
+  RDAR_RETURN_IF_ERROR((*root)->Finish());
+  ctx->config_path = path;
+  return Status::Ok();
+}
+
+int ServiceMain(int argc, char** argv, const ServiceSpec& spec) {
+  CLI::App app{spec.description, spec.role};
+  ServiceContext ctx;
+  ctx.role = spec.role;
+  ctx.id = "0";
+  std::string config_path, log_level;
+  app.add_option("--config", config_path, "experiment YAML file (configs/*.yaml); defaults when omitted")
+      ->check(CLI::ExistingFile);
+  app.add_option("--id", ctx.id, "this process's id within its role (default 0)");
+  app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off (env RDAR_LOG_LEVEL)");
+  if (spec.add_flags) spec.add_flags(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  log::InitLogging(ctx.name());
+  if (!log_level.empty() && !log::SetLevel(log_level)) {
+    std::fprintf(stderr, "%s: --log-level '%s' is not one of trace|debug|info|warn|error|off\n", spec.role.c_str(),
+                 log_level.c_str());
+    return 2;
+  }
+
+  // Block the stop signals in every thread (DDS threads inherit the mask); one thread waits.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  std::signal(SIGPIPE, SIG_IGN);
+
+  std::unique_ptr<ConfigSection> root, own;
+  Status st = LoadServiceConfig(config_path, spec.role, &ctx, &root, &own);
+  if (!st.ok()) {
+    std::fprintf(stderr, "%s: config error: %s\n", spec.role.c_str(), st.message().c_str());
+    return 2;
+  }
+  ctx.section = own.get();
+
+  StopFlag stop;
+  std::thread sig_thread([&set, &stop] {
+    int sig = 0;
+    sigwait(&set, &sig);
+    if (sig != 0) {
+      log::Info("signal {} received: stopping", sig);
+      stop.Request();
+    }
+  });
+  auto finish_signal_thread = [&] {
+    if (!stop.requested()) {
+      stop.Request();
+      pthread_kill(sig_thread.native_handle(), SIGTERM);  // wakes sigwait (signal is blocked)
+    }
+    sig_thread.join();
+  };
+
+  int code = 0;
+  try {
+    auto svc = spec.build(ctx);
+    if (!svc.ok()) {
+      std::fprintf(stderr, "%s: cannot start: %s\n", spec.role.c_str(), svc.status().ToString().c_str());
+      finish_signal_thread();
+      return svc.status().IsInvalidArgument() || svc.status().IsOutOfRange() ? 2 : 1;
+    }
+    log::Info("{} started (domain {}, topics rdar/{}/*)", ctx.name(), ctx.experiment.domain_id,
+              ctx.experiment.topic_prefix);
+    Status run = (*svc)->Run(stop);
+    if (!run.ok()) {
+      std::fprintf(stderr, "%s: %s\n", spec.role.c_str(), run.ToString().c_str());
+      code = 1;
+    }
+    svc->reset();  // entities deleted: SHM segments released before exit
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: fatal: %s\n", spec.role.c_str(), e.what());
+    code = 1;
+  }
+  finish_signal_thread();
+  if (code == 0) log::Info("{} stopped cleanly", ctx.name());
+  return code;
+}
+
+}  // namespace rdar::service

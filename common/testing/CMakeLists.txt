@@ -1,0 +1,3 @@
+# Support for multi-process tests (child processes, free domain ids, temp dirs).
+rdar_library(rdar_testing SOURCES testing.cc DEPS rdar_transport)
+target_compile_definitions(rdar_testing PRIVATE RDAR_BINARY_DIR="${PROJECT_BINARY_DIR}")

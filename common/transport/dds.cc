@@ -1,0 +1,79 @@
+#include "common/transport/dds.h"
+
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
+#include <fastdds/rtps/attributes/ServerAttributes.h>
+#include <fastrtps/utils/IPLocator.h>
+
+#include "common/core/log.h"
+
+namespace rdar::transport {
+
+using eprosima::fastdds::dds::DomainParticipantFactory;
+using eprosima::fastrtps::types::ReturnCode_t;
+
+namespace detail {
+
+ParticipantCore::~ParticipantCore() {
+  if (!participant) return;
+  participant->delete_contained_entities();
+  DomainParticipantFactory::get_instance()->delete_participant(participant);
+}
+
+Status LoadProfilesOnce(const std::string& qos_file) {
+  static std::mutex mu;
+  static std::string loaded;
+  std::lock_guard<std::mutex> lock(mu);
+  if (loaded == qos_file) return Status::Ok();
+  if (!loaded.empty()) {
+    return Status::InvalidArgument(fmt::format("QoS profiles '{}' already loaded; cannot also load '{}'", loaded, qos_file));
+  }
+  if (DomainParticipantFactory::get_instance()->load_XML_profiles_file(qos_file) != ReturnCode_t::RETCODE_OK) {
+    return Status::Corruption(fmt::format("QoS profile file '{}' could not be loaded (XML error?)", qos_file));
+  }
+  loaded = qos_file;
+  return Status::Ok();
+}
+
+}  // namespace detail
+
+Result<std::unique_ptr<Participant>> Participant::Create(const ExperimentOptions& options, const std::string& name) {
+  RDAR_RETURN_IF_ERROR(options.Validate());
+  const std::string qos_file = ResolveQosFile(options);
+  RDAR_RETURN_IF_ERROR(detail::LoadProfilesOnce(qos_file));
+  auto* factory = DomainParticipantFactory::get_instance();
+  eprosima::fastdds::dds::DomainParticipantQos qos;
+  if (factory->get_participant_qos_from_profile(profiles::kParticipant, qos) != ReturnCode_t::RETCODE_OK) {
+    return Status::NotFound(fmt::format("QoS file '{}' has no participant profile '{}'", qos_file, profiles::kParticipant));
+  }
+  qos.name(name);
+  if (!options.discovery_server.empty()) {
+    // Client of a Fast DDS discovery server (server id 0's well-known GUID prefix).
+    const auto colon = options.discovery_server.rfind(':');
+    const std::string ip = options.discovery_server.substr(0, colon);
+    const int port = std::atoi(options.discovery_server.c_str() + colon + 1);
+    eprosima::fastrtps::rtps::RemoteServerAttributes server;
+    server.ReadguidPrefix("44.53.00.5f.45.50.52.4f.53.49.4d.41");
+    eprosima::fastrtps::rtps::Locator_t loc;
+    eprosima::fastrtps::rtps::IPLocator::setIPv4(loc, ip);
+    loc.port = static_cast<uint32_t>(port);
+    server.metatrafficUnicastLocatorList.push_back(loc);
+    auto& disc = qos.wire_protocol().builtin.discovery_config;
+    disc.discoveryProtocol = eprosima::fastrtps::rtps::DiscoveryProtocol_t::CLIENT;
+    disc.m_DiscoveryServers.push_back(server);
+  }
+  auto core = std::make_shared<detail::ParticipantCore>();
+  core->prefix = options.topic_prefix;
+  core->participant = factory->create_participant(options.domain_id, qos);
+  if (!core->participant) {
+    return Status::Unavailable(fmt::format("cannot create DDS participant '{}' on domain {} (profile '{}' in '{}')",
+                                           name, options.domain_id, profiles::kParticipant, qos_file));
+  }
+  core->publisher = core->participant->create_publisher(eprosima::fastdds::dds::PUBLISHER_QOS_DEFAULT);
+  core->subscriber = core->participant->create_subscriber(eprosima::fastdds::dds::SUBSCRIBER_QOS_DEFAULT);
+  if (!core->publisher || !core->subscriber) return Status::Internal("cannot create DDS publisher/subscriber");
+  log::Debug("participant '{}' on domain {} with topics rdar/{}/*", name, options.domain_id, options.topic_prefix);
+  return std::unique_ptr<Participant>(new Participant(std::move(core)));
+}
+
+}  // namespace rdar::transport

@@ -1,0 +1,53 @@
+#include "common/transport/experiment.h"
+
+#include <cstdlib>
+#include <filesystem>
+
+#include <fmt/format.h>
+
+#ifndef RDAR_DEFAULT_QOS_FILE
+#define RDAR_DEFAULT_QOS_FILE ""
+#endif
+
+namespace rdar::transport {
+
+Status ExperimentOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("domain_id", &domain_id));
+  RDAR_RETURN_IF_ERROR(s.Read("topic_prefix", &topic_prefix));
+  RDAR_RETURN_IF_ERROR(s.Read("qos_file", &qos_file));
+  RDAR_RETURN_IF_ERROR(s.Read("discovery_server", &discovery_server));
+  RDAR_RETURN_IF_ERROR(s.Read("run_dir", &run_dir));
+  if (!qos_file.empty() && std::filesystem::path(qos_file).is_relative()) {
+    qos_file = (std::filesystem::path(s.file()).parent_path() / qos_file).lexically_normal().string();
+  }
+  return Status::Ok();
+}
+
+Status ExperimentOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("experiment.domain_id", domain_id, 0, 232));
+  RDAR_RETURN_IF_ERROR(CheckNonEmpty("experiment.topic_prefix", topic_prefix));
+  for (char c : topic_prefix) {
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-')) {
+      return Status::InvalidArgument(fmt::format(
+          "key 'experiment.topic_prefix' = '{}': only letters, digits, '_' and '-' are allowed", topic_prefix));
+    }
+  }
+  std::string q = ResolveQosFile(*this);
+  if (q.empty() || !std::filesystem::exists(q)) {
+    return Status::NotFound(fmt::format("key 'experiment.qos_file': QoS profile file '{}' does not exist", q));
+  }
+  if (!discovery_server.empty() && discovery_server.find(':') == std::string::npos) {
+    return Status::InvalidArgument(fmt::format(
+        "key 'experiment.discovery_server' = '{}': expected IP:PORT", discovery_server));
+  }
+  RDAR_RETURN_IF_ERROR(CheckNonEmpty("experiment.run_dir", run_dir));
+  return Status::Ok();
+}
+
+std::string ResolveQosFile(const ExperimentOptions& options) {
+  if (!options.qos_file.empty()) return options.qos_file;
+  if (const char* env = std::getenv("RDAR_QOS_FILE")) return env;
+  return RDAR_DEFAULT_QOS_FILE;
+}
+
+}  // namespace rdar::transport

@@ -1,0 +1,33 @@
+// The experiment's identity on the network: DDS domain id, topic prefix, QoS profile file and
+// optional discovery server. Every process of one experiment loads the same `experiment:`
+// section, so two experiments on one network never mix. Plain value; no synchronisation.
+#pragma once
+
+#include <string>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+
+namespace rdar::transport {
+
+struct ExperimentOptions {
+  // DDS domain id, 0..232 (Fast DDS derives UDP ports from it).
+  int domain_id = 42;
+  // Prefix of every topic name: "rdar/<topic_prefix>/<topic>". Letters, digits, '_' and '-'.
+  std::string topic_prefix = "default";
+  // Fast DDS XML profile file; a relative path is resolved against the config file's folder.
+  // Empty: configs/qos/rdar_qos.xml of the source tree (RDAR_QOS_FILE env overrides).
+  std::string qos_file;
+  // "IP:PORT" of a Fast DDS discovery server, or "" for the profile's discovery (simple / SHM).
+  std::string discovery_server;
+  // Folder where processes write logs, checkpoints and results.
+  std::string run_dir = "runs/default";
+
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// The QoS file actually used: options.qos_file resolved, or the built-in default.
+std::string ResolveQosFile(const ExperimentOptions& options);
+
+}  // namespace rdar::transport

@@ -1,0 +1,137 @@
+#include "services/param_server/param_store.h"
+
+#include <algorithm>
+#include <filesystem>
+
+#include <fmt/format.h>
+
+#include "common/core/log.h"
+
+namespace rdar::param_server {
+
+namespace fs = std::filesystem;
+
+Status ParamStoreOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("checkpoint_dir", &checkpoint_dir));
+  RDAR_RETURN_IF_ERROR(s.Read("keep_checkpoints", &keep_checkpoints));
+  RDAR_RETURN_IF_ERROR(s.Read("model_name", &model_name));
+  RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
+  return Status::Ok();
+}
+
+Status ParamStoreOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckNonEmpty("param_server.checkpoint_dir", checkpoint_dir));
+  RDAR_RETURN_IF_ERROR(CheckRange("param_server.keep_checkpoints", keep_checkpoints, 1, 10000));
+  RDAR_RETURN_IF_ERROR(CheckRange("param_server.report_period_s", report_period_s, 0.05, 60));
+  return Status::Ok();
+}
+
+ParamStore::ParamStore(ParamStoreOptions options) : options_(std::move(options)), model_(options_.model_name) {}
+
+std::string ParamStore::CheckpointPath(const std::string& model, uint64_t version) const {
+  return (fs::path(options_.checkpoint_dir) / fmt::format("{}-v{:012d}.rdarw", model, version)).string();
+}
+
+namespace {
+// (version, path) of the checkpoint files in `dir`, newest first.
+std::vector<std::pair<uint64_t, std::string>> ListCheckpoints(const std::string& dir) {
+  std::vector<std::pair<uint64_t, std::string>> out;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    const auto v = name.rfind("-v");
+    if (e.path().extension() != ".rdarw" || v == std::string::npos) continue;
+    try {
+      out.emplace_back(std::stoull(name.substr(v + 2)), e.path().string());
+    } catch (...) {
+    }
+  }
+  std::sort(out.begin(), out.end(), [](auto& a, auto& b) { return a.first > b.first; });
+  return out;
+}
+}  // namespace
+
+Status ParamStore::Restore(std::vector<std::string>* refusals) {
+  std::lock_guard<std::mutex> l(mu_);
+  for (const auto& [version, path] : ListCheckpoints(options_.checkpoint_dir)) {
+    auto r = ReadSnapshotFile(path);
+    if (!r.ok()) {
+      ++counters_.refused_files;
+      const std::string why = fmt::format("refused checkpoint '{}': {}", path, r.status().ToString());
+      log::Error("{}", why);
+      if (refusals) refusals->push_back(why);
+      continue;
+    }
+    if (!model_.empty() && r->model_name != model_) {
+      ++counters_.refused_files;
+      const std::string why = fmt::format("refused checkpoint '{}': model '{}' is not '{}'", path, r->model_name, model_);
+      log::Error("{}", why);
+      if (refusals) refusals->push_back(why);
+      continue;
+    }
+    model_ = r->model_name;
+    arch_ = r->arch_hash;
+    counters_.restored_version = r->version;
+    log::Info("restored '{}' v{} ({} params) from {}", r->model_name, r->version, r->params.size(), path);
+    latest_ = std::move(r).value();
+    return Status::Ok();
+  }
+  return Status::Ok();
+}
+
+Status ParamStore::Submit(const WeightSnapshotData& s) {
+  std::lock_guard<std::mutex> l(mu_);
+  Status v = s.Verify();
+  if (!v.ok()) {
+    ++counters_.rejected_checksum;
+    return v;
+  }
+  if (!model_.empty() && s.model_name != model_) {
+    ++counters_.rejected_arch;
+    return Status::Mismatch(fmt::format("snapshot of model '{}' refused: this server holds '{}'", s.model_name, model_));
+  }
+  if (latest_ && s.arch_hash != arch_) {
+    ++counters_.rejected_arch;
+    return Status::Mismatch(fmt::format("snapshot '{}' v{} refused: architecture hash {:016x}, expected {:016x}",
+                                        s.model_name, s.version, s.arch_hash, arch_));
+  }
+  if (latest_ && s.version <= latest_->version) {
+    ++counters_.rejected_stale;
+    return Status::OutOfRange(fmt::format("snapshot '{}' v{} refused: not newer than v{}", s.model_name, s.version,
+                                          latest_->version));
+  }
+  Status w = WriteSnapshotFile(CheckpointPath(s.model_name, s.version), s);
+  if (!w.ok()) {
+    ++counters_.checkpoint_errors;
+    return w;
+  }
+  model_ = s.model_name;
+  arch_ = s.arch_hash;
+  latest_ = s;
+  ++counters_.accepted;
+  Status p = Prune();
+  if (!p.ok()) log::Warn("{}", p.ToString());
+  return Status::Ok();
+}
+
+Status ParamStore::Prune() {
+  auto files = ListCheckpoints(options_.checkpoint_dir);
+  for (size_t i = options_.keep_checkpoints; i < files.size(); ++i) {
+    std::error_code ec;
+    fs::remove(files[i].second, ec);
+    if (ec) return Status::IoError(fmt::format("cannot remove old checkpoint '{}': {}", files[i].second, ec.message()));
+  }
+  return Status::Ok();
+}
+
+std::optional<WeightSnapshotData> ParamStore::Latest() const {
+  std::lock_guard<std::mutex> l(mu_);
+  return latest_;
+}
+
+ParamStoreCounters ParamStore::counters() const {
+  std::lock_guard<std::mutex> l(mu_);
+  return counters_;
+}
+
+}  // namespace rdar::param_server

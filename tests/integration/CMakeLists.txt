@@ -1,0 +1,11 @@
+# Multi-process tests and their helper processes.
+if(RDAR_BUILD_TESTS)
+  add_executable(rdar_dds_peer dds_peer.cc)
+  target_link_libraries(rdar_dds_peer PRIVATE rdar_msgconv CLI11::CLI11)
+  set_target_properties(rdar_dds_peer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+endif()
+foreach(t IN ITEMS param_server_process_test)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${t}.cc)
+    rdar_test(${t} SOURCES ${t}.cc DEPS rdar_testing rdar_msgconv TIMEOUT 300)
+  endif()
+endforeach()

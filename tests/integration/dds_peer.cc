@@ -1,0 +1,136 @@
+// A peer process for transport tests and benchmarks: publishes weight snapshots or trajectories,
+// or sinks them and prints what arrived. Speaks the same topics/QoS as the services.
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <thread>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "common/core/clock.h"
+#include "common/core/log.h"
+#include "common/transport/dds.h"
+#include "common/transport/msg_convert.h"
+#include "idl/rdarPubSubTypes.h"
+
+using namespace rdar;
+using namespace rdar::transport;
+
+static std::atomic<bool> g_stop{false};
+static void OnSignal(int) { g_stop = true; }
+
+static int64_t NowNs() { return SystemClock::Get().UnixNanos(); }
+
+int main(int argc, char** argv) {
+  CLI::App app{"RDAR DDS test peer: publish or sink snapshots/trajectories on one experiment's topics"};
+  std::string mode;
+  int domain = 42;
+  std::string prefix = "default";
+  std::string qos;
+  int count = 5;
+  long long params = 1000;
+  double hold_s = 30;
+  double timeout_s = 10;
+  int readers = 1;
+  app.add_option("--mode", mode, "publish-weights | read-weights | sink-trajectories | sink-weights")->required();
+  app.add_option("--domain", domain, "DDS domain id");
+  app.add_option("--prefix", prefix, "topic prefix");
+  app.add_option("--qos", qos, "QoS XML file (default: the project's)");
+  app.add_option("--count", count, "samples to publish / expect");
+  app.add_option("--params", params, "floats per snapshot (publish-weights)");
+  app.add_option("--hold-s", hold_s, "publish-weights: seconds to stay alive after publishing");
+  app.add_option("--timeout-s", timeout_s, "readers: seconds to wait for data");
+  app.add_option("--readers", readers, "publish-weights: wait for this many readers before publishing");
+  CLI11_PARSE(app, argc, argv);
+  log::InitLogging("dds_peer");
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+
+  ExperimentOptions ex;
+  ex.domain_id = domain;
+  ex.topic_prefix = prefix;
+  ex.qos_file = qos;
+  auto part = Participant::Create(ex, "dds_peer/" + mode);
+  if (!part.ok()) {
+    std::fprintf(stderr, "dds_peer: %s\n", part.status().ToString().c_str());
+    return 1;
+  }
+  auto& p = **part;
+
+  if (mode == "publish-weights") {
+    auto w = p.MakeWriter<msg::WeightSnapshotPubSubType>(topics::kWeights, profiles::kWeightsWriter);
+    if (!w.ok()) { std::fprintf(stderr, "dds_peer: %s\n", w.status().ToString().c_str()); return 1; }
+    if (readers > 0 && !(*w)->WaitForMatched(readers, timeout_s)) { std::fprintf(stderr, "dds_peer: no reader\n"); return 2; }
+    for (int v = 1; v <= count; ++v) {
+      std::vector<float> x(params);
+      for (long long i = 0; i < params; ++i) x[i] = static_cast<float>(v) + 1e-6f * static_cast<float>(i % 1000);
+      auto s = MakeSnapshot("probe", 0xabc, v, std::move(x), "dds_peer", NowNs());
+      Status st = (*w)->Write(s);
+      if (!st.ok()) { std::fprintf(stderr, "dds_peer: %s\n", st.ToString().c_str()); return 1; }
+    }
+    std::printf("published %d\n", count);
+    std::fflush(stdout);
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(hold_s);
+    while (!g_stop && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    return 0;
+  }
+  if (mode == "read-weights" || mode == "sink-weights") {
+    auto r = p.MakeReader<msg::WeightSnapshotPubSubType>(topics::kWeights, profiles::kWeightsReader);
+    if (!r.ok()) { std::fprintf(stderr, "dds_peer: %s\n", r.status().ToString().c_str()); return 1; }
+    std::printf("ready\n");
+    std::fflush(stdout);
+    msg::WeightSnapshot s;
+    int got = 0;
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    while (!g_stop && std::chrono::steady_clock::now() < end && got < count) {
+      if (!(*r)->Wait(0.05)) continue;
+      while ((*r)->Take(&s)) {
+        const int64_t now = NowNs();
+        Status v = VerifySnapshot(s);
+        std::printf("version %llu params %zu ok %d latency_ms %.3f\n", static_cast<unsigned long long>(s.version()),
+                    s.params().size(), v.ok() ? 1 : 0, (now - s.created_unix_ns()) / 1e6);
+        std::fflush(stdout);
+        ++got;
+      }
+      // read-weights: after the first sample, wait briefly for any further (there should be none).
+      if (mode == "read-weights" && got > 0) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(500));
+        while ((*r)->Take(&s)) {
+          std::printf("version %llu params %zu ok 1 latency_ms 0\n", static_cast<unsigned long long>(s.version()), s.params().size());
+          ++got;
+        }
+        break;
+      }
+    }
+    std::printf("received %d\n", got);
+    return got > 0 ? 0 : 3;
+  }
+  if (mode == "sink-trajectories") {
+    auto r = p.MakeReader<msg::TrajectoryPubSubType>(topics::kTrajectory, profiles::kTrajectoryReader);
+    if (!r.ok()) { std::fprintf(stderr, "dds_peer: %s\n", r.status().ToString().c_str()); return 1; }
+    std::printf("ready\n");
+    std::fflush(stdout);
+    msg::Trajectory t;
+    int got = 0;
+    double bytes = 0;
+    auto first = std::chrono::steady_clock::now();
+    auto last = first;
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    while (!g_stop && std::chrono::steady_clock::now() < end && got < count) {
+      if (!(*r)->Wait(0.05)) continue;
+      while ((*r)->Take(&t)) {
+        if (got == 0) first = std::chrono::steady_clock::now();
+        last = std::chrono::steady_clock::now();
+        bytes += msg::Trajectory::getCdrSerializedSize(t);
+        ++got;
+      }
+    }
+    const double secs = std::chrono::duration<double>(last - first).count();
+    std::printf("received %d bytes %.0f seconds %.6f\n", got, bytes, secs);
+    return got == count ? 0 : 3;
+  }
+  std::fprintf(stderr, "dds_peer: unknown --mode '%s'\n", mode.c_str());
+  return 2;
+}
