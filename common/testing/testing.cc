@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -122,6 +123,40 @@ int CountShmFiles() {
     if (e.path().filename().string().rfind("fastrtps_", 0) == 0) ++n;
   }
   return n;
+}
+
+std::vector<std::string> ShmFiles() {
+  std::vector<std::string> out;
+  std::error_code ec;
+  for (auto& e : std::filesystem::directory_iterator("/dev/shm", ec)) {
+    const std::string n = e.path().filename().string();
+    if (n.rfind("fastrtps_", 0) == 0 || n.rfind("sem.fastrtps_", 0) == 0) out.push_back(n);
+  }
+  return out;
+}
+
+std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before) {
+  std::set<std::string> old(before.begin(), before.end());
+  std::vector<std::string> fresh;
+  for (auto& n : ShmFiles()) {
+    if (!old.count(n) && n.find("_el") == std::string::npos) fresh.push_back(n);
+  }
+  if (fresh.empty()) return fresh;
+  std::set<std::string> mapped;
+  std::error_code ec;
+  for (auto& p : std::filesystem::directory_iterator("/proc", ec)) {
+    std::ifstream maps(p.path() / "maps");
+    std::string line;
+    while (std::getline(maps, line)) {
+      auto pos = line.find("/dev/shm/");
+      if (pos != std::string::npos) mapped.insert(line.substr(pos + 9));
+    }
+  }
+  std::vector<std::string> leaked;
+  for (auto& n : fresh) {
+    if (!mapped.count(n)) leaked.push_back(n);
+  }
+  return leaked;
 }
 
 std::string BinaryPath(const std::string& name) {

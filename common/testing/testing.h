@@ -51,6 +51,11 @@ std::string ReadFile(const std::string& path);
 // Names of Fast DDS SHM files in /dev/shm created by process `pid`'s segments are not traceable;
 // this counts all fastrtps_* entries, for before/after comparisons.
 int CountShmFiles();
+// Fast DDS SHM files in /dev/shm now (names only).
+std::vector<std::string> ShmFiles();
+// Files of `after` that are not in `before` and that no live process maps: segments leaked by a
+// process that has exited (robust to other processes using SHM at the same time).
+std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before);
 // Path of a built binary (build/bin/<name>).
 std::string BinaryPath(const std::string& name);
 

@@ -34,6 +34,9 @@ int main(int argc, char** argv) {
   double hold_s = 30;
   double timeout_s = 10;
   int readers = 1;
+  bool submit = false;
+  int first_version = 1;
+  unsigned long long arch = 0xabc;
   app.add_option("--mode", mode, "publish-weights | read-weights | sink-trajectories | sink-weights")->required();
   app.add_option("--domain", domain, "DDS domain id");
   app.add_option("--prefix", prefix, "topic prefix");
@@ -43,6 +46,9 @@ int main(int argc, char** argv) {
   app.add_option("--hold-s", hold_s, "publish-weights: seconds to stay alive after publishing");
   app.add_option("--timeout-s", timeout_s, "readers: seconds to wait for data");
   app.add_option("--readers", readers, "publish-weights: wait for this many readers before publishing");
+  app.add_flag("--submit", submit, "publish-weights: write to the learner→param_server submit topic instead");
+  app.add_option("--first-version", first_version, "publish-weights: version of the first snapshot");
+  app.add_option("--arch", arch, "publish-weights: architecture hash to stamp");
   CLI11_PARSE(app, argc, argv);
   log::InitLogging("dds_peer");
   std::signal(SIGINT, OnSignal);
@@ -60,16 +66,18 @@ int main(int argc, char** argv) {
   auto& p = **part;
 
   if (mode == "publish-weights") {
-    auto w = p.MakeWriter<msg::WeightSnapshotPubSubType>(topics::kWeights, profiles::kWeightsWriter);
+    auto w = submit ? p.MakeWriter<msg::WeightSnapshotPubSubType>(topics::kWeightsSubmit, profiles::kSubmitWriter)
+                    : p.MakeWriter<msg::WeightSnapshotPubSubType>(topics::kWeights, profiles::kWeightsWriter);
     if (!w.ok()) { std::fprintf(stderr, "dds_peer: %s\n", w.status().ToString().c_str()); return 1; }
     if (readers > 0 && !(*w)->WaitForMatched(readers, timeout_s)) { std::fprintf(stderr, "dds_peer: no reader\n"); return 2; }
-    for (int v = 1; v <= count; ++v) {
+    for (int v = first_version; v < first_version + count; ++v) {
       std::vector<float> x(params);
       for (long long i = 0; i < params; ++i) x[i] = static_cast<float>(v) + 1e-6f * static_cast<float>(i % 1000);
-      auto s = MakeSnapshot("probe", 0xabc, v, std::move(x), "dds_peer", NowNs());
+      auto s = MakeSnapshot("probe", arch, v, std::move(x), "dds_peer", NowNs());
       Status st = (*w)->Write(s);
       if (!st.ok()) { std::fprintf(stderr, "dds_peer: %s\n", st.ToString().c_str()); return 1; }
     }
+    if (submit) (*w)->WaitForAcks(10).ok();
     std::printf("published %d\n", count);
     std::fflush(stdout);
     const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(hold_s);
@@ -89,8 +97,9 @@ int main(int argc, char** argv) {
       while ((*r)->Take(&s)) {
         const int64_t now = NowNs();
         Status v = VerifySnapshot(s);
-        std::printf("version %llu params %zu ok %d latency_ms %.3f\n", static_cast<unsigned long long>(s.version()),
-                    s.params().size(), v.ok() ? 1 : 0, (now - s.created_unix_ns()) / 1e6);
+        std::printf("version %llu params %zu ok %d sum %016llx latency_ms %.3f\n",
+                    static_cast<unsigned long long>(s.version()), s.params().size(), v.ok() ? 1 : 0,
+                    static_cast<unsigned long long>(s.checksum()), (now - s.created_unix_ns()) / 1e6);
         std::fflush(stdout);
         ++got;
       }
