@@ -1,0 +1,194 @@
+// Transport benchmark (issue 2): Trajectory samples/s and MB/s from this process to a reader in
+// another process, and the time to deliver one 8 MB WeightSnapshot to 1 and to 4 reader processes;
+// each next to memcpy of the same bytes measured in the same run (ratio). Prints a table.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <regex>
+#include <thread>
+#include <vector>
+
+#include "common/core/clock.h"
+#include "common/testing/testing.h"
+#include "common/transport/dds.h"
+#include "common/transport/msg_convert.h"
+#include "idl/rdarPubSubTypes.h"
+
+using namespace rdar;
+using Clk = std::chrono::steady_clock;
+
+namespace {
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0 : v[v.size() / 2];
+}
+
+// Median seconds of one memcpy of `bytes` (cold destination each time: like a fresh sample).
+double MemcpySeconds(size_t bytes, int reps, bool warm) {
+  std::vector<char> src(bytes, 1);
+  std::vector<double> t;
+  std::vector<char> dst_warm(bytes);
+  for (int i = 0; i < reps; ++i) {
+    if (warm) {
+      auto a = Clk::now();
+      std::memcpy(dst_warm.data(), src.data(), bytes);
+      t.push_back(std::chrono::duration<double>(Clk::now() - a).count());
+    } else {
+      std::unique_ptr<char[]> dst(new char[bytes]);  // untouched pages: the copy pays page faults
+      auto a = Clk::now();
+      std::memcpy(dst.get(), src.data(), bytes);
+      t.push_back(std::chrono::duration<double>(Clk::now() - a).count());
+    }
+    src[i % bytes] ^= 1;
+  }
+  return Median(t);
+}
+
+msg::Trajectory MakeTrajectory(const scene::SceneSpec& spec, int T) {
+  msg::Trajectory tr;
+  tr.actor_id("bench");
+  tr.unroll_length(T);
+  tr.k_max(20);
+  tr.spec_hash(spec.Hash());
+  scene::Scene s = scene::Scene::Empty(spec);
+  for (int a = 0; a < spec.max_agents; ++a) {
+    s.agent_mask[a] = 1;
+    s.agent_ids[a] = a;
+    for (int f = 0; f < spec.agent_dim(); ++f) s.agent(a, spec.agent_dim())[f] = 0.1f * f + a;
+  }
+  for (auto& m : s.road_mask) m = 1;
+  for (size_t i = 0; i < s.road.size(); ++i) s.road[i] = 0.01f * i;
+  for (int t = 0; t <= T; ++t) {
+    msg::SceneTensors st;
+    transport::SceneToMsg(s, &st);
+    tr.scenes().push_back(st);
+  }
+  for (int t = 0; t < T; ++t) {
+    tr.k().push_back(10);
+    for (int j = 0; j < 20; ++j) tr.sample_idx().push_back(j < 10 ? j : -1);
+    tr.behaviour_logp().push_back(-5);
+    tr.reward().push_back(1);
+    tr.done().push_back(0);
+    tr.episode_id().push_back(1);
+  }
+  return tr;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const int kTrajectories = argc > 1 ? std::atoi(argv[1]) : 600;
+  const int kSnapshots = 12;
+  transport::ExperimentOptions ex = testing::LoopbackExperiment("bench");
+  auto part = transport::Participant::Create(ex, "bench");
+  if (!part.ok()) {
+    std::fprintf(stderr, "%s\n", part.status().ToString().c_str());
+    return 1;
+  }
+  const std::vector<std::string> base = {testing::BinaryPath("rdar_dds_peer"), "--domain=" + std::to_string(ex.domain_id),
+                                         "--prefix=" + ex.topic_prefix};
+  auto with = [&base](std::vector<std::string> extra) {
+    auto a = base;
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+
+  // --- Trajectories: 32 steps × 128 agents, the real contract size.
+  scene::SceneSpec spec;
+  msg::Trajectory tr = MakeTrajectory(spec, 32);
+  const double traj_bytes = msg::Trajectory::getCdrSerializedSize(tr);
+  auto w = (*part)->MakeWriter<msg::TrajectoryPubSubType>(transport::topics::kTrajectory, transport::profiles::kTrajectoryWriter);
+  if (!w.ok()) return 1;
+  testing::ChildProcess sink(with({"--mode=sink-trajectories", "--count=" + std::to_string(kTrajectories), "--timeout-s=120"}),
+                             ex.run_dir + "/sink.log");
+  if (!(*w)->WaitForMatched(1, 20)) {
+    std::fprintf(stderr, "trajectory sink did not match: %s\n", sink.ReadLog().c_str());
+    return 1;
+  }
+  auto t0 = Clk::now();
+  for (int i = 0; i < kTrajectories; ++i) {
+    tr.trajectory_seq(i);
+    Status st = (*w)->Write(tr, 30);
+    if (!st.ok()) {
+      std::fprintf(stderr, "%s\n", st.ToString().c_str());
+      return 1;
+    }
+  }
+  (void)(*w)->WaitForAcks(60);
+  const double send_s = std::chrono::duration<double>(Clk::now() - t0).count();
+  sink.Wait(60);
+  std::smatch m;
+  std::string slog = sink.ReadLog();
+  double recv_s = send_s;
+  int received = 0;
+  if (std::regex_search(slog, m, std::regex("received (\\d+) bytes [0-9.]+ seconds ([0-9.]+)"))) {
+    received = std::stoi(m[1]);
+    recv_s = std::max(1e-9, std::stod(m[2]));
+  }
+  const double traj_rate = received / send_s;
+  const double traj_mbs = traj_rate * traj_bytes / 1e6;
+  const double memcpy_traj = MemcpySeconds(static_cast<size_t>(traj_bytes), 200, true);
+  const double memcpy_traj_rate = 1.0 / memcpy_traj;
+
+  // --- 8 MB snapshots to 1 and 4 readers.
+  const size_t kParams = 2 * 1024 * 1024;  // 8 MiB of floats
+  auto ww = (*part)->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights, transport::profiles::kWeightsWriter);
+  if (!ww.ok()) return 1;
+  std::vector<float> params(kParams, 0.5f);
+  msg::WeightSnapshot snap;
+  struct Row {
+    int readers;
+    double median_ms, max_ms;
+  };
+  std::vector<Row> rows;
+  for (int readers : {1, 4}) {
+    std::vector<testing::ChildProcess> rs;
+    for (int r = 0; r < readers; ++r) {
+      rs.emplace_back(with({"--mode=sink-weights", "--count=" + std::to_string(kSnapshots), "--timeout-s=60"}),
+                      ex.run_dir + "/w" + std::to_string(readers) + "_" + std::to_string(r) + ".log");
+    }
+    if (!(*ww)->WaitForMatched(readers, 20)) return 1;
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    for (int i = 0; i < kSnapshots; ++i) {
+      params[i] = static_cast<float>(i);
+      snap = transport::MakeSnapshot("bench", 1, 1000 * readers + i, params, "bench", SystemClock::Get().UnixNanos());
+      if (!(*ww)->Write(snap, 10).ok()) return 1;
+      (void)(*ww)->WaitForAcks(10);
+      std::this_thread::sleep_for(std::chrono::milliseconds(150));
+    }
+    // Per snapshot: delivery to all readers = the slowest reader's latency.
+    std::vector<double> per(kSnapshots, 0.0);
+    for (auto& r : rs) {
+      r.Wait(60);
+      std::string log = r.ReadLog();
+      std::regex re("version (\\d+) params \\d+ ok 1 sum [0-9a-f]+ latency_ms ([0-9.]+)");
+      for (std::sregex_iterator it(log.begin(), log.end(), re), end; it != end; ++it) {
+        const int idx = std::stoi((*it)[1]) - 1000 * readers;
+        if (idx >= 0 && idx < kSnapshots) per[idx] = std::max(per[idx], std::stod((*it)[2]));
+      }
+    }
+    per.erase(per.begin());  // the first sample pays page faults of fresh buffers
+    rows.push_back({readers, Median(per), *std::max_element(per.begin(), per.end())});
+    ww.value().reset();  // a fresh writer: the next round starts without TRANSIENT_LOCAL history
+    ww = (*part)->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights, transport::profiles::kWeightsWriter);
+  }
+  const double memcpy8_warm = MemcpySeconds(kParams * 4, 20, true) * 1e3;
+  const double memcpy8_cold = MemcpySeconds(kParams * 4, 20, false) * 1e3;
+
+  std::printf("\nRDAR transport benchmark (Fast DDS 2.9, SHM 32 MiB + UDP loopback, reader in another process)\n\n");
+  std::printf("| what | ours | memcpy of the same bytes | ratio (ours / memcpy) |\n|---|---|---|---|\n");
+  std::printf("| Trajectory 32 steps x 128 agents (%.0f KB): samples/s | %.0f | %.0f | %.4f |\n", traj_bytes / 1e3, traj_rate,
+              memcpy_traj_rate, traj_rate / memcpy_traj_rate);
+  std::printf("| Trajectory MB/s | %.0f | %.0f | %.4f |\n", traj_mbs, memcpy_traj_rate * traj_bytes / 1e6,
+              traj_mbs / (memcpy_traj_rate * traj_bytes / 1e6));
+  for (const auto& r : rows) {
+    std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.3f warm / %.3f fresh | %.0fx warm |\n",
+                r.readers, r.median_ms, r.max_ms, memcpy8_warm, memcpy8_cold, r.median_ms / memcpy8_warm);
+  }
+  std::printf("\n(trajectories: %d sent, %d received; receiver-side span %.3f s; writer span %.3f s)\n", kTrajectories,
+              received, recv_s, send_s);
+  return received == kTrajectories ? 0 : 1;
+}
