@@ -19,7 +19,7 @@ MultiHeadAttention::MultiHeadAttention(ParamLayout* layout, const std::string& n
 
 template <typename T>
 void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq, const Mat<T>& xkv,
-                                 const Mask& key_mask, Mat<T>* y, Cache<T>* cache) const {
+                                 const Mask& key_mask, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
   const int tq = static_cast<int>(xq.rows() / batch);
   const int tk = static_cast<int>(xkv.rows() / batch);
   assert(xq.rows() == static_cast<Eigen::Index>(batch) * tq && xkv.rows() == static_cast<Eigen::Index>(batch) * tk);
@@ -39,12 +39,14 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
   c->A.resize(static_cast<Eigen::Index>(batch) * heads_ * tq, tk);
   c->O.resize(static_cast<Eigen::Index>(batch) * tq, d_model_);
   RowVec<T> bias(tk);  // 0 for present keys, -inf for absent ones
+  RowVec<T> keep(tk);  // 1 for present keys, 0 for absent ones (vectorised exp(-inf) is not exactly 0)
   for (int b = 0; b < batch; ++b) {
     int present = 0;
     for (int j = 0; j < tk; ++j) {
       const bool on = Present(key_mask, b, j);
       present += on ? 1 : 0;
       bias(j) = on ? T(0) : -std::numeric_limits<T>::infinity();
+      keep(j) = on ? T(1) : T(0);
     }
     for (int h = 0; h < heads_; ++h) {
       auto Ab = c->A.middleRows((static_cast<Eigen::Index>(b) * heads_ + h) * tq, tq);
@@ -62,6 +64,7 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
       const Eigen::Matrix<T, Eigen::Dynamic, 1> mx = Ab.rowwise().maxCoeff();
       Ab.colwise() -= mx;
       Ab = Ab.array().exp().matrix();
+      if (present < tk) Ab.array().rowwise() *= keep.array();
       const Eigen::Matrix<T, Eigen::Dynamic, 1> inv = Ab.rowwise().sum().cwiseInverse();
       Ab.array().colwise() *= inv.array();
       Ob.noalias() = Ab * Vb;
@@ -72,7 +75,7 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
 
 template <typename T>
 void MultiHeadAttention::Backward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dy, Params<T>* grads,
-                                  Mat<T>* dxq, Mat<T>* dxkv) const {
+                                  NoDeduce<Mat<T>>* dxq, NoDeduce<Mat<T>>* dxkv) const {
   const int batch = c.batch, tq = c.tq, tk = c.tk;
   const int dh = d_model_ / heads_;
   const T scale = T(1) / std::sqrt(T(dh));
@@ -136,7 +139,7 @@ TransformerBlock::TransformerBlock(ParamLayout* layout, const std::string& name,
 
 template <typename T>
 void TransformerBlock::Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mask& mask, Mat<T>* y,
-                               Cache<T>* cache) const {
+                               NoDeduce<Cache<T>>* cache) const {
   if (cross_) throw std::logic_error("TransformerBlock: cross block called without a context");
   Cache<T> local;
   Cache<T>* c = cache ? cache : &local;
@@ -151,7 +154,7 @@ void TransformerBlock::Forward(const Params<T>& p, int batch, const Mat<T>& x, c
 
 template <typename T>
 void TransformerBlock::Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mat<T>& ctx,
-                               const Mask& ctx_mask, Mat<T>* y, Cache<T>* cache) const {
+                               const Mask& ctx_mask, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
   if (!cross_) throw std::logic_error("TransformerBlock: self block called with a context");
   Cache<T> local;
   Cache<T>* c = cache ? cache : &local;
@@ -167,7 +170,7 @@ void TransformerBlock::Forward(const Params<T>& p, int batch, const Mat<T>& x, c
 
 template <typename T>
 void TransformerBlock::Backward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dy, Params<T>* grads,
-                                Mat<T>* dx, Mat<T>* dctx) const {
+                                NoDeduce<Mat<T>>* dx, NoDeduce<Mat<T>>* dctx) const {
   Mat<T> dg, dh, t1, t2;
   mlp_.Backward(p, c.mlp, dy, grads, &dg);
   ln2_.Backward(p, c.ln2, dg, grads, &dh);

@@ -33,11 +33,11 @@ class MultiHeadAttention {
 
   template <typename T>
   void Forward(const Params<T>& p, int batch, const Mat<T>& xq, const Mat<T>& xkv,
-               const Mask& key_mask, Mat<T>* y, Cache<T>* cache) const;
+               const Mask& key_mask, Mat<T>* y, NoDeduce<Cache<T>>* cache) const;
   // For self-attention (xq == xkv) the caller adds dxq + dxkv.
   template <typename T>
   void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
-                Mat<T>* dxq, Mat<T>* dxkv) const;
+                NoDeduce<Mat<T>>* dxq, NoDeduce<Mat<T>>* dxkv) const;
 
   int d_model() const { return d_model_; }
   int heads() const { return heads_; }
@@ -72,15 +72,15 @@ class TransformerBlock {
   // Self-attention block; x (B*T) × d_model, mask B × T (keys).
   template <typename T>
   void Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mask& mask, Mat<T>* y,
-               Cache<T>* cache) const;
+               NoDeduce<Cache<T>>* cache) const;
   // Cross-attention block; ctx (B*Tc) × d_ctx, ctx_mask B × Tc.
   template <typename T>
   void Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mat<T>& ctx,
-               const Mask& ctx_mask, Mat<T>* y, Cache<T>* cache) const;
+               const Mask& ctx_mask, Mat<T>* y, NoDeduce<Cache<T>>* cache) const;
   // dctx is only written by a cross block (may be null).
   template <typename T>
   void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
-                Mat<T>* dx, Mat<T>* dctx = nullptr) const;
+                NoDeduce<Mat<T>>* dx, NoDeduce<Mat<T>>* dctx = nullptr) const;
 
   bool is_cross() const { return cross_; }
   int d_model() const { return attn_.d_model(); }

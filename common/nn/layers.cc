@@ -15,7 +15,7 @@ Linear::Linear(ParamLayout* layout, const std::string& name, int in, int out, bo
 }
 
 template <typename T>
-void Linear::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* cache) const {
+void Linear::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
   assert(x.cols() == in_);
   y->noalias() = x * p[w_];
   if (b_.valid()) y->rowwise() += p[b_].row(0);
@@ -24,7 +24,7 @@ void Linear::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* c
 
 template <typename T>
 void Linear::Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
-                      Mat<T>* dx) const {
+                      NoDeduce<Mat<T>>* dx) const {
   (*grads)[w_].noalias() += cache.x.transpose() * dy;
   if (b_.valid()) (*grads)[b_].row(0) += dy.colwise().sum();
   if (dx) dx->noalias() = dy * p[w_].transpose();
@@ -38,7 +38,7 @@ LayerNorm::LayerNorm(ParamLayout* layout, const std::string& name, int dim, floa
 }
 
 template <typename T>
-void LayerNorm::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* cache) const {
+void LayerNorm::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
   assert(x.cols() == dim_);
   Cache<T> local;
   Cache<T>* c = cache ? cache : &local;
@@ -53,7 +53,7 @@ void LayerNorm::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>
 
 template <typename T>
 void LayerNorm::Backward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dy, Params<T>* grads,
-                         Mat<T>* dx) const {
+                         NoDeduce<Mat<T>>* dx) const {
   (*grads)[g_].row(0) += (dy.array() * c.xhat.array()).matrix().colwise().sum();
   (*grads)[b_].row(0) += dy.colwise().sum();
   if (!dx) return;
@@ -91,7 +91,7 @@ void ActivationForward(Activation act, const Mat<T>& x, Mat<T>* y) {
 }
 
 template <typename T>
-void ActivationBackward(Activation act, const Mat<T>& x, const Mat<T>& dy, Mat<T>* dx) {
+void ActivationBackward(Activation act, const Mat<T>& x, const Mat<T>& dy, NoDeduce<Mat<T>>* dx) {
   switch (act) {
     case Activation::kNone: *dx = dy; break;
     case Activation::kReLU: *dx = (x.array() > T(0)).select(dy, T(0)); break;
@@ -121,7 +121,7 @@ MLP::MLP(ParamLayout* layout, const std::string& name, const std::vector<int>& d
 }
 
 template <typename T>
-void MLP::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* cache) const {
+void MLP::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
   const size_t n = layers_.size();
   if (cache) {
     cache->lin.resize(n);
@@ -142,7 +142,7 @@ void MLP::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* cach
 
 template <typename T>
 void MLP::Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
-                   Mat<T>* dx) const {
+                   NoDeduce<Mat<T>>* dx) const {
   const size_t n = layers_.size();
   Mat<T> g = dy, tmp;
   for (size_t k = n; k-- > 0;) {
@@ -198,7 +198,7 @@ void MaskedMeanPool(const Mat<T>& x, int batch, const Mask& mask, Mat<T>* y) {
 }
 
 template <typename T>
-void MaskedMeanPoolBackward(const Mat<T>& dy, int batch, int tokens, const Mask& mask, Mat<T>* dx) {
+void MaskedMeanPoolBackward(const Mat<T>& dy, int batch, int tokens, const Mask& mask, NoDeduce<Mat<T>>* dx) {
   dx->setZero(static_cast<Eigen::Index>(batch) * tokens, dy.cols());
   for (int b = 0; b < batch; ++b) {
     int count = 0;
@@ -231,7 +231,7 @@ void MaskedMaxPool(const Mat<T>& x, int batch, const Mask& mask, Mat<T>* y, ArgM
 }
 
 template <typename T>
-void MaskedMaxPoolBackward(const Mat<T>& dy, const ArgMax& argmax, int tokens, Mat<T>* dx) {
+void MaskedMaxPoolBackward(const Mat<T>& dy, const ArgMax& argmax, int tokens, NoDeduce<Mat<T>>* dx) {
   const Eigen::Index batch = dy.rows(), d = dy.cols();
   dx->setZero(batch * tokens, d);
   for (Eigen::Index b = 0; b < batch; ++b)
@@ -257,7 +257,7 @@ void MaskedSoftmax(const Mat<T>& x, const Mask& mask, Mat<T>* y) {
 }
 
 template <typename T>
-void MaskedSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, Mat<T>* dx) {
+void MaskedSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, NoDeduce<Mat<T>>* dx) {
   dx->setZero(y.rows(), y.cols());
   for (Eigen::Index b = 0; b < y.rows(); ++b) {
     T s = 0;
@@ -288,7 +288,7 @@ void MaskedLogSoftmax(const Mat<T>& x, const Mask& mask, Mat<T>* y) {
 }
 
 template <typename T>
-void MaskedLogSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, Mat<T>* dx) {
+void MaskedLogSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, NoDeduce<Mat<T>>* dx) {
   dx->setZero(y.rows(), y.cols());
   for (Eigen::Index b = 0; b < y.rows(); ++b) {
     T s = 0;

@@ -40,10 +40,10 @@ class Linear {
   };
 
   template <typename T>
-  void Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* cache) const;
+  void Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache<T>>* cache) const;
   template <typename T>
   void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
-                Mat<T>* dx) const;
+                NoDeduce<Mat<T>>* dx) const;
 
   int in() const { return in_; }
   int out() const { return out_; }
@@ -69,10 +69,10 @@ class LayerNorm {
   };
 
   template <typename T>
-  void Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* cache) const;
+  void Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache<T>>* cache) const;
   template <typename T>
   void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
-                Mat<T>* dx) const;
+                NoDeduce<Mat<T>>* dx) const;
 
   int dim() const { return dim_; }
 
@@ -90,7 +90,7 @@ template <typename T>
 void ActivationForward(Activation act, const Mat<T>& x, Mat<T>* y);
 // dx = dy ⊙ act'(x), with x the activation's INPUT.
 template <typename T>
-void ActivationBackward(Activation act, const Mat<T>& x, const Mat<T>& dy, Mat<T>* dx);
+void ActivationBackward(Activation act, const Mat<T>& x, const Mat<T>& dy, NoDeduce<Mat<T>>* dx);
 
 // Multi-layer perceptron: dims = {in, h1, ..., out}; Linear layers "<name>.0", "<name>.1", ...
 // with `act` between them and, if activate_last, after the last.
@@ -107,10 +107,10 @@ class MLP {
   };
 
   template <typename T>
-  void Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, Cache<T>* cache) const;
+  void Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache<T>>* cache) const;
   template <typename T>
   void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
-                Mat<T>* dx) const;
+                NoDeduce<Mat<T>>* dx) const;
 
   int in() const { return layers_.front().in(); }
   int out() const { return layers_.back().out(); }
@@ -151,7 +151,7 @@ class LearnedTokens {
 template <typename T>
 void MaskedMeanPool(const Mat<T>& x, int batch, const Mask& mask, Mat<T>* y);
 template <typename T>
-void MaskedMeanPoolBackward(const Mat<T>& dy, int batch, int tokens, const Mask& mask, Mat<T>* dx);
+void MaskedMeanPoolBackward(const Mat<T>& dy, int batch, int tokens, const Mask& mask, NoDeduce<Mat<T>>* dx);
 
 // Max over the present tokens of each set, per column: x (B*T) × D → y B × D; *argmax (B × D)
 // receives the winning token index, -1 for an empty set (whose output row is 0).
@@ -159,7 +159,7 @@ using ArgMax = Eigen::Matrix<int, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajo
 template <typename T>
 void MaskedMaxPool(const Mat<T>& x, int batch, const Mask& mask, Mat<T>* y, ArgMax* argmax);
 template <typename T>
-void MaskedMaxPoolBackward(const Mat<T>& dy, const ArgMax& argmax, int tokens, Mat<T>* dx);
+void MaskedMaxPoolBackward(const Mat<T>& dy, const ArgMax& argmax, int tokens, NoDeduce<Mat<T>>* dx);
 
 // Softmax over the present entries of each row: x, y are B × T (mask B × T, empty = all).
 // Absent entries get probability 0; a row with no present entry is all 0 (never NaN).
@@ -167,7 +167,7 @@ template <typename T>
 void MaskedSoftmax(const Mat<T>& x, const Mask& mask, Mat<T>* y);
 // Given y = MaskedSoftmax(x) and dL/dy, dx = y ⊙ (dy − Σ_present y·dy); 0 where absent.
 template <typename T>
-void MaskedSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, Mat<T>* dx);
+void MaskedSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, NoDeduce<Mat<T>>* dx);
 
 // Log-softmax over the present entries of each row. Absent entries are set to 0 (NOT −inf, so
 // that products and sums stay finite): the caller must mask them out of any loss.
@@ -175,7 +175,7 @@ template <typename T>
 void MaskedLogSoftmax(const Mat<T>& x, const Mask& mask, Mat<T>* y);
 // Given y = MaskedLogSoftmax(x) and dL/dy, dx = dy − softmax ⊙ Σ_present dy; 0 where absent.
 template <typename T>
-void MaskedLogSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, Mat<T>* dx);
+void MaskedLogSoftmaxBackward(const Mat<T>& y, const Mat<T>& dy, const Mask& mask, NoDeduce<Mat<T>>* dx);
 
 // ---- Token sets ----------------------------------------------------------------------------
 

@@ -25,6 +25,15 @@ using RowVec = Eigen::Matrix<T, 1, Eigen::Dynamic, Eigen::RowMajor>;
 using MatF = Mat<float>;
 using MatD = Mat<double>;
 
+// Wraps a type so that it takes no part in template argument deduction: nullable pointer
+// arguments (caches, input gradients) of the layer templates then accept a plain nullptr.
+template <typename X>
+struct NoDeduceT {
+  using type = X;
+};
+template <typename X>
+using NoDeduce = typename NoDeduceT<X>::type;
+
 // B × T presence mask, 1 = present. Build from a scene: Mask m = Eigen::Map<const Mask>(ptr, B, T).
 using Mask = Eigen::Array<uint8_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
