@@ -6,3 +6,8 @@ rdar_test(rdar_sampling_test SOURCES sampling_test.cc DEPS rdar_rl)
 rdar_test(rdar_vtrace_test SOURCES vtrace_test.cc DEPS rdar_rl)
 rdar_test(rdar_loss_test SOURCES loss_test.cc DEPS rdar_rl)
 rdar_test(rdar_unroll_test SOURCES unroll_test.cc DEPS rdar_rl)
+
+rdar_library(rdar_model SOURCES model.cc DEPS rdar_rl rdar_nn)
+rdar_library(rdar_learner SOURCES learner.cc DEPS rdar_model rdar_rl rdar_nn)
+rdar_test(rdar_model_test SOURCES model_test.cc DEPS rdar_learner TIMEOUT 300)
+rdar_test(rdar_learning_test SOURCES learning_test.cc DEPS rdar_learner TIMEOUT 300)

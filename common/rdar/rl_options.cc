@@ -46,6 +46,9 @@ Status LearnerOptions::LoadFrom(ConfigSection& s) {
   long long lag = max_policy_lag;
   RDAR_RETURN_IF_ERROR(s.Read("max_policy_lag", &lag));
   max_policy_lag = lag;
+  RDAR_RETURN_IF_ERROR(s.Read("unroll_length", &unroll_length));
+  RDAR_RETURN_IF_ERROR(s.Read("threads", &threads));
+  RDAR_RETURN_IF_ERROR(s.Read("max_scenes_per_chunk", &max_scenes_per_chunk));
   RDAR_ASSIGN_OR_RETURN(ConfigSection loss_section, s.Section("loss"));
   RDAR_RETURN_IF_ERROR(loss.LoadFrom(loss_section));
   RDAR_RETURN_IF_ERROR(loss_section.Finish());
@@ -60,6 +63,9 @@ Status LearnerOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("adam_eps", adam_eps, 1e-16, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("max_grad_norm", max_grad_norm, 0, 1e12));
   RDAR_RETURN_IF_ERROR(CheckRange("max_policy_lag", static_cast<double>(max_policy_lag), 0, 1e15));
+  RDAR_RETURN_IF_ERROR(CheckRange("unroll_length", unroll_length, 0, 1 << 20));
+  RDAR_RETURN_IF_ERROR(CheckRange("threads", threads, 1, 64));
+  RDAR_RETURN_IF_ERROR(CheckRange("max_scenes_per_chunk", max_scenes_per_chunk, 1, 1 << 20));
   return loss.Validate();
 }
 

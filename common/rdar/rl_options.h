@@ -44,6 +44,11 @@ struct LearnerOptions {
   double adam_eps = 1e-8;          // Adam denominator epsilon
   double max_grad_norm = 40.0;     // global-norm gradient clip; 0 disables
   int64_t max_policy_lag = 0;      // reject unrolls older than this many versions; 0 = any age
+  int unroll_length = 0;           // required T of every unroll; 0 = any
+  int threads = 1;                 // batch-parallel forward/backward workers (1 = caller only)
+  int max_scenes_per_chunk = 128;  // scenes per forward/backward pass: bounds activation memory;
+                                   // a batch of more scenes is scored first, then recomputed per
+                                   // chunk with caches for the backward pass
   LossOptions loss;                // section "loss"
 
   Status LoadFrom(ConfigSection& s);

@@ -132,4 +132,11 @@ double KSampleLogProb(const Eigen::Ref<const Eigen::VectorXd>& logits, const uin
   return logp;
 }
 
+KSample SampleAction(const Eigen::Ref<const Eigen::VectorXd>& logits, const uint8_t* mask, int k, Rng& rng) {
+  KSample a;
+  a.agents = GumbelTopK(logits, mask, k, rng);
+  a.logp = KSampleLogProb(logits, mask, a.agents.data(), static_cast<int>(a.agents.size()));
+  return a;
+}
+
 }  // namespace rdar::rl

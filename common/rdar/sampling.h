@@ -49,4 +49,12 @@ int SampleK(int k_min, int k_max, Rng& rng);
 double KSampleLogProb(const Eigen::Ref<const Eigen::VectorXd>& logits, const uint8_t* mask,
                       const int* sample, int k, Eigen::VectorXd* grad = nullptr);
 
+// An actor's training-time action: the Gumbel top-k sample and its log-likelihood log μ(a | s),
+// ready for an Unroll's sample_idx row and behaviour_logp.
+struct KSample {
+  std::vector<int> agents;  // ordered slots, size min(k, present)
+  double logp = 0;
+};
+KSample SampleAction(const Eigen::Ref<const Eigen::VectorXd>& logits, const uint8_t* mask, int k, Rng& rng);
+
 }  // namespace rdar::rl

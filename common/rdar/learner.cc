@@ -1,0 +1,217 @@
+#include "common/rdar/learner.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "common/core/log.h"
+
+namespace rdar::rl {
+
+namespace {
+nn::AdamOptions AdamFrom(const LearnerOptions& o) {
+  nn::AdamOptions a;
+  a.lr = o.learning_rate;
+  a.beta1 = o.adam_beta1;
+  a.beta2 = o.adam_beta2;
+  a.eps = o.adam_eps;
+  a.clip_grad_norm = o.max_grad_norm;
+  return a;
+}
+}  // namespace
+
+Learner::Learner(const LearnerOptions& o, std::shared_ptr<const RdarModel> model)
+    : options_(o),
+      model_(std::move(model)),
+      params_(model_->InitParams()),
+      adam_(AdamFrom(o), model_->layout()),
+      pool_(std::make_unique<nn::ThreadPool>(o.threads)) {}
+
+Result<std::unique_ptr<Learner>> Learner::Create(const LearnerOptions& options, const ModelOptions& model_options,
+                                                 const scene::SceneSpec& spec) {
+  RDAR_RETURN_IF_ERROR(options.Validate());
+  RDAR_ASSIGN_OR_RETURN(std::shared_ptr<const RdarModel> model, RdarModel::Create(model_options, spec));
+  return std::unique_ptr<Learner>(new Learner(options, std::move(model)));
+}
+
+UnrollVerdict Learner::Submit(Unroll u) {
+  UnrollExpectations e;
+  e.spec = model_->spec();
+  e.arch_hash = model_->arch_hash();
+  e.learner_version = version_;
+  e.max_policy_lag = options_.max_policy_lag;
+  e.expected_length = options_.unroll_length;
+  UnrollVerdict v = ValidateUnroll(u, e);
+  if (!v.ok()) {
+    ++stats_.rejected;
+    ++stats_.rejected_by[static_cast<size_t>(v.defect)];
+    log::Debug("learner: refused {}", v.status.ToString());
+    return v;
+  }
+  ++stats_.accepted;
+  queue_.push_back(std::move(u));
+  return v;
+}
+
+Result<UpdateStats> Learner::Update() {
+  std::vector<Unroll> batch;
+  while (static_cast<int>(batch.size()) < options_.batch_size && !queue_.empty()) {
+    Unroll u = std::move(queue_.front());
+    queue_.pop_front();
+    // The version may have moved on while it waited: re-check the lag limit.
+    if (options_.max_policy_lag > 0 && version_ - u.policy_version > static_cast<uint64_t>(options_.max_policy_lag)) {
+      ++stats_.rejected;
+      ++stats_.rejected_by[static_cast<size_t>(UnrollDefect::kVersion)];
+      continue;
+    }
+    batch.push_back(std::move(u));
+  }
+  if (static_cast<int>(batch.size()) < options_.batch_size) {
+    for (auto it = batch.rbegin(); it != batch.rend(); ++it) queue_.push_front(std::move(*it));
+    return Status::Unavailable("learner: fewer queued unrolls than one batch");
+  }
+  std::vector<const Unroll*> ptrs;
+  for (const auto& u : batch) ptrs.push_back(&u);
+  return TrainOn(ptrs);
+}
+
+template <typename T>
+LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vector<const Unroll*>& batch,
+                                   nn::Params<T>* grads, const std::vector<UnrollTargets>* fixed_targets,
+                                   std::vector<UnrollTargets>* targets_used) const {
+  const RdarModel& m = *model_;
+  const int B = static_cast<int>(batch.size());
+  const int N = m.spec().max_agents;
+  // Chunks of whole unrolls with at most max_scenes_per_chunk scenes (at least one unroll each).
+  std::vector<std::pair<int, int>> chunks;
+  int begin = 0, scenes = 0;
+  for (int i = 0; i < B; ++i) {
+    const int s = batch[i]->T() + 1;
+    if (i > begin && scenes + s > options_.max_scenes_per_chunk) {
+      chunks.emplace_back(begin, i);
+      begin = i;
+      scenes = 0;
+    }
+    scenes += s;
+  }
+  chunks.emplace_back(begin, B);
+  const int num_chunks = static_cast<int>(chunks.size());
+  // With at most one chunk per worker the caches of the scoring pass are kept for the backward
+  // pass; otherwise each chunk is recomputed with its cache right before its backward pass.
+  const bool keep = grads && num_chunks <= pool_->size();
+  std::vector<typename RdarModel::template Cache<T>> caches(keep ? num_chunks : 0);
+  std::vector<UnrollForward> fwd(B);
+
+  auto pack = [&](int c) {
+    std::vector<const scene::Scene*> sc;
+    for (int u = chunks[c].first; u < chunks[c].second; ++u)
+      for (const auto& s : batch[u]->scenes) sc.push_back(&s);
+    return PackScenes<T>(m.spec(), sc);
+  };
+  pool_->ParallelFor(num_chunks, [&](int, int cb, int ce) {
+    for (int c = cb; c < ce; ++c) {
+      SceneBatch<T> in = pack(c);
+      nn::Mat<T> logits, values;
+      m.Forward(params, in, &logits, &values, keep ? &caches[c] : nullptr, true);
+      int row = 0;
+      for (int u = chunks[c].first; u < chunks[c].second; ++u) {
+        const int T1 = batch[u]->T() + 1;
+        UnrollForward& f = fwd[u];
+        f.logits.resize(N, T1 - 1);
+        f.values.resize(T1);
+        for (int t = 0; t < T1; ++t, ++row) {
+          if (t + 1 < T1)
+            for (int i = 0; i < N; ++i) f.logits(i, t) = static_cast<double>(logits(row, i));
+          f.values[t] = static_cast<double>(values(row, 0));
+        }
+      }
+    }
+  });
+  LossGradients lg;
+  std::vector<UnrollTargets> targets = fixed_targets ? *fixed_targets : ComputeTargets(batch, fwd, options_.loss);
+  LossTerms L = ComputeRdarLossWithTargets(batch, fwd, targets, options_.loss, grads ? &lg : nullptr);
+  if (targets_used) *targets_used = std::move(targets);
+  if (!grads) return L;
+
+  std::vector<nn::Params<T>> worker_grads;
+  for (int w = 0; w < pool_->size(); ++w) worker_grads.emplace_back(params.layout_ptr());
+  pool_->ParallelFor(num_chunks, [&](int w, int cb, int ce) {
+    for (int c = cb; c < ce; ++c) {
+      typename RdarModel::template Cache<T> local;
+      typename RdarModel::template Cache<T>* cache = keep ? &caches[c] : &local;
+      if (!keep) {
+        SceneBatch<T> in = pack(c);
+        nn::Mat<T> logits, values;
+        m.Forward(params, in, &logits, &values, &local, true);
+      }
+      int S = 0;
+      for (int u = chunks[c].first; u < chunks[c].second; ++u) S += batch[u]->T() + 1;
+      nn::Mat<T> dlogits = nn::Mat<T>::Zero(S, N), dvalues(S, 1);
+      int row = 0;
+      for (int u = chunks[c].first; u < chunks[c].second; ++u) {
+        const int T1 = batch[u]->T() + 1;
+        for (int t = 0; t < T1; ++t, ++row) {
+          if (t + 1 < T1)
+            for (int i = 0; i < N; ++i) dlogits(row, i) = static_cast<T>(lg.logits[u](i, t));
+          dvalues(row, 0) = static_cast<T>(lg.values[u][t]);
+        }
+      }
+      m.Backward(params, *cache, dlogits, dvalues, &worker_grads[w]);
+    }
+  });
+  grads->SetZero();
+  for (const auto& g : worker_grads) grads->AddFrom(g);
+  return L;
+}
+
+UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
+  const auto t0 = std::chrono::steady_clock::now();
+  UpdateStats st;
+  for (const Unroll* u : batch) {
+    st.samples += u->T();
+    const uint64_t lag = version_ >= u->policy_version ? version_ - u->policy_version : 0;
+    st.mean_policy_lag += static_cast<double>(lag) / static_cast<double>(batch.size());
+    st.max_policy_lag = std::max(st.max_policy_lag, lag);
+  }
+  nn::Params<float> grads(params_.layout_ptr());
+  st.loss = LossAndGradient<float>(params_, batch, &grads);
+  if (!std::isfinite(st.loss.total) || !grads.AllFinite()) {
+    // Never apply a non-finite step; the version does not advance.
+    log::Warn("learner: non-finite loss {} or gradient at version {}; update skipped", st.loss.total, version_);
+  } else {
+    st.learning_rate = adam_.Step(grads, &params_);
+    st.grad_norm = adam_.last_grad_norm();
+    ++version_;
+  }
+  st.version = version_;
+  st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  st.samples_per_s = st.seconds > 0 ? st.samples / st.seconds : 0;
+  ++stats_.updates;
+  stats_.samples_trained += st.samples;
+  stats_.update_seconds += st.seconds;
+  stats_.last = st;
+  return st;
+}
+
+Status Learner::ImportWeights(const nn::FlatParams& flat, uint64_t version) {
+  RDAR_RETURN_IF_ERROR(nn::ImportFlat(flat, &params_));
+  version_ = version;
+  return Status::Ok();
+}
+
+LearnerStats Learner::stats() const {
+  LearnerStats s = stats_;
+  s.version = version_;
+  s.queued = queue_.size();
+  s.samples_per_s = s.update_seconds > 0 ? s.samples_trained / s.update_seconds : 0;
+  s.updates_per_s = s.update_seconds > 0 ? s.updates / s.update_seconds : 0;
+  return s;
+}
+
+template LossTerms Learner::LossAndGradient<float>(const nn::Params<float>&, const std::vector<const Unroll*>&,
+                                                   nn::Params<float>*, const std::vector<UnrollTargets>*,
+                                                   std::vector<UnrollTargets>*) const;
+template LossTerms Learner::LossAndGradient<double>(const nn::Params<double>&, const std::vector<const Unroll*>&,
+                                                    nn::Params<double>*, const std::vector<UnrollTargets>*,
+                                                    std::vector<UnrollTargets>*) const;
+
+}  // namespace rdar::rl

@@ -1,0 +1,100 @@
+// The learner core (issue 6, DESIGN.md §2): admits unrolls (validating them and counting the
+// refused ones by reason), forms batches, recomputes π^R and V on them with the current weights,
+// computes the V-trace loss and its gradients through the RDAR model, clips the global gradient
+// norm and applies Adam; counts versions (one per update), reports throughput, policy lag and every
+// loss term, and exports the weights as a flat buffer with the architecture hash for a
+// WeightSnapshot. No DDS: the learner service feeds it unrolls converted from Trajectories.
+// Thread-safety: none inside; one thread drives a Learner (its internal pool parallelises a batch).
+#pragma once
+
+#include <array>
+#include <chrono>
+#include <deque>
+#include <memory>
+#include <vector>
+
+#include "common/core/status.h"
+#include "common/nn/nn.h"
+#include "common/rdar/loss.h"
+#include "common/rdar/model.h"
+#include "common/rdar/rl_options.h"
+#include "common/rdar/unroll.h"
+
+namespace rdar::rl {
+
+struct UpdateStats {
+  uint64_t version = 0;          // learner version after the update
+  LossTerms loss;                // every loss term, before the update
+  double grad_norm = 0;          // global gradient norm before clipping
+  double learning_rate = 0;
+  long samples = 0;              // unroll steps trained on
+  double seconds = 0;            // wall time of the update
+  double samples_per_s = 0;      // samples / seconds
+  double mean_policy_lag = 0;    // learner version − behaviour version, over the batch
+  uint64_t max_policy_lag = 0;
+};
+
+struct LearnerStats {
+  uint64_t version = 0;
+  uint64_t updates = 0;
+  uint64_t accepted = 0;
+  uint64_t rejected = 0;
+  std::array<uint64_t, static_cast<size_t>(UnrollDefect::kNumDefects)> rejected_by{};  // by UnrollDefect
+  uint64_t samples_trained = 0;
+  double update_seconds = 0;     // time spent inside updates
+  double samples_per_s = 0;      // samples_trained / update_seconds
+  double updates_per_s = 0;      // updates / update_seconds
+  size_t queued = 0;
+  UpdateStats last;
+};
+
+class Learner {
+ public:
+  // Builds the model, initialises its parameters from model_options.init_seed and the optimiser.
+  static Result<std::unique_ptr<Learner>> Create(const LearnerOptions& options, const ModelOptions& model_options,
+                                                 const scene::SceneSpec& spec);
+
+  // Validates `u` against the spec, the model's arch hash and the current version; queues it if
+  // well-formed, otherwise counts it under its defect. Never trains on a refused unroll.
+  UnrollVerdict Submit(Unroll u);
+  size_t queued() const { return queue_.size(); }
+  // One update on the oldest batch_size queued unrolls; Unavailable if fewer are queued.
+  Result<UpdateStats> Update();
+  // One update on exactly these unrolls (each must have passed ValidateUnroll for this learner).
+  UpdateStats TrainOn(const std::vector<const Unroll*>& batch);
+
+  // Loss terms and, if grads is non-null, their gradient w.r.t. the flat parameters at `params`
+  // (no update). V-trace targets are computed at `params` unless fixed_targets is given (the
+  // stop-gradient check holds them fixed); targets_used receives the ones used. Templated for the
+  // gradient check: T = double evaluates the model in double precision.
+  template <typename T>
+  LossTerms LossAndGradient(const nn::Params<T>& params, const std::vector<const Unroll*>& batch,
+                            nn::Params<T>* grads, const std::vector<UnrollTargets>* fixed_targets = nullptr,
+                            std::vector<UnrollTargets>* targets_used = nullptr) const;
+
+  uint64_t version() const { return version_; }
+  // Weights for a WeightSnapshot (model name, arch hash, params, checksum); pair with version().
+  nn::FlatParams ExportWeights() const { return nn::ExportFlat(params_); }
+  // Restores weights (e.g. from the param server after a restart) and sets the version.
+  Status ImportWeights(const nn::FlatParams& flat, uint64_t version);
+
+  const RdarModel& model() const { return *model_; }
+  std::shared_ptr<const RdarModel> model_ptr() const { return model_; }
+  const nn::Params<float>& params() const { return params_; }
+  const LearnerOptions& options() const { return options_; }
+  LearnerStats stats() const;
+
+ private:
+  Learner(const LearnerOptions& o, std::shared_ptr<const RdarModel> model);
+
+  LearnerOptions options_;
+  std::shared_ptr<const RdarModel> model_;
+  nn::Params<float> params_;
+  nn::Adam adam_;
+  std::unique_ptr<nn::ThreadPool> pool_;
+  std::deque<Unroll> queue_;
+  uint64_t version_ = 0;
+  LearnerStats stats_;
+};
+
+}  // namespace rdar::rl
