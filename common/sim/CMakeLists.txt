@@ -1,0 +1,10 @@
+# Simulator core (no DDS): geometry, ego model, episode core, fake and SUMO simulators, scenarios.
+rdar_library(rdar_sim_core
+  SOURCES geometry.cc ego_model.cc sim_options.cc episode_core.cc fake_simulator.cc
+  DEPS rdar_scene rdar_core)
+rdar_test(sim_core_test SOURCES geometry_test.cc core_test.cc fake_simulator_test.cc DEPS rdar_sim_core)
+
+if(RDAR_WITH_SUMO)
+  rdar_library(rdar_sim_sumo SOURCES sumo_simulator.cc scenario_gen.cc DEPS rdar_sim_core SUMO::libsumocpp)
+  #rdar_test(sim_sumo_test SOURCES sumo_simulator_test.cc DEPS rdar_sim_sumo TIMEOUT 600)
+endif()

@@ -1,0 +1,159 @@
+// The simulator-independent half of an episode: the static map (lanes, drivable area), the ego
+// route with its stop lines, the agent slot map, observation extraction (DESIGN.md §3), driving
+// events, comfort and reward (§4) and the expert controller. SumoSimulator and FakeSimulator fill
+// a WorldState each step and let EpisodeCore do the rest, so both produce identical semantics.
+// Not thread-safe; owned by one simulator.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <unordered_map>
+#include <unordered_set>
+#include <vector>
+
+#include "common/scene/scene_spec.h"
+#include "common/sim/ego_model.h"
+#include "common/sim/geometry.h"
+#include "common/sim/sim_options.h"
+#include "common/sim/simulator.h"
+
+namespace rdar::sim {
+
+// One lane for road tokens. `signal` indexes WorldState::signals (dynamic control at its end),
+// -1 when static_control applies.
+struct LaneInfo {
+  std::string id;
+  Polyline centre;
+  double width = 3.2;
+  scene::LaneKind kind = scene::kLaneCar;
+  int signal = -1;
+  scene::Control static_control = scene::kCtrlNone;
+};
+
+// Lanes, a grid over them, and the drivable area. Built once per network.
+class StaticMap {
+ public:
+  explicit StaticMap(double offroad_tolerance_m) : drivable_(20.0, offroad_tolerance_m) {}
+  // Adds a lane; car lanes also join the drivable area.
+  void AddLane(LaneInfo lane);
+  void AddJunction(const std::vector<Vec2>& polygon) { drivable_.AddPolygon(polygon); }
+  const std::vector<LaneInfo>& lanes() const { return lanes_; }
+  const DrivableArea& drivable() const { return drivable_; }
+  // Indices of lanes with a segment possibly within r of p (coarse; callers check distance).
+  void LanesNear(const Vec2& p, double r, std::vector<int>* out) const;
+
+ private:
+  static constexpr double kCell = 30.0;
+  int64_t Key(int64_t ix, int64_t iy) const { return (ix << 32) ^ (iy & 0xffffffff); }
+  std::vector<LaneInfo> lanes_;
+  DrivableArea drivable_;
+  std::unordered_map<int64_t, std::vector<int>> grid_;
+};
+
+// A stop line on the ego route, at arc length s (the end of an incoming lane).
+struct StopLine {
+  double s = 0;
+  int signal = -1;  // index into WorldState::signals, or -1: static_control
+  scene::Control static_control = scene::kCtrlNone;
+  std::string lane;  // incoming lane id
+  Vec2 point;        // centre of the line
+};
+
+struct RouteInfo {
+  Polyline line;                      // centreline of the lanes the ego follows
+  std::vector<StopLine> stops;        // sorted by s
+  std::vector<std::pair<double, double>> speed_limits;  // (s_begin, m/s), sorted
+  std::vector<std::string> edges;
+  double SpeedLimitAt(double s) const;
+};
+
+// One agent this step (world frame; centre of its box).
+struct AgentState {
+  std::string key;  // simulator id, unique in the episode
+  scene::AgentType type = scene::kTypeCar;
+  Pose centre;
+  double speed = 0;
+  double length = 4.5, width = 1.8;
+};
+
+struct WorldState {
+  double time = 0;
+  std::vector<AgentState> agents;
+  std::vector<scene::Control> signals;  // current control of every dynamic signal index
+};
+
+// Slot assignment: an agent keeps its slot while present; a slot freed at step t is not given to
+// another agent at step t; agent ids are episode-unique per simulator key.
+class SlotMap {
+ public:
+  explicit SlotMap(int max_slots = 128) { Clear(max_slots); }
+  void Clear(int max_slots);
+  // `present` are the keys observed at `step`, nearest first. Fills slot_of (index into present →
+  // slot or -1 when no slot is left).
+  void Update(int step, const std::vector<const std::string*>& present, std::vector<int>* slot_of);
+  int IdOf(const std::string& key) const;
+
+ private:
+  std::vector<std::string> holder_;  // slot → key ("" free)
+  std::vector<int> freed_at_;        // slot → step it was freed
+  std::unordered_map<std::string, int> slot_;
+  std::unordered_map<std::string, int> id_;
+  int next_id_ = 0;
+};
+
+// Comfort score of one step from the realised motion (1 = within all limits).
+double ComfortScore(const ComfortOptions& o, double lon_accel, double lat_accel, double lon_jerk,
+                    double jerk_mag, double yaw_rate, double yaw_accel);
+
+class EpisodeCore {
+ public:
+  explicit EpisodeCore(const SimOptions& options);
+
+  // Starts an episode on `map` (kept by pointer; must outlive the episode).
+  void Begin(const StaticMap* map, RouteInfo route, const EgoKinematics& ego, const WorldState& world,
+             int episode_steps, double sim_time);
+  // After the world advanced one step: events, reward, done and the new observation. `signals_before`
+  // are the signal states the ego saw before the step (a crossing is judged against them).
+  void Advance(const EgoKinematics& ego, const WorldState& world, const std::vector<scene::Control>& signals_before,
+               const Action& applied, StepResult* out);
+  // Fills out->scene/ego/expert_action for the current state (used by Begin/Advance).
+  void Observe(const WorldState& world, StepResult* out);
+  Action Expert(const WorldState& world) const;
+  // Ends the episode early with a reason (sim error).
+  void Fail(const std::string& reason, StepResult* out);
+
+  const EpisodeSummary& summary() const { return summary_; }
+  const RouteInfo& route() const { return route_; }
+  const EgoKinematics& ego() const { return ego_; }
+  double route_s() const { return s_front_; }
+  int step() const { return step_; }
+  bool running() const { return running_; }
+  const SimOptions& options() const { return opt_; }
+  OrientedBox EgoBox(const EgoKinematics& e) const {
+    return {e.centre.p, e.centre.yaw, opt_.ego.length_m, opt_.ego.width_m};
+  }
+
+ private:
+  double ProjectFront(const EgoKinematics& e, double s_hint) const;
+  int NextStopIndex() const;
+  scene::Control StopControl(const StopLine& sl, const std::vector<scene::Control>& signals) const;
+
+  SimOptions opt_;
+  const StaticMap* map_ = nullptr;
+  RouteInfo route_;
+  EgoKinematics ego_;
+  double prev_accel_ = 0, prev_lat_accel_ = 0, prev_yaw_rate_ = 0;
+  double s_front_ = 0;
+  int step_ = 0;
+  int episode_steps_ = 50;
+  bool running_ = false;
+  double time_ = 0;
+  std::vector<double> min_speed_in_zone_;  // per stop line
+  std::unordered_set<std::string> contacts_;
+  SlotMap slots_;
+  EpisodeSummary summary_;
+  double comfort_sum_ = 0;
+  std::vector<int> scratch_lanes_;
+};
+
+}  // namespace rdar::sim

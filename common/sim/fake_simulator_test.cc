@@ -1,0 +1,180 @@
+// FakeSimulator: valid scenes, moving agents, determinism, provokable events, errors as values.
+#include "common/sim/fake_simulator.h"
+
+#include <gtest/gtest.h>
+
+namespace rdar::sim {
+namespace {
+
+std::unique_ptr<FakeSimulator> Make(SimOptions o = {}, FakeOptions f = {}) {
+  auto r = FakeSimulator::Create(o, f);
+  EXPECT_TRUE(r.ok()) << r.status();
+  return std::move(r).value();
+}
+
+TEST(FakeSimulator, ValidScenesMovingAgentsAndDeterminism) {
+  auto a = Make(), b = Make();
+  EpisodeRequest req{"fake", 7};
+  auto ra = a->Reset(req), rb = b->Reset(req);
+  ASSERT_TRUE(ra.ok() && rb.ok());
+  ASSERT_TRUE(ra->scene.CheckAgainst(a->spec()).ok()) << ra->scene.CheckAgainst(a->spec());
+  EXPECT_GT(ra->scene.num_agents(), 10);
+  std::vector<float> first = ra->scene.agents;
+  StepResult last;
+  for (int t = 0; t < 20; ++t) {
+    const Action act{0.5, 0.0};
+    auto sa = a->Step(act), sb = b->Step(act);
+    ASSERT_TRUE(sa.ok() && sb.ok());
+    ASSERT_TRUE(sa->scene.CheckAgainst(a->spec()).ok());
+    EXPECT_EQ(sa->scene.agents, sb->scene.agents);
+    EXPECT_EQ(sa->scene.agent_ids, sb->scene.agent_ids);
+    EXPECT_EQ(sa->reward, sb->reward);
+    last = *sa;
+  }
+  EXPECT_NE(first, last.scene.agents);
+  EXPECT_GT(last.ego.route_s, 10.0);
+  // Another seed gives another scene.
+  auto c = Make();
+  auto rc = c->Reset({"fake", 8});
+  EXPECT_NE(rc->scene.agents, ra->scene.agents);
+}
+
+TEST(FakeSimulator, LogEpisodeIsCleanAndReportsActions) {
+  SimOptions o;
+  o.episode_steps = 250;  // 50 s: through the light and the stop sign
+  auto sim = Make(o);
+  EpisodeRequest req{"fake", 3, EgoMode::kLog};
+  ASSERT_TRUE(sim->Reset(req).ok());
+  bool done = false;
+  int steps = 0;
+  while (!done) {
+    auto r = sim->Step({});
+    ASSERT_TRUE(r.ok());
+    EXPECT_FALSE(r->events.collision) << "step " << r->step << " with " << r->events.collided_with;
+    EXPECT_FALSE(r->events.off_road) << r->step;
+    EXPECT_FALSE(r->events.red_light) << r->step;
+    EXPECT_FALSE(r->events.stop_line) << r->step;
+    done = r->done;
+    ++steps;
+  }
+  EXPECT_GT(sim->Summary().progress_m, 200.0);  // passed both stop lines
+}
+
+TEST(FakeSimulator, CrossingOnGreenIsNoViolation) {
+  SimOptions o;
+  o.episode_steps = 60;
+  auto sim = Make(o, FakeOptions{0, 0, -1});
+  EpisodeRequest req{"fake", 1};
+  req.ego_depart_pos_m = 80.0 - FakeSimulator::kRoadBegin - 2.25;  // front at x = 80, 8 m/s
+  auto r0 = sim->Reset(req);
+  ASSERT_TRUE(r0.ok());
+  int crossed = -1;
+  double front_prev = r0->ego.front.x;
+  for (int t = 1; t <= 60; ++t) {
+    auto r = sim->Step({0.0, 0.0});
+    ASSERT_TRUE(r.ok());
+    if (front_prev < FakeSimulator::kLightX && r->ego.front.x >= FakeSimulator::kLightX) crossed = t;
+    EXPECT_FALSE(r->events.red_light);
+    front_prev = r->ego.front.x;
+  }
+  EXPECT_EQ(crossed, 38);  // 60 m at 8 m/s = 7.5 s: green (0–10 s)
+}
+
+TEST(FakeSimulator, RedLightStopSignOffRoadAndPedestrianAreDetected) {
+  SimOptions o;
+  o.episode_steps = 400;
+  o.events.terminate_on_collision = false;
+  o.events.terminate_on_offroad = false;
+  o.ego.depart_speed_mps = 0;
+  auto sim = Make(o, FakeOptions{0, 0, -1});
+  EpisodeRequest req{"fake", 1};
+  req.ego_depart_pos_m = 120.0 - FakeSimulator::kRoadBegin - 2.25;  // front at x = 120, standing
+  auto r = sim->Reset(req);
+  ASSERT_TRUE(r.ok());
+  // Wait until the light is red (t ≥ 13 s), then accelerate through it and through the stop sign.
+  int red_step = -1, stop_step = -1, exp_red = -1, exp_stop = -1;
+  double fprev = r->ego.front.x;
+  int t = 0;
+  while (r->sim_time < 13.01) {
+    r = sim->Step({0, 0});
+    ASSERT_TRUE(r.ok());
+    ++t;
+  }
+  while (fprev < FakeSimulator::kStopX + 5) {
+    const double v = r->ego.kin.speed;
+    r = sim->Step({v < 12 ? 3.0 : 0.0, 0});
+    ASSERT_TRUE(r.ok());
+    ++t;
+    const double f = r->ego.front.x;
+    if (fprev < FakeSimulator::kLightX && f >= FakeSimulator::kLightX) exp_red = t;
+    if (fprev < FakeSimulator::kStopX && f >= FakeSimulator::kStopX) exp_stop = t;
+    if (r->events.red_light) red_step = t;
+    if (r->events.stop_line) stop_step = t;
+    fprev = f;
+  }
+  EXPECT_GT(exp_red, 0);
+  EXPECT_EQ(red_step, exp_red);
+  EXPECT_EQ(stop_step, exp_stop);
+  EXPECT_LT(r->reward, 0.0 + 100);  // reward is finite
+  EXPECT_TRUE(sim->Summary().red_light && sim->Summary().stop_line);
+  EXPECT_FALSE(sim->Summary().off_road);
+}
+
+TEST(FakeSimulator, OffRoadAndPedestrianCollision) {
+  SimOptions o;
+  o.episode_steps = 200;
+  o.events.terminate_on_collision = false;
+  o.events.terminate_on_offroad = false;
+  auto sim = Make(o, FakeOptions{0, 0, -1});
+  EpisodeRequest req{"fake", 1};
+  // Front at x = 200 at t = 0, 8 m/s: reaches the crossing (x = 250) near t = 6–7 s, when the
+  // crossing pedestrian walks up from y = -6.2.
+  req.ego_depart_pos_m = 200.0 - FakeSimulator::kRoadBegin - 2.25;
+  ASSERT_TRUE(sim->Reset(req).ok());
+  int off_step = -1, hit_step = -1, exp_off = -1;
+  for (int t = 1; t <= 60; ++t) {
+    // Swerve right onto the sidewalk from t = 1 s, then go straight.
+    const double k = t >= 5 && t < 12 ? -0.04 : (t >= 12 && t < 19 ? 0.04 : 0.0);
+    auto r = sim->Step({0, k});
+    ASSERT_TRUE(r.ok());
+    // Independent off-road check: right corners below the lane's right border (y = -3.2) − tol.
+    Vec2 c[4];
+    OrientedBox{r->ego.kin.centre.p, r->ego.kin.centre.yaw, o.ego.length_m, o.ego.width_m}.Corners(c);
+    double ymin = 1e9;
+    for (auto& p : c) ymin = std::min(ymin, p.y);
+    if (exp_off < 0 && ymin < FakeSimulator::kLaneY - FakeSimulator::kLaneWidth / 2 - o.events.offroad_tolerance_m) exp_off = t;
+    if (off_step < 0 && r->events.off_road) off_step = t;
+    if (hit_step < 0 && r->events.collision) {
+      hit_step = t;
+      EXPECT_EQ(r->events.collided_with, "p:crosser");
+    }
+  }
+  EXPECT_GT(exp_off, 0);
+  EXPECT_EQ(off_step, exp_off);
+  EXPECT_GT(hit_step, 0);
+}
+
+TEST(FakeSimulator, BadInputsAreErrorsAndSimulatorStaysUsable) {
+  auto sim = Make();
+  EXPECT_TRUE(sim->Step({}).status().IsAborted());
+  EpisodeRequest bad{"fake", 1};
+  bad.ego_route = {"nowhere"};
+  EXPECT_TRUE(sim->Reset(bad).status().IsNotFound());
+  ASSERT_TRUE(sim->Reset({"fake", 1}).ok());
+  EXPECT_TRUE(sim->Step({std::nan(""), 0}).status().IsInvalidArgument());
+  EXPECT_TRUE(sim->Step({0, 5}).status().IsInvalidArgument());
+  auto ok = sim->Step({0, 0});
+  ASSERT_TRUE(ok.ok());
+  EXPECT_EQ(ok->step, 1);  // the refused commands did not advance the episode
+  auto inj = Make({}, FakeOptions{10, 10, 3});
+  ASSERT_TRUE(inj->Reset({"fake", 2}).ok());
+  StepResult r;
+  for (int i = 0; i < 3; ++i) r = *inj->Step({});
+  EXPECT_TRUE(r.done);
+  EXPECT_EQ(r.done_reason, "sim_error: injected");
+  EXPECT_TRUE(inj->Step({}).status().IsAborted());
+  EXPECT_TRUE(inj->Reset({"fake", 2}).ok());
+}
+
+}  // namespace
+}  // namespace rdar::sim

@@ -1,0 +1,124 @@
+#include "common/sim/sim_options.h"
+
+namespace rdar::sim {
+
+Status EventOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("offroad_tolerance_m", &offroad_tolerance_m));
+  RDAR_RETURN_IF_ERROR(s.Read("stop_speed_mps", &stop_speed_mps));
+  RDAR_RETURN_IF_ERROR(s.Read("stop_zone_m", &stop_zone_m));
+  RDAR_RETURN_IF_ERROR(s.Read("terminate_on_collision", &terminate_on_collision));
+  RDAR_RETURN_IF_ERROR(s.Read("terminate_on_offroad", &terminate_on_offroad));
+  return s.Finish();
+}
+Status EventOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.events.offroad_tolerance_m", offroad_tolerance_m, 0, 2));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.events.stop_speed_mps", stop_speed_mps, 0.01, 5));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.events.stop_zone_m", stop_zone_m, 0.5, 50));
+  return Status::Ok();
+}
+
+Status ComfortOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("lon_accel_min_mps2", &lon_accel_min_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("lon_accel_max_mps2", &lon_accel_max_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("lat_accel_max_mps2", &lat_accel_max_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("lon_jerk_max_mps3", &lon_jerk_max_mps3));
+  RDAR_RETURN_IF_ERROR(s.Read("jerk_max_mps3", &jerk_max_mps3));
+  RDAR_RETURN_IF_ERROR(s.Read("yaw_rate_max_rps", &yaw_rate_max_rps));
+  RDAR_RETURN_IF_ERROR(s.Read("yaw_accel_max_rps2", &yaw_accel_max_rps2));
+  RDAR_RETURN_IF_ERROR(s.Read("weights", &weights));
+  return s.Finish();
+}
+Status ComfortOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.comfort.lon_accel_min_mps2", lon_accel_min_mps2, -20, -0.1));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.comfort.lon_accel_max_mps2", lon_accel_max_mps2, 0.1, 20));
+  RDAR_RETURN_IF_ERROR(CheckPositive("sim.comfort.lat_accel_max_mps2", lat_accel_max_mps2));
+  RDAR_RETURN_IF_ERROR(CheckPositive("sim.comfort.lon_jerk_max_mps3", lon_jerk_max_mps3));
+  RDAR_RETURN_IF_ERROR(CheckPositive("sim.comfort.jerk_max_mps3", jerk_max_mps3));
+  RDAR_RETURN_IF_ERROR(CheckPositive("sim.comfort.yaw_rate_max_rps", yaw_rate_max_rps));
+  RDAR_RETURN_IF_ERROR(CheckPositive("sim.comfort.yaw_accel_max_rps2", yaw_accel_max_rps2));
+  if (weights.size() != 6) return Status::InvalidArgument("sim.comfort.weights: expected 6 weights (lon accel, lat accel, lon jerk, jerk, yaw rate, yaw accel)");
+  double sum = 0;
+  for (size_t i = 0; i < weights.size(); ++i) {
+    RDAR_RETURN_IF_ERROR(CheckRange("sim.comfort.weights[" + std::to_string(i) + "]", weights[i], 0, 1e6));
+    sum += weights[i];
+  }
+  if (sum <= 0) return Status::OutOfRange("sim.comfort.weights: sum must be > 0");
+  return Status::Ok();
+}
+
+Status RewardOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("progress", &progress));
+  RDAR_RETURN_IF_ERROR(s.Read("collision", &collision));
+  RDAR_RETURN_IF_ERROR(s.Read("off_road", &off_road));
+  RDAR_RETURN_IF_ERROR(s.Read("red_light", &red_light));
+  RDAR_RETURN_IF_ERROR(s.Read("stop_line", &stop_line));
+  RDAR_RETURN_IF_ERROR(s.Read("comfort", &comfort));
+  return s.Finish();
+}
+Status RewardOptions::Validate() const {
+  for (auto [k, v] : {std::pair{"progress", progress}, {"collision", collision}, {"off_road", off_road},
+                      {"red_light", red_light}, {"stop_line", stop_line}, {"comfort", comfort}})
+    RDAR_RETURN_IF_ERROR(CheckRange(std::string("sim.reward.") + k, v, 0, 1e6));
+  return Status::Ok();
+}
+
+Status ExpertOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("time_headway_s", &time_headway_s));
+  RDAR_RETURN_IF_ERROR(s.Read("min_gap_m", &min_gap_m));
+  RDAR_RETURN_IF_ERROR(s.Read("max_accel_mps2", &max_accel_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("comfort_decel_mps2", &comfort_decel_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("max_decel_mps2", &max_decel_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("corridor_half_width_m", &corridor_half_width_m));
+  RDAR_RETURN_IF_ERROR(s.Read("lookahead_min_m", &lookahead_min_m));
+  RDAR_RETURN_IF_ERROR(s.Read("lookahead_time_s", &lookahead_time_s));
+  return s.Finish();
+}
+Status ExpertOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.time_headway_s", time_headway_s, 0.1, 10));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.min_gap_m", min_gap_m, 0, 20));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.max_accel_mps2", max_accel_mps2, 0.1, 10));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.comfort_decel_mps2", comfort_decel_mps2, 0.1, 10));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.max_decel_mps2", max_decel_mps2, 0.1, 15));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.corridor_half_width_m", corridor_half_width_m, 0.2, 5));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.lookahead_min_m", lookahead_min_m, 0.5, 50));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.lookahead_time_s", lookahead_time_s, 0, 10));
+  return Status::Ok();
+}
+
+Status SimOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("step_s", &step_s));
+  RDAR_RETURN_IF_ERROR(s.Read("episode_steps", &episode_steps));
+  RDAR_RETURN_IF_ERROR(s.Read("warmup_s", &warmup_s));
+  RDAR_RETURN_IF_ERROR(s.Read("start_jitter_s", &start_jitter_s));
+  RDAR_RETURN_IF_ERROR(s.Read("min_route_m", &min_route_m));
+  RDAR_RETURN_IF_ERROR(s.Read("ego_insert_attempts", &ego_insert_attempts));
+  auto sub = [&s](const char* key, auto* opts) -> Status {
+    auto sec = s.Section(key);
+    if (!sec.ok()) return sec.status();
+    return opts->LoadFrom(sec.value());
+  };
+  RDAR_RETURN_IF_ERROR(sub("ego", &ego));
+  RDAR_RETURN_IF_ERROR(sub("events", &events));
+  RDAR_RETURN_IF_ERROR(sub("comfort", &comfort));
+  RDAR_RETURN_IF_ERROR(sub("reward", &reward));
+  RDAR_RETURN_IF_ERROR(sub("expert", &expert));
+  return Status::Ok();
+}
+
+Status SimOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(scene.Validate());
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.step_s", step_s, 0.01, 2));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.episode_steps", episode_steps, 1, 100000));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.warmup_s", warmup_s, 0, 86400));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.start_jitter_s", start_jitter_s, 0, 86400));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.min_route_m", min_route_m, 0, 100000));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.ego_insert_attempts", ego_insert_attempts, 1, 1000));
+  RDAR_RETURN_IF_ERROR(ego.Validate());
+  RDAR_RETURN_IF_ERROR(events.Validate());
+  RDAR_RETURN_IF_ERROR(comfort.Validate());
+  RDAR_RETURN_IF_ERROR(reward.Validate());
+  RDAR_RETURN_IF_ERROR(expert.Validate());
+  return Status::Ok();
+}
+
+}  // namespace rdar::sim

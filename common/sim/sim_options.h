@@ -1,0 +1,89 @@
+// Options of the simulator core (episode length, events, reward weights, comfort limits, expert
+// controller) with documented units, one loader and one Validate() (DESIGN.md §5). Plain values.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+#include "common/scene/scene_spec.h"
+#include "common/sim/ego_model.h"
+
+namespace rdar::sim {
+
+// Event detection (DESIGN.md §4).
+struct EventOptions {
+  double offroad_tolerance_m = 0.3;  // slack added to half a lane width (lane joints, bends)
+  double stop_speed_mps = 0.5;       // "stopped" means speed below this…
+  double stop_zone_m = 5.0;          // …within this distance before a stop-sign line
+  bool terminate_on_collision = true;
+  bool terminate_on_offroad = true;
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// nuPlan comfort limits and the weight of each term in the per-step comfort score.
+struct ComfortOptions {
+  double lon_accel_min_mps2 = -4.05, lon_accel_max_mps2 = 2.40;
+  double lat_accel_max_mps2 = 4.89;
+  double lon_jerk_max_mps3 = 4.13;
+  double jerk_max_mps3 = 8.37;  // magnitude of the (lon, lat) jerk vector
+  double yaw_rate_max_rps = 0.95;
+  double yaw_accel_max_rps2 = 1.93;
+  // weights of: lon accel, lat accel, lon jerk, jerk magnitude, yaw rate, yaw accel
+  std::vector<double> weights = {1, 1, 1, 1, 1, 1};
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// Per-step reward r_t = progress·Δs/(v_lim·dt) − collision·[new collision] − off_road·[off road]
+// − red_light·[ran a red] − stop_line·[ran a stop sign] − comfort·(1 − comfort_t)
+// (common/sim/README.md, "Reward").
+struct RewardOptions {
+  double progress = 1.0;
+  double collision = 10.0;
+  double off_road = 5.0;
+  double red_light = 5.0;
+  double stop_line = 2.0;
+  double comfort = 0.2;
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// Expert controller (documented approximation of SUMO's driver, usable at any state): IDM
+// longitudinally (towards the speed limit, a leader in the route corridor, and a virtual obstacle at
+// a red/yellow light or an un-served stop line), pure pursuit laterally on the route centreline.
+struct ExpertOptions {
+  double time_headway_s = 1.2;
+  double min_gap_m = 2.5;
+  double max_accel_mps2 = 2.0;
+  double comfort_decel_mps2 = 3.0;
+  double max_decel_mps2 = 6.0;
+  double corridor_half_width_m = 1.6;
+  double lookahead_min_m = 6.0;
+  double lookahead_time_s = 0.8;
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// Everything the simulators share.
+struct SimOptions {
+  scene::SceneSpec scene;
+  double step_s = 0.2;           // s per step (5 Hz)
+  int episode_steps = 50;        // steps per episode (10 s)
+  double warmup_s = 60.0;        // simulated s before the ego is inserted…
+  double start_jitter_s = 60.0;  // …plus a seed-dependent extra in [0, jitter) (multiples of step_s)
+  double min_route_m = 250.0;    // random ego routes at least this long
+  int ego_insert_attempts = 8;   // routes tried before Reset gives up
+  EgoOptions ego;
+  EventOptions events;
+  ComfortOptions comfort;
+  RewardOptions reward;
+  ExpertOptions expert;
+
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+}  // namespace rdar::sim

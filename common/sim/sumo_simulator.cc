@@ -1,0 +1,578 @@
+#include "common/sim/sumo_simulator.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include <fmt/format.h>
+#include <libsumo/libsumo.h>
+
+#include "common/core/log.h"
+
+namespace rdar::sim {
+namespace fs = std::filesystem;
+using scene::Control;
+
+namespace {
+std::atomic<bool> g_instance{false};
+const char* kEgo = "rdar_ego";
+const char* kEgoType = "rdar_ego_type";
+
+std::vector<Vec2> ToVec(const libsumo::TraCIPositionVector& v) {
+  std::vector<Vec2> out;
+  out.reserve(v.value.size());
+  for (const auto& p : v.value) out.emplace_back(p.x, p.y);
+  return out;
+}
+
+bool AllowsPassenger(const std::vector<std::string>& allowed, const std::vector<std::string>& disallowed) {
+  if (!allowed.empty()) return std::find(allowed.begin(), allowed.end(), "passenger") != allowed.end();
+  return std::find(disallowed.begin(), disallowed.end(), "passenger") == disallowed.end();
+}
+
+Control CharToControl(char c) {
+  switch (c) {
+    case 'r': case 'u': return scene::kCtrlRed;
+    case 'y': case 'Y': return scene::kCtrlYellow;
+    case 'g': case 'G': return scene::kCtrlGreen;
+    case 's': return scene::kCtrlStopSign;
+    case 'w': return scene::kCtrlAllWayStop;
+    default: return scene::kCtrlNone;
+  }
+}
+
+scene::AgentType ClassToType(const std::string& vclass) {
+  if (vclass == "pedestrian") return scene::kTypePedestrian;
+  if (vclass == "bicycle" || vclass == "moped" || vclass == "motorcycle") return scene::kTypeBicycle;
+  if (vclass == "bus" || vclass == "truck" || vclass == "trailer" || vclass == "coach" || vclass == "tram" ||
+      vclass == "rail_urban" || vclass == "rail" || vclass == "delivery" || vclass == "evehicle_bus")
+    return vclass == "delivery" ? scene::kTypeCar : scene::kTypeTruckBus;
+  return scene::kTypeCar;
+}
+
+std::string EdgeOfLane(const std::string& lane) {
+  const auto p = lane.rfind('_');
+  return p == std::string::npos ? lane : lane.substr(0, p);
+}
+
+// Scenario spec → SUMO args (without common options) and the files that must exist.
+Status ScenarioArgs(const std::string& scenario, std::vector<std::string>* args) {
+  std::string sc = scenario;
+  if (sc.empty()) return Status::InvalidArgument("empty scenario name");
+  if (fs::is_directory(sc)) sc = (fs::path(sc) / "scenario.sumocfg").string();
+  auto ends = [](const std::string& s, const std::string& e) { return s.size() >= e.size() && s.compare(s.size() - e.size(), e.size(), e) == 0; };
+  if (ends(sc, ".sumocfg")) {
+    if (!fs::exists(sc)) return Status::NotFound(fmt::format("scenario config '{}' does not exist", sc));
+    std::ifstream f(sc);
+    std::stringstream ss;
+    ss << f.rdbuf();
+    std::smatch m;
+    const std::string text = ss.str();
+    if (std::regex_search(text, m, std::regex("<net-file\\s+value=\"([^\"]+)\""))) {
+      fs::path net = fs::path(sc).parent_path() / m[1].str();
+      if (!fs::exists(net)) return Status::NotFound(fmt::format("net file '{}' (from '{}') does not exist", net.string(), sc));
+    }
+    *args = {"-c", sc};
+    return Status::Ok();
+  }
+  std::vector<std::string> parts;
+  std::stringstream ss(sc);
+  for (std::string p; std::getline(ss, p, ',');)
+    if (!p.empty()) parts.push_back(p);
+  for (const auto& p : parts)
+    if (!fs::exists(p)) return Status::NotFound(fmt::format("scenario file '{}' does not exist", p));
+  *args = {"-n", parts[0]};
+  if (parts.size() > 1) {
+    std::string routes = parts[1];
+    for (size_t i = 2; i < parts.size(); ++i) routes += "," + parts[i];
+    args->push_back("-r");
+    args->push_back(routes);
+  }
+  return Status::Ok();
+}
+}  // namespace
+
+Status SumoOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("time_to_teleport_s", &time_to_teleport_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_args", &extra_args));
+  RDAR_RETURN_IF_ERROR(s.Read("quiet", &quiet));
+  return s.Finish();
+}
+Status SumoOptions::Validate() const { return CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6); }
+
+Result<std::unique_ptr<SumoSimulator>> SumoSimulator::Create(const SimOptions& options, const SumoOptions& sumo) {
+  RDAR_RETURN_IF_ERROR(options.Validate());
+  RDAR_RETURN_IF_ERROR(sumo.Validate());
+  bool expected = false;
+  if (!g_instance.compare_exchange_strong(expected, true))
+    return Status::Unavailable("a SumoSimulator already exists in this process (libsumo runs one simulation per process)");
+  if (!getenv("SUMO_HOME")) setenv("SUMO_HOME", "/usr/share/sumo", 0);
+  return std::unique_ptr<SumoSimulator>(new SumoSimulator(options, sumo));
+}
+
+SumoSimulator::SumoSimulator(const SimOptions& options, const SumoOptions& sumo) : opt_(options), sumo_(sumo), core_(options) {}
+
+SumoSimulator::~SumoSimulator() {
+  if (loaded_) {
+    try {
+      libsumo::Simulation::close();
+    } catch (const std::exception&) {
+    }
+  }
+  g_instance = false;
+}
+
+Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
+  std::vector<std::string> args;
+  RDAR_RETURN_IF_ERROR(ScenarioArgs(r.scenario, &args));
+  const std::vector<std::string> common = {
+      "--step-length", fmt::format("{}", opt_.step_s), "--seed", std::to_string(r.seed % 2147483647),
+      "--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor", "0",
+      "--time-to-teleport", fmt::format("{}", sumo_.time_to_teleport_s), "--no-step-log", "true",
+      "--duration-log.disable", "true", "--end", "1e9"};
+  args.insert(args.end(), common.begin(), common.end());
+  if (sumo_.quiet) args.insert(args.end(), {"--no-warnings", "true"});
+  args.insert(args.end(), sumo_.extra_args.begin(), sumo_.extra_args.end());
+  try {
+    libsumo::Simulation::load(args);
+    loaded_ = true;
+  } catch (const std::exception& e) {
+    loaded_key_.clear();
+    return Status::InvalidArgument(fmt::format("SUMO could not load scenario '{}': {}", r.scenario, e.what()));
+  }
+  if (loaded_key_ != r.scenario) {
+    try {
+      RDAR_RETURN_IF_ERROR(BuildMap());
+    } catch (const std::exception& e) {
+      return Status::Internal(fmt::format("reading network of '{}': {}", r.scenario, e.what()));
+    }
+    loaded_key_ = r.scenario;
+  }
+  return Status::Ok();
+}
+
+Status SumoSimulator::BuildMap() {
+  map_ = std::make_unique<StaticMap>(opt_.events.offroad_tolerance_m);
+  links_.clear(); lane_length_.clear(); lane_speed_.clear(); lane_width_.clear(); lane_shape_.clear();
+  edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
+  signal_of_.clear(); types_.clear();
+  // Signals first: (from, to) lane pairs controlled by a light.
+  tls_ids_ = libsumo::TrafficLight::getIDList();
+  std::sort(tls_ids_.begin(), tls_ids_.end());
+  for (size_t t = 0; t < tls_ids_.size(); ++t) {
+    const auto links = libsumo::TrafficLight::getControlledLinks(tls_ids_[t]);
+    tls_signal_of_link_.emplace_back(links.size(), -1);
+    for (size_t j = 0; j < links.size(); ++j) {
+      if (links[j].empty()) continue;
+      const int sig = static_cast<int>(signals_.size());
+      signals_.emplace_back(static_cast<int>(t), static_cast<int>(j));
+      tls_signal_of_link_[t][j] = sig;
+      for (const auto& l : links[j]) signal_of_[{l.fromLane, l.toLane}] = sig;
+    }
+  }
+  std::vector<std::string> lanes = libsumo::Lane::getIDList();
+  std::sort(lanes.begin(), lanes.end());
+  // Links are read once here, before any step (Lane::getLinks on an all-way-stop approach while a
+  // foe approaches can abort SUMO — sumo.md).
+  for (const std::string& id : lanes) {
+    lane_shape_[id] = ToVec(libsumo::Lane::getShape(id));
+    lane_length_[id] = libsumo::Lane::getLength(id);
+    lane_speed_[id] = libsumo::Lane::getMaxSpeed(id);
+    lane_width_[id] = libsumo::Lane::getWidth(id);
+    auto& v = links_[id];
+    for (const auto& c : libsumo::Lane::getLinks(id)) {
+      LinkInfo li;
+      li.to = c.approachedLane;
+      li.via = c.approachedInternal;
+      li.state = c.state.empty() ? 'O' : c.state[0];
+      li.dir = c.direction.empty() ? 's' : c.direction[0];
+      if (auto it = signal_of_.find({id, c.approachedLane}); it != signal_of_.end()) li.signal = it->second;
+      v.push_back(li);
+    }
+  }
+  for (const std::string& id : lanes) {
+    const bool internal = id[0] == ':';
+    const auto allowed = libsumo::Lane::getAllowed(id);
+    const auto disallowed = libsumo::Lane::getDisallowed(id);
+    const bool car = AllowsPassenger(allowed, disallowed);
+    const bool ped_only = allowed.size() == 1 && allowed[0] == "pedestrian";
+    const bool bike_only = allowed.size() == 1 && allowed[0] == "bicycle";
+    LaneInfo L;
+    L.id = id;
+    L.centre = Polyline(lane_shape_[id]);
+    L.width = lane_width_[id];
+    if (internal) {
+      // Junction-internal lanes are covered by junction shapes; crossings become tokens.
+      if (ped_only && id.find("_c") != std::string::npos && id.find("_w") == std::string::npos) {
+        L.kind = scene::kLaneCrossing;
+        map_->AddLane(std::move(L));
+      }
+      continue;
+    }
+    L.kind = car ? scene::kLaneCar : ped_only ? scene::kLaneSidewalk : bike_only ? scene::kLaneBike : scene::kLaneCar;
+    if (!car && !ped_only && !bike_only) {
+      // e.g. rail or bus-only lanes: not drivable for the ego, not tokens.
+      const bool bike = std::find(allowed.begin(), allowed.end(), "bicycle") != allowed.end();
+      if (!bike) continue;
+      L.kind = scene::kLaneBike;
+    }
+    // Control at the lane end: the straight link if any, else the first.
+    const auto& lk = links_[id];
+    const LinkInfo* pick = nullptr;
+    for (const auto& l : lk)
+      if (l.dir == 's') { pick = &l; break; }
+    if (!pick && !lk.empty()) pick = &lk[0];
+    if (pick) {
+      L.signal = pick->signal;
+      if (pick->signal < 0) L.static_control = CharToControl(pick->state) == scene::kCtrlStopSign || CharToControl(pick->state) == scene::kCtrlAllWayStop ? CharToControl(pick->state) : scene::kCtrlNone;
+    }
+    if (car) edge_car_lanes_[EdgeOfLane(id)].push_back(id);
+    map_->AddLane(std::move(L));
+  }
+  for (auto& [edge, v] : edge_car_lanes_) {
+    std::sort(v.begin(), v.end(), [](const std::string& a, const std::string& b) {
+      return std::stoi(a.substr(a.rfind('_') + 1)) < std::stoi(b.substr(b.rfind('_') + 1));
+    });
+    car_edges_.push_back(edge);
+  }
+  std::sort(car_edges_.begin(), car_edges_.end());
+  std::vector<std::string> junctions = libsumo::Junction::getIDList();
+  std::sort(junctions.begin(), junctions.end());
+  for (const auto& j : junctions)
+    if (j[0] != ':') map_->AddJunction(ToVec(libsumo::Junction::getShape(j)));
+  if (car_edges_.empty()) return Status::InvalidArgument("network has no lane that passenger cars may use");
+  log::Debug("sim: map built: {} lanes, {} car edges, {} traffic lights, {} signals", map_->lanes().size(), car_edges_.size(),
+             tls_ids_.size(), signals_.size());
+  return Status::Ok();
+}
+
+Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edges, int* depart_lane) const {
+  if (edges.empty()) return Status::InvalidArgument("empty ego route");
+  for (const auto& e : edges)
+    if (!edge_car_lanes_.count(e)) return Status::NotFound(fmt::format("route edge '{}' does not exist or has no car lane", e));
+  const size_t n = edges.size();
+  // valid[i]: lanes of edge i from which edge i+1 (…the end) can be reached.
+  std::vector<std::vector<std::string>> valid(n);
+  valid[n - 1] = edge_car_lanes_.at(edges[n - 1]);
+  for (size_t i = n - 1; i-- > 0;) {
+    for (const auto& lane : edge_car_lanes_.at(edges[i])) {
+      for (const auto& l : links_.at(lane))
+        if (std::find(valid[i + 1].begin(), valid[i + 1].end(), l.to) != valid[i + 1].end()) {
+          valid[i].push_back(lane);
+          break;
+        }
+    }
+    if (valid[i].empty()) return Status::NotFound(fmt::format("ego route is not connected: no car link from edge '{}' to '{}'", edges[i], edges[i + 1]));
+  }
+  RouteInfo r;
+  r.edges = edges;
+  std::string lane = valid[0][0];
+  *depart_lane = std::stoi(lane.substr(lane.rfind('_') + 1));
+  for (size_t i = 0; i < n; ++i) {
+    r.speed_limits.emplace_back(r.line.length(), lane_speed_.at(lane));
+    for (const Vec2& p : lane_shape_.at(lane)) r.line.Append(p);
+    if (i + 1 == n) break;
+    const LinkInfo* link = nullptr;
+    for (const auto& l : links_.at(lane))
+      if (std::find(valid[i + 1].begin(), valid[i + 1].end(), l.to) != valid[i + 1].end()) { link = &l; break; }
+    StopLine sl;
+    sl.s = r.line.length();
+    sl.lane = lane;
+    sl.point = lane_shape_.at(lane).back();
+    sl.signal = link->signal;
+    const Control c = CharToControl(link->state);
+    if (sl.signal >= 0 || c == scene::kCtrlStopSign || c == scene::kCtrlAllWayStop) {
+      sl.static_control = sl.signal >= 0 ? scene::kCtrlNone : c;
+      r.stops.push_back(sl);
+    }
+    // Internal lanes through the junction.
+    std::string via = link->via;
+    for (int guard = 0; !via.empty() && via[0] == ':' && guard < 8; ++guard) {
+      if (auto it = lane_shape_.find(via); it != lane_shape_.end())
+        for (const Vec2& p : it->second) r.line.Append(p);
+      auto lit = links_.find(via);
+      if (lit == links_.end() || lit->second.empty()) break;
+      const LinkInfo& nx = lit->second[0];
+      via = nx.to == link->to ? std::string() : (nx.via.empty() ? nx.to : nx.via);
+      if (via == link->to) break;
+    }
+    lane = link->to;
+  }
+  return r;
+}
+
+Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng) const {
+  // Start where traffic is: on the edge of a random running car (else a random car edge).
+  std::vector<std::string> starts;
+  std::vector<std::string> vehs = libsumo::Vehicle::getIDList();
+  std::sort(vehs.begin(), vehs.end());
+  for (const auto& v : vehs) {
+    const std::string e = libsumo::Vehicle::getRoadID(v);
+    if (edge_car_lanes_.count(e)) starts.push_back(e);
+  }
+  if (starts.empty()) starts = car_edges_;
+  for (int attempt = 0; attempt < 40; ++attempt) {
+    const std::string from = starts[rng() % starts.size()];
+    const std::string to = car_edges_[rng() % car_edges_.size()];
+    if (from == to) continue;
+    const auto st = libsumo::Simulation::findRoute(from, to, kEgoType);
+    if (st.edges.size() < 2 || st.length < opt_.min_route_m) continue;
+    return st.edges;
+  }
+  return Status::Unavailable(fmt::format("no ego route of at least {} m found", opt_.min_route_m));
+}
+
+Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng) {
+  for (int attempt = 0; attempt < opt_.ego_insert_attempts; ++attempt) {
+    std::vector<std::string> edges = req.ego_route;
+    if (edges.empty()) {
+      auto rr = RandomRoute(rng);
+      if (!rr.ok()) return rr.status();
+      edges = std::move(rr).value();
+    }
+    int depart_lane = 0;
+    auto route = BuildRoute(edges, &depart_lane);
+    if (!route.ok()) {
+      if (!req.ego_route.empty()) return route.status();
+      continue;
+    }
+    const std::string first_lane = edges[0] + "_" + std::to_string(depart_lane);
+    const double len0 = lane_length_.at(first_lane);
+    double pos = req.ego_depart_pos_m >= 0 ? req.ego_depart_pos_m : len0 * (0.1 + 0.5 * std::uniform_real_distribution<double>(0, 1)(rng));
+    pos = std::clamp(pos, std::min(opt_.ego.length_m, len0), std::max(len0 - 0.5, 0.0));
+    const std::string rid = fmt::format("rdar_ego_route_{}", route_counter_++);
+    libsumo::Route::add(rid, edges);
+    libsumo::Vehicle::add(kEgo, rid, kEgoType, "now", std::to_string(depart_lane), fmt::format("{}", pos),
+                          fmt::format("{}", mode_ == EgoMode::kPolicy ? opt_.ego.depart_speed_mps : 0.0));
+    if (mode_ == EgoMode::kPolicy) {
+      libsumo::Vehicle::setSpeedFactor(kEgo, 2.0);
+      libsumo::Vehicle::setLaneChangeMode(kEgo, 0);
+    }
+    libsumo::Simulation::step();
+    const auto ids = libsumo::Vehicle::getIDList();
+    if (std::find(ids.begin(), ids.end(), kEgo) == ids.end()) {
+      libsumo::Vehicle::remove(kEgo);
+      if (!req.ego_route.empty() && attempt + 1 >= opt_.ego_insert_attempts) break;
+      continue;
+    }
+    if (mode_ == EgoMode::kPolicy) libsumo::Vehicle::setSpeedMode(kEgo, 0);
+    ego_ = ReadSumoEgo(nullptr);
+    if (mode_ == EgoMode::kPolicy) ego_.speed = opt_.ego.depart_speed_mps;
+    ego_.accel = 0;
+    ego_.yaw_rate = 0;
+    ReadWorld(&world_);
+    const int steps = req.episode_steps > 0 ? req.episode_steps : opt_.episode_steps;
+    core_.Begin(map_.get(), std::move(route).value(), ego_, world_, steps, world_.time);
+    return Status::Ok();
+  }
+  return Status::Unavailable(fmt::format("could not insert the ego in scenario '{}' after {} attempts", req.scenario, opt_.ego_insert_attempts));
+}
+
+Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
+  if (req.episode_steps == 0 || req.episode_steps < -1)
+    return Status::InvalidArgument(fmt::format("episode_steps = {}: expected > 0 or -1 (default)", req.episode_steps));
+  if (core_.running()) {
+    StepResult dropped;
+    core_.Fail("reset", &dropped);
+  }
+  mode_ = req.mode;
+  RDAR_RETURN_IF_ERROR(LoadScenario(req));
+  try {
+    // The ego's type: SUMO's default car with our size and a perfect driver (log mode).
+    libsumo::VehicleType::copy("DEFAULT_VEHTYPE", kEgoType);
+    libsumo::VehicleType::setLength(kEgoType, opt_.ego.length_m);
+    libsumo::VehicleType::setWidth(kEgoType, opt_.ego.width_m);
+    libsumo::VehicleType::setImperfection(kEgoType, 0.0);
+    libsumo::VehicleType::setSpeedFactor(kEgoType, 1.0);
+    libsumo::VehicleType::setSpeedDeviation(kEgoType, 0.0);
+    // Warm-up: fixed part plus a seed-dependent jitter, in whole steps.
+    const int jitter_steps = static_cast<int>(opt_.start_jitter_s / opt_.step_s);
+    const uint64_t mix = req.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E5ull;
+    const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
+    for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
+    std::mt19937_64 rng(req.seed ^ 0xA5A5A5A5ull);
+    RDAR_RETURN_IF_ERROR(InsertEgo(req, rng));
+  } catch (const std::exception& e) {
+    return Status::Internal(fmt::format("SUMO error while starting an episode of '{}': {}", req.scenario, e.what()));
+  }
+  StepResult out;
+  out.step = 0;
+  out.sim_time = world_.time;
+  core_.Observe(world_, &out);
+  return out;
+}
+
+EgoKinematics SumoSimulator::ReadSumoEgo(const EgoKinematics* prev) const {
+  EgoKinematics k;
+  const auto p = libsumo::Vehicle::getPosition(kEgo);
+  k.centre.yaw = SumoAngleToYaw(libsumo::Vehicle::getAngle(kEgo));
+  k.centre.p = CentreFromFront(Vec2(p.x, p.y), k.centre.yaw, opt_.ego.length_m);
+  k.speed = libsumo::Vehicle::getSpeed(kEgo);
+  if (prev) {
+    k.accel = (k.speed - prev->speed) / opt_.step_s;
+    k.yaw_rate = WrapAngle(k.centre.yaw - prev->centre.yaw) / opt_.step_s;
+  }
+  return k;
+}
+
+const SumoSimulator::TypeInfo& SumoSimulator::TypeOf(const std::string& type_id, bool person) {
+  auto it = types_.find(type_id);
+  if (it != types_.end()) return it->second;
+  TypeInfo t;
+  t.length = libsumo::VehicleType::getLength(type_id);
+  t.width = libsumo::VehicleType::getWidth(type_id);
+  t.type = person ? scene::kTypePedestrian : ClassToType(libsumo::VehicleType::getVehicleClass(type_id));
+  return types_.emplace(type_id, t).first->second;
+}
+
+void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
+  s->assign(signals_.size(), scene::kCtrlNone);
+  for (size_t t = 0; t < tls_ids_.size(); ++t) {
+    const std::string st = libsumo::TrafficLight::getRedYellowGreenState(tls_ids_[t]);
+    const auto& m = tls_signal_of_link_[t];
+    for (size_t j = 0; j < m.size() && j < st.size(); ++j)
+      if (m[j] >= 0) (*s)[m[j]] = CharToControl(st[j]);
+  }
+}
+
+void SumoSimulator::ReadWorld(WorldState* w) {
+  w->time = libsumo::Simulation::getTime();
+  w->agents.clear();
+  for (const std::string& id : libsumo::Vehicle::getIDList()) {
+    if (id == kEgo) continue;
+    AgentState a;
+    a.key = id;
+    const TypeInfo& t = TypeOf(libsumo::Vehicle::getTypeID(id), false);
+    a.type = t.type;
+    a.length = t.length;
+    a.width = t.width;
+    const auto p = libsumo::Vehicle::getPosition(id);
+    a.centre.yaw = SumoAngleToYaw(libsumo::Vehicle::getAngle(id));
+    a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
+    a.speed = libsumo::Vehicle::getSpeed(id);
+    w->agents.push_back(std::move(a));
+  }
+  for (const std::string& id : libsumo::Person::getIDList()) {
+    AgentState a;
+    a.key = "p:" + id;
+    const TypeInfo& t = TypeOf(libsumo::Person::getTypeID(id), true);
+    a.type = t.type;
+    a.length = t.length;
+    a.width = t.width;
+    const auto p = libsumo::Person::getPosition(id);
+    a.centre.yaw = SumoAngleToYaw(libsumo::Person::getAngle(id));
+    a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
+    a.speed = libsumo::Person::getSpeed(id);
+    w->agents.push_back(std::move(a));
+  }
+  ReadSignals(&w->signals);
+}
+
+Result<StepResult> SumoSimulator::Step(const Action& action) {
+  if (!core_.running()) return Status::Aborted("no episode is running: call Reset first");
+  if (mode_ == EgoMode::kPolicy) RDAR_RETURN_IF_ERROR(opt_.ego.CheckAction(action));
+  StepResult out;
+  const std::vector<Control> signals_before = world_.signals;
+  try {
+    EgoKinematics next;
+    Action applied = action;
+    if (mode_ == EgoMode::kPolicy) {
+      next = StepEgo(ego_, action, opt_.step_s, opt_.ego);
+      const Vec2 f = FrontOf(next.centre, opt_.ego.length_m);
+      libsumo::Vehicle::moveToXY(kEgo, "", 0, f.x, f.y, YawToSumoAngle(next.centre.yaw), 3);
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    libsumo::Simulation::step();
+    last_sumo_step_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const auto arrived = libsumo::Simulation::getArrivedIDList();
+    const bool gone = std::find(arrived.begin(), arrived.end(), kEgo) != arrived.end();
+    bool present = false;
+    if (!gone) {
+      const auto ids = libsumo::Vehicle::getIDList();
+      present = std::find(ids.begin(), ids.end(), kEgo) != ids.end();
+    }
+    if (!present) {
+      ReadWorld(&world_);
+      core_.Observe(world_, &out);
+      core_.Fail(gone ? "route_end" : "sim_error: SUMO removed the ego (teleport or collision removal)", &out);
+      out.step = core_.step();
+      return out;
+    }
+    if (mode_ == EgoMode::kLog) {
+      next = ReadSumoEgo(&ego_);
+      applied = InverseEgo(ego_, next, opt_.step_s);
+    }
+    ego_ = next;
+    ReadWorld(&world_);
+    core_.Advance(ego_, world_, signals_before, applied, &out);
+  } catch (const std::exception& e) {
+    core_.Fail(fmt::format("sim_error: {}", e.what()), &out);
+    out.step = core_.step();
+    log::Warn("sim: episode ended by a SUMO error: {}", e.what());
+  }
+  return out;
+}
+
+Result<Action> SumoSimulator::ExpertAction() const {
+  if (!core_.running()) return Status::Aborted("no episode is running: call Reset first");
+  return core_.Expert(world_);
+}
+
+Result<RouteThrough> SumoSimulator::FindRouteThrough(Control c, double run_up_m) const {
+  if (!map_) return Status::Aborted("no scenario loaded");
+  std::vector<std::string> lanes;
+  for (const auto& [lane, v] : links_) lanes.push_back(lane);
+  std::sort(lanes.begin(), lanes.end());
+  for (int want_straight = 1; want_straight >= 0; --want_straight) {
+    for (const std::string& lane : lanes) {
+      if (lane[0] == ':') continue;
+      const std::string edge = EdgeOfLane(lane);
+      auto el = edge_car_lanes_.find(edge);
+      if (el == edge_car_lanes_.end() || el->second.empty() || el->second[0] != lane) continue;  // rightmost car lane
+      for (const LinkInfo& l : links_.at(lane)) {
+        if (want_straight && l.dir != 's') continue;
+        const bool match = c == scene::kCtrlRed || c == scene::kCtrlGreen || c == scene::kCtrlYellow ? l.signal >= 0
+                                                                                                       : (l.signal < 0 && CharToControl(l.state) == c);
+        if (!match || l.to.empty() || l.to[0] == ':') continue;
+        const std::string out_edge = EdgeOfLane(l.to);
+        if (!edge_car_lanes_.count(out_edge) || lane_length_.at(l.to) < 30) continue;
+        // Run-up: prepend straight predecessors until run_up_m is covered.
+        std::vector<std::string> edges = {edge, out_edge};
+        double run = lane_length_.at(lane);
+        std::string cur = lane;
+        for (int guard = 0; run < run_up_m && guard < 5; ++guard) {
+          std::string pred;
+          for (const std::string& cand : lanes) {
+            if (cand[0] == ':') continue;
+            const auto ce = edge_car_lanes_.find(EdgeOfLane(cand));
+            if (ce == edge_car_lanes_.end() || ce->second[0] != cand) continue;
+            for (const LinkInfo& pl : links_.at(cand))
+              if (pl.to == cur && pl.dir == 's') pred = cand;
+            if (!pred.empty()) break;
+          }
+          if (pred.empty()) break;
+          edges.insert(edges.begin(), EdgeOfLane(pred));
+          run += lane_length_.at(pred);
+          cur = pred;
+        }
+        if (run < run_up_m) continue;
+        RouteThrough rt;
+        rt.edges = edges;
+        rt.stop_lane = lane;
+        const auto& sh = lane_shape_.at(lane);
+        rt.stop_point = sh.back();
+        const Vec2 d = sh.back() - sh[sh.size() - 2];
+        rt.stop_heading = std::atan2(d.y, d.x);
+        rt.approach_length_m = lane_length_.at(lane);
+        return rt;
+      }
+    }
+  }
+  return Status::NotFound(fmt::format("no car link with control {} (and {} m of run-up) on this network", static_cast<int>(c), run_up_m));
+}
+
+}  // namespace rdar::sim

@@ -1,0 +1,106 @@
+// The SUMO-backed Simulator: libsumo in process (one simulation per process — a second instance
+// would silently replace the first, so Create() refuses it). Episodes: load with --seed, warm up,
+// insert the ego, then step; the ego follows our bicycle model pushed with moveToXY(keepRoute=3)
+// in policy mode, or SUMO's driver in log mode. Observation, events and reward come from
+// EpisodeCore. Not thread-safe: one thread drives the instance.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <random>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "common/core/config.h"
+#include "common/sim/episode_core.h"
+#include "common/sim/simulator.h"
+
+namespace rdar::sim {
+
+struct SumoOptions {
+  double time_to_teleport_s = 120;       // SUMO --time-to-teleport (s; <0 disables)
+  std::vector<std::string> extra_args;   // appended to the SUMO command line
+  bool quiet = true;                     // --no-warnings, --no-step-log
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// A junction link on the network, for building scripted routes (tests, evaluation design).
+struct RouteThrough {
+  std::vector<std::string> edges;  // run-up edges, the approach edge, the exit edge
+  std::string stop_lane;           // incoming lane whose end is the stop line
+  Vec2 stop_point;                 // centre of the stop line
+  double stop_heading = 0;         // lane heading at the line (rad)
+  double approach_length_m = 0;    // length of the approach lane
+};
+
+class SumoSimulator final : public Simulator {
+ public:
+  // FailedPrecondition-like Unavailable if another SumoSimulator lives in this process.
+  static Result<std::unique_ptr<SumoSimulator>> Create(const SimOptions& options, const SumoOptions& sumo = {});
+  ~SumoSimulator() override;
+
+  Result<StepResult> Reset(const EpisodeRequest& request) override;
+  Result<StepResult> Step(const Action& action) override;
+  Result<Action> ExpertAction() const override;
+  EpisodeSummary Summary() const override { return core_.summary(); }
+  const scene::SceneSpec& spec() const override { return opt_.scene; }
+  bool episode_running() const override { return core_.running(); }
+
+  // On the currently loaded network: a route through a link whose control is `c` (kCtrlRed:
+  // any traffic light, kCtrlStopSign, kCtrlAllWayStop), straight on if possible, with at least
+  // `run_up_m` of approach. NotFound when there is none. Deterministic.
+  Result<RouteThrough> FindRouteThrough(scene::Control c, double run_up_m) const;
+  // The network map of the loaded scenario (lanes, drivable area).
+  const StaticMap* map() const { return map_.get(); }
+  const RouteInfo& route() const { return core_.route(); }
+  // Time spent in the last Step inside libsumo's simulationStep (s), for benchmarks.
+  double last_sumo_step_s() const { return last_sumo_step_s_; }
+
+ private:
+  SumoSimulator(const SimOptions& options, const SumoOptions& sumo);
+  struct LinkInfo {
+    std::string to, via;
+    char state = 'O';
+    char dir = 's';
+    int signal = -1;
+  };
+  struct TypeInfo {
+    double length, width;
+    scene::AgentType type;
+  };
+  Status LoadScenario(const EpisodeRequest& r);
+  Status BuildMap();
+  Result<RouteInfo> BuildRoute(const std::vector<std::string>& edges, int* depart_lane) const;
+  Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng) const;
+  Status InsertEgo(const EpisodeRequest& r, std::mt19937_64& rng);
+  void ReadWorld(WorldState* w);
+  void ReadSignals(std::vector<scene::Control>* s) const;
+  EgoKinematics ReadSumoEgo(const EgoKinematics* prev) const;
+  const TypeInfo& TypeOf(const std::string& type_id, bool person);
+
+  SimOptions opt_;
+  SumoOptions sumo_;
+  EpisodeCore core_;
+  std::string loaded_key_;  // scenario whose map is built
+  std::unique_ptr<StaticMap> map_;
+  std::unordered_map<std::string, std::vector<LinkInfo>> links_;
+  std::unordered_map<std::string, double> lane_length_, lane_speed_, lane_width_;
+  std::unordered_map<std::string, std::vector<Vec2>> lane_shape_;
+  std::unordered_map<std::string, std::vector<std::string>> edge_car_lanes_;  // rightmost first
+  std::vector<std::string> car_edges_;
+  std::vector<std::string> tls_ids_;
+  std::vector<std::vector<int>> tls_signal_of_link_;  // tls → link index → signal
+  std::vector<std::pair<int, int>> signals_;          // signal → (tls, link index)
+  std::map<std::pair<std::string, std::string>, int> signal_of_;  // (from, to lane) → signal
+  std::unordered_map<std::string, TypeInfo> types_;
+  EgoMode mode_ = EgoMode::kPolicy;
+  EgoKinematics ego_;
+  WorldState world_;
+  int route_counter_ = 0;
+  double last_sumo_step_s_ = 0;
+  bool loaded_ = false;
+};
+
+}  // namespace rdar::sim
