@@ -1,0 +1,158 @@
+// "Learning works" (issue 6): a synthetic contextual bandit. Each scene has 8–12 agents; the two
+// pedestrians IN FRONT of the ego (x > 0) are the relevant ones, among distractors that share one
+// of the two features (pedestrians behind, vehicles in front). The reward of a step is the fraction
+// of relevant agents inside the k-sample. Actors sample with Gumbel top-k from the current
+// weights; the learner trains with the paper's loss weights (larger lr than the paper's); the
+// greedy top-2 selection must come to pick the relevant agents, for each architecture. The curve
+// is printed.
+#include <cstdio>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "common/rdar/learner.h"
+#include "common/rdar/sampling.h"
+#include "common/rdar/unroll_testing.h"
+
+namespace rdar::rl {
+namespace {
+
+constexpr int kTargets = 2;
+
+scene::Scene BanditScene(const scene::SceneSpec& spec, Rng& rng) {
+  std::uniform_real_distribution<double> ud(0, 1);
+  const int n = spec.max_agents, ad = spec.agent_dim();
+  scene::Scene s = scene::Scene::Empty(spec);
+  const int present = 8 + static_cast<int>(ud(rng) * (n - 8 + 1));
+  std::vector<int> slots(n);
+  for (int i = 0; i < n; ++i) slots[i] = i;
+  std::shuffle(slots.begin(), slots.end(), rng);
+  for (int j = 0; j < present; ++j) {
+    const int i = slots[j];
+    s.agent_mask[i] = 1;
+    s.agent_ids[i] = j;
+    float* a = s.agent(i, ad);
+    // j < 2: relevant (pedestrian ahead); j < 4: pedestrian behind; else a vehicle anywhere.
+    const bool ped = j < 4;
+    const bool ahead = j < 2 || (!ped && ud(rng) < 0.5);
+    a[scene::kAgX] = static_cast<float>((ahead ? 1 : -1) * (3 + 30 * ud(rng)));
+    a[scene::kAgY] = static_cast<float>(-10 + 20 * ud(rng));
+    const double h = 6.283 * ud(rng);
+    a[scene::kAgCosH] = static_cast<float>(std::cos(h));
+    a[scene::kAgSinH] = static_cast<float>(std::sin(h));
+    a[scene::kAgVx] = static_cast<float>(ped ? ud(rng) : 10 * ud(rng));
+    a[scene::kAgLength] = ped ? 0.5f : 4.5f;
+    a[scene::kAgWidth] = ped ? 0.5f : 1.8f;
+    a[scene::kAgType0 + (ped ? scene::kTypePedestrian : static_cast<int>(ud(rng) * 3))] = 1;
+    // Scale positions to O(1) like a real feature normaliser would.
+    a[scene::kAgX] /= 10;
+    a[scene::kAgY] /= 10;
+  }
+  s.ego[scene::kEgoSpeed] = static_cast<float>(ud(rng));
+  for (int r = 0; r < spec.route_points; ++r) {
+    s.route_mask[r] = 1;
+    s.route[2 * r] = static_cast<float>(r);
+  }
+  return s;
+}
+
+// The relevant agents are those with id < kTargets.
+double Hits(const scene::Scene& s, const std::vector<int>& sel) {
+  int h = 0;
+  for (int i : sel) h += s.agent_ids[i] < kTargets;
+  return static_cast<double>(h) / kTargets;
+}
+
+double GreedyHitRate(const RdarModel& m, const nn::Params<float>& p, const std::vector<scene::Scene>& eval) {
+  std::vector<const scene::Scene*> ptrs;
+  for (const auto& s : eval) ptrs.push_back(&s);
+  nn::MatF logits;
+  m.Score(p, PackScenes<float>(m.spec(), ptrs), &logits);
+  double hits = 0;
+  for (size_t b = 0; b < eval.size(); ++b) {
+    Eigen::VectorXd phi = logits.row(b).cast<double>().transpose();
+    hits += Hits(eval[b], GreedyTopK(phi, eval[b].agent_mask.data(), kTargets));
+  }
+  return hits / eval.size();
+}
+
+class LearningWorks : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(LearningWorks, GreedyTopKConvergesToTheRelevantAgents) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  ModelOptions mo;
+  mo.arch = GetParam();
+  mo.d_model = 16;
+  mo.heads = 2;
+  mo.mlp_hidden = 32;
+  mo.latent_tokens = 4;
+  mo.head_hidden = 16;
+  LearnerOptions lo;
+  lo.batch_size = 8;
+  lo.learning_rate = 3e-3;  // paper: 2e-5 over millions of steps; the test has a few hundred
+  lo.unroll_length = 4;
+  auto created = Learner::Create(lo, mo, spec);
+  ASSERT_TRUE(created.ok()) << created.status();
+  Learner& L = **created;
+  const RdarModel& m = L.model();
+
+  Rng rng(2024);
+  std::vector<scene::Scene> eval;
+  for (int i = 0; i < 200; ++i) eval.push_back(BanditScene(spec, rng));
+  const double start = GreedyHitRate(m, L.params(), eval);
+  std::printf("[%s] update  greedy_hit  mean_reward  policy  critic  entropy(H)  smooth\n", mo.arch.c_str());
+  std::printf("[%s] %6d  %10.3f\n", mo.arch.c_str(), 0, start);
+  const int kUpdates = 150;
+  double hit = start;
+  uint64_t seq = 0;
+  for (int it = 1; it <= kUpdates; ++it) {
+    double reward_sum = 0;
+    for (int b = 0; b < lo.batch_size; ++b) {
+      // One actor unroll of T independent bandit steps (done every step), k per "scenario" in [2, 3].
+      Unroll u;
+      u.actor_id = "bandit";
+      u.trajectory_seq = seq++;
+      u.policy_version = L.version();
+      u.arch_hash = m.arch_hash();
+      u.spec_hash = spec.Hash();
+      u.unroll_length = lo.unroll_length;
+      u.k_max = 3;
+      for (int t = 0; t <= lo.unroll_length; ++t) u.scenes.push_back(BanditScene(spec, rng));
+      std::vector<const scene::Scene*> ptrs;
+      for (int t = 0; t < lo.unroll_length; ++t) ptrs.push_back(&u.scenes[t]);
+      nn::MatF logits;
+      m.Score(L.params(), PackScenes<float>(spec, ptrs), &logits);
+      for (int t = 0; t < lo.unroll_length; ++t) {
+        const int k = SampleK(2, 3, rng);
+        Eigen::VectorXd phi = logits.row(t).cast<double>().transpose();
+        KSample a = SampleAction(phi, u.scenes[t].agent_mask.data(), k, rng);
+        u.k.push_back(static_cast<int32_t>(a.agents.size()));
+        for (int j = 0; j < 3; ++j) u.sample_idx.push_back(j < static_cast<int>(a.agents.size()) ? a.agents[j] : -1);
+        u.behaviour_logp.push_back(static_cast<float>(a.logp));
+        u.reward.push_back(static_cast<float>(Hits(u.scenes[t], a.agents)));
+        reward_sum += u.reward.back();
+        u.done.push_back(1);
+        u.episode_id.push_back(u.trajectory_seq * 10 + t);
+      }
+      auto v = L.Submit(std::move(u));
+      ASSERT_TRUE(v.ok()) << v.status;
+    }
+    auto st = L.Update();
+    ASSERT_TRUE(st.ok()) << st.status();
+    if (it <= 30 ? it % 3 == 0 : it % 30 == 0) {
+      hit = GreedyHitRate(m, L.params(), eval);
+      std::printf("[%s] %6d  %10.3f  %11.3f  %6.3f  %6.3f  %10.3f  %6.4f\n", mo.arch.c_str(), it, hit,
+                  reward_sum / (lo.batch_size * lo.unroll_length), st->loss.policy, st->loss.critic,
+                  st->loss.mean_entropy, st->loss.smooth);
+    }
+  }
+  std::fflush(stdout);
+  EXPECT_LT(start, 0.5);   // untrained: near chance (2 of ~10 picked)
+  EXPECT_GT(hit, 0.9);     // trained: the greedy top-2 are the relevant agents
+  EXPECT_EQ(L.version(), static_cast<uint64_t>(kUpdates));
+}
+
+INSTANTIATE_TEST_SUITE_P(Archs, LearningWorks, ::testing::Values("agent_features", "agent_encoder", "full_scene"));
+
+}  // namespace
+}  // namespace rdar::rl
