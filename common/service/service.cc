@@ -78,15 +78,17 @@ int ServiceMain(int argc, char** argv, const ServiceSpec& spec) {
   ctx.section = own.get();
 
   StopFlag stop;
-  std::thread sig_thread([&set, &stop] {
+  std::atomic<bool> exiting{false};
+  std::thread sig_thread([&set, &stop, &exiting] {
     int sig = 0;
     sigwait(&set, &sig);
-    if (sig != 0) {
+    if (sig != 0 && !exiting) {
       log::Info("signal {} received: stopping", sig);
       stop.Request();
     }
   });
   auto finish_signal_thread = [&] {
+    exiting = true;
     if (!stop.requested()) {
       stop.Request();
       pthread_kill(sig_thread.native_handle(), SIGTERM);  // wakes sigwait (signal is blocked)

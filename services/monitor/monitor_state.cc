@@ -1,0 +1,244 @@
+#include "services/monitor/monitor_state.h"
+
+#include <cmath>
+#include <set>
+#include <sstream>
+
+#include <fmt/format.h>
+
+#include "common/plot/plot.h"
+
+namespace rdar::monitor {
+
+Status MonitorOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("refresh_s", &refresh_s));
+  RDAR_RETURN_IF_ERROR(s.Read("stale_after_s", &stale_after_s));
+  RDAR_RETURN_IF_ERROR(s.Read("jsonl_path", &jsonl_path));
+  RDAR_RETURN_IF_ERROR(s.Read("csv_path", &csv_path));
+  RDAR_RETURN_IF_ERROR(s.Read("plot_path", &plot_path));
+  RDAR_RETURN_IF_ERROR(s.Read("plot_period_s", &plot_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("duration_s", &duration_s));
+  RDAR_RETURN_IF_ERROR(s.Read("clear_screen", &clear_screen));
+  return Status::Ok();
+}
+
+Status MonitorOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("monitor.refresh_s", refresh_s, 0.1, 60));
+  RDAR_RETURN_IF_ERROR(CheckRange("monitor.stale_after_s", stale_after_s, 0.5, 3600));
+  RDAR_RETURN_IF_ERROR(CheckRange("monitor.plot_period_s", plot_period_s, 1, 3600));
+  RDAR_RETURN_IF_ERROR(CheckRange("monitor.duration_s", duration_s, 0, 1e7));
+  return Status::Ok();
+}
+
+MonitorState::~MonitorState() {
+  if (jsonl_) std::fclose(jsonl_);
+  if (csv_) std::fclose(csv_);
+}
+
+Status MonitorState::OpenSinks() {
+  if (!options_.jsonl_path.empty()) {
+    jsonl_ = std::fopen(options_.jsonl_path.c_str(), "a");
+    if (!jsonl_) return Status::IoError(fmt::format("cannot open monitor.jsonl_path '{}'", options_.jsonl_path));
+  }
+  if (!options_.csv_path.empty()) {
+    csv_ = std::fopen(options_.csv_path.c_str(), "a");
+    if (!csv_) return Status::IoError(fmt::format("cannot open monitor.csv_path '{}'", options_.csv_path));
+    if (std::ftell(csv_) == 0) std::fprintf(csv_, "time_s,role,id,metric,value\n");
+  }
+  return Status::Ok();
+}
+
+namespace {
+std::string JsonStr(const std::string& s) {
+  std::string o = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') o += '\\';
+    if (static_cast<unsigned char>(c) < 0x20) {
+      o += fmt::format("\\u{:04x}", static_cast<int>(c));
+      continue;
+    }
+    o += c;
+  }
+  return o + "\"";
+}
+std::string JsonNum(double v) { return std::isfinite(v) ? fmt::format("{}", v) : "null"; }
+const char* StateName(int s) {
+  switch (s) {
+    case 0: return "STARTING";
+    case 1: return "OK";
+    case 2: return "DEGRADED";
+    case 3: return "STOPPING";
+  }
+  return "?";
+}
+}  // namespace
+
+void MonitorState::Record(const std::string& key, const std::string& metric, double t, double v) {
+  auto& h = history_[key + "|" + metric];
+  h.emplace_back(t, v);
+  if (h.size() > 20000) h.erase(h.begin(), h.begin() + 10000);  // keep memory bounded on long runs
+}
+
+void MonitorState::Ingest(const ProcessReport& r, double now_s) {
+  const std::string key = r.role + "/" + r.id;
+  auto& row = rows_[key];
+  row.last = r;
+  row.last_seen_s = now_s;
+  for (const auto& [m, v] : r.metrics) {
+    Record(key, m, now_s, v);
+    if (csv_) std::fprintf(csv_, "%.3f,%s,%s,%s,%s\n", now_s, r.role.c_str(), r.id.c_str(), m.c_str(), JsonNum(v).c_str());
+  }
+  if (jsonl_) {
+    std::string j = fmt::format("{{\"type\":\"throughput\",\"time_s\":{:.3f},\"role\":{},\"id\":{},\"host\":{},\"pid\":{},\"uptime_s\":{:.3f},\"metrics\":{{",
+                                now_s, JsonStr(r.role), JsonStr(r.id), JsonStr(r.host), r.pid, r.uptime_s);
+    bool first = true;
+    for (const auto& [m, v] : r.metrics) {
+      j += fmt::format("{}{}:{}", first ? "" : ",", JsonStr(m), JsonNum(v));
+      first = false;
+    }
+    std::fprintf(jsonl_, "%s}}\n", j.c_str());
+  }
+  if (jsonl_) std::fflush(jsonl_);
+  if (csv_) std::fflush(csv_);
+}
+
+void MonitorState::Ingest(const HealthReport& h, double now_s) {
+  const std::string key = h.role + "/" + h.id;
+  auto& row = rows_[key];
+  row.health = h;
+  row.has_health = true;
+  row.last_seen_s = now_s;
+  if (row.last.role.empty()) {
+    row.last.role = h.role;
+    row.last.id = h.id;
+    row.last.host = h.host;
+    row.last.pid = h.pid;
+  }
+  if (jsonl_) {
+    std::fprintf(jsonl_, "{\"type\":\"health\",\"time_s\":%.3f,\"role\":%s,\"id\":%s,\"state\":\"%s\",\"message\":%s,\"owner\":%s}\n",
+                 now_s, JsonStr(h.role).c_str(), JsonStr(h.id).c_str(), StateName(h.state), JsonStr(h.message).c_str(),
+                 JsonStr(h.owner).c_str());
+    std::fflush(jsonl_);
+  }
+}
+
+void MonitorState::Ingest(const EvalSummary& e, double now_s) {
+  evals_[e.method + "/" + std::to_string(e.k)] = e;
+  for (const auto& [m, v] : e.metrics) {
+    eval_history_[e.method + " k=" + std::to_string(e.k) + "|" + m].emplace_back(static_cast<double>(e.version), v.value);
+  }
+  if (jsonl_) {
+    std::string j = fmt::format("{{\"type\":\"eval\",\"time_s\":{:.3f},\"evaluator\":{},\"version\":{},\"method\":{},\"k\":{},\"episodes\":{},\"metrics\":{{",
+                                now_s, JsonStr(e.evaluator_id), e.version, JsonStr(e.method), e.k, e.episodes);
+    bool first = true;
+    for (const auto& [m, v] : e.metrics) {
+      j += fmt::format("{}{}:{{\"value\":{},\"ci_low\":{},\"ci_high\":{},\"count\":{}}}", first ? "" : ",", JsonStr(m),
+                       JsonNum(v.value), JsonNum(v.low), JsonNum(v.high), v.count);
+      first = false;
+    }
+    std::fprintf(jsonl_, "%s}}\n", j.c_str());
+    std::fflush(jsonl_);
+  }
+}
+
+double MonitorState::Metric(const std::string& role, const std::string& id, const std::string& name) const {
+  auto it = rows_.find(role + "/" + id);
+  if (it == rows_.end()) return std::nan("");
+  auto m = it->second.last.metrics.find(name);
+  return m == it->second.last.metrics.end() ? std::nan("") : m->second;
+}
+
+int MonitorState::ProcessCount(const std::string& role) const {
+  int n = 0;
+  for (const auto& [k, r] : rows_) n += role.empty() || r.last.role == role;
+  return n;
+}
+
+std::vector<std::string> MonitorState::StaleProcesses(double now_s) const {
+  std::vector<std::string> out;
+  for (const auto& [k, r] : rows_) {
+    if (now_s - r.last_seen_s > options_.stale_after_s) out.push_back(k);
+  }
+  return out;
+}
+
+std::string MonitorState::Render(double now_s) const {
+  auto get = [](const Row& r, const char* name) {
+    auto it = r.last.metrics.find(name);
+    return it == r.last.metrics.end() ? std::nan("") : it->second;
+  };
+  auto cell = [](double v, const char* fmtspec = "{:.1f}") {
+    return std::isfinite(v) ? fmt::format(fmt::runtime(fmtspec), v) : std::string("-");
+  };
+  std::ostringstream o;
+  o << fmt::format("{:<18} {:<9} {:>5} {:>9} {:>8} {:>7} {:>8} {:>8} {:>9} {:>7} {:>5} {:>6}  {}\n", "PROCESS", "STATE",
+                   "AGE", "steps/s", "eps/s", "traj/s", "MB/s", "upd/s", "samples/s", "version", "lag", "queue",
+                   "detail");
+  for (const auto& [key, r] : rows_) {
+    const double age = now_s - r.last_seen_s;
+    std::string state = r.has_health ? StateName(r.health.state) : "-";
+    if (age > options_.stale_after_s) state = "STALE";
+    const double mbs = (std::isfinite(get(r, "bytes_out_per_s")) ? get(r, "bytes_out_per_s") : 0) +
+                       (std::isfinite(get(r, "bytes_in_per_s")) ? get(r, "bytes_in_per_s") : 0);
+    std::string detail;
+    const double lt = get(r, "loss_total");
+    if (std::isfinite(lt)) {
+      detail += fmt::format("loss {:.4g} (pol {:.3g} crit {:.3g} ent {:.3g} smo {:.3g}) ", lt, get(r, "loss_policy"),
+                            get(r, "loss_critic"), get(r, "loss_entropy"), get(r, "loss_smooth"));
+    }
+    if (r.has_health && !r.health.owner.empty()) detail += "owner " + r.health.owner + " ";
+    if (r.has_health && !r.health.message.empty()) detail += r.health.message;
+    o << fmt::format("{:<18} {:<9} {:>5.1f} {:>9} {:>8} {:>7} {:>8} {:>8} {:>9} {:>7} {:>5} {:>6}  {}\n", key.substr(0, 18),
+                     state, age, cell(get(r, "env_steps_per_s")), cell(get(r, "episodes_per_s"), "{:.2f}"),
+                     cell(get(r, "trajectories_per_s")), cell(mbs / 1e6, "{:.2f}"), cell(get(r, "updates_per_s"), "{:.2f}"),
+                     cell(get(r, "samples_per_s"), "{:.0f}"), cell(get(r, "version"), "{:.0f}"),
+                     cell(get(r, "policy_lag"), "{:.1f}"), cell(get(r, "queue_depth"), "{:.0f}"), detail);
+  }
+  if (rows_.empty()) o << "(no process has reported yet)\n";
+  if (!evals_.empty()) {
+    o << "\nLAST EVALUATION (per method and k)\n";
+    for (const auto& [key, e] : evals_) {
+      o << fmt::format("{:<16} v{:<6} episodes {:<5}", key, e.version, e.episodes);
+      for (const auto& [m, v] : e.metrics) o << fmt::format("  {} {:.3g} [{:.3g}, {:.3g}]", m, v.value, v.low, v.high);
+      o << "\n";
+    }
+  }
+  return o.str();
+}
+
+Status MonitorState::WriteCurves(const std::string& path) const {
+  plot::Figure fig;
+  fig.title = "RDAR learning curves";
+  plot::Panel loss{"learner loss terms", "monitor time [s]", "value", {}, false};
+  plot::Panel version{"policy version", "monitor time [s]", "version", {}, false};
+  plot::Panel steps{"env steps/s", "monitor time [s]", "steps/s", {}, false};
+  plot::Panel eval{"evaluation vs policy version", "version", "rate / ratio", {}, false};
+  for (const auto& [key, h] : history_) {
+    const auto bar = key.find('|');
+    const std::string proc = key.substr(0, bar), metric = key.substr(bar + 1);
+    plot::Series s{proc + " " + metric, {}, {}, {}, {}};
+    for (const auto& [t, v] : h) {
+      s.x.push_back(t);
+      s.y.push_back(v);
+    }
+    if (metric.rfind("loss_", 0) == 0) loss.series.push_back(s);
+    else if (metric == "version") version.series.push_back(s);
+    else if (metric == "env_steps_per_s") steps.series.push_back(s);
+  }
+  for (const auto& [key, h] : eval_history_) {
+    plot::Series s{key, {}, {}, {}, {}};
+    s.name.replace(s.name.find('|'), 1, " ");
+    for (const auto& [v, val] : h) {
+      s.x.push_back(v);
+      s.y.push_back(val);
+    }
+    eval.series.push_back(s);
+  }
+  for (auto* p : {&loss, &version, &steps, &eval}) {
+    if (!p->series.empty()) fig.panels.push_back(*p);
+  }
+  if (fig.panels.empty()) return Status::Unavailable("no metrics received yet: nothing to plot");
+  return plot::WritePng(fig, path);
+}
+
+}  // namespace rdar::monitor

@@ -1,0 +1,107 @@
+// The monitor's core, without DDS: the latest Throughput/Health of every process (by role and
+// id), the last EvalReport of every (method, k), and metric histories for learning curves.
+// Renders the live table, marks processes that stopped reporting, writes JSON/CSV lines and
+// curves as PNG. Not thread-safe: one thread ingests and renders.
+//
+// Metric names the table knows (others are listed in the detail column):
+//   counters (published as <name>_per_s and <name>_total by service::Reporter):
+//     env_steps, episodes, trajectories, bytes_out, bytes_in, updates, samples, snapshots_out
+//   gauges: version, policy_lag, queue_depth, loss_total, loss_policy, loss_critic,
+//     loss_entropy, loss_smooth, workers
+#pragma once
+
+#include <cstdio>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+
+namespace rdar::monitor {
+
+struct MonitorOptions {
+  double refresh_s = 1.0;        // table refresh period, s (0.1..60)
+  double stale_after_s = 5.0;    // a process silent this long is marked STALE, s (0.5..3600)
+  std::string jsonl_path;        // "" = none; else every report appended as one JSON line
+  std::string csv_path;          // "" = none; else "time_s,role,id,metric,value" rows
+  std::string plot_path;         // "" = none; else learning curves redrawn as PNG
+  double plot_period_s = 10.0;   // s between PNG redraws (1..3600)
+  double duration_s = 0;         // 0 = until SIGINT/SIGTERM; else stop after this long, s
+  bool clear_screen = true;      // redraw in place (ANSI) when stdout is a terminal
+
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+struct ProcessReport {
+  std::string role, id, host;
+  long pid = 0;
+  double uptime_s = 0;
+  std::map<std::string, double> metrics;
+};
+
+struct HealthReport {
+  std::string role, id, host, message, owner;
+  long pid = 0;
+  int state = 0;  // 0 starting, 1 ok, 2 degraded, 3 stopping
+};
+
+struct EvalMetric {
+  double value = 0, low = 0, high = 0;
+  unsigned long count = 0;
+};
+
+struct EvalSummary {
+  std::string evaluator_id, method;
+  unsigned long long version = 0;
+  long k = 0;
+  unsigned long episodes = 0;
+  std::map<std::string, EvalMetric> metrics;
+};
+
+class MonitorState {
+ public:
+  explicit MonitorState(MonitorOptions options) : options_(std::move(options)) {}
+  ~MonitorState();
+
+  // `now_s` is the monitor's clock (seconds); reports are stamped with it.
+  void Ingest(const ProcessReport& r, double now_s);
+  void Ingest(const HealthReport& h, double now_s);
+  void Ingest(const EvalSummary& e, double now_s);
+
+  // The live table as text (no ANSI codes).
+  std::string Render(double now_s) const;
+  // Processes silent for longer than stale_after_s.
+  std::vector<std::string> StaleProcesses(double now_s) const;
+  // Number of distinct processes ever seen, optionally of one role.
+  int ProcessCount(const std::string& role = "") const;
+  // Latest value of a metric of role/id, or NaN.
+  double Metric(const std::string& role, const std::string& id, const std::string& name) const;
+  const std::map<std::string, EvalSummary>& evals() const { return evals_; }
+
+  // Learning curves (learner loss terms and version, env steps/s per actor, eval metrics per
+  // policy version) to a PNG.
+  Status WriteCurves(const std::string& path) const;
+  // Opens the JSONL/CSV sinks of the options (IoError naming the path when it cannot).
+  Status OpenSinks();
+
+ private:
+  struct Row {
+    ProcessReport last;
+    HealthReport health;
+    bool has_health = false;
+    double last_seen_s = 0;
+  };
+  void Record(const std::string& key, const std::string& metric, double t, double v);
+
+  MonitorOptions options_;
+  std::map<std::string, Row> rows_;  // "role/id"
+  std::map<std::string, EvalSummary> evals_;  // "method/k"
+  std::map<std::string, std::vector<std::pair<double, double>>> history_;  // "role/id|metric"
+  std::map<std::string, std::vector<std::pair<double, double>>> eval_history_;  // "method k|metric" by version
+  std::FILE* jsonl_ = nullptr;
+  std::FILE* csv_ = nullptr;
+};
+
+}  // namespace rdar::monitor
