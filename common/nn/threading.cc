@@ -4,6 +4,10 @@
 
 #include <Eigen/Core>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 namespace rdar::nn {
 
 Status NnOptions::LoadFrom(ConfigSection& s) {
@@ -21,6 +25,13 @@ Status NnOptions::Validate() const {
 int ApplyEigenThreads(const NnOptions& options) {
   Eigen::setNbThreads(options.eigen_threads);
   return Eigen::nbThreads();
+}
+
+void TuneAllocatorForLargeTensors() {
+#if defined(__GLIBC__)
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);  // blocks below 256 MiB come from the heap
+  mallopt(M_TRIM_THRESHOLD, 512 << 20);  // and the heap is not trimmed below 512 MiB of free space
+#endif
 }
 
 ThreadPool::ThreadPool(int threads) : threads_(std::max(1, threads)) {

@@ -31,6 +31,12 @@ struct NnOptions {
 // Sets Eigen::setNbThreads(options.eigen_threads); returns the number Eigen reports.
 int ApplyEigenThreads(const NnOptions& options);
 
+// Process-wide, once at start-up of a process that trains or runs batched inference: makes glibc
+// keep freed large blocks (per-step activations, gradients) in the heap instead of returning
+// them to the OS, so each step does not page-fault its temporaries in again (measured by
+// nn_bench: forward+backward at batch 64 about 1.3-1.4x faster). No-op on non-glibc platforms.
+void TuneAllocatorForLargeTensors();
+
 class ThreadPool {
  public:
   // threads >= 1; threads - 1 background workers are started (the caller is worker 0).

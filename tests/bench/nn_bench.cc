@@ -3,6 +3,7 @@
 // GEMM measured in the same run (DESIGN.md §5: ratios in one run on a shared, noisy machine).
 // FLOPs count the matrix products only: forward 24·N·D² (q,k,v,o projections and a 4D MLP) +
 // 4·B·T²·D (scores and weighted values), N = B·T; forward+backward is 3× that.
+// Inference is timed with a reused cache (workspace) and the allocator tuned as a service would.
 // Usage: nn_bench [--quick]
 #include <algorithm>
 #include <chrono>
@@ -87,7 +88,7 @@ Row RunBlock(int d, int batch, int threads, std::mt19937* rng) {
   });
   auto forward = [&] {
     pool.ParallelFor(batch, [&](int w, int b0, int b1) {
-      block.Forward(p, b1 - b0, xs[w], masks[w], &ys[w], nullptr);
+      block.Forward(p, b1 - b0, xs[w], masks[w], &ys[w], &caches[w]);  // cache = reused workspace
     });
   };
   auto forward_backward = [&] {
@@ -113,6 +114,7 @@ Row RunBlock(int d, int batch, int threads, std::mt19937* rng) {
 int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i)
     if (std::strcmp(argv[i], "--quick") == 0) g_min_seconds = 0.1;
+  rdar::nn::TuneAllocatorForLargeTensors();
   std::mt19937 rng(7);
   std::printf("nn_bench: Eigen %d.%d.%d, SIMD: %s, float32, 1 thread per GEMM\n", EIGEN_WORLD_VERSION,
               EIGEN_MAJOR_VERSION, EIGEN_MINOR_VERSION, Eigen::SimdInstructionSetsInUse());
