@@ -21,7 +21,7 @@ using Clock = std::chrono::steady_clock;
 static double Seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
 
 // Best GFLOP/s of float GEMMs over a few shapes (square, and the tall-skinny shapes the model runs).
-static double GemmPeak() {
+static double GemmPeak(double seconds_per_shape = 0.3) {
   double best = 0;
   const int shapes[][3] = {{512, 512, 512}, {4224, 64, 64}, {4224, 64, 128}};
   for (const auto& s : shapes) {
@@ -34,7 +34,7 @@ static double GemmPeak() {
       c.noalias() = a * b;
       ++reps;
       dt = Seconds(t0, Clock::now());
-    } while (dt < 0.3);
+    } while (dt < seconds_per_shape);
     best = std::max(best, 2.0 * s[0] * s[1] * s[2] * reps / dt / 1e9);
   }
   return best;
@@ -58,8 +58,10 @@ int main(int argc, char** argv) {
   std::printf("Learner update, N=%d, unroll T=%d, default model (d=64, 4 heads, 8 latents), %d worker thread(s)\n",
               spec.max_agents, T, threads);
   std::printf("Executed FLOPs = scoring pass + recompute-with-cache pass + backward (~2x forward) per scene.\n");
-  std::printf("%-15s %5s %10s %10s %10s %10s %9s\n", "arch", "batch", "s/update", "samples/s", "updates/s", "GFLOP/s",
-              "vs peak");
+  std::printf("The GEMM peak is re-measured right before and after each row (the machine is shared); the\n"
+              "ratio is against their mean.\n");
+  std::printf("%-15s %5s %10s %10s %10s %10s %10s %9s\n", "arch", "batch", "s/update", "samples/s", "updates/s", "GFLOP/s",
+              "peak", "vs peak");
   for (const char* arch : archs) {
     ModelOptions mo;
     mo.arch = arch;
@@ -85,6 +87,7 @@ int main(int argc, char** argv) {
       std::vector<const Unroll*> batch;
       for (int b = 0; b < B; ++b) batch.push_back(&pool[b]);
       const int reps = B <= 16 ? 2 : 1;
+      const double peak_before = GemmPeak(0.1);
       double dt = 0;
       for (int r = 0; r < reps; ++r) {
         UpdateStats st = L.TrainOn(batch);
@@ -95,16 +98,17 @@ int main(int argc, char** argv) {
       const bool recompute = (scenes > lo.max_scenes_per_chunk * lo.threads);
       const double flops = scenes * L.model().ForwardFlopsPerScene() * (recompute ? 4.0 : 3.0);
       const double gflops = flops / dt / 1e9;
-      std::printf("%-15s %5d %10.3f %10.1f %10.3f %10.2f %8.1f%%\n", arch, B, dt, B * T / dt, 1.0 / dt, gflops,
-                  100.0 * gflops / peak0);
+      const double peak = 0.5 * (peak_before + GemmPeak(0.1));
+      std::printf("%-15s %5d %10.3f %10.1f %10.3f %10.2f %10.2f %8.1f%%\n", arch, B, dt, B * T / dt, 1.0 / dt, gflops,
+                  peak, 100.0 * gflops / peak);
       std::fflush(stdout);
     }
   }
 
   // ---- Scorer inference vs N ----
   std::printf("\nScorer inference (scores only, want_values = false), all N agents present\n");
-  std::printf("%-15s %5s %14s %14s %12s %12s\n", "arch", "N", "us/scene (B=1)", "us/scene (B=32)", "MFLOP/scene",
-              "GFLOP/s B=32");
+  std::printf("%-15s %5s %14s %14s %12s %12s %10s\n", "arch", "N", "us/scene (B=1)", "us/scene (B=32)", "MFLOP/scene",
+              "GFLOP/s B=32", "vs peak");
   std::vector<int> Ns = quick ? std::vector<int>{32, 128} : std::vector<int>{16, 32, 64, 128, 256};
   for (const char* arch : archs) {
     for (int N : Ns) {
@@ -141,9 +145,12 @@ int main(int argc, char** argv) {
         } while (dt < (quick ? 0.1 : 0.25));
         return dt / reps / sc.size();
       };
+      const double pk0 = GemmPeak(0.05);
       const double t1 = time_it(one), t32 = time_it(many);
+      const double pk = 0.5 * (pk0 + GemmPeak(0.05));
       const double mf = (*model)->ForwardFlopsPerScene(true) / 1e6;
-      std::printf("%-15s %5d %14.1f %14.1f %12.2f %12.2f\n", arch, N, t1 * 1e6, t32 * 1e6, mf, mf / 1e3 / t32);
+      std::printf("%-15s %5d %14.1f %14.1f %12.2f %12.2f %9.1f%%\n", arch, N, t1 * 1e6, t32 * 1e6, mf, mf / 1e3 / t32,
+                  100.0 * mf / 1e3 / t32 / pk);
       std::fflush(stdout);
     }
   }
