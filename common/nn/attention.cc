@@ -1,5 +1,6 @@
 #include "common/nn/attention.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -36,7 +37,14 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
 
   const int dh = d_model_ / heads_;
   const T scale = T(1) / std::sqrt(T(dh));
-  c->A.resize(static_cast<Eigen::Index>(batch) * heads_ * tq, tk);
+  // Training keeps every head's weights for Backward; inference reuses one Tq × Tk scratch
+  // (stays in cache instead of streaming B·H·Tq·Tk weights through memory).
+  Mat<T> scratch;
+  if (cache) {
+    c->A.resize(static_cast<Eigen::Index>(batch) * heads_ * tq, tk);
+  } else {
+    scratch.resize(tq, tk);
+  }
   c->O.resize(static_cast<Eigen::Index>(batch) * tq, d_model_);
   RowVec<T> bias(tk);  // 0 for present keys, -inf for absent ones
   RowVec<T> keep(tk);  // 1 for present keys, 0 for absent ones (vectorised exp(-inf) is not exactly 0)
@@ -49,7 +57,9 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
       keep(j) = on ? T(1) : T(0);
     }
     for (int h = 0; h < heads_; ++h) {
-      auto Ab = c->A.middleRows((static_cast<Eigen::Index>(b) * heads_ + h) * tq, tq);
+      Eigen::Ref<Mat<T>> Ab =
+          cache ? Eigen::Ref<Mat<T>>(c->A.middleRows((static_cast<Eigen::Index>(b) * heads_ + h) * tq, tq))
+                : Eigen::Ref<Mat<T>>(scratch);
       auto Ob = c->O.block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
       if (present == 0) {  // nothing to attend to: zero weights, zero output
         Ab.setZero();
@@ -127,6 +137,15 @@ void MultiHeadAttention::Backward(const Params<T>& p, const Cache<T>& c, const M
 
 // ---- TransformerBlock ----------------------------------------------------------------------
 
+namespace {
+// Sets per inference tile: about 512 token rows, so a tile's activations (rows × 4·D MLP
+// hidden included) stay in L2 between the block's passes instead of streaming through memory.
+int InferenceChunk(int batch, Eigen::Index tokens) {
+  constexpr Eigen::Index kRows = 512;
+  return static_cast<int>(std::max<Eigen::Index>(1, std::min<Eigen::Index>(batch, kRows / std::max<Eigen::Index>(1, tokens))));
+}
+}  // namespace
+
 TransformerBlock::TransformerBlock(ParamLayout* layout, const std::string& name, int d_model, int heads,
                                    int mlp_hidden, Activation act, int d_ctx)
     : cross_(d_ctx > 0) {
@@ -141,6 +160,19 @@ template <typename T>
 void TransformerBlock::Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mask& mask, Mat<T>* y,
                                NoDeduce<Cache<T>>* cache) const {
   if (cross_) throw std::logic_error("TransformerBlock: cross block called without a context");
+  const Eigen::Index tx = x.rows() / batch;
+  const int chunk = InferenceChunk(batch, tx);
+  if (!cache && chunk < batch) {  // inference over a large batch: tile by sets to stay in cache
+    y->resize(x.rows(), x.cols());
+    Mat<T> xc, yc;
+    for (int b0 = 0; b0 < batch; b0 += chunk) {
+      const int nb = std::min(chunk, batch - b0);
+      xc = x.middleRows(b0 * tx, nb * tx);
+      Forward(p, nb, xc, mask.size() ? Mask(mask.middleRows(b0, nb)) : Mask(), &yc, nullptr);
+      y->middleRows(b0 * tx, nb * tx) = yc;
+    }
+    return;
+  }
   Cache<T> local;
   Cache<T>* c = cache ? cache : &local;
   const bool keep = cache != nullptr;
@@ -156,6 +188,20 @@ template <typename T>
 void TransformerBlock::Forward(const Params<T>& p, int batch, const Mat<T>& x, const Mat<T>& ctx,
                                const Mask& ctx_mask, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
   if (!cross_) throw std::logic_error("TransformerBlock: self block called with a context");
+  const Eigen::Index tx = x.rows() / batch, tc = ctx.rows() / batch;
+  const int chunk = InferenceChunk(batch, std::max(tx, tc));
+  if (!cache && chunk < batch) {  // inference over a large batch: tile by sets to stay in cache
+    y->resize(x.rows(), x.cols());
+    Mat<T> xc, cc, yc;
+    for (int b0 = 0; b0 < batch; b0 += chunk) {
+      const int nb = std::min(chunk, batch - b0);
+      xc = x.middleRows(b0 * tx, nb * tx);
+      cc = ctx.middleRows(b0 * tc, nb * tc);
+      Forward(p, nb, xc, cc, ctx_mask.size() ? Mask(ctx_mask.middleRows(b0, nb)) : Mask(), &yc, nullptr);
+      y->middleRows(b0 * tx, nb * tx) = yc;
+    }
+    return;
+  }
   Cache<T> local;
   Cache<T>* c = cache ? cache : &local;
   const bool keep = cache != nullptr;

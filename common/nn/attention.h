@@ -25,7 +25,7 @@ class MultiHeadAttention {
   struct Cache {
     typename Linear::template Cache<T> q, k, v, o;
     Mat<T> Q, K, V;  // projected, (B*Tq|Tk) × d_model
-    Mat<T> A;        // attention weights, (B*H*Tq) × Tk: row (b*H + h)*Tq + i
+    Mat<T> A;        // attention weights, (B*H*Tq) × Tk: row (b*H + h)*Tq + i (only with a cache)
     Mat<T> O;        // concatenated head outputs, (B*Tq) × d_model
     Mask key_mask;
     int batch = 0, tq = 0, tk = 0;
@@ -53,7 +53,8 @@ class MultiHeadAttention {
 //   cross: h = x + MHA(LN1(x), LNc(ctx); ctx_mask);     y = h + MLP(LN2(h))
 // Parameters "<name>.ln1|attn|ln2|mlp" (+ "<name>.lnc" for cross). MLP: d_model → mlp_hidden →
 // d_model with `act`. Tokens of x that are absent are still transformed (their outputs are
-// finite and should be masked downstream); only keys are masked.
+// finite and should be masked downstream); only keys are masked. Inference (no cache) over a
+// large batch is tiled internally by sets (~512 token rows per tile); results are identical.
 class TransformerBlock {
  public:
   TransformerBlock() = default;

@@ -370,6 +370,30 @@ TEST(GradCheck, ComposedModelAndFloatAgreesWithDouble) {
   EXPECT_TRUE(yf.cast<double>().isApprox(y, 1e-4)) << yf << "\nvs\n" << y;
 }
 
+// Inference over a large batch is tiled by sets inside the block: same result as one pass.
+TEST(TransformerBlock, TiledInferenceMatchesCachedForward) {
+  std::mt19937 rng(15);
+  auto layout = std::make_shared<ParamLayout>("t");
+  TransformerBlock self(layout.get(), "self", 8, 2, 16);
+  TransformerBlock cross(layout.get(), "cross", 8, 2, 16, Activation::kGELU, 8);
+  Params<float> p(layout);
+  p.InitFromSeed(3);
+  const int batch = 40, tokens = 30;  // 1200 rows: tiles of 17 sets
+  const MatF x = Rand<float>(batch * tokens, 8, &rng), ctx = Rand<float>(batch * tokens, 8, &rng);
+  Mask m(batch, tokens);
+  for (int b = 0; b < batch; ++b)
+    for (int t = 0; t < tokens; ++t) m(b, t) = b == 7 ? 0 : (b + t) % 3 != 0;
+  MatF y0, y1, z0, z1;
+  TransformerBlock::Cache<float> c0, c1;
+  self.Forward(p, batch, x, m, &y0, &c0);
+  self.Forward(p, batch, x, m, &y1, nullptr);
+  cross.Forward(p, batch, x, ctx, m, &z0, &c1);
+  cross.Forward(p, batch, x, ctx, m, &z1, nullptr);
+  EXPECT_TRUE(y0.isApprox(y1, 1e-6f));
+  EXPECT_TRUE(z0.isApprox(z1, 1e-6f));
+  EXPECT_TRUE(y1.allFinite() && z1.allFinite());
+}
+
 // ---- Parameters, snapshots, files ----------------------------------------------------------
 
 struct TinyModel {

@@ -3,7 +3,8 @@
 // GEMM measured in the same run (DESIGN.md §5: ratios in one run on a shared, noisy machine).
 // FLOPs count the matrix products only: forward 24·N·D² (q,k,v,o projections and a 4D MLP) +
 // 4·B·T²·D (scores and weighted values), N = B·T; forward+backward is 3× that.
-// Inference is timed with a reused cache (workspace) and the allocator tuned as a service would.
+// Inference (forward without a cache) and training (forward with cache + backward) are timed with
+// the allocator tuned as a service would (TuneAllocatorForLargeTensors).
 // Usage: nn_bench [--quick]
 #include <algorithm>
 #include <chrono>
@@ -29,7 +30,7 @@ double TimeIt(const std::function<void()>& fn) {
   fn();  // warm-up (allocations, caches)
   double best = 1e30, total = 0;
   int runs = 0;
-  while (total < g_min_seconds || runs < 3) {
+  while (total < g_min_seconds || runs < 5) {
     const auto t0 = Clock::now();
     fn();
     const double s = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -88,7 +89,7 @@ Row RunBlock(int d, int batch, int threads, std::mt19937* rng) {
   });
   auto forward = [&] {
     pool.ParallelFor(batch, [&](int w, int b0, int b1) {
-      block.Forward(p, b1 - b0, xs[w], masks[w], &ys[w], &caches[w]);  // cache = reused workspace
+      block.Forward(p, b1 - b0, xs[w], masks[w], &ys[w], nullptr);  // inference: no cache
     });
   };
   auto forward_backward = [&] {
