@@ -129,6 +129,8 @@ class EpisodeCore {
   int step() const { return step_; }
   bool running() const { return running_; }
   const SimOptions& options() const { return opt_; }
+  // Takes effect from the next Begin/Advance (tolerance: from the next map build).
+  void set_event_options(const EventOptions& e) { opt_.events = e; }
   OrientedBox EgoBox(const EgoKinematics& e) const {
     return {e.centre.p, e.centre.yaw, opt_.ego.length_m, opt_.ego.width_m};
   }

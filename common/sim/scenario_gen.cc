@@ -86,14 +86,14 @@ Result<TownInfo> GenerateTown(const TownOptions& o, uint64_t seed, const std::st
   std::string shape_args;
   if (info.shape == "grid") {
     shape_args = fmt::format("--grid --grid.x-number {} --grid.y-number {} --grid.x-length {:.0f} --grid.y-length {:.0f} --grid.attach-length 80",
-                             pick(3, 5), pick(3, 5), uni(100, 170), uni(100, 170));
+                             pick(3, 4), pick(3, 4), uni(100, 150), uni(100, 150));
   } else if (info.shape == "spider") {
     shape_args = fmt::format("--spider --spider.arm-number {} --spider.circle-number {} --spider.space-radius {:.0f} --spider.omit-center true",
-                             pick(5, 7), pick(3, 4), uni(80, 120));
+                             pick(5, 6), pick(3, 3), uni(70, 100));
   } else {
     shape_args = fmt::format("--rand --rand.iterations {} --rand.bidi-probability 1 --rand.min-distance 80 --rand.max-distance 200 "
                              "--rand.min-angle 60 --rand.connectivity 0.9",
-                             pick(40, 70));
+                             pick(25, 40));
   }
   const std::string net1 = dir + "/base.net.xml", net = dir + "/net.net.xml";
   RDAR_RETURN_IF_ERROR(Run(fmt::format("{} netgenerate {} -L {} -S 13.89 --default-junction-type priority_stop --sidewalks.guess "

@@ -20,11 +20,11 @@ struct TownOptions {
   double tls_fraction = 0.35;      // share of real junctions (≥ 3 approaches) with traffic lights
   double allway_fraction = 0.2;    // share turned into all-way stops (the rest: priority_stop)
   double density = 1.0;            // multiplies every demand rate
-  double car_period_s = 1.2;       // mean s between car departures at density 1
-  double truck_period_s = 12.0;
-  double bus_period_s = 20.0;
-  double bike_period_s = 3.0;
-  double ped_period_s = 0.8;
+  double car_period_s = 0.35;      // mean s between car departures at density 1 (≈ 30–120
+  double truck_period_s = 4.0;     // agents within 60 m of the ego after the default warm-up)
+  double bus_period_s = 8.0;
+  double bike_period_s = 1.0;
+  double ped_period_s = 0.25;
   double duration_s = 600.0;       // demand departs in [0, duration)
   std::string sumo_home = "/usr/share/sumo";
   Status LoadFrom(ConfigSection& s);

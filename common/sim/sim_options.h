@@ -72,7 +72,7 @@ struct SimOptions {
   scene::SceneSpec scene;
   double step_s = 0.2;           // s per step (5 Hz)
   int episode_steps = 50;        // steps per episode (10 s)
-  double warmup_s = 60.0;        // simulated s before the ego is inserted…
+  double warmup_s = 120.0;       // simulated s before the ego is inserted…
   double start_jitter_s = 60.0;  // …plus a seed-dependent extra in [0, jitter) (multiples of step_s)
   double min_route_m = 250.0;    // random ego routes at least this long
   int ego_insert_attempts = 8;   // routes tried before Reset gives up

@@ -342,12 +342,14 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
     }
     const std::string first_lane = edges[0] + "_" + std::to_string(depart_lane);
     const double len0 = lane_length_.at(first_lane);
-    double pos = req.ego_depart_pos_m >= 0 ? req.ego_depart_pos_m : len0 * (0.1 + 0.5 * std::uniform_real_distribution<double>(0, 1)(rng));
-    pos = std::clamp(pos, std::min(opt_.ego.length_m, len0), std::max(len0 - 0.5, 0.0));
+    // Unless a position is requested, SUMO picks a free spot ("free") on the first lane and the
+    // highest safe speed ("max"); the policy ego then starts at min(that, depart_speed_mps).
+    std::string pos = "free";
+    if (req.ego_depart_pos_m >= 0)
+      pos = fmt::format("{}", std::clamp(req.ego_depart_pos_m, std::min(opt_.ego.length_m, len0), std::max(len0 - 0.5, 0.0)));
     const std::string rid = fmt::format("rdar_ego_route_{}", route_counter_++);
     libsumo::Route::add(rid, edges);
-    libsumo::Vehicle::add(kEgo, rid, kEgoType, "now", std::to_string(depart_lane), fmt::format("{}", pos),
-                          fmt::format("{}", mode_ == EgoMode::kPolicy ? opt_.ego.depart_speed_mps : 0.0));
+    libsumo::Vehicle::add(kEgo, rid, kEgoType, "now", std::to_string(depart_lane), pos, "max");
     if (mode_ == EgoMode::kPolicy) {
       libsumo::Vehicle::setSpeedFactor(kEgo, 2.0);
       libsumo::Vehicle::setLaneChangeMode(kEgo, 0);
@@ -361,7 +363,7 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
     }
     if (mode_ == EgoMode::kPolicy) libsumo::Vehicle::setSpeedMode(kEgo, 0);
     ego_ = ReadSumoEgo(nullptr);
-    if (mode_ == EgoMode::kPolicy) ego_.speed = opt_.ego.depart_speed_mps;
+    if (mode_ == EgoMode::kPolicy) ego_.speed = std::min(ego_.speed, opt_.ego.depart_speed_mps);
     ego_.accel = 0;
     ego_.yaw_rate = 0;
     ReadWorld(&world_);

@@ -52,6 +52,8 @@ class SumoSimulator final : public Simulator {
   // any traffic light, kCtrlStopSign, kCtrlAllWayStop), straight on if possible, with at least
   // `run_up_m` of approach. NotFound when there is none. Deterministic.
   Result<RouteThrough> FindRouteThrough(scene::Control c, double run_up_m) const;
+  // Changes event options (termination rules, stop zone) for the following steps and episodes.
+  void SetEventOptions(const EventOptions& e) { opt_.events = e; core_.set_event_options(e); }
   // The network map of the loaded scenario (lanes, drivable area).
   const StaticMap* map() const { return map_.get(); }
   const RouteInfo& route() const { return core_.route(); }

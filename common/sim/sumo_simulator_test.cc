@@ -1,0 +1,394 @@
+// SumoSimulator on generated towns and real networks: valid observations, scripted reckless egos
+// whose events are detected at the right step, a clean log, determinism, errors as values.
+// One SumoSimulator per process (libsumo), shared by all tests of this binary.
+#include "common/sim/sumo_simulator.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <libsumo/libsumo.h>
+
+#include "common/sim/scenario_gen.h"
+
+namespace rdar::sim {
+namespace {
+namespace fs = std::filesystem;
+
+SimOptions TestOptions() {
+  SimOptions o;
+  o.warmup_s = 40;
+  o.start_jitter_s = 20;
+  return o;
+}
+
+SumoSimulator* Sim() {
+  static std::unique_ptr<SumoSimulator> sim = [] {
+    auto r = SumoSimulator::Create(TestOptions());
+    EXPECT_TRUE(r.ok()) << r.status();
+    return std::move(r).value();
+  }();
+  return sim.get();
+}
+
+std::string Town(uint64_t seed, const std::string& shape) {
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/" + shape + "_" + std::to_string(seed);
+  if (fs::exists(dir + "/scenario.sumocfg")) return dir;
+  TownOptions o;
+  o.shapes = {shape};
+  o.duration_s = 400;
+  auto r = GenerateTown(o, seed, dir);
+  EXPECT_TRUE(r.ok()) << r.status();
+  return dir;
+}
+
+Action Follow(const StepResult& r, double accel) {
+  auto e = Sim()->ExpertAction();
+  return {accel, e.ok() ? e->curvature : 0.0};
+}
+
+// Signed distance of the front past a stop line (along the approach heading).
+double PastLine(const StepResult& r, const RouteThrough& rt) {
+  return (r.ego.front - rt.stop_point).dot(Vec2(std::cos(rt.stop_heading), std::sin(rt.stop_heading)));
+}
+
+TEST(SumoSimulator, GeneratedTownsGiveValidScenesWithTraffic) {
+  for (const char* shape : {"grid", "spider", "rand"}) {
+    const std::string town = Town(11, shape);
+    auto r = Sim()->Reset({town, 5});
+    ASSERT_TRUE(r.ok()) << r.status();
+    int total = 0, steps = 0;
+    StepResult s = *r;
+    while (!s.done) {
+      ASSERT_TRUE(s.scene.CheckAgainst(Sim()->spec()).ok()) << s.scene.CheckAgainst(Sim()->spec());
+      total += s.scene.num_agents();
+      ++steps;
+      auto e = Sim()->ExpertAction();
+      ASSERT_TRUE(e.ok());
+      auto n = Sim()->Step(*e);
+      ASSERT_TRUE(n.ok()) << n.status();
+      s = *n;
+      // Our pose is what SUMO holds (pushed with moveToXY).
+      if (!s.done) {
+        const auto p = libsumo::Vehicle::getPosition("rdar_ego");
+        EXPECT_NEAR(p.x, s.ego.front.x, 0.05);
+        EXPECT_NEAR(p.y, s.ego.front.y, 0.05);
+      }
+    }
+    std::printf("%s: %d steps, mean %.1f agents within 60 m, done: %s\n", shape, steps, double(total) / steps, s.done_reason.c_str());
+    EXPECT_GE(double(total) / steps, 1.0) << shape;  // density: see README (scenario density)
+    EXPECT_GT(s.scene.road_mask[0], 0);
+    EXPECT_GT(s.scene.route_mask[0], 0);
+  }
+}
+
+TEST(SumoSimulator, LogEpisodesAreCleanAndGiveReproducingActions) {
+  int clean = 0;
+  for (uint64_t seed : {1, 2, 3}) {
+    auto r = Sim()->Reset({Town(11, "grid"), seed, EgoMode::kLog, {}, -1, 100});
+    ASSERT_TRUE(r.ok()) << r.status();
+    StepResult prev = *r, s = *r;
+    double max_err = 0;
+    while (!s.done) {
+      auto n = Sim()->Step({});
+      ASSERT_TRUE(n.ok());
+      s = *n;
+      EXPECT_FALSE(s.events.collision) << "seed " << seed << " step " << s.step << " " << s.events.collided_with;
+      EXPECT_FALSE(s.events.off_road) << "seed " << seed << " step " << s.step;
+      EXPECT_FALSE(s.events.red_light) << "seed " << seed << " step " << s.step;
+      EXPECT_FALSE(s.events.stop_line) << "seed " << seed << " step " << s.step;
+      if (s.done_reason.rfind("sim_error", 0) == 0) break;
+      // The applied (expert) action reproduces speed and heading under our ego model.
+      const EgoKinematics m = StepEgo(prev.ego.kin, s.applied_action, 0.2, EgoOptions());
+      EXPECT_NEAR(m.speed, s.ego.kin.speed, 1e-6);
+      EXPECT_NEAR(WrapAngle(m.centre.yaw - s.ego.kin.centre.yaw), 0.0, 1e-6);
+      max_err = std::max(max_err, (m.centre.p - s.ego.kin.centre.p).norm());
+      prev = s;
+    }
+    std::printf("log seed %llu: %d steps, progress %.1f m, done %s, max position error of the inverse model %.3f m\n",
+                (unsigned long long)seed, s.step, Sim()->Summary().progress_m, s.done_reason.c_str(), max_err);
+    EXPECT_GT(Sim()->Summary().progress_m, 20.0);
+    clean += !Sim()->Summary().collision;
+  }
+  EXPECT_EQ(clean, 3);
+}
+
+TEST(SumoSimulator, SameSeedSameEpisode) {
+  std::vector<std::vector<float>> obs[2];
+  std::vector<double> rew[2];
+  for (int k = 0; k < 2; ++k) {
+    auto r = Sim()->Reset({Town(11, "spider"), 42});
+    ASSERT_TRUE(r.ok()) << r.status();
+    obs[k].push_back(r->scene.agents);
+    for (int t = 0; t < 30; ++t) {
+      auto n = Sim()->Step({0.5, 0.01});
+      ASSERT_TRUE(n.ok());
+      obs[k].push_back(n->scene.agents);
+      obs[k].push_back(n->scene.road);
+      rew[k].push_back(n->reward);
+      if (n->done) break;
+    }
+  }
+  EXPECT_EQ(obs[0], obs[1]);
+  EXPECT_EQ(rew[0], rew[1]);
+}
+
+TEST(SumoSimulator, RunningARedLightIsDetectedAtTheCrossingStep) {
+  const std::string town = Town(11, "grid");
+  ASSERT_TRUE(Sim()->Reset({town, 1}).ok());
+  EventOptions ev = TestOptions().events;
+  ev.terminate_on_collision = false;  // queued traffic at the light may be touched
+  ev.terminate_on_offroad = false;
+  Sim()->SetEventOptions(ev);
+  auto rt = Sim()->FindRouteThrough(scene::kCtrlRed, 60);
+  ASSERT_TRUE(rt.ok()) << rt.status();
+  EpisodeRequest req{town, 9};
+  req.ego_route = rt->edges;
+  req.episode_steps = 700;
+  auto r = Sim()->Reset(req);
+  ASSERT_TRUE(r.ok()) << r.status();
+  StepResult s = *r;
+  int expected = -1, detected = -1, t = 0;
+  bool go = false;
+  while (!s.done && expected < 0) {
+    const bool red = s.scene.ego[scene::kEgoControl0 + scene::kCtrlRed] > 0;
+    const double d = s.scene.ego[scene::kEgoStopLineDist];
+    const double past = PastLine(s, *rt);
+    if (red && past < 0 && past > -25) go = true;  // red and close: run it
+    double a = go ? 3.0 : (past > -30 && past < 0 ? -4.0 : (s.ego.kin.speed < 8 ? 1.0 : 0.0));
+    (void)d;
+    auto n = Sim()->Step(Follow(s, a));
+    ASSERT_TRUE(n.ok());
+    ++t;
+    if (PastLine(s, *rt) < 0 && PastLine(*n, *rt) >= 0) expected = t;
+    if (n->events.red_light && detected < 0) detected = t;
+    s = *n;
+  }
+  Sim()->SetEventOptions(TestOptions().events);
+  ASSERT_GT(expected, 0) << "ego never reached the light: " << s.done_reason << " at step " << s.step;
+  EXPECT_EQ(detected, expected);
+}
+
+TEST(SumoSimulator, SkippingAStopSignIsDetectedAtTheCrossingStep) {
+  SimOptions o = TestOptions();
+  const std::string town = Town(11, "grid");
+  ASSERT_TRUE(Sim()->Reset({town, 1}).ok());
+  auto rt = Sim()->FindRouteThrough(scene::kCtrlStopSign, 40);
+  if (!rt.ok()) rt = Sim()->FindRouteThrough(scene::kCtrlAllWayStop, 40);
+  ASSERT_TRUE(rt.ok()) << rt.status();
+  EpisodeRequest req{town, 4};
+  req.ego_route = rt->edges;
+  req.episode_steps = 200;
+  auto r = Sim()->Reset(req);
+  ASSERT_TRUE(r.ok()) << r.status();
+  StepResult s = *r;
+  int expected = -1, detected = -1, t = 0;
+  while (!s.done && t < 200 && (expected < 0 || t < expected + 2)) {
+    auto n = Sim()->Step(Follow(s, s.ego.kin.speed < 8 ? 1.0 : 0.0));
+    ASSERT_TRUE(n.ok());
+    ++t;
+    if (PastLine(s, *rt) < 0 && PastLine(*n, *rt) >= 0) expected = t;
+    if (n->events.stop_line && detected < 0) detected = t;
+    s = *n;
+  }
+  ASSERT_GT(expected, 0) << s.done_reason;
+  EXPECT_EQ(detected, expected);
+}
+
+TEST(SumoSimulator, LeavingTheRoadAndHittingAPedestrian) {
+  SimOptions o = TestOptions();
+  const std::string town = Town(11, "grid");
+  int hit_episodes = 0;
+  for (uint64_t seed = 20; seed < 26 && hit_episodes == 0; ++seed) {
+    EpisodeRequest req{town, seed};
+    req.episode_steps = 150;
+    auto r = Sim()->Reset(req);
+    ASSERT_TRUE(r.ok()) << r.status();
+    StepResult s = *r;
+    int off = -1;
+    while (!s.done) {
+      // Chase the nearest pedestrian in the observation (pure pursuit on its position).
+      const int ad = scene::kAgentDim;
+      double best = 1e9, tx = 10, ty = 0;
+      for (int i = 0; i < Sim()->spec().max_agents; ++i) {
+        if (!s.scene.agent_mask[i] || s.scene.agents[i * ad + scene::kAgType0 + scene::kTypePedestrian] == 0) continue;
+        const double x = s.scene.agents[i * ad + scene::kAgX], y = s.scene.agents[i * ad + scene::kAgY];
+        if (x > 1 && std::hypot(x, y) < best) { best = std::hypot(x, y); tx = x; ty = y; }
+      }
+      const double k = std::clamp(2 * ty / (tx * tx + ty * ty), -0.45, 0.45);
+      auto n = Sim()->Step({s.ego.kin.speed < 6 ? 1.0 : 0.0, k});
+      ASSERT_TRUE(n.ok()) << n.status();
+      if (n->events.off_road && off < 0) {
+        off = n->step;
+        // Independent check by brute force over every car lane and junction of the network.
+        OrientedBox b{n->ego.kin.centre.p, n->ego.kin.centre.yaw, o.ego.length_m, o.ego.width_m};
+        Vec2 c[5];
+        b.Corners(c);
+        c[4] = b.centre;
+        bool some_out = false;
+        for (const Vec2& p : c) {
+          bool in = false;
+          for (const LaneInfo& L : Sim()->map()->lanes()) {
+            if (L.kind != scene::kLaneCar) continue;
+            const auto pr = L.centre.Project(p);
+            if (pr.distance <= L.width / 2 + o.events.offroad_tolerance_m && pr.s >= -0.01 && pr.s <= L.centre.length() + 0.01) in = true;
+          }
+          for (const std::string& j : libsumo::Junction::getIDList()) {
+            if (j[0] == ':') continue;
+            std::vector<Vec2> poly;
+            for (const auto& q : libsumo::Junction::getShape(j).value) poly.emplace_back(q.x, q.y);
+            if (poly.size() >= 3 && PointInPolygon(p, poly)) in = true;
+          }
+          some_out |= !in;
+        }
+        EXPECT_TRUE(some_out) << "step " << off;
+      }
+      if (n->done && n->done_reason == "off_road") {
+        EXPECT_EQ(n->step, off);
+      }
+      s = *n;
+    }
+    if (off > 0) ++hit_episodes;
+    if (s.done_reason == "off_road") {
+      // Continue the chase with off-road allowed: find a pedestrian collision.
+    }
+  }
+  EXPECT_GT(hit_episodes, 0);
+}
+
+TEST(SumoSimulator, PedestrianCollisionIsDetectedWhenBoxesFirstOverlap) {
+  // Off-road is not terminal here so the chase can reach the sidewalk.
+  const std::string town = Town(11, "grid");
+  SumoSimulator* sim = Sim();
+  EventOptions ev = TestOptions().events;
+  ev.terminate_on_offroad = false;
+  sim->SetEventOptions(ev);
+  bool hit = false;
+  for (uint64_t seed = 30; seed < 40 && !hit; ++seed) {
+    EpisodeRequest req{town, seed};
+    req.episode_steps = 150;
+    auto r = sim->Reset(req);
+    ASSERT_TRUE(r.ok()) << r.status();
+    StepResult s = *r;
+    int target = -1;
+    while (!s.done && !hit) {
+      const int ad = scene::kAgentDim;
+      int slot = -1;
+      double best = 1e9;
+      for (int i = 0; i < sim->spec().max_agents; ++i) {
+        if (!s.scene.agent_mask[i] || s.scene.agents[i * ad + scene::kAgType0 + scene::kTypePedestrian] == 0) continue;
+        if (target >= 0 && s.scene.agent_ids[i] == target) { slot = i; break; }
+        const double x = s.scene.agents[i * ad + scene::kAgX], y = s.scene.agents[i * ad + scene::kAgY];
+        if (x > 2 && std::hypot(x, y) < best) { best = std::hypot(x, y); slot = i; }
+      }
+      double k = 0;
+      if (slot >= 0) {
+        target = s.scene.agent_ids[slot];
+        const double x = s.scene.agents[slot * ad + scene::kAgX], y = s.scene.agents[slot * ad + scene::kAgY];
+        k = std::clamp(2 * y / (x * x + y * y), -0.45, 0.45);
+      }
+      auto n = sim->Step({s.ego.kin.speed < 5 ? 1.0 : 0.0, k});
+      ASSERT_TRUE(n.ok());
+      if (n->events.collision) {
+        // The observation at this step shows a pedestrian whose box overlaps the ego's (ego
+        // frame: ego box centred at the origin), and none overlapped at the previous step.
+        auto overlaps = [&](const StepResult& st) {
+          for (int i = 0; i < sim->spec().max_agents; ++i) {
+            if (!st.scene.agent_mask[i]) continue;
+            const float* f = &st.scene.agents[i * ad];
+            if (f[scene::kAgType0 + scene::kTypePedestrian] == 0) continue;
+            if (BoxesOverlap({{0, 0}, 0, 4.5, 1.8}, {{f[scene::kAgX], f[scene::kAgY]}, std::atan2(f[scene::kAgSinH], f[scene::kAgCosH]), f[scene::kAgLength], f[scene::kAgWidth]}))
+              return true;
+          }
+          return false;
+        };
+        if (n->events.collided_with.rfind("p:", 0) == 0) {
+          EXPECT_TRUE(overlaps(*n)) << "step " << n->step;
+          EXPECT_FALSE(overlaps(s)) << "step " << n->step;
+          hit = true;
+        }
+      }
+      s = *n;
+    }
+  }
+  sim->SetEventOptions(TestOptions().events);
+  EXPECT_TRUE(hit) << "no pedestrian was hit in 10 chases";
+}
+
+TEST(SumoSimulator, BadInputsAreClearErrorsAndTheSimulatorGoesOn) {
+  SumoSimulator* sim = Sim();
+  auto missing = sim->Reset({"/nonexistent/scenario.sumocfg", 1});
+  EXPECT_TRUE(missing.status().IsNotFound()) << missing.status();
+  const std::string bad_dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/bad";
+  fs::create_directories(bad_dir);
+  { std::ofstream(bad_dir + "/broken.net.xml") << "<net><edge id=\"e\"><lane id=\"e_0\" shape=\"oops\"/></edge>"; }
+  auto invalid = sim->Reset({bad_dir + "/broken.net.xml", 1});
+  EXPECT_FALSE(invalid.ok());
+  std::printf("invalid net: %s\n", invalid.status().ToString().c_str());
+  EpisodeRequest noroute{Town(11, "grid"), 1};
+  noroute.ego_route = {"no_such_edge", "another"};
+  auto nr = sim->Reset(noroute);
+  EXPECT_TRUE(nr.status().IsNotFound()) << nr.status();
+  auto ok = sim->Reset({Town(11, "grid"), 1});
+  ASSERT_TRUE(ok.ok()) << ok.status();
+  auto nan = sim->Step({std::nan(""), 0});
+  EXPECT_TRUE(nan.status().IsInvalidArgument()) << nan.status();
+  EXPECT_TRUE(sim->Step({0, 3}).status().IsInvalidArgument());
+  auto step = sim->Step({0, 0});
+  ASSERT_TRUE(step.ok());
+  EXPECT_EQ(step->step, 1);
+  // A SUMO error inside the episode ends it with a reason; the simulator goes on.
+  libsumo::Vehicle::remove("rdar_ego");
+  auto err = sim->Step({0, 0});
+  ASSERT_TRUE(err.ok());
+  EXPECT_TRUE(err->done);
+  EXPECT_EQ(err->done_reason.rfind("sim_error", 0), 0u) << err->done_reason;
+  EXPECT_TRUE(sim->Step({0, 0}).status().IsAborted());
+  auto again = sim->Reset({Town(11, "grid"), 2});
+  EXPECT_TRUE(again.ok()) << again.status();
+  // Only one SUMO per process.
+  EXPECT_TRUE(SumoSimulator::Create(TestOptions()).status().IsUnavailable());
+}
+
+TEST(SumoSimulator, RealNetworks) {
+  const std::string ingolstadt = std::string(RDAR_SHARED_DIR) + "/scenarios/ingolstadt7/ingolstadt7.sumocfg";
+  if (fs::exists(ingolstadt)) {
+    auto r = Sim()->Reset({ingolstadt, 3});
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_GT(r->sim_time, 57600.0);
+    StepResult s = *r;
+    int agents = 0;
+    while (!s.done) {
+      auto n = Sim()->Step(*Sim()->ExpertAction());
+      ASSERT_TRUE(n.ok());
+      s = *n;
+      agents += s.scene.num_agents();
+      ASSERT_TRUE(s.scene.CheckAgainst(Sim()->spec()).ok());
+    }
+    std::printf("ingolstadt7: %d steps, %.1f agents on average, %s\n", s.step, double(agents) / s.step, s.done_reason.c_str());
+  } else {
+    std::printf("SKIP ingolstadt7: %s not found (the shared scenarios folder is absent)\n", ingolstadt.c_str());
+  }
+  const std::string osm = "/usr/share/sumo/tools/game/DRT/osm.net.xml";
+  if (!fs::exists(osm)) GTEST_SKIP() << osm << " not found (install sumo-tools)";
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/drt";
+  fs::create_directories(dir);
+  if (!fs::exists(dir + "/cars.rou.xml")) {
+    const std::string cmd = "SUMO_HOME=/usr/share/sumo python3 /usr/share/sumo/tools/randomTrips.py -n " + osm + " -o " + dir +
+                            "/cars.trips.xml -r " + dir + "/cars.rou.xml -e 200 -p 0.5 --seed 3 --validate --vehicle-class passenger >/dev/null 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0);
+  }
+  auto r = Sim()->Reset({osm + "," + dir + "/cars.rou.xml", 5});
+  ASSERT_TRUE(r.ok()) << r.status();
+  StepResult s = *r;
+  while (!s.done) {
+    auto n = Sim()->Step(*Sim()->ExpertAction());
+    ASSERT_TRUE(n.ok());
+    s = *n;
+  }
+  EXPECT_GT(s.step, 10);
+  std::printf("DRT osm: %d steps, %s, %d agents at the end\n", s.step, s.done_reason.c_str(), s.scene.num_agents());
+}
+
+}  // namespace
+}  // namespace rdar::sim

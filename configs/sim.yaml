@@ -1,0 +1,21 @@
+# Simulator options (common/sim/sim_options.h; units in the key names). Every key is optional.
+sim:
+  step_s: 0.2            # 5 Hz
+  episode_steps: 50      # 10 s
+  warmup_s: 120          # traffic builds up before the ego is inserted
+  start_jitter_s: 60     # + seed-dependent extra warm-up
+  min_route_m: 250
+  ego: {length_m: 4.5, width_m: 1.8, max_speed_mps: 30, accel_min_mps2: -10, accel_max_mps2: 6,
+        max_abs_curvature: 0.5, depart_speed_mps: 8}
+  events: {offroad_tolerance_m: 0.3, stop_speed_mps: 0.5, stop_zone_m: 5,
+           terminate_on_collision: true, terminate_on_offroad: true}
+  reward: {progress: 1.0, collision: 10, off_road: 5, red_light: 5, stop_line: 2, comfort: 0.2}
+sumo:
+  time_to_teleport_s: 120
+  quiet: true
+town:                    # rdar_scenarios --config configs/sim.yaml
+  shapes: [grid, spider, rand]
+  tls_fraction: 0.35
+  allway_fraction: 0.2
+  density: 1.0
+  duration_s: 600
