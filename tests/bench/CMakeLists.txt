@@ -3,3 +3,6 @@ rdar_bench(transport_bench SOURCES transport_bench.cc DEPS rdar_testing rdar_msg
 target_compile_definitions(transport_bench PRIVATE RDAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
 rdar_bench(nn_bench SOURCES nn_bench.cc DEPS rdar_nn)
 rdar_bench(rdar_bench SOURCES rdar_bench.cc DEPS rdar_learner)
+if(RDAR_WITH_SUMO)
+  rdar_bench(sim_bench SOURCES sim_bench.cc DEPS rdar_sim_sumo)
+endif()
