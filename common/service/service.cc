@@ -76,6 +76,7 @@ int ServiceMain(int argc, char** argv, const ServiceSpec& spec) {
     return 2;
   }
   ctx.section = own.get();
+  ctx.root = root.get();
 
   StopFlag stop;
   std::atomic<bool> exiting{false};

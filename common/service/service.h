@@ -58,6 +58,7 @@ struct ServiceContext {
   transport::ExperimentOptions experiment;
   scene::SceneSpec scene;
   ConfigSection* section = nullptr;       // the service's own section (role name) of the file
+  ConfigSection* root = nullptr;          // the whole file (for shared sections such as `rdar`)
   std::string name() const { return role + "/" + id; }
 };
 

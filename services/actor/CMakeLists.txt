@@ -1,0 +1,2 @@
+rdar_library(rdar_actor_core SOURCES env_endpoint.cc actor_core.cc DEPS rdar_model rdar_driving_api rdar_sim_core)
+rdar_test(actor_core_test SOURCES actor_core_test.cc DEPS rdar_actor_core)

@@ -1,0 +1,242 @@
+#include "services/actor/actor_core.h"
+
+#include <algorithm>
+#include <functional>
+#include <numeric>
+
+#include <fmt/format.h>
+
+#include "common/core/log.h"
+#include "common/rdar/sampling.h"
+
+namespace rdar::actor {
+
+Status ActorOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("scenario_set", &scenario_set));
+  RDAR_RETURN_IF_ERROR(s.Read("seed", &seed));
+  RDAR_RETURN_IF_ERROR(s.Read("scenario_seeds", &scenario_seeds));
+  RDAR_RETURN_IF_ERROR(s.Read("stall_timeout_s", &stall_timeout_s));
+  RDAR_RETURN_IF_ERROR(s.Read("driving_action", &driving_action));
+  RDAR_RETURN_IF_ERROR(s.Read("max_workers", &max_workers));
+  RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
+  return Status::Ok();
+}
+
+Status ActorOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckNonEmpty("actor.scenario_set", scenario_set));
+  RDAR_RETURN_IF_ERROR(CheckRange("actor.scenario_seeds", static_cast<double>(scenario_seeds), 1, 1e12));
+  RDAR_RETURN_IF_ERROR(CheckRange("actor.stall_timeout_s", stall_timeout_s, 0.5, 3600));
+  RDAR_RETURN_IF_ERROR(CheckRange("actor.max_workers", max_workers, 1, 256));
+  RDAR_RETURN_IF_ERROR(CheckRange("actor.report_period_s", report_period_s, 0.05, 60));
+  if (driving_action != "mode" && driving_action != "sample") {
+    return Status::InvalidArgument(fmt::format("key 'actor.driving_action' = '{}': expected 'mode' or 'sample'", driving_action));
+  }
+  return Status::Ok();
+}
+
+ActorCore::ActorCore(const ActorOptions& options, std::shared_ptr<const rl::RdarModel> model,
+                     std::shared_ptr<const driving::DrivingPolicy> driver, int k_min, int k_max, int unroll_length,
+                     std::string actor_id, const Clock& clock)
+    : opt_(options),
+      model_(std::move(model)),
+      driver_(std::move(driver)),
+      k_min_(k_min),
+      k_max_(k_max),
+      T_(unroll_length),
+      actor_id_(std::move(actor_id)),
+      clock_(&clock),
+      params_(model_->InitParams()),
+      rng_(static_cast<uint64_t>(options.seed) ^ std::hash<std::string>{}(actor_id_)) {}
+
+Status ActorCore::SetWeights(const std::vector<float>& params, uint64_t version) {
+  Status st = nn::ImportFlat(model_->arch_hash(), params.data(), params.size(), &params_);
+  if (!st.ok()) return st;
+  has_weights_ = true;
+  version_ = version;
+  stats_.version = version;
+  return Status::Ok();
+}
+
+Status ActorCore::AddEndpoint(std::unique_ptr<EnvEndpoint> ep) {
+  const std::string id = ep->id();
+  if (slots_.count(id)) return Status::InvalidArgument(fmt::format("endpoint '{}' is already driven", id));
+  Slot& s = slots_[id];
+  s.ep = std::move(ep);
+  StartEpisode(&s);
+  return Status::Ok();
+}
+
+void ActorCore::RemoveEndpoint(const std::string& id, const std::string& why) {
+  auto it = slots_.find(id);
+  if (it == slots_.end()) return;
+  log::Warn("dropping sim worker '{}' ({}): its unfinished unroll of {} steps is discarded", id, why,
+            it->second.buf.k.size());
+  slots_.erase(it);
+  ++stats_.dropped_endpoints;
+}
+
+std::vector<std::string> ActorCore::EndpointIds() const {
+  std::vector<std::string> ids;
+  for (const auto& [id, s] : slots_) ids.push_back(id);
+  return ids;
+}
+
+void ActorCore::StartEpisode(Slot* s) {
+  std::uniform_int_distribution<long long> seed(0, opt_.scenario_seeds - 1);
+  s->k = rl::SampleK(k_min_, k_max_, rng_);
+  s->episode = next_episode_++;
+  s->episode_return = 0;
+  s->awaiting = s->awaiting_reset = true;
+  s->has_scene = false;
+  Status st = s->ep->SendReset(opt_.scenario_set, static_cast<uint64_t>(seed(rng_)));
+  if (!st.ok()) log::Warn("reset on '{}' not sent: {}", s->ep->id(), st.ToString());
+}
+
+void ActorCore::NewBuffer(Slot* s, scene::Scene first) {
+  s->buf = rl::Unroll();
+  s->buf.actor_id = actor_id_;
+  s->buf.arch_hash = model_->arch_hash();
+  s->buf.spec_hash = model_->spec().Hash();
+  s->buf.k_max = static_cast<uint32_t>(k_max_);
+  s->buf.scenes.push_back(std::move(first));
+  s->first_version = version_;
+}
+
+void ActorCore::Emit(Slot* s, std::vector<rl::Unroll>* out) {
+  rl::Unroll& u = s->buf;
+  u.unroll_length = static_cast<uint32_t>(T_);
+  u.trajectory_seq = next_seq_++;
+  u.policy_version = s->first_version;  // the oldest weights that acted in it (conservative lag)
+  scene::Scene last = u.scenes.back();
+  out->push_back(std::move(u));
+  ++stats_.unrolls;
+  NewBuffer(s, std::move(last));
+}
+
+void ActorCore::OnAnswer(Slot* s, EnvObservation&& o, std::vector<rl::Unroll>* out) {
+  s->awaiting = false;
+  if (s->awaiting_reset) {
+    s->awaiting_reset = false;
+    if (s->buf.scenes.empty()) {
+      NewBuffer(s, std::move(o.scene));
+    } else {
+      s->buf.scenes.push_back(std::move(o.scene));  // the first state of the new episode
+    }
+    s->has_scene = true;
+  } else {
+    ++stats_.env_steps;
+    const size_t t = s->buf.k.size() - 1;  // the action this answers
+    s->buf.reward[t] = static_cast<float>(o.reward);
+    s->buf.done[t] = o.done ? 1 : 0;
+    s->episode_return += o.reward;
+    if (o.done) {
+      ++stats_.episodes;
+      if (o.events.collision || o.done_reason == "collision") ++stats_.collisions;
+      returns_.push_back(s->episode_return);
+      if (returns_.size() > 100) returns_.erase(returns_.begin());
+      s->has_scene = false;
+    } else {
+      s->buf.scenes.push_back(std::move(o.scene));
+      s->has_scene = true;
+    }
+  }
+  // T actions and T+1 scenes: publish. After a done the bootstrap scene is the next episode's
+  // first, so emit only once it has arrived.
+  if (static_cast<int>(s->buf.k.size()) == T_ && s->buf.scenes.size() == static_cast<size_t>(T_) + 1) Emit(s, out);
+  if (!s->has_scene && !s->awaiting) StartEpisode(s);
+}
+
+int ActorCore::Tick(std::vector<rl::Unroll>* out) {
+  int answered = 0;
+  std::vector<std::string> lost;
+  for (auto& [id, s] : slots_) {
+    if (!s.awaiting) continue;
+    EnvObservation o;
+    Status err;
+    if (s.ep->Poll(&o, &err)) {
+      if (!err.ok()) {
+        if (s.awaiting_reset) {
+          ++stats_.reset_failures;
+          log::Warn("reset on '{}' failed ({}); trying another scenario", id, err.ToString());
+          StartEpisode(&s);
+          continue;
+        }
+        lost.push_back(id + "|" + err.ToString());
+        continue;
+      }
+      answered += s.awaiting_reset ? 0 : 1;
+      OnAnswer(&s, std::move(o), out);
+    } else if (s.ep->PendingSeconds() > opt_.stall_timeout_s) {
+      lost.push_back(id + "|stalled for " + fmt::format("{:.1f}", s.ep->PendingSeconds()) + " s");
+    }
+  }
+  for (const auto& l : lost) {
+    const auto bar = l.find('|');
+    RemoveEndpoint(l.substr(0, bar), l.substr(bar + 1));
+  }
+  if (!has_weights_) return answered;
+
+  // Every endpoint whose current state is not yet acted on: one batched inference.
+  std::vector<Slot*> ready;
+  std::vector<const scene::Scene*> scenes;
+  for (auto& [id, s] : slots_) {
+    if (s.has_scene && !s.awaiting) {
+      ready.push_back(&s);
+      scenes.push_back(&s.buf.scenes.back());
+    }
+  }
+  if (ready.empty()) return answered;
+  const auto batch = rl::PackScenes<float>(model_->spec(), scenes);
+  nn::Mat<float> logits;
+  model_->Score(params_, batch, &logits);
+  const int N = model_->spec().max_agents;
+  std::vector<scene::Scene> visible(ready.size());
+  std::vector<const scene::Scene*> vis_ptrs(ready.size());
+  std::vector<rl::KSample> samples(ready.size());
+  for (size_t i = 0; i < ready.size(); ++i) {
+    Slot* s = ready[i];
+    const scene::Scene& sc = s->buf.scenes.back();
+    Eigen::VectorXd row = logits.row(static_cast<Eigen::Index>(i)).cast<double>().transpose();
+    samples[i] = rl::SampleAction(row, sc.agent_mask.data(), s->k, rng_);
+    visible[i] = driving::ApplyVisibility(sc, samples[i].agents);
+    vis_ptrs[i] = &visible[i];
+  }
+  std::vector<driving::ActionProbs> probs;
+  Status st = driver_->Distribution(vis_ptrs, &probs);
+  if (!st.ok()) {
+    log::Error("driving policy failed: {}", st.ToString());
+    return answered;
+  }
+  const auto choice = opt_.driving_action == "sample" ? driving::ActionChoice::kSample : driving::ActionChoice::kMode;
+  for (size_t i = 0; i < ready.size(); ++i) {
+    Slot* s = ready[i];
+    rl::Unroll& u = s->buf;
+    if (u.k.empty()) s->first_version = version_;
+    u.k.push_back(static_cast<int32_t>(samples[i].agents.size()));
+    for (int j = 0; j < k_max_; ++j) {
+      u.sample_idx.push_back(j < static_cast<int>(samples[i].agents.size()) ? samples[i].agents[j] : -1);
+    }
+    u.behaviour_logp.push_back(static_cast<float>(samples[i].logp));
+    u.reward.push_back(0.f);
+    u.done.push_back(0);
+    u.episode_id.push_back(s->episode);
+    const int a = driving::Choose(probs[i], choice, &rng_);
+    Status sent = s->ep->SendStep(driver_->ActionOf(visible[i], a));
+    s->has_scene = false;
+    s->awaiting = true;
+    if (!sent.ok()) log::Warn("step to '{}' not sent: {}", s->ep->id(), sent.ToString());
+  }
+  (void)N;
+  // Local endpoints answer at once: take those answers in the same pass.
+  return answered;
+}
+
+ActorStats ActorCore::stats() const {
+  ActorStats s = stats_;
+  s.endpoints = static_cast<int>(slots_.size());
+  s.mean_episode_return =
+      returns_.empty() ? 0 : std::accumulate(returns_.begin(), returns_.end(), 0.0) / static_cast<double>(returns_.size());
+  return s;
+}
+
+}  // namespace rdar::actor

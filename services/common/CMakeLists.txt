@@ -1,0 +1,2 @@
+# Pieces shared by the RL services (learner, actor, evaluator).
+rdar_library(rdar_services_common SOURCES rdar_config.cc DEPS rdar_service rdar_model)

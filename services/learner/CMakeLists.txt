@@ -1,0 +1,1 @@
+rdar_service(learner SOURCES learner_service.cc DEPS rdar_learner rdar_services_common rdar_unroll_msg)

@@ -1,0 +1,176 @@
+// learner: consumes Trajectories from any number of actors, trains the RDAR relevance policy with
+// V-trace (learner core, common/rdar/learner.h), submits a WeightSnapshot to the parameter server
+// every `publish_every` updates, and checkpoints model + optimizer + counters so that a restart
+// resumes where it stopped. Never waits on actors beyond an empty queue.
+#include <filesystem>
+
+#include "common/core/clock.h"
+#include "common/core/log.h"
+#include "common/rdar/learner.h"
+#include "common/service/reporter.h"
+#include "common/service/service.h"
+#include "common/transport/msg_convert.h"
+#include "common/transport/unroll_convert.h"
+#include "idl/rdarPubSubTypes.h"
+#include "services/common/rdar_config.h"
+
+namespace rdar::learner {
+namespace {
+
+struct LearnerServiceOptions {
+  int publish_every = 5;          // updates between snapshots submitted to the param server, ≥ 1
+  int checkpoint_every = 50;      // updates between learner checkpoints, ≥ 1
+  std::string checkpoint_dir;     // "" = <run_dir>/learner
+  int max_queue = 256;            // unrolls held at most; beyond, the oldest arrivals are dropped
+  double report_period_s = 1.0;   // s between Throughput/Health reports
+  std::string model_name = "rdar";  // name stamped on snapshots
+
+  Status LoadFrom(ConfigSection& s) {
+    RDAR_RETURN_IF_ERROR(s.Read("publish_every", &publish_every));
+    RDAR_RETURN_IF_ERROR(s.Read("checkpoint_every", &checkpoint_every));
+    RDAR_RETURN_IF_ERROR(s.Read("checkpoint_dir", &checkpoint_dir));
+    RDAR_RETURN_IF_ERROR(s.Read("max_queue", &max_queue));
+    RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
+    RDAR_RETURN_IF_ERROR(s.Read("model_name", &model_name));
+    return Status::Ok();
+  }
+  Status Validate() const {
+    RDAR_RETURN_IF_ERROR(CheckRange("learner.publish_every", publish_every, 1, 1e6));
+    RDAR_RETURN_IF_ERROR(CheckRange("learner.checkpoint_every", checkpoint_every, 1, 1e9));
+    RDAR_RETURN_IF_ERROR(CheckRange("learner.max_queue", max_queue, 1, 100000));
+    RDAR_RETURN_IF_ERROR(CheckRange("learner.report_period_s", report_period_s, 0.05, 60));
+    return CheckNonEmpty("learner.model_name", model_name);
+  }
+};
+
+class LearnerService final : public service::Service {
+ public:
+  static Result<std::unique_ptr<service::Service>> Build(service::ServiceContext& ctx) {
+    auto svc = std::unique_ptr<LearnerService>(new LearnerService());
+    services::RdarSection rdar;
+    RDAR_RETURN_IF_ERROR(services::LoadRdarSection(ctx, &rdar));
+    rl::LearnerOptions core;
+    RDAR_RETURN_IF_ERROR(core.LoadFrom(*ctx.section));
+    RDAR_RETURN_IF_ERROR(svc->opt_.LoadFrom(*ctx.section));
+    RDAR_RETURN_IF_ERROR(ctx.section->Finish());
+    if (core.unroll_length == 0) core.unroll_length = rdar.unroll_length;
+    Status v = core.Validate();
+    if (v.ok()) v = svc->opt_.Validate();
+    if (!v.ok()) return v.WithContext(ctx.config_path);
+    if (svc->opt_.checkpoint_dir.empty()) {
+      svc->opt_.checkpoint_dir = (std::filesystem::path(ctx.experiment.run_dir) / "learner").string();
+    }
+    RDAR_ASSIGN_OR_RETURN(svc->learner_, rl::Learner::Create(core, rdar.model, ctx.scene));
+    if (std::filesystem::exists(rl::Learner::CheckpointMarker(svc->opt_.checkpoint_dir))) {
+      RDAR_RETURN_IF_ERROR(svc->learner_->LoadCheckpoint(svc->opt_.checkpoint_dir));
+      log::Info("resumed from checkpoint '{}' at version {}", svc->opt_.checkpoint_dir, svc->learner_->version());
+    }
+    svc->name_ = ctx.name();
+    RDAR_ASSIGN_OR_RETURN(svc->participant_, transport::Participant::Create(ctx.experiment, ctx.name()));
+    RDAR_ASSIGN_OR_RETURN(svc->traj_, svc->participant_->MakeReader<msg::TrajectoryPubSubType>(
+                                          transport::topics::kTrajectory, transport::profiles::kTrajectoryReader));
+    RDAR_ASSIGN_OR_RETURN(svc->submit_, svc->participant_->MakeWriter<msg::WeightSnapshotPubSubType>(
+                                            transport::topics::kWeightsSubmit, transport::profiles::kSubmitWriter));
+    RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(*svc->participant_, ctx.role, ctx.id));
+    return std::unique_ptr<service::Service>(std::move(svc));
+  }
+
+  Status Run(const service::StopFlag& stop) override {
+    // The current weights go out at once (after a wait for the param server), so actors can start.
+    submit_->WaitForMatched(1, 10.0);
+    RDAR_RETURN_IF_ERROR(Publish());
+    msg::Trajectory in;
+    rl::Unroll u;
+    uint64_t last_ckpt = learner_->version();
+    while (!stop.requested()) {
+      bool any = false;
+      if (traj_->Wait(learner_->queued() >= static_cast<size_t>(learner_->options().batch_size) ? 0.0 : 0.05)) {
+        while (traj_->Take(&in)) {
+          any = true;
+          reporter_->Count("bytes_in", static_cast<double>(transport::TrajectoryBytes(in)));
+          reporter_->Count("trajectories", 1);
+          if (learner_->queued() >= static_cast<size_t>(opt_.max_queue)) {
+            reporter_->Count("dropped", 1);
+            continue;
+          }
+          transport::UnrollFromMsg(in, &u);
+          auto verdict = learner_->Submit(std::move(u));
+          if (!verdict.ok()) log::Warn("trajectory {} from '{}' refused: {}", in.trajectory_seq(), in.actor_id(), verdict.status.ToString());
+        }
+      }
+      (void)any;
+      if (learner_->queued() >= static_cast<size_t>(learner_->options().batch_size)) {
+        auto up = learner_->Update();
+        if (!up.ok()) return up.status();
+        reporter_->Count("updates", 1);
+        reporter_->Count("samples", static_cast<double>(up->samples));
+        last_ = *up;
+        if (learner_->version() % opt_.publish_every == 0) RDAR_RETURN_IF_ERROR(Publish());
+        if (learner_->version() - last_ckpt >= static_cast<uint64_t>(opt_.checkpoint_every)) {
+          RDAR_RETURN_IF_ERROR(learner_->SaveCheckpoint(opt_.checkpoint_dir));
+          last_ckpt = learner_->version();
+        }
+      }
+      const auto st = learner_->stats();
+      reporter_->Set("version", static_cast<double>(st.version));
+      reporter_->Set("queue_depth", static_cast<double>(st.queued));
+      reporter_->Set("rejected", static_cast<double>(st.rejected));
+      reporter_->Set("policy_lag", last_.mean_policy_lag);
+      reporter_->Set("policy_lag_max", static_cast<double>(last_.max_policy_lag));
+      reporter_->Set("loss_total", last_.loss.total);
+      reporter_->Set("loss_policy", last_.loss.policy);
+      reporter_->Set("loss_critic", last_.loss.critic);
+      reporter_->Set("loss_entropy", last_.loss.entropy);
+      reporter_->Set("loss_smooth", last_.loss.smooth);
+      reporter_->Set("grad_norm", last_.grad_norm);
+      Status r = reporter_->MaybeReport(opt_.report_period_s);
+      if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
+    }
+    // A clean stop keeps every update: checkpoint and publish the final weights.
+    RDAR_RETURN_IF_ERROR(learner_->SaveCheckpoint(opt_.checkpoint_dir));
+    return Publish();
+  }
+
+ private:
+  LearnerService() = default;
+
+  Status Publish() {
+    const auto flat = learner_->ExportWeights();
+    WeightSnapshotData s;
+    s.model_name = opt_.model_name;
+    s.arch_hash = flat.arch_hash;
+    s.version = learner_->version();
+    s.params = flat.params;
+    s.producer = name_;
+    s.created_unix_ns = SystemClock::Get().UnixNanos();
+    s.Seal();
+    transport::SnapshotToMsg(s, &out_);
+    RDAR_RETURN_IF_ERROR(submit_->Write(out_, 10.0));
+    reporter_->Count("snapshots_out", 1);
+    reporter_->Count("bytes_out", static_cast<double>(s.params.size() * sizeof(float)));
+    log::Debug("submitted v{}", s.version);
+    return Status::Ok();
+  }
+
+  LearnerServiceOptions opt_;
+  std::string name_;
+  std::unique_ptr<rl::Learner> learner_;
+  rl::UpdateStats last_;
+  msg::WeightSnapshot out_;
+  std::unique_ptr<transport::Participant> participant_;
+  std::unique_ptr<transport::Reader<msg::TrajectoryPubSubType>> traj_;
+  std::unique_ptr<transport::Writer<msg::WeightSnapshotPubSubType>> submit_;
+  std::unique_ptr<service::Reporter> reporter_;
+};
+
+}  // namespace
+}  // namespace rdar::learner
+
+int main(int argc, char** argv) {
+  return rdar::service::ServiceMain(
+      argc, argv,
+      {"learner",
+       "RDAR learner: trains the relevance policy from actors' trajectories (V-trace, Adam), submits weight "
+       "snapshots to the parameter server, checkpoints itself and resumes from its checkpoint.",
+       nullptr, &rdar::learner::LearnerService::Build});
+}
