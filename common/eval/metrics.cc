@@ -1,0 +1,89 @@
+#include "common/eval/metrics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+
+namespace rdar::eval {
+
+Interval Wilson(int successes, int n, double z) {
+  if (n <= 0) return {0, 0, 1};
+  const double p = static_cast<double>(successes) / n, z2 = z * z;
+  const double denom = 1 + z2 / n;
+  const double centre = (p + z2 / (2 * n)) / denom;
+  const double half = z * std::sqrt(p * (1 - p) / n + z2 / (4.0 * n * n)) / denom;
+  return {p, std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
+double StudentT975(int dof) {
+  static const double table[] = {0,      12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+                                 2.201, 2.179,  2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+                                 2.080, 2.074,  2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042};
+  if (dof <= 0) return std::numeric_limits<double>::quiet_NaN();
+  if (dof <= 30) return table[dof];
+  const double z = 1.959964, n = dof;
+  return z + (z * z * z + z) / (4 * n) + (5 * std::pow(z, 5) + 16 * z * z * z + 3 * z) / (96 * n * n);
+}
+
+Interval MeanInterval(const std::vector<double>& v) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  if (v.empty()) return {nan, nan, nan};
+  double m = 0;
+  for (double x : v) m += x;
+  m /= v.size();
+  if (v.size() == 1) return {m, m, m};
+  double ss = 0;
+  for (double x : v) ss += (x - m) * (x - m);
+  const double sd = std::sqrt(ss / (v.size() - 1));
+  const double h = StudentT975(static_cast<int>(v.size()) - 1) * sd / std::sqrt(static_cast<double>(v.size()));
+  return {m, m - h, m + h};
+}
+
+std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, const AggregateOptions& options) {
+  std::map<std::pair<std::string, uint64_t>, double> log_progress;
+  for (const EpisodeRecord& r : records)
+    if (r.method == kLogMethod && !r.failed()) log_progress[{r.scenario, r.seed}] = r.progress_m;
+  // k order: kAllAgents after every finite k.
+  auto korder = [](int k) { return k == kAllAgents ? std::numeric_limits<int>::max() : k; };
+  std::map<std::pair<std::string, int>, std::vector<const EpisodeRecord*>> groups;
+  for (const EpisodeRecord& r : records)
+    if (r.method != kLogMethod) groups[{r.method, korder(r.k)}].push_back(&r);
+  std::vector<MethodStats> out;
+  for (const auto& [key, recs] : groups) {
+    MethodStats m;
+    m.method = key.first;
+    m.k = recs.front()->k;
+    std::vector<double> comfort, ratio;
+    double present = 0, score = 0;
+    for (const EpisodeRecord* r : recs) {
+      if (r->failed()) {
+        ++m.failed;
+        continue;
+      }
+      ++m.episodes;
+      m.collision.count += r->collision;
+      m.off_road.count += r->off_road;
+      m.red_light.count += r->red_light;
+      m.stop_line.count += r->stop_line;
+      comfort.push_back(r->comfort_mean);
+      present += r->mean_present;
+      score += r->score_s_per_step;
+      auto it = log_progress.find({r->scenario, r->seed});
+      if (it != log_progress.end() && it->second >= options.min_log_progress_m) ratio.push_back(r->progress_m / it->second);
+      else ++m.progress_missing;
+    }
+    for (RateStat* s : {&m.collision, &m.off_road, &m.red_light, &m.stop_line}) s->rate = Wilson(s->count, m.episodes);
+    m.comfort = MeanInterval(comfort);
+    m.progress_ratio = MeanInterval(ratio);
+    m.progress_n = static_cast<int>(ratio.size());
+    if (m.episodes > 0) {
+      m.mean_present = present / m.episodes;
+      m.score_ms_per_step = 1e3 * score / m.episodes;
+    }
+    out.push_back(std::move(m));
+  }
+  return out;
+}
+
+}  // namespace rdar::eval

@@ -1,0 +1,53 @@
+// Aggregation of evaluation episodes into the metrics of DESIGN.md §4 / the paper's Table 1, per
+// (method, k): every rate with its count and a 95 % Wilson interval, comfort and progress ratio as
+// mean ± Student-t 95 % interval, the progress ratio taken against the log run of the same scenario
+// and seed. Pure functions on values; thread-safe.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "common/eval/runner.h"
+
+namespace rdar::eval {
+
+struct Interval {
+  double value = 0, low = 0, high = 0;
+};
+
+// Wilson score interval of successes/n at z (1.96 = 95 %). n = 0 → {0, 0, 1}.
+Interval Wilson(int successes, int n, double z = 1.96);
+// Two-sided 97.5 % quantile of Student's t with `dof` degrees of freedom (exact table up to 30,
+// then the Cornish–Fisher expansion; 1.96 as dof → ∞).
+double StudentT975(int dof);
+// Mean and 95 % t interval; one value → {v, v, v}; empty → NaNs.
+Interval MeanInterval(const std::vector<double>& v);
+
+struct RateStat {
+  int count = 0;   // episodes with the event
+  Interval rate;   // fraction (0..1)
+};
+
+struct MethodStats {
+  std::string method;
+  int k = kAllAgents;
+  int episodes = 0;        // used (not failed)
+  int failed = 0;          // simulator errors, excluded
+  RateStat collision, off_road, red_light, stop_line;
+  Interval comfort;        // 0..1
+  Interval progress_ratio; // progress / log progress
+  int progress_n = 0;      // episodes with a usable log reference
+  int progress_missing = 0;  // episodes whose log run is missing or made < min_log_progress_m
+  double mean_present = 0;
+  double score_ms_per_step = 0;  // mean scorer time per step, ms
+};
+
+struct AggregateOptions {
+  double min_log_progress_m = 1.0;  // log runs that moved less are no reference (ratio skipped)
+};
+
+// One MethodStats per (method, k) among non-log records, sorted by method then k (kAllAgents
+// last). Log records give the progress reference.
+std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, const AggregateOptions& options = {});
+
+}  // namespace rdar::eval
