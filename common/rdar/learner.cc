@@ -1,5 +1,14 @@
 #include "common/rdar/learner.h"
 
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include <fmt/format.h>
+
+#include "common/core/checksum.h"
+
 #include <algorithm>
 #include <cmath>
 
@@ -195,6 +204,63 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
 Status Learner::ImportWeights(const nn::FlatParams& flat, uint64_t version) {
   RDAR_RETURN_IF_ERROR(nn::ImportFlat(flat, &params_));
   version_ = version;
+  return Status::Ok();
+}
+
+Status Learner::SaveCheckpoint(const std::string& dir) const {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) return Status::IoError(fmt::format("cannot create checkpoint folder '{}': {}", dir, ec.message()));
+  const std::string params_file = fmt::format("params-v{:012d}.rdarp", version_);
+  const std::string adam_file = fmt::format("adam-v{:012d}.state", version_);
+  RDAR_RETURN_IF_ERROR(nn::SaveParams(params_, dir + "/" + params_file));
+  RDAR_RETURN_IF_ERROR(adam_.SaveToFile(dir + "/" + adam_file));
+  std::string body = fmt::format(
+      "rdar_learner_checkpoint 1\nversion {}\nupdates {}\naccepted {}\nrejected {}\nsamples_trained {}\n"
+      "arch_hash {}\nparams {}\nadam {}\n",
+      version_, stats_.updates, stats_.accepted, stats_.rejected, stats_.samples_trained, model_->arch_hash(),
+      params_file, adam_file);
+  body += fmt::format("checksum {}\n", Checksum64(body.data(), body.size()));
+  RDAR_RETURN_IF_ERROR(nn::WriteFileAtomic(CheckpointMarker(dir), std::vector<uint8_t>(body.begin(), body.end())));
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string n = e.path().filename().string();
+    if ((n.rfind("params-v", 0) == 0 || n.rfind("adam-v", 0) == 0) && n != params_file && n != adam_file) {
+      fs::remove(e.path(), ec);
+    }
+  }
+  return Status::Ok();
+}
+
+Status Learner::LoadCheckpoint(const std::string& dir) {
+  const std::string marker = CheckpointMarker(dir);
+  std::ifstream f(marker);
+  if (!f) return Status::NotFound(fmt::format("no learner checkpoint at '{}'", marker));
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string text = ss.str();
+  const auto pos = text.rfind("checksum ");
+  if (pos == std::string::npos || std::to_string(Checksum64(text.data(), pos)) + "\n" != text.substr(pos + 9)) {
+    return Status::Corruption(fmt::format("learner checkpoint '{}': checksum mismatch (damaged file)", marker));
+  }
+  std::map<std::string, std::string> kv;
+  std::istringstream lines(text.substr(0, pos));
+  std::string key, value;
+  while (lines >> key >> value) kv[key] = value;
+  if (kv["rdar_learner_checkpoint"] != "1") return Status::Corruption(fmt::format("'{}': unknown checkpoint format", marker));
+  if (kv["arch_hash"] != std::to_string(model_->arch_hash())) {
+    return Status::Mismatch(fmt::format("learner checkpoint '{}' is of architecture {}, this learner is {}", marker,
+                                        kv["arch_hash"], model_->arch_hash()));
+  }
+  nn::Params<float> p = model_->InitParams();
+  RDAR_RETURN_IF_ERROR(nn::LoadParams(dir + "/" + kv["params"], &p));
+  RDAR_RETURN_IF_ERROR(adam_.LoadFromFile(dir + "/" + kv["adam"]));
+  params_ = std::move(p);
+  version_ = std::stoull(kv["version"]);
+  stats_.updates = std::stoull(kv["updates"]);
+  stats_.accepted = std::stoull(kv["accepted"]);
+  stats_.rejected = std::stoull(kv["rejected"]);
+  stats_.samples_trained = std::stoull(kv["samples_trained"]);
   return Status::Ok();
 }
 

@@ -78,6 +78,15 @@ class Learner {
   // Restores weights (e.g. from the param server after a restart) and sets the version.
   Status ImportWeights(const nn::FlatParams& flat, uint64_t version);
 
+  // Checkpoint of model + optimizer + counters in `dir`: versioned parameter and Adam files, then
+  // a marker file naming them, renamed into place last (a crash mid-write leaves the previous
+  // checkpoint intact). Older versioned files are removed.
+  Status SaveCheckpoint(const std::string& dir) const;
+  // Restores what SaveCheckpoint wrote: Mismatch for another architecture, Corruption for a
+  // damaged file, NotFound when there is no checkpoint.
+  Status LoadCheckpoint(const std::string& dir);
+  static std::string CheckpointMarker(const std::string& dir) { return dir + "/learner.ckpt"; }
+
   const RdarModel& model() const { return *model_; }
   std::shared_ptr<const RdarModel> model_ptr() const { return model_; }
   const nn::Params<float>& params() const { return params_; }

@@ -1,0 +1,56 @@
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "common/rdar/learner.h"
+#include "common/rdar/unroll_testing.h"
+
+namespace rdar::rl {
+namespace {
+
+TEST(LearnerCheckpoint, RestartResumesWeightsOptimizerAndVersion) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  ModelOptions mo;
+  mo.arch = "agent_encoder";
+  mo.d_model = 16;
+  mo.heads = 2;
+  mo.mlp_hidden = 16;
+  mo.head_hidden = 16;
+  LearnerOptions lo;
+  lo.batch_size = 2;
+  lo.learning_rate = 1e-3;
+  auto a = Learner::Create(lo, mo, spec).value();
+  auto b = Learner::Create(lo, mo, spec).value();
+  const std::string dir = ::testing::TempDir() + "/learner_ckpt_" + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  EXPECT_TRUE(b->LoadCheckpoint(dir).IsNotFound());
+  uint64_t seed = 5;
+  auto make = [&](uint64_t version) {
+    testing::RandomUnrollOptions o;
+    o.T = 4;
+    o.k_max = 3;
+    o.arch_hash = a->model().arch_hash();
+    o.policy_version = version;
+    return testing::MakeRandomUnroll(spec, o, seed++);
+  };
+  for (int i = 0; i < 6; ++i) ASSERT_TRUE(a->Submit(make(a->version())).ok()) << a->Submit(make(a->version())).status;
+  ASSERT_TRUE(a->Update().ok());
+  ASSERT_TRUE(a->Update().ok());
+  ASSERT_TRUE(a->SaveCheckpoint(dir).ok());
+  ASSERT_TRUE(b->LoadCheckpoint(dir).ok());
+  EXPECT_EQ(b->version(), 2u);
+  EXPECT_EQ(b->ExportWeights().params, a->ExportWeights().params);
+  // Same next update on both: the optimizer state was restored too.
+  auto u1 = make(2), u2 = make(2);
+  auto ua = a->TrainOn({&u1, &u2});
+  auto ub = b->TrainOn({&u1, &u2});
+  EXPECT_EQ(a->ExportWeights().params, b->ExportWeights().params);
+  EXPECT_EQ(ua.version, ub.version);
+  // A damaged marker is refused.
+  { std::ofstream(Learner::CheckpointMarker(dir), std::ios::app) << "x"; }
+  EXPECT_TRUE(b->LoadCheckpoint(dir).IsCorruption());
+}
+
+}  // namespace
+}  // namespace rdar::rl
