@@ -17,6 +17,26 @@ endif()
 set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
+# Eigen is 2-3x faster with AVX2+FMA than with the SSE2 baseline. Enabled when the build machine
+# runs them (binaries are then for machines of that kind; -DRDAR_SIMD=OFF for portable ones).
+option(RDAR_SIMD "Compile with -mavx2 -mfma when the build machine supports them" ON)
+if(RDAR_SIMD)
+  include(CheckCXXSourceRuns)
+  set(CMAKE_REQUIRED_FLAGS "-mavx2 -mfma")
+  check_cxx_source_runs("
+    #include <immintrin.h>
+    int main() {
+      if (!__builtin_cpu_supports(\"avx2\") || !__builtin_cpu_supports(\"fma\")) return 1;
+      __m256 a = _mm256_set1_ps(1.f), b = _mm256_fmadd_ps(a, a, a);
+      return _mm256_cvtss_f32(b) == 2.f ? 0 : 1;
+    }" RDAR_HAVE_AVX2_FMA)
+  unset(CMAKE_REQUIRED_FLAGS)
+  if(RDAR_HAVE_AVX2_FMA)
+    add_compile_options(-mavx2 -mfma)
+    message(STATUS "RDAR: AVX2 + FMA enabled")
+  endif()
+endif()
+
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(RdarHelpers)
 
