@@ -1,0 +1,130 @@
+// sim_worker: one simulator per process (SUMO via libsumo, or the fake one for fast tests) served
+// over DDS. Thin adapter over WorkerCore: DriveCommands from rdar/<prefix>/sim/<id>/cmd are
+// answered one for one on rdar/<prefix>/sim/<id>/obs; Health (owner) and Throughput go to the
+// shared stats topics. A SUMO abort kills the process: whoever launched it restarts it and the
+// episode in flight is lost (never half-recorded, since answers are only written after the step).
+#include <filesystem>
+
+#include "common/core/clock.h"
+#include "common/core/log.h"
+#include "common/service/reporter.h"
+#include "common/service/service.h"
+#include "common/sim/fake_simulator.h"
+#include "common/sim/sim_options.h"
+#include "common/sim/sumo_simulator.h"
+#include "idl/rdarPubSubTypes.h"
+#include "services/sim_worker/worker_core.h"
+
+namespace rdar::sim_worker {
+namespace {
+
+class SimWorkerService final : public service::Service {
+ public:
+  static Result<std::unique_ptr<service::Service>> Build(service::ServiceContext& ctx) {
+    WorkerOptions opt;
+    RDAR_RETURN_IF_ERROR(LoadAndValidate(*ctx.section, &opt));
+    sim::SimOptions sim_opt;
+    {
+      RDAR_ASSIGN_OR_RETURN(ConfigSection s, ctx.root->Section("sim"));
+      RDAR_RETURN_IF_ERROR(sim_opt.LoadFrom(s));
+      RDAR_RETURN_IF_ERROR(s.Finish());
+    }
+    sim_opt.scene = ctx.scene;
+    if (Status v = sim_opt.Validate(); !v.ok()) return v.WithContext(ctx.config_path.empty() ? "<defaults>" : ctx.config_path);
+
+    std::unique_ptr<sim::Simulator> sim;
+    ScenarioCatalog catalog;
+    std::string sets_path = opt.scenarios;
+    if (sets_path.empty() && opt.backend == "sumo") {
+      RDAR_ASSIGN_OR_RETURN(sets_path, EnsureDefaultScenarioSets(opt, ctx.experiment.run_dir));
+    }
+    if (!sets_path.empty()) {
+      auto sets = sim::ReadScenarioSets(sets_path);
+      if (!sets.ok()) return sets.status().WithContext("sim_worker.scenarios");
+      catalog = ScenarioCatalog(std::move(sets).value());
+      log::Info("scenario sets {}: {} train towns, {} eval scenarios", sets_path, catalog.sets().train.size(),
+                catalog.sets().eval.size());
+    }
+    if (opt.backend == "sumo") {
+      RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(sim_opt, opt.sumo));
+      sim = std::move(s);
+    } else {
+      RDAR_ASSIGN_OR_RETURN(auto s, sim::FakeSimulator::Create(sim_opt, opt.fake));
+      sim = std::move(s);
+    }
+    auto svc = std::unique_ptr<SimWorkerService>(new SimWorkerService(opt));
+    svc->core_ = std::make_unique<WorkerCore>(ctx.id, std::move(sim), std::move(catalog), opt.owner_timeout_s);
+    RDAR_ASSIGN_OR_RETURN(svc->participant_, transport::Participant::Create(ctx.experiment, ctx.name()));
+    RDAR_ASSIGN_OR_RETURN(svc->cmd_, svc->participant_->MakeReader<msg::DriveCommandPubSubType>(
+                                         transport::topics::SimCommand(ctx.id), transport::profiles::kCommandReader));
+    RDAR_ASSIGN_OR_RETURN(svc->obs_, svc->participant_->MakeWriter<msg::ObservationPubSubType>(
+                                         transport::topics::SimObservation(ctx.id), transport::profiles::kCommandWriter));
+    RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(*svc->participant_, ctx.role, ctx.id));
+    log::Info("backend {}, serving {} / {}", opt.backend, svc->cmd_->topic(), svc->obs_->topic());
+    return std::unique_ptr<service::Service>(std::move(svc));
+  }
+
+  Status Run(const service::StopFlag& stop) override {
+    const Clock& clock = SystemClock::Get();
+    msg::DriveCommand cmd;
+    msg::Observation out;  // reused: scene sequences keep their capacity
+    WorkerCore::Counters last = core_->counters();
+    std::string reported_owner = "-";
+    while (!stop.requested()) {
+      if (cmd_->Wait(0.05)) {
+        while (!stop.requested() && cmd_->Take(&cmd)) {
+          core_->Handle(cmd, clock.NowSeconds(), &out);
+          if (!out.error().empty()) log::Debug("refused {} from '{}' (seq {}): {}", static_cast<int>(cmd.kind()), cmd.actor_id(), cmd.request_seq(), out.error());
+          Status w = obs_->Write(out, 5.0);
+          if (!w.ok()) log::Warn("answer to '{}' seq {} not written: {}", cmd.actor_id(), cmd.request_seq(), w.ToString());
+        }
+      }
+      core_->ExpireOwner(clock.NowSeconds());
+      const auto& c = core_->counters();
+      reporter_->Count("env_steps", static_cast<double>(c.env_steps - last.env_steps));
+      reporter_->Count("episodes", static_cast<double>(c.episodes - last.episodes));
+      reporter_->Count("resets", static_cast<double>(c.resets - last.resets));
+      reporter_->Count("refused", static_cast<double>(c.refused - last.refused));
+      last = c;
+      reporter_->Set("agents_in_view", c.agents_in_view);
+      reporter_->Set("step_ms", c.step_ms);
+      reporter_->Set("reset_ms", c.reset_ms);
+      reporter_->Set("sim_errors", static_cast<double>(c.sim_errors));
+      reporter_->Set("owned", core_->owner().empty() ? 0.0 : 1.0);
+      reporter_->SetOwner(core_->owner());
+      Status r;
+      if (core_->owner() != reported_owner) {  // ownership changes are published at once
+        reported_owner = core_->owner();
+        r = reporter_->Report(msg::HEALTH_OK, reported_owner.empty() ? "free" : "owned");
+      } else {
+        r = reporter_->MaybeReport(opt_.report_period_s, msg::HEALTH_OK, reported_owner.empty() ? "free" : "owned");
+      }
+      if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
+    }
+    (void)reporter_->Report(msg::HEALTH_STOPPING, "stopping");
+    return Status::Ok();
+  }
+
+ private:
+  explicit SimWorkerService(WorkerOptions opt) : opt_(std::move(opt)) {}
+  WorkerOptions opt_;
+  std::unique_ptr<WorkerCore> core_;
+  std::unique_ptr<transport::Participant> participant_;
+  std::unique_ptr<transport::Reader<msg::DriveCommandPubSubType>> cmd_;
+  std::unique_ptr<transport::Writer<msg::ObservationPubSubType>> obs_;
+  std::unique_ptr<service::Reporter> reporter_;
+};
+
+}  // namespace
+}  // namespace rdar::sim_worker
+
+int main(int argc, char** argv) {
+  return rdar::service::ServiceMain(
+      argc, argv,
+      {"sim_worker",
+       "RDAR simulator worker: one SUMO (or fake) simulator served over DDS. Answers every DriveCommand on "
+       "sim/<id>/cmd with one Observation on sim/<id>/obs; claimed by the first RESET, refuses other actors, "
+       "freed by RELEASE or an owner silent for sim_worker.owner_timeout_s. Config: `sim_worker:` (backend, "
+       "scenarios, owner_timeout_s, report_period_s, sumo, fake, town) and `sim:` (common/sim/sim_options.h).",
+       nullptr, &rdar::sim_worker::SimWorkerService::Build});
+}

@@ -1,0 +1,107 @@
+// The sim_worker protocol without DDS: ownership (claimed by the first RESET, refused to other
+// actors, freed by RELEASE or an owner silent for owner_timeout_s), scenario-set resolution, and
+// exactly one Observation per DriveCommand (echoing worker_id, actor_id, request_seq, episode_id).
+// The service (sim_worker.cc) only moves messages between the topics and this class.
+// Not thread-safe: one thread drives a WorkerCore (and its Simulator).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <utility>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+#include "common/sim/fake_simulator.h"
+#include "common/sim/scenario_gen.h"
+#include "common/sim/simulator.h"
+#include "common/sim/sumo_simulator.h"
+#include "idl/rdar.h"
+
+namespace rdar::sim_worker {
+
+// The `sim_worker:` config section (the simulator options come from the shared `sim:` section).
+struct WorkerOptions {
+  std::string backend = "sumo";      // "sumo" (libsumo, one per process) | "fake" (FakeSimulator)
+  // sets.yaml written by rdar_scenarios. Empty: <run_dir>/scenarios/sets.yaml, generated on first
+  // start (sumo backend) from `town` with default_* towns; the fake backend needs none.
+  std::string scenarios;
+  double owner_timeout_s = 10.0;     // an owner silent this long loses the worker
+  double report_period_s = 0.5;      // Health/Throughput period
+  int default_train_towns = 3;       // towns of the generated default set
+  int default_eval_towns = 2;
+  int default_eval_seeds = 4;        // episode seeds per default eval town
+  uint64_t default_master_seed = 1;  // as rdar_scenarios --seed
+  sim::SumoOptions sumo;             // nested `sumo:` section
+  sim::FakeOptions fake;             // nested `fake:` section
+  sim::TownOptions town;             // nested `town:` section (towns of the default set)
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// Resolves a RESET's (scenario_set, scenario_seed) to a scenario and an episode seed.
+// "train": town train[seed % n], episode seed = seed. "eval": eval[seed % n] (town, fixed seed).
+// Anything else: a user scenario path (.sumocfg, a scenario dir, a .net.xml or "net,routes"),
+// episode seed = seed; NotFound if a file it names does not exist. Without sets (fake backend),
+// "train"/"eval" pass through as names. Immutable after construction.
+class ScenarioCatalog {
+ public:
+  ScenarioCatalog() = default;
+  explicit ScenarioCatalog(sim::ScenarioSets sets) : sets_(std::move(sets)), have_sets_(true) {}
+  Result<std::pair<std::string, uint64_t>> Resolve(const std::string& set, uint64_t seed) const;
+  bool have_sets() const { return have_sets_; }
+  const sim::ScenarioSets& sets() const { return sets_; }
+
+ private:
+  sim::ScenarioSets sets_;
+  bool have_sets_ = false;
+};
+
+// The default scenario sets of a worker started without `scenarios`: <run_dir>/scenarios/sets.yaml,
+// generated once (towns as rdar_scenarios --seed default_master_seed would make them). Safe when
+// several workers start together: an exclusive flock on <run_dir>/scenarios.lock serialises them,
+// and the set is generated in a temporary folder renamed into place, so a killed generator never
+// leaves a half set behind. Returns the path of sets.yaml.
+Result<std::string> EnsureDefaultScenarioSets(const WorkerOptions& options, const std::string& run_dir);
+
+class WorkerCore {
+ public:
+  struct Counters {
+    uint64_t commands = 0, env_steps = 0, episodes = 0, resets = 0, refused = 0, sim_errors = 0, expired = 0;
+    int agents_in_view = 0;   // of the last answered scene
+    double step_ms = 0;       // wall time of the last Step/Reset call into the simulator
+    double reset_ms = 0;
+  };
+
+  WorkerCore(std::string worker_id, std::unique_ptr<sim::Simulator> sim, ScenarioCatalog catalog, double owner_timeout_s);
+
+  // Answers one command into *out (always fully overwritten). `now_s` is a monotonic time.
+  void Handle(const msg::DriveCommand& cmd, double now_s, msg::Observation* out);
+  // Frees the worker (dropping its episode) if the owner sent nothing for owner_timeout_s.
+  // Returns true if it did.
+  bool ExpireOwner(double now_s);
+
+  const std::string& owner() const { return owner_; }
+  const std::string& worker_id() const { return id_; }
+  bool episode_running() const { return sim_->episode_running(); }
+  const Counters& counters() const { return counters_; }
+  sim::Simulator& simulator() { return *sim_; }
+
+ private:
+  void Refuse(const Status& s, msg::Observation* out);
+  void Fill(const sim::StepResult& r, msg::Observation* out);
+  void Release();
+
+  std::string id_;
+  std::unique_ptr<sim::Simulator> sim_;
+  ScenarioCatalog catalog_;
+  double owner_timeout_s_;
+  uint64_t spec_hash_;
+  std::string owner_;          // "" = free
+  double owner_last_s_ = 0;
+  uint64_t episode_id_ = 0;
+  bool have_episode_ = false;  // an episode of the owner was started (and not dropped)
+  Counters counters_;
+};
+
+}  // namespace rdar::sim_worker

@@ -1,0 +1,152 @@
+// WorkerCore without DDS, on the fake simulator: one answer per command with echoed ids,
+// ownership claim/refusal/release/timeout, refused actions and bad scenarios with the worker still
+// serving, injected sim errors ending the episode, scenario-set resolution.
+#include "services/sim_worker/worker_core.h"
+
+#include <cmath>
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+namespace rdar::sim_worker {
+namespace {
+
+msg::DriveCommand Cmd(const std::string& actor, msg::CommandKind kind, uint64_t seq, uint64_t episode = 7) {
+  msg::DriveCommand c;
+  c.worker_id("w0");
+  c.actor_id(actor);
+  c.kind(kind);
+  c.request_seq(seq);
+  c.episode_id(episode);
+  c.scenario_set("train");
+  c.scenario_seed(3);
+  return c;
+}
+
+std::unique_ptr<WorkerCore> MakeCore(int fail_at_step = -1, double timeout = 10) {
+  sim::SimOptions o;
+  o.episode_steps = 5;
+  sim::FakeOptions f;
+  f.fail_at_step = fail_at_step;
+  return std::make_unique<WorkerCore>("w0", std::move(sim::FakeSimulator::Create(o, f).value()), ScenarioCatalog(), timeout);
+}
+
+TEST(WorkerCore, ResetStepsEchoIdsAndEndsEpisode) {
+  auto core = MakeCore();
+  msg::Observation o;
+  core->Handle(Cmd("a", msg::CMD_RESET, 1), 0, &o);
+  ASSERT_EQ(o.error(), "");
+  EXPECT_EQ(o.worker_id(), "w0");
+  EXPECT_EQ(o.actor_id(), "a");
+  EXPECT_EQ(o.request_seq(), 1u);
+  EXPECT_EQ(o.episode_id(), 7u);
+  EXPECT_EQ(o.step(), 0u);
+  EXPECT_EQ(o.spec_hash(), core->simulator().spec().Hash());
+  EXPECT_GT(o.scene().agent_mask().size(), 0u);
+  EXPECT_EQ(core->owner(), "a");
+  for (int i = 1; i <= 5; ++i) {
+    auto c = Cmd("a", msg::CMD_STEP, 1 + i);
+    c.accel(0.5f);
+    core->Handle(c, i, &o);
+    ASSERT_EQ(o.error(), "") << i;
+    EXPECT_EQ(o.step(), static_cast<uint32_t>(i));
+    EXPECT_EQ(o.request_seq(), static_cast<uint64_t>(1 + i));
+    EXPECT_EQ(o.done(), i == 5);
+    EXPECT_GT(o.events().progress_m(), 0.f);
+  }
+  EXPECT_EQ(o.done_reason(), "time_limit");
+  core->Handle(Cmd("a", msg::CMD_STEP, 10), 6, &o);  // after done: refused, worker still owned
+  EXPECT_NE(o.error().find("no running episode"), std::string::npos) << o.error();
+  EXPECT_EQ(core->counters().env_steps, 5u);
+  EXPECT_EQ(core->counters().episodes, 1u);
+}
+
+TEST(WorkerCore, OwnershipRefusalReleaseAndTimeout) {
+  auto core = MakeCore(-1, 2.0);
+  msg::Observation o;
+  core->Handle(Cmd("a", msg::CMD_RESET, 1), 0, &o);
+  ASSERT_EQ(o.error(), "");
+  core->Handle(Cmd("b", msg::CMD_RESET, 1), 0.5, &o);
+  EXPECT_EQ(o.error(), "owned by a");
+  EXPECT_EQ(o.actor_id(), "b");
+  core->Handle(Cmd("b", msg::CMD_STEP, 2), 0.6, &o);
+  EXPECT_EQ(o.error(), "owned by a");
+  core->Handle(Cmd("a", msg::CMD_RELEASE, 2), 1.0, &o);
+  EXPECT_EQ(o.error(), "");
+  EXPECT_EQ(core->owner(), "");
+  core->Handle(Cmd("b", msg::CMD_RESET, 3, 9), 1.1, &o);
+  ASSERT_EQ(o.error(), "");
+  EXPECT_EQ(core->owner(), "b");
+  EXPECT_FALSE(core->ExpireOwner(2.9));
+  EXPECT_TRUE(core->ExpireOwner(3.2));  // b silent for 2.1 s
+  EXPECT_EQ(core->owner(), "");
+  core->Handle(Cmd("b", msg::CMD_STEP, 4, 9), 3.3, &o);  // episode dropped with the ownership
+  EXPECT_NE(o.error().find("free"), std::string::npos) << o.error();
+  core->Handle(Cmd("a", msg::CMD_RESET, 5), 3.4, &o);
+  EXPECT_EQ(o.error(), "");
+  EXPECT_EQ(core->owner(), "a");
+}
+
+TEST(WorkerCore, RefusesBadActionsAndScenariosAndKeepsServing) {
+  auto core = MakeCore();
+  msg::Observation o;
+  auto bad = Cmd("a", msg::CMD_RESET, 1);
+  bad.scenario_set("/nonexistent/town.sumocfg");
+  core->Handle(bad, 0, &o);
+  EXPECT_NE(o.error().find("NotFound"), std::string::npos) << o.error();
+  EXPECT_EQ(core->owner(), "");  // a failed reset claims nothing
+  core->Handle(Cmd("a", msg::CMD_RESET, 2), 0, &o);
+  ASSERT_EQ(o.error(), "");
+  auto nan = Cmd("a", msg::CMD_STEP, 3);
+  nan.accel(std::nanf(""));
+  core->Handle(nan, 1, &o);
+  EXPECT_NE(o.error().find("not finite"), std::string::npos) << o.error();
+  EXPECT_EQ(o.request_seq(), 3u);
+  auto far = Cmd("a", msg::CMD_STEP, 4);
+  far.steer(5.f);
+  core->Handle(far, 1, &o);
+  EXPECT_NE(o.error().find("curvature"), std::string::npos) << o.error();
+  auto stale = Cmd("a", msg::CMD_STEP, 5, 99);
+  core->Handle(stale, 1, &o);
+  EXPECT_NE(o.error().find("episode_id 99"), std::string::npos) << o.error();
+  core->Handle(Cmd("a", msg::CMD_STEP, 6), 1, &o);
+  EXPECT_EQ(o.error(), "");
+  EXPECT_EQ(o.step(), 1u);  // refused commands did not step
+  auto other = Cmd("a", msg::CMD_STEP, 7);
+  other.worker_id("w1");
+  core->Handle(other, 1, &o);
+  EXPECT_NE(o.error().find("worker 'w1'"), std::string::npos) << o.error();
+}
+
+TEST(WorkerCore, SimErrorEndsEpisodeWithReason) {
+  auto core = MakeCore(2);
+  msg::Observation o;
+  core->Handle(Cmd("a", msg::CMD_RESET, 1), 0, &o);
+  core->Handle(Cmd("a", msg::CMD_STEP, 2), 0, &o);
+  EXPECT_FALSE(o.done());
+  core->Handle(Cmd("a", msg::CMD_STEP, 3), 0, &o);
+  EXPECT_EQ(o.error(), "");
+  EXPECT_TRUE(o.done());
+  EXPECT_EQ(o.done_reason().rfind("sim_error", 0), 0u) << o.done_reason();
+  EXPECT_EQ(core->counters().sim_errors, 1u);
+  core->Handle(Cmd("a", msg::CMD_RESET, 4, 8), 0, &o);  // the worker goes on
+  EXPECT_EQ(o.error(), "");
+  EXPECT_EQ(o.episode_id(), 8u);
+}
+
+TEST(ScenarioCatalog, ResolvesSetsDeterministically) {
+  sim::ScenarioSets s;
+  s.train = {"/t/a", "/t/b", "/t/c"};
+  s.eval = {{"/e/x", 11}, {"/e/y", 12}};
+  ScenarioCatalog c(s);
+  EXPECT_EQ(c.Resolve("train", 4).value(), std::make_pair(std::string("/t/b"), uint64_t{4}));
+  EXPECT_EQ(c.Resolve("eval", 3).value(), std::make_pair(std::string("/e/y"), uint64_t{12}));
+  EXPECT_TRUE(c.Resolve("/no/such/file.sumocfg", 1).status().IsNotFound());
+  EXPECT_TRUE(c.Resolve("", 1).status().IsInvalidArgument());
+  const std::string here = std::filesystem::temp_directory_path().string();
+  EXPECT_EQ(c.Resolve(here, 5).value().first, here);
+  EXPECT_EQ(ScenarioCatalog().Resolve("eval", 5).value().first, "eval");
+}
+
+}  // namespace
+}  // namespace rdar::sim_worker
