@@ -1,0 +1,208 @@
+// π^D model: masked agents have no influence (bit-identical outputs), visible agents do, gradients
+// match finite differences, the action space encodes/decodes labels, the frozen file round-trips
+// and damaged files are refused.
+#include "common/driving/policy_model.h"
+
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "common/sim/fake_simulator.h"
+
+namespace rdar::driving {
+namespace {
+
+std::vector<scene::Scene> FakeScenes(int n, uint64_t seed) {
+  sim::SimOptions so;
+  auto sim = sim::FakeSimulator::Create(so).value();
+  std::vector<scene::Scene> out;
+  auto r = sim->Reset({"fake", seed});
+  EXPECT_TRUE(r.ok()) << r.status();
+  out.push_back(r->scene);
+  while (static_cast<int>(out.size()) < n) {
+    auto s = sim->Step(r->expert_action);
+    EXPECT_TRUE(s.ok());
+    r = std::move(s);
+    out.push_back(r->scene);
+    if (r->done) r = sim->Reset({"fake", ++seed});
+  }
+  return out;
+}
+
+std::shared_ptr<const DrivingModel> SmallModel(int blocks = 1) {
+  DrivingModelOptions o;
+  o.d_model = 16;
+  o.heads = 2;
+  o.mlp_hidden = 24;
+  o.head_hidden = 24;
+  o.self_blocks = blocks;
+  o.init_seed = 7;
+  return DrivingModel::Create(o, scene::SceneSpec{}).value();
+}
+
+std::vector<float> Logits(const DrivingModel& m, const nn::Params<float>& p, const std::vector<const scene::Scene*>& s) {
+  nn::MatF l;
+  m.Forward<float>(p, m.Pack<float>(s), &l, nullptr);
+  return std::vector<float>(l.data(), l.data() + l.size());
+}
+
+TEST(DrivingModel, MaskedAgentHasNoEffectBitIdentical) {
+  auto model = SmallModel(2);
+  nn::Params<float> p = model->InitParams();
+  auto scenes = FakeScenes(3, 1);
+  const scene::Scene& base = scenes[0];
+  ASSERT_GE(base.num_agents(), 4);
+  std::vector<int> present;
+  for (int i = 0; i < 128; ++i)
+    if (base.agent_mask[i]) present.push_back(i);
+  // Hide the first two present agents.
+  std::vector<int> visible(present.begin() + 2, present.end());
+  scene::Scene hidden = ApplyVisibility(base, visible);
+  const auto ref = Logits(*model, p, {&hidden});
+  const auto ref_batched = Logits(*model, p, {&scenes[1], &hidden, &scenes[2]});
+  // Rewrite every feature of the hidden slots (and of empty slots) with garbage.
+  scene::Scene garbage = hidden;
+  const int ad = model->spec().agent_dim();
+  for (int i = 0; i < 128; ++i) {
+    if (garbage.agent_mask[i]) continue;
+    for (int f = 0; f < ad; ++f) garbage.agent(i, ad)[f] = 1e3f * std::sin(1.0f + i * 13 + f);
+  }
+  const auto got = Logits(*model, p, {&garbage});
+  const auto got_batched = Logits(*model, p, {&scenes[1], &garbage, &scenes[2]});
+  ASSERT_EQ(ref.size(), got.size());
+  EXPECT_EQ(0, std::memcmp(ref.data(), got.data(), ref.size() * sizeof(float)));
+  EXPECT_EQ(0, std::memcmp(ref_batched.data(), got_batched.data(), ref_batched.size() * sizeof(float)));
+  // Through the seam too.
+  auto pol = NeuralDrivingPolicy::Create(model, p).value();
+  std::vector<ActionProbs> a, b;
+  ASSERT_TRUE(pol->Distribution({&hidden}, &a).ok());
+  ASSERT_TRUE(pol->Distribution({&garbage}, &b).ok());
+  EXPECT_EQ(0, std::memcmp(a[0].data(), b[0].data(), a[0].size() * sizeof(float)));
+  // A visible agent does matter: moving it changes the output (so the test above can fail).
+  scene::Scene moved = hidden;
+  moved.agent(visible[0], ad)[scene::kAgX] += 3.f;
+  const auto changed = Logits(*model, p, {&moved});
+  EXPECT_NE(0, std::memcmp(ref.data(), changed.data(), ref.size() * sizeof(float)));
+  // And hiding agents changes it as well.
+  const auto full = Logits(*model, p, {&base});
+  EXPECT_NE(0, std::memcmp(ref.data(), full.data(), ref.size() * sizeof(float)));
+}
+
+TEST(DrivingModel, GradientMatchesFiniteDifferences) {
+  auto model = SmallModel(1);
+  nn::Params<double> p = model->InitParams().Cast<double>();
+  auto scenes = FakeScenes(2, 3);
+  std::vector<const scene::Scene*> sp = {&scenes[0], &scenes[1]};
+  scenes[1] = ApplyVisibility(scenes[1], {});  // one scene without agents
+  const auto in = model->Pack<double>(sp);
+  nn::MatD w = nn::MatD::Random(2, model->num_actions());
+  auto loss = [&](const nn::Params<double>& q) {
+    nn::MatD l;
+    model->Forward<double>(q, in, &l, nullptr);
+    return (l.array() * w.array()).sum();
+  };
+  DrivingModel::Cache<double> cache;
+  nn::MatD l;
+  model->Forward<double>(p, in, &l, &cache);
+  nn::Params<double> g(model->layout());
+  model->Backward<double>(p, cache, w, &g);
+  std::mt19937_64 rng(5);
+  int checked = 0;
+  for (const auto& t : model->layout()->tensors()) {
+    for (int k = 0; k < 3; ++k) {
+      const size_t i = t.offset + rng() % t.size();
+      nn::Params<double> a = p, b = p;
+      const double h = 1e-5;
+      a.values()[i] += h;
+      b.values()[i] -= h;
+      const double num = (loss(a) - loss(b)) / (2 * h);
+      EXPECT_NEAR(g.values()[i], num, 1e-5 + 1e-4 * std::abs(num)) << t.name;
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 30);
+}
+
+TEST(DrivingModel, TargetsAndActions) {
+  auto model = SmallModel();
+  auto scenes = FakeScenes(1, 2);
+  const scene::Scene& s = scenes[0];
+  const double kref = ReferenceCurvature(s, model->options().actions);
+  std::vector<float> t(model->num_actions());
+  model->EncodeTarget(s, {0.55, kref + 0.02}, t.data());
+  double sum = 0, ea = 0, ek = 0;
+  for (int i = 0; i < model->num_actions(); ++i) {
+    sum += t[i];
+    const sim::Action a = model->ActionOf(s, i);
+    ea += t[i] * a.accel;
+    ek += t[i] * a.curvature;
+  }
+  EXPECT_NEAR(sum, 1.0, 1e-6);
+  EXPECT_NEAR(ea, 0.55, 1e-5);  // two-hot: the expectation reproduces the label
+  EXPECT_NEAR(ek, kref + 0.02, 1e-5);
+  // Out-of-range labels go to the end bins.
+  model->EncodeTarget(s, {-20, kref}, t.data());
+  EXPECT_NEAR(model->ActionOf(s, static_cast<int>(std::max_element(t.begin(), t.end()) - t.begin())).accel, -7.0, 1e-9);
+}
+
+TEST(DrivingModel, ReferenceCurvatureFollowsARightBend) {
+  scene::SceneSpec spec;
+  scene::Scene s = scene::Scene::Empty(spec);
+  s.ego[scene::kEgoLength] = 4.5f;
+  s.ego[scene::kEgoSpeed] = 10.f;
+  const double R = 30.0;  // circle of radius 30 m to the right, starting at the front bumper
+  for (int k = 0; k < spec.route_points; ++k) {
+    const double arc = 100.0 * k / (spec.route_points - 1), th = arc / R;
+    s.route[2 * k] = static_cast<float>(2.25 + R * std::sin(th));
+    s.route[2 * k + 1] = static_cast<float>(-R * (1 - std::cos(th)));
+    s.route_mask[k] = 1;
+  }
+  const double k = ReferenceCurvature(s, ActionSpaceOptions{});
+  EXPECT_LT(k, -0.5 / R);
+  EXPECT_GT(k, -2.0 / R);
+}
+
+TEST(DrivingPolicyFile, RoundTripAndRefusals) {
+  auto model = SmallModel();
+  nn::Params<float> p = model->InitParams();
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/driving_model_test";
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "/pi_d.bin";
+  ASSERT_TRUE(SaveDrivingPolicy(*model, p, path).ok());
+  auto loaded = LoadNeuralDrivingPolicy(path);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ((*loaded)->arch_hash(), model->arch_hash());
+  auto scenes = FakeScenes(2, 4);
+  std::vector<ActionProbs> a, b;
+  auto orig = NeuralDrivingPolicy::Create(model, p).value();
+  ASSERT_TRUE(orig->Distribution({&scenes[0], &scenes[1]}, &a).ok());
+  ASSERT_TRUE((*loaded)->Distribution({&scenes[0], &scenes[1]}, &b).ok());
+  EXPECT_EQ(a, b);
+  ASSERT_TRUE(LoadDrivingPolicy(path).ok());
+
+  std::ifstream in(path, std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), {});
+  auto write = [&](const std::string& name, const std::string& content) {
+    std::ofstream(dir + "/" + name, std::ios::binary) << content;
+    return dir + "/" + name;
+  };
+  auto trunc = LoadDrivingPolicy(write("trunc.bin", bytes.substr(0, bytes.size() / 2)));
+  EXPECT_TRUE(trunc.status().IsCorruption()) << trunc.status();
+  std::string flipped = bytes;
+  flipped[bytes.size() / 2] ^= 0x40;
+  EXPECT_TRUE(LoadDrivingPolicy(write("flip.bin", flipped)).status().IsCorruption());
+  EXPECT_TRUE(LoadDrivingPolicy(write("magic.bin", "NOTAMODEL" + bytes)).status().IsCorruption());
+  EXPECT_TRUE(LoadDrivingPolicy(dir + "/missing.bin").status().IsNotFound());
+  scene::SceneSpec other;
+  other.max_agents = 64;
+  EXPECT_TRUE(LoadDrivingPolicy(path, other).status().IsMismatch());
+  // A wrong-size scene is refused by Distribution.
+  scene::Scene small = scene::Scene::Empty(other);
+  EXPECT_TRUE((*loaded)->Distribution({&small}, &a).IsMismatch());
+}
+
+}  // namespace
+}  // namespace rdar::driving

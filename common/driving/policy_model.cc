@@ -1,0 +1,517 @@
+#include "common/driving/policy_model.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+#include <fmt/format.h>
+#include <yaml-cpp/yaml.h>
+
+#include "common/core/checksum.h"
+
+namespace rdar::driving {
+
+using nn::Mask;
+using nn::Mat;
+
+// ---- Options -------------------------------------------------------------------------------
+
+namespace {
+Status CheckIncreasing(const std::string& key, const std::vector<double>& v, size_t min_size) {
+  if (v.size() < min_size) return Status::InvalidArgument(fmt::format("key '{}': needs at least {} values", key, min_size));
+  for (size_t i = 0; i < v.size(); ++i) {
+    if (!std::isfinite(v[i])) return Status::InvalidArgument(fmt::format("key '{}'[{}]: not finite", key, i));
+    if (i > 0 && !(v[i] > v[i - 1])) return Status::InvalidArgument(fmt::format("key '{}'[{}] = {}: values must increase", key, i, v[i]));
+  }
+  return Status::Ok();
+}
+}  // namespace
+
+Status ActionSpaceOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("accel_bins", &accel_bins));
+  RDAR_RETURN_IF_ERROR(s.Read("curvature_offsets", &curvature_offsets));
+  RDAR_RETURN_IF_ERROR(s.Read("lookahead_min_m", &lookahead_min_m));
+  RDAR_RETURN_IF_ERROR(s.Read("lookahead_time_s", &lookahead_time_s));
+  RDAR_RETURN_IF_ERROR(s.Read("max_abs_curvature", &max_abs_curvature));
+  return Status::Ok();
+}
+
+Status ActionSpaceOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckIncreasing("accel_bins", accel_bins, 2));
+  RDAR_RETURN_IF_ERROR(CheckIncreasing("curvature_offsets", curvature_offsets, 1));
+  if (accel_bins.front() < -10.0 || accel_bins.back() > 6.0)
+    return Status::OutOfRange("key 'accel_bins': values must lie in the ego's range -10..6 m/s²");
+  RDAR_RETURN_IF_ERROR(CheckRange("lookahead_min_m", lookahead_min_m, 0.5, 50));
+  RDAR_RETURN_IF_ERROR(CheckRange("lookahead_time_s", lookahead_time_s, 0, 10));
+  RDAR_RETURN_IF_ERROR(CheckRange("max_abs_curvature", max_abs_curvature, 0.01, 0.5));
+  return Status::Ok();
+}
+
+Status DrivingModelOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("d_model", &d_model));
+  RDAR_RETURN_IF_ERROR(s.Read("heads", &heads));
+  RDAR_RETURN_IF_ERROR(s.Read("mlp_hidden", &mlp_hidden));
+  RDAR_RETURN_IF_ERROR(s.Read("self_blocks", &self_blocks));
+  RDAR_RETURN_IF_ERROR(s.Read("head_hidden", &head_hidden));
+  long long seed = static_cast<long long>(init_seed);
+  RDAR_RETURN_IF_ERROR(s.Read("init_seed", &seed));
+  init_seed = static_cast<uint64_t>(seed);
+  RDAR_RETURN_IF_ERROR(s.Read("choice", &choice));
+  RDAR_ASSIGN_OR_RETURN(ConfigSection a, s.Section("actions"));
+  RDAR_RETURN_IF_ERROR(actions.LoadFrom(a));
+  RDAR_RETURN_IF_ERROR(a.Finish());
+  return Status::Ok();
+}
+
+Status DrivingModelOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("d_model", d_model, 4, 1024));
+  RDAR_RETURN_IF_ERROR(CheckRange("heads", heads, 1, 64));
+  if (d_model % heads != 0)
+    return Status::InvalidArgument(fmt::format("key 'heads' = {}: must divide d_model = {}", heads, d_model));
+  RDAR_RETURN_IF_ERROR(CheckRange("mlp_hidden", mlp_hidden, 1, 8192));
+  RDAR_RETURN_IF_ERROR(CheckRange("self_blocks", self_blocks, 0, 8));
+  RDAR_RETURN_IF_ERROR(CheckRange("head_hidden", head_hidden, 1, 8192));
+  if (choice != "mode" && choice != "sample")
+    return Status::InvalidArgument(fmt::format("key 'choice' = '{}': expected mode | sample", choice));
+  RDAR_RETURN_IF_ERROR(actions.Validate().WithContext("actions"));
+  return Status::Ok();
+}
+
+std::string DrivingModelOptions::ToYaml() const {
+  YAML::Emitter e;
+  e << YAML::BeginMap;
+  e << YAML::Key << "d_model" << YAML::Value << d_model;
+  e << YAML::Key << "heads" << YAML::Value << heads;
+  e << YAML::Key << "mlp_hidden" << YAML::Value << mlp_hidden;
+  e << YAML::Key << "self_blocks" << YAML::Value << self_blocks;
+  e << YAML::Key << "head_hidden" << YAML::Value << head_hidden;
+  e << YAML::Key << "init_seed" << YAML::Value << static_cast<long long>(init_seed);
+  e << YAML::Key << "choice" << YAML::Value << choice;
+  e << YAML::Key << "actions" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "accel_bins" << YAML::Value << YAML::Flow << actions.accel_bins;
+  e << YAML::Key << "curvature_offsets" << YAML::Value << YAML::Flow << actions.curvature_offsets;
+  e << YAML::Key << "lookahead_min_m" << YAML::Value << actions.lookahead_min_m;
+  e << YAML::Key << "lookahead_time_s" << YAML::Value << actions.lookahead_time_s;
+  e << YAML::Key << "max_abs_curvature" << YAML::Value << actions.max_abs_curvature;
+  e << YAML::EndMap << YAML::EndMap;
+  return e.c_str();
+}
+
+// ---- Geometry helpers ----------------------------------------------------------------------
+
+double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a) {
+  const int R = static_cast<int>(scene.route_mask.size());
+  int n = 0;
+  while (n < R && scene.route_mask[n]) ++n;
+  if (n == 0) return 0.0;
+  const double v = std::max(0.0, static_cast<double>(scene.ego[scene::kEgoSpeed]));
+  const double ld = std::max(a.lookahead_min_m, a.lookahead_time_s * v);
+  // Route point k lies k·spacing along the route from the front bumper; spacing from the points.
+  double spacing = 100.0 / std::max(1, R - 1);
+  if (n >= 2) {
+    double len = 0;
+    for (int k = 1; k < n; ++k)
+      len += std::hypot(scene.route[2 * k] - scene.route[2 * k - 2], scene.route[2 * k + 1] - scene.route[2 * k - 1]);
+    spacing = std::max(0.1, len / (n - 1));
+  }
+  const double along = std::max(0.0, ld - scene.ego[scene::kEgoLength] / 2.0);
+  const double f = along / spacing;
+  int k = static_cast<int>(std::floor(f));
+  double x, y;
+  if (k + 1 >= n) {
+    x = scene.route[2 * (n - 1)];
+    y = scene.route[2 * (n - 1) + 1];
+  } else {
+    const double t = f - k;
+    x = (1 - t) * scene.route[2 * k] + t * scene.route[2 * k + 2];
+    y = (1 - t) * scene.route[2 * k + 1] + t * scene.route[2 * k + 3];
+  }
+  const double d2 = std::max(x * x + y * y, 1e-6);
+  return std::clamp(2.0 * y / d2, -a.max_abs_curvature, a.max_abs_curvature);
+}
+
+namespace {
+
+// Projection of a point (ego frame) onto the scene's route polyline: arc length from the front
+// bumper (negative behind the first point), signed lateral offset (left +), segment direction.
+struct RouteProj {
+  double s = 0, lat = 0, dx = 1, dy = 0;
+};
+
+RouteProj ProjectOnRoute(const scene::Scene& sc, int n, double px, double py) {
+  RouteProj best;
+  if (n == 0) {
+    best.s = px;
+    best.lat = py;
+    return best;
+  }
+  if (n == 1) {
+    best.s = px - sc.route[0];
+    best.lat = py - sc.route[1];
+    return best;
+  }
+  double best_d = 1e18, s_acc = 0;
+  for (int k = 0; k + 1 < n; ++k) {
+    const double ax = sc.route[2 * k], ay = sc.route[2 * k + 1];
+    const double bx = sc.route[2 * k + 2], by = sc.route[2 * k + 3];
+    const double ex = bx - ax, ey = by - ay, len = std::max(1e-6, std::hypot(ex, ey));
+    const double ux = ex / len, uy = ey / len;
+    double t = (px - ax) * ux + (py - ay) * uy;
+    if (k > 0) t = std::max(0.0, t);
+    if (k + 2 < n) t = std::min(len, t);
+    const double qx = ax + ux * t, qy = ay + uy * t;
+    const double d = std::hypot(px - qx, py - qy);
+    if (d < best_d) {
+      best_d = d;
+      best.s = s_acc + t;
+      best.lat = ux * (py - ay) - uy * (px - ax);
+      best.dx = ux;
+      best.dy = uy;
+    }
+    s_acc += len;
+  }
+  return best;
+}
+
+void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double* w1) {
+  const int n = static_cast<int>(bins.size());
+  if (n == 1 || v <= bins.front()) { *i0 = *i1 = 0; *w1 = 0; return; }
+  if (v >= bins.back()) { *i0 = *i1 = n - 1; *w1 = 0; return; }
+  int k = static_cast<int>(std::upper_bound(bins.begin(), bins.end(), v) - bins.begin()) - 1;
+  k = std::clamp(k, 0, n - 2);
+  *i0 = k;
+  *i1 = k + 1;
+  *w1 = (v - bins[k]) / (bins[k + 1] - bins[k]);
+}
+
+}  // namespace
+
+// ---- Model ---------------------------------------------------------------------------------
+
+DrivingModel::DrivingModel(const DrivingModelOptions& o, const scene::SceneSpec& spec) : opt_(o), spec_(spec) {
+  layout_ = std::make_shared<nn::ParamLayout>("driving_policy");
+  nn::ParamLayout* L = layout_.get();
+  const int d = o.d_model;
+  const auto relu = nn::Activation::kReLU;
+  ego_proj_ = nn::MLP(L, "ego_proj", {ego_in(), d, d}, relu);
+  agent_proj_ = nn::MLP(L, "agent_proj", {agent_in(), d, d}, relu);
+  road_proj_ = nn::MLP(L, "road_proj", {spec.road_dim(), d, d}, relu);
+  route_proj_ = nn::MLP(L, "route_proj", {route_in(), d, d}, relu);
+  for (int i = 0; i < o.self_blocks; ++i)
+    blocks_.emplace_back(L, fmt::format("block{}", i), d, o.heads, o.mlp_hidden);
+  query_ = nn::TransformerBlock(L, "query", d, o.heads, o.mlp_hidden, nn::Activation::kGELU, d);
+  head_ = nn::MLP(L, "head", {d, o.head_hidden, num_actions()}, relu, false, 0.1f);
+}
+
+Result<std::shared_ptr<const DrivingModel>> DrivingModel::Create(const DrivingModelOptions& options, const scene::SceneSpec& spec) {
+  RDAR_RETURN_IF_ERROR(options.Validate());
+  RDAR_RETURN_IF_ERROR(spec.Validate());
+  try {
+    return std::shared_ptr<const DrivingModel>(new DrivingModel(options, spec));
+  } catch (const std::exception& e) {
+    return Status::InvalidArgument(std::string("building the driving model: ") + e.what());
+  }
+}
+
+nn::Params<float> DrivingModel::InitParams() const {
+  nn::Params<float> p(layout_);
+  p.InitFromSeed(opt_.init_seed);
+  return p;
+}
+
+template <typename T>
+DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scenes) const {
+  const int B = static_cast<int>(scenes.size());
+  const int N = spec_.max_agents, Lr = spec_.max_road, R = spec_.route_points;
+  const int ed = spec_.ego_dim(), ad = spec_.agent_dim(), rd = spec_.road_dim();
+  DrivingBatch<T> out;
+  out.batch = B;
+  int na = 1, nr = 1;
+  for (const scene::Scene* s : scenes) {
+    int a = 0, r = 0;
+    for (int i = 0; i < N; ++i) a += s->agent_mask[i] != 0;
+    for (int i = 0; i < Lr; ++i) r += s->road_mask[i] != 0;
+    na = std::max(na, a);
+    nr = std::max(nr, r);
+  }
+  out.agents = na;
+  out.roads = nr;
+  out.ego = Mat<T>::Zero(B, ego_in());
+  out.agent = Mat<T>::Zero(static_cast<Eigen::Index>(B) * na, agent_in());
+  out.agent_mask = Mask::Zero(B, na);
+  out.road = Mat<T>::Zero(static_cast<Eigen::Index>(B) * nr, rd);
+  out.road_mask = Mask::Zero(B, nr);
+  out.route = Mat<T>::Zero(B, route_in());
+  static const float kEgoScale[] = {0.1f, 1.f / 3, 2.f, 0.2f, 0.5f, 0.1f, 0.05f};
+  for (int b = 0; b < B; ++b) {
+    const scene::Scene& s = *scenes[b];
+    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f] * (f < 7 ? kEgoScale[f] : 1.f));
+    out.ego(b, ed) = static_cast<T>(10.0 * ReferenceCurvature(s, opt_.actions));
+    int n_route = 0;
+    while (n_route < R && s.route_mask[n_route]) ++n_route;
+    for (int i = 0; i < R; ++i) {
+      const bool m = s.route_mask[i] != 0;
+      out.route(b, 3 * i) = m ? static_cast<T>(s.route[2 * i] / 20.f) : T(0);
+      out.route(b, 3 * i + 1) = m ? static_cast<T>(s.route[2 * i + 1] / 20.f) : T(0);
+      out.route(b, 3 * i + 2) = m ? T(1) : T(0);
+    }
+    int j = 0;
+    for (int i = 0; i < N; ++i) {
+      if (!s.agent_mask[i]) continue;
+      const float* f = s.agent(i, ad);
+      T* o = out.agent.data() + (static_cast<size_t>(b) * na + j) * agent_in();
+      o[scene::kAgX] = static_cast<T>(f[scene::kAgX] / 20.f);
+      o[scene::kAgY] = static_cast<T>(f[scene::kAgY] / 20.f);
+      o[scene::kAgCosH] = static_cast<T>(f[scene::kAgCosH]);
+      o[scene::kAgSinH] = static_cast<T>(f[scene::kAgSinH]);
+      o[scene::kAgVx] = static_cast<T>(f[scene::kAgVx] / 10.f);
+      o[scene::kAgVy] = static_cast<T>(f[scene::kAgVy] / 10.f);
+      o[scene::kAgLength] = static_cast<T>(f[scene::kAgLength] / 5.f);
+      o[scene::kAgWidth] = static_cast<T>(f[scene::kAgWidth] / 2.f);
+      for (int t = 0; t < scene::kNumAgentTypes; ++t) o[scene::kAgType0 + t] = static_cast<T>(f[scene::kAgType0 + t]);
+      const RouteProj pr = ProjectOnRoute(s, n_route, f[scene::kAgX], f[scene::kAgY]);
+      const double v_along = f[scene::kAgVx] * pr.dx + f[scene::kAgVy] * pr.dy;
+      const bool corridor = std::abs(pr.lat) < 1.6 + f[scene::kAgWidth] / 2 && pr.s > -3.0;
+      o[ad + 0] = static_cast<T>(std::clamp(pr.s, -60.0, 120.0) / 20.0);
+      o[ad + 1] = static_cast<T>(std::clamp(pr.lat, -20.0, 20.0) / 4.0);
+      o[ad + 2] = static_cast<T>(v_along / 10.0);
+      o[ad + 3] = corridor ? T(1) : T(0);
+      out.agent_mask(b, j) = 1;
+      ++j;
+    }
+    j = 0;
+    for (int i = 0; i < Lr; ++i) {
+      if (!s.road_mask[i]) continue;
+      const float* f = s.road.data() + static_cast<size_t>(i) * rd;
+      T* o = out.road.data() + (static_cast<size_t>(b) * nr + j) * rd;
+      for (int k = 0; k < 2 * spec_.road_points; ++k) o[k] = static_cast<T>(f[k] / 20.f);
+      o[spec_.road_width_index()] = static_cast<T>(f[spec_.road_width_index()] / 3.5f);
+      for (int k = spec_.road_kind_index(); k < rd; ++k) o[k] = static_cast<T>(f[k]);
+      out.road_mask(b, j) = 1;
+      ++j;
+    }
+  }
+  return out;
+}
+
+template <typename T>
+void DrivingModel::Forward(const nn::Params<T>& p, const DrivingBatch<T>& in, Mat<T>* logits, Cache<T>* c) const {
+  const int B = in.batch, Na = in.agents, Nr = in.roads;
+  const Mask none;
+  Mat<T> E, A, Rd, Rt, X;
+  ego_proj_.Forward(p, in.ego, &E, c ? &c->ego_proj : nullptr);
+  agent_proj_.Forward(p, in.agent, &A, c ? &c->agent_proj : nullptr);
+  road_proj_.Forward(p, in.road, &Rd, c ? &c->road_proj : nullptr);
+  route_proj_.Forward(p, in.route, &Rt, c ? &c->route_proj : nullptr);
+  nn::ConcatTokens<T>({&E, &Rt, &A, &Rd}, B, &X);
+  Mask mask = nn::ConcatMasks({&none, &none, &in.agent_mask, &in.road_mask}, {1, 1, Na, Nr}, B);
+  if (c) {
+    c->batch = B;
+    c->agents = Na;
+    c->roads = Nr;
+    c->blocks.resize(blocks_.size());
+  }
+  for (size_t i = 0; i < blocks_.size(); ++i) {
+    Mat<T> Y;
+    blocks_[i].Forward(p, B, X, mask, &Y, c ? &c->blocks[i] : nullptr);
+    X = std::move(Y);
+  }
+  const int T_all = 2 + Na + Nr;
+  Mat<T> Q0(B, opt_.d_model), Q1;
+  for (int b = 0; b < B; ++b) Q0.row(b) = X.row(static_cast<Eigen::Index>(b) * T_all);
+  query_.Forward(p, B, Q0, X, mask, &Q1, c ? &c->query : nullptr);
+  head_.Forward(p, Q1, logits, c ? &c->head : nullptr);
+  if (c) c->ctx_mask = std::move(mask);
+}
+
+template <typename T>
+void DrivingModel::Backward(const nn::Params<T>& p, const Cache<T>& c, const Mat<T>& dlogits, nn::Params<T>* grads) const {
+  const int B = c.batch, Na = c.agents, Nr = c.roads, T_all = 2 + Na + Nr;
+  Mat<T> dQ1, dQ0, dX;
+  head_.Backward(p, c.head, dlogits, grads, &dQ1);
+  query_.Backward(p, c.query, dQ1, grads, &dQ0, &dX);
+  for (int b = 0; b < B; ++b) dX.row(static_cast<Eigen::Index>(b) * T_all) += dQ0.row(b);
+  for (int i = static_cast<int>(blocks_.size()) - 1; i >= 0; --i) {
+    Mat<T> dIn;
+    blocks_[i].Backward(p, c.blocks[i], dX, grads, &dIn);
+    dX = std::move(dIn);
+  }
+  Mat<T> dE, dRt, dA, dRd;
+  nn::SplitTokens<T>(dX, B, {1, 1, Na, Nr}, {&dE, &dRt, &dA, &dRd});
+  ego_proj_.Backward(p, c.ego_proj, dE, grads, static_cast<Mat<T>*>(nullptr));
+  route_proj_.Backward(p, c.route_proj, dRt, grads, static_cast<Mat<T>*>(nullptr));
+  agent_proj_.Backward(p, c.agent_proj, dA, grads, static_cast<Mat<T>*>(nullptr));
+  road_proj_.Backward(p, c.road_proj, dRd, grads, static_cast<Mat<T>*>(nullptr));
+}
+
+void DrivingModel::EncodeTarget(const scene::Scene& scene, const sim::Action& a, float* target) const {
+  const int nc = num_curv();
+  std::fill(target, target + num_actions(), 0.f);
+  int a0, a1, c0, c1;
+  double wa, wc;
+  TwoHot(opt_.actions.accel_bins, a.accel, &a0, &a1, &wa);
+  TwoHot(opt_.actions.curvature_offsets, a.curvature - ReferenceCurvature(scene, opt_.actions), &c0, &c1, &wc);
+  target[a0 * nc + c0] += static_cast<float>((1 - wa) * (1 - wc));
+  target[a0 * nc + c1] += static_cast<float>((1 - wa) * wc);
+  target[a1 * nc + c0] += static_cast<float>(wa * (1 - wc));
+  target[a1 * nc + c1] += static_cast<float>(wa * wc);
+}
+
+sim::Action DrivingModel::ActionOf(const scene::Scene& scene, int index) const {
+  const int nc = num_curv();
+  index = std::clamp(index, 0, num_actions() - 1);
+  sim::Action a;
+  a.accel = opt_.actions.accel_bins[index / nc];
+  const double k = ReferenceCurvature(scene, opt_.actions) + opt_.actions.curvature_offsets[index % nc];
+  a.curvature = std::clamp(k, -opt_.actions.max_abs_curvature, opt_.actions.max_abs_curvature);
+  return a;
+}
+
+#define RDAR_DRIVING_INSTANTIATE(T)                                                                           \
+  template DrivingBatch<T> DrivingModel::Pack<T>(const std::vector<const scene::Scene*>&) const;              \
+  template void DrivingModel::Forward<T>(const nn::Params<T>&, const DrivingBatch<T>&, Mat<T>*, Cache<T>*)   \
+      const;                                                                                                  \
+  template void DrivingModel::Backward<T>(const nn::Params<T>&, const Cache<T>&, const Mat<T>&,               \
+                                          nn::Params<T>*) const;
+RDAR_DRIVING_INSTANTIATE(float)
+RDAR_DRIVING_INSTANTIATE(double)
+
+// ---- Policy --------------------------------------------------------------------------------
+
+Result<std::shared_ptr<const NeuralDrivingPolicy>> NeuralDrivingPolicy::Create(std::shared_ptr<const DrivingModel> model,
+                                                                              nn::Params<float> params) {
+  if (!model) return Status::InvalidArgument("NeuralDrivingPolicy: null model");
+  if (params.size() != model->layout()->size() || params.layout().ArchHash() != model->arch_hash())
+    return Status::Mismatch(fmt::format("driving policy parameters ({} values) do not fit the model (arch {:016x}, {} values)",
+                                        params.size(), model->arch_hash(), model->layout()->size()));
+  if (!params.AllFinite()) return Status::Corruption("driving policy parameters are not all finite");
+  return std::shared_ptr<const NeuralDrivingPolicy>(new NeuralDrivingPolicy(std::move(model), std::move(params)));
+}
+
+Status NeuralDrivingPolicy::Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<ActionProbs>* out) const {
+  for (size_t i = 0; i < scenes.size(); ++i) {
+    if (!scenes[i]) return Status::InvalidArgument(fmt::format("scene {} is null", i));
+    const scene::Scene& s = *scenes[i];
+    const scene::SceneSpec& sp = model_->spec();
+    if (s.ego.size() != static_cast<size_t>(sp.ego_dim()) || s.agent_mask.size() != static_cast<size_t>(sp.max_agents) ||
+        s.agents.size() != static_cast<size_t>(sp.max_agents) * sp.agent_dim() || s.road_mask.size() != static_cast<size_t>(sp.max_road) ||
+        s.road.size() != static_cast<size_t>(sp.max_road) * sp.road_dim() || s.route_mask.size() != static_cast<size_t>(sp.route_points) ||
+        s.route.size() != static_cast<size_t>(sp.route_points) * 2)
+      return Status::Mismatch(fmt::format("scene {}: tensor sizes do not match the driving policy's scene spec", i));
+  }
+  out->assign(scenes.size(), {});
+  const int A = num_actions();
+  constexpr size_t kChunk = 64;
+  for (size_t b0 = 0; b0 < scenes.size(); b0 += kChunk) {
+    const size_t b1 = std::min(scenes.size(), b0 + kChunk);
+    std::vector<const scene::Scene*> part(scenes.begin() + b0, scenes.begin() + b1);
+    const DrivingBatch<float> in = model_->Pack<float>(part);
+    Mat<float> logits;
+    model_->Forward<float>(params_, in, &logits, nullptr);
+    for (size_t b = b0; b < b1; ++b) {
+      const auto row = logits.row(static_cast<Eigen::Index>(b - b0));
+      const float mx = row.maxCoeff();
+      ActionProbs& p = (*out)[b];
+      p.resize(A);
+      double z = 0;
+      for (int k = 0; k < A; ++k) z += (p[k] = std::exp(row(k) - mx));
+      for (int k = 0; k < A; ++k) p[k] = static_cast<float>(p[k] / z);
+    }
+  }
+  return Status::Ok();
+}
+
+// ---- File ----------------------------------------------------------------------------------
+
+namespace {
+constexpr char kMagic[8] = {'R', 'D', 'A', 'R', 'P', 'I', 'D', '1'};
+constexpr uint32_t kFormat = 1;
+
+template <typename T>
+void Put(std::vector<uint8_t>* b, T v) {
+  const auto* p = reinterpret_cast<const uint8_t*>(&v);
+  b->insert(b->end(), p, p + sizeof(T));
+}
+void PutStr(std::vector<uint8_t>* b, const std::string& s) {
+  Put<uint32_t>(b, static_cast<uint32_t>(s.size()));
+  b->insert(b->end(), s.begin(), s.end());
+}
+struct Reader {
+  const std::vector<uint8_t>& b;
+  size_t pos = 0;
+  bool Get(void* out, size_t n) {
+    if (pos + n > b.size()) return false;
+    std::memcpy(out, b.data() + pos, n);
+    pos += n;
+    return true;
+  }
+  template <typename T>
+  bool Get(T* v) { return Get(v, sizeof(T)); }
+  bool GetStr(std::string* s) {
+    uint32_t n = 0;
+    if (!Get(&n) || n > (1u << 20) || pos + n > b.size()) return false;
+    s->assign(reinterpret_cast<const char*>(b.data() + pos), n);
+    pos += n;
+    return true;
+  }
+};
+}  // namespace
+
+Status SaveDrivingPolicy(const DrivingModel& model, const nn::Params<float>& params, const std::string& path) {
+  if (params.size() != model.layout()->size()) return Status::Mismatch("SaveDrivingPolicy: params do not fit the model");
+  std::vector<uint8_t> b;
+  b.insert(b.end(), kMagic, kMagic + 8);
+  Put<uint32_t>(&b, kFormat);
+  PutStr(&b, model.options().ToYaml());
+  Put<uint64_t>(&b, model.spec().Hash());
+  PutStr(&b, model.layout()->model_type());
+  Put<uint64_t>(&b, model.arch_hash());
+  Put<uint64_t>(&b, params.size());
+  Put<uint64_t>(&b, ChecksumFloats(params.values()));
+  const auto* pp = reinterpret_cast<const uint8_t*>(params.data());
+  b.insert(b.end(), pp, pp + params.size() * sizeof(float));
+  Put<uint64_t>(&b, Checksum64(b.data(), b.size()));
+  return nn::WriteFileAtomic(path, b);
+}
+
+Result<std::shared_ptr<const NeuralDrivingPolicy>> LoadNeuralDrivingPolicy(const std::string& path, const scene::SceneSpec& spec) {
+  RDAR_ASSIGN_OR_RETURN(std::vector<uint8_t> b, nn::ReadFileBytes(path));
+  auto corrupt = [&](const std::string& what) { return Status::Corruption(fmt::format("driving policy file '{}': {}", path, what)); };
+  if (b.size() < 8 + 4 + 8 || std::memcmp(b.data(), kMagic, 8) != 0) return corrupt("not a driving policy file (bad magic)");
+  uint64_t stored = 0;
+  std::memcpy(&stored, b.data() + b.size() - 8, 8);
+  if (Checksum64(b.data(), b.size() - 8) != stored) return corrupt("file checksum mismatch (truncated or damaged)");
+  Reader r{b, 8};
+  uint32_t format = 0;
+  std::string yaml, model_type;
+  uint64_t spec_hash = 0, arch = 0, n = 0, psum = 0;
+  if (!r.Get(&format) || format != kFormat) return corrupt(fmt::format("unsupported format {}", format));
+  if (!r.GetStr(&yaml) || !r.Get(&spec_hash) || !r.GetStr(&model_type) || !r.Get(&arch) || !r.Get(&n) || !r.Get(&psum))
+    return corrupt("truncated header");
+  if (spec_hash != spec.Hash())
+    return Status::Mismatch(fmt::format("driving policy file '{}': trained for scene spec {:016x}, caller uses {:016x}", path, spec_hash, spec.Hash()));
+  DrivingModelOptions opt;
+  try {
+    YAML::Node node = YAML::Load(yaml);
+    ConfigSection sec(node, path + " (embedded options)");
+    RDAR_RETURN_IF_ERROR(LoadAndValidate(sec, &opt));
+  } catch (const std::exception& e) {
+    return corrupt(std::string("embedded options do not parse: ") + e.what());
+  }
+  RDAR_ASSIGN_OR_RETURN(std::shared_ptr<const DrivingModel> model, DrivingModel::Create(opt, spec));
+  if (model_type != model->layout()->model_type() || arch != model->arch_hash() || n != model->layout()->size())
+    return Status::Mismatch(fmt::format("driving policy file '{}': model '{}' arch {:016x} ({} params) != rebuilt '{}' arch {:016x} ({} params)",
+                                        path, model_type, arch, n, model->layout()->model_type(), model->arch_hash(), model->layout()->size()));
+  nn::Params<float> params(model->layout());
+  if (!r.Get(params.data(), n * sizeof(float)) || r.pos + 8 != b.size()) return corrupt("parameter block has the wrong length");
+  if (ChecksumFloats(params.values()) != psum) return corrupt("parameter checksum mismatch");
+  return NeuralDrivingPolicy::Create(std::move(model), std::move(params));
+}
+
+Result<std::shared_ptr<const DrivingPolicy>> LoadDrivingPolicy(const std::string& path, const scene::SceneSpec& spec) {
+  RDAR_ASSIGN_OR_RETURN(auto p, LoadNeuralDrivingPolicy(path, spec));
+  return std::shared_ptr<const DrivingPolicy>(std::move(p));
+}
+
+}  // namespace rdar::driving

@@ -1,0 +1,166 @@
+// The learned frozen driving policy π^D (issue 5): a token transformer over ego, agent, road and
+// route tokens that outputs a categorical distribution over (acceleration bin × curvature-offset
+// bin) actions. The curvature of an action is relative to a pure-pursuit reference curvature
+// computed from the scene's route ahead (ReferenceCurvature), so "follow the lane" is one action.
+//
+// Masking: absent agent slots (agent_mask == 0) are dropped while packing (PackDrivingBatch keeps
+// only present slots, in slot order), so a masked agent has no influence at all on the output —
+// the features of an empty slot are never read. Present tokens are padded per batch to the largest
+// count; padding is masked as attention keys (the nn core gives masked keys exactly zero weight).
+//
+// Thread-safety: DrivingModel and NeuralDrivingPolicy are immutable after construction; any number
+// of threads may call Forward/Backward/Distribution at once with their own caches and outputs.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+#include "common/driving/driving_policy.h"
+#include "common/nn/nn.h"
+#include "common/scene/scene_spec.h"
+
+namespace rdar::driving {
+
+// The discrete action set and the label encoding. Units: m/s², 1/m.
+struct ActionSpaceOptions {
+  std::vector<double> accel_bins = {-7.0, -4.5, -3.0, -2.0, -1.2, -0.6, 0.0, 0.4, 0.8, 1.3, 1.9, 2.6};  // m/s², increasing
+  std::vector<double> curvature_offsets = {-0.1, -0.04, -0.015, 0.0, 0.015, 0.04, 0.1};  // 1/m added to κ_ref, increasing
+  double lookahead_min_m = 6.0;      // pure-pursuit lookahead from the box centre: max(min, time·v)
+  double lookahead_time_s = 0.8;
+  double max_abs_curvature = 0.45;   // |κ| of an action is clipped to this (1/m; ego limit is 0.5)
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+// Pure-pursuit curvature (1/m) towards the route point one lookahead ahead of the box centre,
+// from the scene's route polyline (ego frame; route point 0 is at the front bumper). 0 without route.
+double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a);
+
+// Architecture and behaviour options of the network.
+struct DrivingModelOptions {
+  int d_model = 48;        // token width
+  int heads = 4;           // attention heads; must divide d_model
+  int mlp_hidden = 96;     // hidden width of the transformer MLPs
+  int self_blocks = 1;     // self-attention blocks over [ego | agents | road | route]
+  int head_hidden = 96;    // hidden width of the action head
+  uint64_t init_seed = 1;  // parameter initialisation seed
+  std::string choice = "mode";  // "mode" | "sample": how a driver turns the distribution into an action
+  ActionSpaceOptions actions;
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+  // YAML text of every field (stored in the model file; LoadFrom of it gives the same options).
+  std::string ToYaml() const;
+};
+
+// Extra per-agent features appended to the scene's (relation to the route): arc length along the
+// route ahead /20, signed lateral offset /4, speed along the route /10, in-corridor flag.
+constexpr int kAgentExtra = 4;
+
+// A batch of B scenes as network inputs (nn token conventions): present agents / road rows only,
+// padded to the batch maximum (≥ 1), features scaled to O(1).
+template <typename T>
+struct DrivingBatch {
+  int batch = 0, agents = 1, roads = 1;
+  nn::Mat<T> ego;      // B × ego_in
+  nn::Mat<T> agent;    // (B*agents) × agent_in
+  nn::Mask agent_mask; // B × agents
+  nn::Mat<T> road;     // (B*roads) × road_dim
+  nn::Mask road_mask;  // B × roads
+  nn::Mat<T> route;    // B × route_in (one token)
+};
+
+class DrivingModel {
+ public:
+  // InvalidArgument on bad options or spec.
+  static Result<std::shared_ptr<const DrivingModel>> Create(const DrivingModelOptions& options, const scene::SceneSpec& spec);
+
+  template <typename T>
+  struct Cache;
+
+  template <typename T>
+  DrivingBatch<T> Pack(const std::vector<const scene::Scene*>& scenes) const;
+  // logits: B × num_actions. cache may be null (inference).
+  template <typename T>
+  void Forward(const nn::Params<T>& p, const DrivingBatch<T>& in, nn::Mat<T>* logits, Cache<T>* cache) const;
+  // Adds ∂L/∂θ into *grads given ∂L/∂logits.
+  template <typename T>
+  void Backward(const nn::Params<T>& p, const Cache<T>& cache, const nn::Mat<T>& dlogits, nn::Params<T>* grads) const;
+
+  nn::Params<float> InitParams() const;
+  int num_actions() const { return static_cast<int>(opt_.actions.accel_bins.size() * opt_.actions.curvature_offsets.size()); }
+  int num_accel() const { return static_cast<int>(opt_.actions.accel_bins.size()); }
+  int num_curv() const { return static_cast<int>(opt_.actions.curvature_offsets.size()); }
+  const DrivingModelOptions& options() const { return opt_; }
+  const scene::SceneSpec& spec() const { return spec_; }
+  std::shared_ptr<const nn::ParamLayout> layout() const { return layout_; }
+  uint64_t arch_hash() const { return layout_->ArchHash(); }
+  int ego_in() const { return spec_.ego_dim() + 1; }
+  int agent_in() const { return spec_.agent_dim() + kAgentExtra; }
+  int route_in() const { return spec_.route_points * 3; }
+
+  // Soft (two-hot × two-hot) target distribution of a continuous action in `scene`:
+  // accel and curvature − κ_ref are split linearly between their neighbouring bins.
+  void EncodeTarget(const scene::Scene& scene, const sim::Action& a, float* target) const;
+  sim::Action ActionOf(const scene::Scene& scene, int index) const;
+
+ private:
+  DrivingModel(const DrivingModelOptions& o, const scene::SceneSpec& spec);
+  DrivingModelOptions opt_;
+  scene::SceneSpec spec_;
+  std::shared_ptr<nn::ParamLayout> layout_;
+  nn::MLP ego_proj_, agent_proj_, road_proj_, route_proj_;
+  std::vector<nn::TransformerBlock> blocks_;
+  nn::TransformerBlock query_;  // ego token cross-attends to the encoded scene
+  nn::MLP head_;
+};
+
+template <typename T>
+struct DrivingModel::Cache {
+  typename nn::MLP::template Cache<T> ego_proj, agent_proj, road_proj, route_proj, head;
+  std::vector<typename nn::TransformerBlock::template Cache<T>> blocks;
+  typename nn::TransformerBlock::template Cache<T> query;
+  nn::Mask ctx_mask;
+  int batch = 0, agents = 0, roads = 0;
+};
+
+// π^D behind the DrivingPolicy seam: a DrivingModel with frozen parameters.
+class NeuralDrivingPolicy final : public DrivingPolicy {
+ public:
+  // Mismatch when params do not fit the model's layout.
+  static Result<std::shared_ptr<const NeuralDrivingPolicy>> Create(std::shared_ptr<const DrivingModel> model,
+                                                                  nn::Params<float> params);
+  std::string name() const override { return "pi_d"; }
+  uint64_t arch_hash() const override { return model_->arch_hash(); }
+  const scene::SceneSpec& spec() const override { return model_->spec(); }
+  int num_actions() const override { return model_->num_actions(); }
+  Status Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<ActionProbs>* out) const override;
+  sim::Action ActionOf(const scene::Scene& scene, int index) const override { return model_->ActionOf(scene, index); }
+  // The configured choice (options().choice).
+  ActionChoice choice() const { return model_->options().choice == "sample" ? ActionChoice::kSample : ActionChoice::kMode; }
+  const DrivingModel& model() const { return *model_; }
+  const nn::Params<float>& params() const { return params_; }
+
+ private:
+  NeuralDrivingPolicy(std::shared_ptr<const DrivingModel> m, nn::Params<float> p) : model_(std::move(m)), params_(std::move(p)) {}
+  std::shared_ptr<const DrivingModel> model_;
+  nn::Params<float> params_;
+};
+
+// Frozen model file (little-endian): "RDARPID1", u32 format 1, u32 len + options YAML
+// (DrivingModelOptions::ToYaml), u64 scene-spec hash, then a WeightSnapshotData body as in
+// common/core/weights.h (model name "driving_policy", arch hash, params, params checksum), and a
+// final u64 Checksum64 of every preceding byte. Written atomically (tmp + rename).
+Status SaveDrivingPolicy(const DrivingModel& model, const nn::Params<float>& params, const std::string& path);
+// NotFound / IoError / Corruption (bad magic, truncated, checksum) / Mismatch (scene spec or
+// architecture differs from the options stored in the file). `spec` is the spec the caller
+// will feed (default spec when omitted).
+Result<std::shared_ptr<const NeuralDrivingPolicy>> LoadNeuralDrivingPolicy(const std::string& path,
+                                                                          const scene::SceneSpec& spec = {});
+// The seam-level loader the actor, evaluator and tools use.
+Result<std::shared_ptr<const DrivingPolicy>> LoadDrivingPolicy(const std::string& path, const scene::SceneSpec& spec = {});
+
+}  // namespace rdar::driving

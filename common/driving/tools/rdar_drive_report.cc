@@ -1,0 +1,183 @@
+// rdar_drive_report: closed-loop quality report of π^D on the EVAL scenario seeds: every eval
+// (scenario, seed) is run three times — the log (SUMO's driver), π^D with every agent visible, and
+// π^D with a random k agents visible each step — and DESIGN.md §4 metrics are reported with counts
+// and 95 % intervals (all episodes and the dense subset), with the issue-5 acceptance checks.
+// Writes <out>/report.md, <out>/episodes.csv. Thin main over common/driving/rollout.h.
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+
+#include "common/core/log.h"
+#include "common/driving/rollout.h"
+#include "common/driving/tools/tool_util.h"
+#include "common/sim/scenario_gen.h"
+#include "common/sim/sumo_simulator.h"
+
+using namespace rdar;
+using namespace rdar::driving;
+
+namespace {
+// Section 'report'.
+struct ReportOptions {
+  int max_episodes = 0;           // 0 = every eval (scenario, seed) pair; else the first n
+  int visible_k = 10;             // agents visible in the masked condition
+  double dense_agents = 40;       // an episode is "dense" when the log saw at least this many agents per step
+  int episode_steps = -1;         // > 0 overrides sim.episode_steps
+  std::string choice = "";        // "" = the model's configured choice; else mode | sample
+  Status LoadFrom(ConfigSection& s) {
+    RDAR_RETURN_IF_ERROR(s.Read("max_episodes", &max_episodes));
+    RDAR_RETURN_IF_ERROR(s.Read("visible_k", &visible_k));
+    RDAR_RETURN_IF_ERROR(s.Read("dense_agents", &dense_agents));
+    RDAR_RETURN_IF_ERROR(s.Read("episode_steps", &episode_steps));
+    RDAR_RETURN_IF_ERROR(s.Read("choice", &choice));
+    return Status::Ok();
+  }
+  Status Validate() const {
+    RDAR_RETURN_IF_ERROR(CheckRange("report.max_episodes", max_episodes, 0, 1000000));
+    RDAR_RETURN_IF_ERROR(CheckRange("report.visible_k", visible_k, 0, 4096));
+    RDAR_RETURN_IF_ERROR(CheckRange("report.dense_agents", dense_agents, 0, 4096));
+    RDAR_RETURN_IF_ERROR(CheckRange("report.episode_steps", episode_steps, -1, 100000));
+    if (!choice.empty() && choice != "mode" && choice != "sample")
+      return Status::InvalidArgument(fmt::format("key 'report.choice' = '{}': expected mode | sample", choice));
+    return Status::Ok();
+  }
+};
+
+std::string Pct(const Rate& r) { return fmt::format("{:.1f} [{:.1f}, {:.1f}] ({}/{})", 100 * r.rate(), 100 * r.lo, 100 * r.hi, r.hits, r.n); }
+std::string Mci(const MeanCi& m, int digits = 3) {
+  return fmt::format("{:.{}f} [{:.{}f}, {:.{}f}] (n={})", m.mean, digits, m.lo, digits, m.hi, digits, m.n);
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Closed-loop quality report of pi^D vs the log on the eval scenario seeds (SUMO)"};
+  std::string config, sets_path, model_path, out = "driving_report";
+  int max_episodes = -1;
+  app.add_option("--config", config, "YAML config (sections sim, sumo, report; others allowed)");
+  app.add_option("--sets", sets_path, "scenario-set file (sets.yaml)")->required();
+  app.add_option("--model", model_path, "pi^D model file")->required();
+  app.add_option("--out", out, "output directory (report.md, episodes.csv)");
+  app.add_option("--max-episodes", max_episodes, "overrides report.max_episodes");
+  CLI11_PARSE(app, argc, argv);
+  log::InitLogging("rdar_drive_report");
+  sim::SimOptions so;
+  sim::SumoOptions sumo;
+  ReportOptions ro;
+  tools::DieIf(tools::LoadToolConfig(config, {"sim", "sumo", "report"},
+                                     [&](const std::string& n, ConfigSection& s) -> Status {
+                                       if (n == "sim") return LoadAndValidate(s, &so);
+                                       if (n == "sumo") return LoadAndValidate(s, &sumo);
+                                       return LoadAndValidate(s, &ro);
+                                     }),
+               "config");
+  if (max_episodes >= 0) ro.max_episodes = max_episodes;
+  tools::DieIf(ro.Validate(), "options");
+  auto sets = sim::ReadScenarioSets(sets_path);
+  tools::DieIf(sets.status(), "scenario sets");
+  auto pol = LoadNeuralDrivingPolicy(model_path, so.scene);
+  tools::DieIf(pol.status(), "model");
+  auto simr = sim::SumoSimulator::Create(so, sumo);
+  tools::DieIf(simr.status(), "simulator");
+  std::filesystem::create_directories(out);
+  const ActionChoice choice = ro.choice.empty() ? (*pol)->choice() : ro.choice == "sample" ? ActionChoice::kSample : ActionChoice::kMode;
+
+  std::vector<std::pair<std::string, uint64_t>> evals = sets->eval;
+  if (ro.max_episodes > 0 && static_cast<int>(evals.size()) > ro.max_episodes) evals.resize(ro.max_episodes);
+  if (evals.empty()) tools::DieIf(Status::InvalidArgument(fmt::format("'{}' has no eval scenarios", sets_path)), "scenario sets");
+  const char* names[3] = {"log", "all visible", "random k visible"};
+  std::vector<EvalEpisode> all[3], dense[3];
+  FILE* csv = std::fopen((out + "/episodes.csv").c_str(), "w");
+  if (!csv) tools::DieIf(Status::IoError("cannot write " + out + "/episodes.csv"), "output");
+  std::fprintf(csv, "scenario,seed,condition,steps,mean_agents,collision,off_road,red_light,stop_line,comfort,progress_m,log_progress_m,done_reason\n");
+  const auto t0 = std::chrono::steady_clock::now();
+  int skipped = 0;
+  for (size_t i = 0; i < evals.size(); ++i) {
+    sim::EpisodeRequest req;
+    req.scenario = evals[i].first;
+    req.seed = evals[i].second;
+    req.episode_steps = ro.episode_steps;
+    EpisodeOutcome oc[3];
+    bool ok = true;
+    for (int c = 0; c < 3 && ok; ++c) {
+      RolloutOptions opt;
+      opt.driver = c == 0 ? Driver::kLog : Driver::kPolicy;
+      opt.choice = choice;
+      opt.visible_k = c == 2 ? ro.visible_k : -1;
+      opt.seed = req.seed;
+      opt.clip_accel_min = so.ego.accel_min_mps2;
+      opt.clip_accel_max = so.ego.accel_max_mps2;
+      opt.clip_curvature = so.ego.max_abs_curvature * 0.98;
+      auto r = RunEpisode(simr->get(), req, pol->get(), opt);
+      if (!r.ok()) {
+        log::Warn("eval {} ({}, seed {}) {} skipped: {}", i, req.scenario, req.seed, names[c], r.status().ToString());
+        ok = false;
+        break;
+      }
+      oc[c] = *r;
+    }
+    if (!ok) {
+      ++skipped;
+      continue;
+    }
+    const bool is_dense = oc[0].mean_agents >= ro.dense_agents;
+    for (int c = 0; c < 3; ++c) {
+      EvalEpisode e{oc[c].summary, oc[0].summary.progress_m, oc[c].mean_agents};
+      all[c].push_back(e);
+      if (is_dense) dense[c].push_back(e);
+      const auto& s = oc[c].summary;
+      std::fprintf(csv, "%s,%llu,%s,%d,%.1f,%d,%d,%d,%d,%.4f,%.2f,%.2f,%s\n", req.scenario.c_str(), static_cast<unsigned long long>(req.seed),
+                   c == 0 ? "log" : c == 1 ? "all" : "random_k", oc[c].steps, oc[c].mean_agents, s.collision, s.off_road, s.red_light,
+                   s.stop_line, s.comfort_mean, s.progress_m, oc[0].summary.progress_m, s.done_reason.c_str());
+    }
+    std::fflush(csv);
+    const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr, "[report] %zu/%zu  agents %.0f  log %s %.0fm | all %s %.0fm | random-%d %s %.0fm   %.0fs, ETA %.0fs\n", i + 1,
+                 evals.size(), oc[0].mean_agents, oc[0].summary.done_reason.c_str(), oc[0].summary.progress_m, oc[1].summary.done_reason.c_str(),
+                 oc[1].summary.progress_m, ro.visible_k, oc[2].summary.done_reason.c_str(), oc[2].summary.progress_m, el,
+                 el / (i + 1) * (evals.size() - i - 1));
+  }
+  std::fclose(csv);
+
+  std::string md = fmt::format("# pi^D closed-loop quality report\n\nmodel `{}`, sets `{}`, {} eval episodes ({} skipped), "
+                               "episode {} steps × {} s, choice {}, masked condition: random {} agents visible per step; "
+                               "dense = log saw ≥ {} agents per step. Rates in % with Wilson 95 % CI and counts; means with normal 95 % CI.\n",
+                               model_path, sets_path, all[0].size(), skipped, ro.episode_steps > 0 ? ro.episode_steps : so.episode_steps,
+                               so.step_s, choice == ActionChoice::kMode ? "mode" : "sample", ro.visible_k, ro.dense_agents);
+  ConditionMetrics m[2][3];
+  for (int subset = 0; subset < 2; ++subset) {
+    md += fmt::format("\n## {} episodes ({})\n\n| condition | collision % | off-road % | red light % | stop line % | comfort | progress ratio | progress m |\n|---|---|---|---|---|---|---|---|\n",
+                      subset == 0 ? "All" : "Dense", (subset == 0 ? all : dense)[0].size());
+    for (int c = 0; c < 3; ++c) {
+      m[subset][c] = Summarize((subset == 0 ? all : dense)[c]);
+      const auto& x = m[subset][c];
+      md += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} |\n", c == 2 ? fmt::format("random {} visible", ro.visible_k) : names[c],
+                        Pct(x.collision), Pct(x.off_road), Pct(x.red_light), Pct(x.stop_line), Mci(x.comfort), Mci(x.progress_ratio),
+                        Mci(x.progress_m, 1));
+    }
+  }
+  auto pts = [](const Rate& r) { return 100 * r.rate(); };
+  const auto &L = m[0][0], &A = m[0][1], &K = m[1][2], &AD = m[1][1];
+  struct Check {
+    std::string what;
+    bool pass;
+  };
+  std::vector<Check> checks = {
+      {fmt::format("unmasked collision {:.1f}% ≤ log {:.1f}% + 2", pts(A.collision), pts(L.collision)), pts(A.collision) <= pts(L.collision) + 2},
+      {fmt::format("progress ratio {:.3f} in [0.85, 1.15]", A.progress_ratio.mean), A.progress_ratio.mean >= 0.85 && A.progress_ratio.mean <= 1.15},
+      {fmt::format("red light {:.1f}% within 2 of log {:.1f}%", pts(A.red_light), pts(L.red_light)), std::abs(pts(A.red_light) - pts(L.red_light)) <= 2},
+      {fmt::format("stop line {:.1f}% within 2 of log {:.1f}%", pts(A.stop_line), pts(L.stop_line)), std::abs(pts(A.stop_line) - pts(L.stop_line)) <= 2},
+      {fmt::format("dense: random-{} collision {:.1f}% ≥ 3 × unmasked {:.1f}% (and > 0)", ro.visible_k, pts(K.collision), pts(AD.collision)),
+       K.collision.hits > 0 && pts(K.collision) >= 3 * pts(AD.collision)},
+  };
+  md += "\n## Acceptance checks (issue 5)\n\n";
+  for (const auto& c : checks) md += fmt::format("- [{}] {}\n", c.pass ? "x" : " ", c.what);
+  FILE* f = std::fopen((out + "/report.md").c_str(), "w");
+  if (!f) tools::DieIf(Status::IoError("cannot write " + out + "/report.md"), "output");
+  std::fputs(md.c_str(), f);
+  std::fclose(f);
+  std::fputs(md.c_str(), stdout);
+  return 0;
+}

@@ -1,0 +1,278 @@
+#include "common/driving/trainer.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <numeric>
+
+#include <fmt/format.h>
+
+#include "common/core/checksum.h"
+#include "common/nn/threading.h"
+#include "common/plot/plot.h"
+
+namespace rdar::driving {
+
+using nn::Mat;
+
+Status TrainOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("epochs", &epochs));
+  RDAR_RETURN_IF_ERROR(s.Read("batch_size", &batch_size));
+  RDAR_RETURN_IF_ERROR(s.Read("val_fraction", &val_fraction));
+  RDAR_RETURN_IF_ERROR(s.Read("mask_prob", &mask_prob));
+  RDAR_RETURN_IF_ERROR(s.Read("mask_max_keep", &mask_max_keep));
+  RDAR_RETURN_IF_ERROR(s.Read("label_smoothing", &label_smoothing));
+  RDAR_RETURN_IF_ERROR(s.Read("warmup_fraction", &warmup_fraction));
+  RDAR_RETURN_IF_ERROR(s.Read("min_lr_ratio", &min_lr_ratio));
+  RDAR_RETURN_IF_ERROR(s.Read("threads", &threads));
+  long long sd = static_cast<long long>(seed);
+  RDAR_RETURN_IF_ERROR(s.Read("seed", &sd));
+  seed = static_cast<uint64_t>(sd);
+  RDAR_RETURN_IF_ERROR(s.Read("max_val_samples", &max_val_samples));
+  RDAR_ASSIGN_OR_RETURN(ConfigSection a, s.Section("adam"));
+  RDAR_RETURN_IF_ERROR(adam.LoadFrom(a));
+  RDAR_RETURN_IF_ERROR(a.Finish());
+  return Status::Ok();
+}
+
+Status TrainOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("epochs", epochs, 1, 100000));
+  RDAR_RETURN_IF_ERROR(CheckRange("batch_size", batch_size, 1, 65536));
+  RDAR_RETURN_IF_ERROR(CheckRange("val_fraction", val_fraction, 0, 0.9));
+  RDAR_RETURN_IF_ERROR(CheckRange("mask_prob", mask_prob, 0, 1));
+  RDAR_RETURN_IF_ERROR(CheckRange("mask_max_keep", mask_max_keep, 0, 4096));
+  RDAR_RETURN_IF_ERROR(CheckRange("label_smoothing", label_smoothing, 0, 0.5));
+  RDAR_RETURN_IF_ERROR(CheckRange("warmup_fraction", warmup_fraction, 0, 1));
+  RDAR_RETURN_IF_ERROR(CheckRange("min_lr_ratio", min_lr_ratio, 0, 1));
+  RDAR_RETURN_IF_ERROR(CheckRange("threads", threads, 1, 64));
+  RDAR_RETURN_IF_ERROR(CheckRange("max_val_samples", max_val_samples, 1, 10000000));
+  RDAR_RETURN_IF_ERROR(adam.Validate().WithContext("adam"));
+  return Status::Ok();
+}
+
+std::vector<int> RandomVisibleSlots(const scene::Scene& s, int keep, std::mt19937_64* rng) {
+  std::vector<int> present;
+  for (size_t i = 0; i < s.agent_mask.size(); ++i)
+    if (s.agent_mask[i]) present.push_back(static_cast<int>(i));
+  if (keep >= static_cast<int>(present.size())) return present;
+  std::shuffle(present.begin(), present.end(), *rng);
+  present.resize(std::max(0, keep));
+  std::sort(present.begin(), present.end());
+  return present;
+}
+
+namespace {
+
+// Soft cross-entropy of logits rows against targets; writes dlogits (scaled by `scale`) if given.
+double SoftCe(const Mat<float>& logits, const Mat<float>& targets, Mat<float>* dlogits, float scale, int* correct) {
+  const int B = static_cast<int>(logits.rows()), A = static_cast<int>(logits.cols());
+  if (dlogits) dlogits->resize(B, A);
+  double loss = 0;
+  for (int b = 0; b < B; ++b) {
+    const float mx = logits.row(b).maxCoeff();
+    double z = 0;
+    for (int k = 0; k < A; ++k) z += std::exp(static_cast<double>(logits(b, k) - mx));
+    const double lz = std::log(z) + mx;
+    int arg = 0, targ = 0;
+    for (int k = 0; k < A; ++k) {
+      loss -= targets(b, k) * (logits(b, k) - lz);
+      if (dlogits) (*dlogits)(b, k) = scale * static_cast<float>(std::exp(logits(b, k) - lz) - targets(b, k));
+      if (logits(b, k) > logits(b, arg)) arg = k;
+      if (targets(b, k) > targets(b, targ)) targ = k;
+    }
+    if (correct && arg == targ) ++*correct;
+  }
+  return loss;
+}
+
+void Targets(const DrivingModel& m, const std::vector<const scene::Scene*>& scenes, const std::vector<const DrivingSample*>& src,
+             double smoothing, Mat<float>* t) {
+  const int A = m.num_actions();
+  t->resize(static_cast<Eigen::Index>(scenes.size()), A);
+  for (size_t i = 0; i < scenes.size(); ++i) {
+    m.EncodeTarget(*scenes[i], src[i]->label(), t->row(static_cast<Eigen::Index>(i)).data());
+    for (int k = 0; k < A; ++k) (*t)(i, k) = static_cast<float>((1 - smoothing) * (*t)(i, k) + smoothing / A);
+  }
+}
+
+}  // namespace
+
+EvalLoss EvaluateLoss(const DrivingModel& model, const nn::Params<float>& params, const std::vector<const DrivingSample*>& samples,
+                      int keep, uint64_t seed, double label_smoothing) {
+  EvalLoss r;
+  if (samples.empty()) return r;
+  std::mt19937_64 rng(seed);
+  double loss = 0;
+  int correct = 0;
+  constexpr size_t kChunk = 64;
+  for (size_t b0 = 0; b0 < samples.size(); b0 += kChunk) {
+    const size_t b1 = std::min(samples.size(), b0 + kChunk);
+    std::vector<scene::Scene> masked;
+    std::vector<const scene::Scene*> scenes;
+    std::vector<const DrivingSample*> src(samples.begin() + b0, samples.begin() + b1);
+    masked.reserve(b1 - b0);
+    for (const DrivingSample* s : src) {
+      if (keep >= 0) {
+        masked.push_back(ApplyVisibility(s->scene, RandomVisibleSlots(s->scene, keep, &rng)));
+        scenes.push_back(&masked.back());
+      } else {
+        scenes.push_back(&s->scene);
+      }
+    }
+    Mat<float> t, logits;
+    Targets(model, scenes, src, label_smoothing, &t);
+    model.Forward<float>(params, model.Pack<float>(scenes), &logits, nullptr);
+    loss += SoftCe(logits, t, nullptr, 1.f, &correct);
+  }
+  r.loss = loss / samples.size();
+  r.accuracy = static_cast<double>(correct) / samples.size();
+  return r;
+}
+
+Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vector<DrivingSample>& samples, const TrainOptions& o,
+                                       const nn::Params<float>* init, const TrainProgress& progress,
+                                       const std::function<void(const CurvePoint&)>& on_epoch) {
+  RDAR_RETURN_IF_ERROR(o.Validate());
+  const auto t0 = std::chrono::steady_clock::now();
+  auto secs = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  // Split by episode: (source file is folded into the episode index by the caller).
+  std::vector<const DrivingSample*> train, val;
+  for (const DrivingSample& s : samples) {
+    const uint64_t key = static_cast<uint64_t>(s.episode) * 0x9E3779B97F4A7C15ull ^ o.seed;
+    const double u = static_cast<double>(Checksum64(&key, sizeof(key)) % 1000000) / 1e6;
+    (u < o.val_fraction ? val : train).push_back(&s);
+  }
+  if (train.empty()) return Status::InvalidArgument("TrainDrivingPolicy: no training samples (all held out or none given)");
+  std::mt19937_64 rng(o.seed);
+  std::vector<const DrivingSample*> val_eval = val;
+  if (static_cast<int>(val_eval.size()) > o.max_val_samples) {
+    std::shuffle(val_eval.begin(), val_eval.end(), rng);
+    val_eval.resize(o.max_val_samples);
+  }
+  TrainResult res;
+  res.train_samples = static_cast<int>(train.size());
+  res.val_samples = static_cast<int>(val.size());
+  res.params = init ? *init : model.InitParams();
+  if (res.params.size() != model.layout()->size()) return Status::Mismatch("TrainDrivingPolicy: initial parameters do not fit the model");
+  const int batches = static_cast<int>((train.size() + o.batch_size - 1) / o.batch_size);
+  const int64_t total = static_cast<int64_t>(batches) * o.epochs;
+  nn::Adam adam(o.adam, model.layout());
+  adam.SetSchedule(nn::WarmupCosineLr(static_cast<int64_t>(o.warmup_fraction * total), total, o.min_lr_ratio));
+  nn::ThreadPool pool(o.threads);
+  std::vector<nn::Params<float>> grads(pool.size(), nn::Params<float>(model.layout()));
+
+  auto eval_point = [&](int epoch, double train_loss, double lr) {
+    CurvePoint c;
+    c.epoch = epoch;
+    c.step = adam.step();
+    c.train_loss = train_loss;
+    const EvalLoss full = EvaluateLoss(model, res.params, val_eval, -1, o.seed + 7, o.label_smoothing);
+    const EvalLoss m10 = EvaluateLoss(model, res.params, val_eval, 10, o.seed + 7, o.label_smoothing);
+    c.val_loss = val_eval.empty() ? std::numeric_limits<double>::quiet_NaN() : full.loss;
+    c.val_loss_masked = val_eval.empty() ? std::numeric_limits<double>::quiet_NaN() : m10.loss;
+    c.val_accuracy = full.accuracy;
+    c.lr = lr;
+    c.seconds = secs();
+    res.curve.push_back(c);
+    if (on_epoch) on_epoch(c);
+  };
+  eval_point(0, std::numeric_limits<double>::quiet_NaN(), 0);
+
+  double lr = 0;
+  for (int epoch = 1; epoch <= o.epochs; ++epoch) {
+    std::shuffle(train.begin(), train.end(), rng);
+    double sum = 0;
+    int64_t count = 0;
+    for (int bi = 0; bi < batches; ++bi) {
+      const size_t b0 = static_cast<size_t>(bi) * o.batch_size, b1 = std::min(train.size(), b0 + o.batch_size);
+      const int B = static_cast<int>(b1 - b0);
+      // Masked copies (drawn on this thread for determinism).
+      std::vector<scene::Scene> masked(B);
+      std::vector<const scene::Scene*> scenes(B);
+      std::vector<const DrivingSample*> src(train.begin() + b0, train.begin() + b1);
+      std::uniform_real_distribution<double> U(0, 1);
+      for (int i = 0; i < B; ++i) {
+        const scene::Scene& s = src[i]->scene;
+        if (U(rng) < o.mask_prob) {
+          std::vector<int> keep;
+          if (U(rng) < 0.5) {
+            keep = RandomVisibleSlots(s, static_cast<int>(U(rng) * (o.mask_max_keep + 1)), &rng);
+          } else {
+            const double q = U(rng);
+            for (size_t k = 0; k < s.agent_mask.size(); ++k)
+              if (s.agent_mask[k] && U(rng) < q) keep.push_back(static_cast<int>(k));
+          }
+          masked[i] = ApplyVisibility(s, keep);
+          scenes[i] = &masked[i];
+        } else {
+          scenes[i] = &s;
+        }
+      }
+      std::vector<double> losses(pool.size(), 0.0);
+      for (auto& g : grads) g.SetZero();
+      pool.ParallelFor(B, [&](int w, int lo, int hi) {
+        std::vector<const scene::Scene*> sc(scenes.begin() + lo, scenes.begin() + hi);
+        std::vector<const DrivingSample*> sr(src.begin() + lo, src.begin() + hi);
+        Mat<float> t, logits, dl;
+        Targets(model, sc, sr, o.label_smoothing, &t);
+        DrivingModel::Cache<float> cache;
+        model.Forward<float>(res.params, model.Pack<float>(sc), &logits, &cache);
+        losses[w] = SoftCe(logits, t, &dl, 1.f / B, nullptr);
+        model.Backward<float>(res.params, cache, dl, &grads[w]);
+      });
+      for (int w = 1; w < pool.size(); ++w) grads[0].AddFrom(grads[w]);
+      lr = adam.Step(grads[0], &res.params);
+      const double bl = std::accumulate(losses.begin(), losses.end(), 0.0);
+      sum += bl;
+      count += B;
+      if (progress) progress(epoch, bi + 1, batches, sum / count);
+    }
+    if (!res.params.AllFinite()) return Status::Internal(fmt::format("training diverged in epoch {} (non-finite parameters)", epoch));
+    eval_point(epoch, sum / std::max<int64_t>(1, count), lr);
+  }
+  return res;
+}
+
+Status WriteCurveCsv(const std::vector<CurvePoint>& curve, const std::string& path) {
+  FILE* f = std::fopen(path.c_str(), "w");
+  if (!f) return Status::IoError(fmt::format("cannot write '{}'", path));
+  std::fprintf(f, "epoch,step,train_loss,val_loss,val_loss_masked10,val_accuracy,lr,seconds\n");
+  for (const CurvePoint& c : curve)
+    std::fprintf(f, "%d,%lld,%.6f,%.6f,%.6f,%.4f,%.3g,%.1f\n", c.epoch, static_cast<long long>(c.step), c.train_loss, c.val_loss,
+                 c.val_loss_masked, c.val_accuracy, c.lr, c.seconds);
+  return std::fclose(f) == 0 ? Status::Ok() : Status::IoError(fmt::format("writing '{}' failed", path));
+}
+
+Status WriteCurvePng(const std::vector<CurvePoint>& curve, const std::string& path) {
+  plot::Figure fig;
+  fig.title = "pi^D behaviour cloning";
+  plot::Panel loss{"soft cross-entropy", "epoch", "loss", {}, false};
+  plot::Series tr{"train (random masking)", {}, {}, {}, {}}, va{"validation, all visible", {}, {}, {}, {}},
+      vm{"validation, random 10 visible", {}, {}, {}, {}};
+  plot::Panel acc{"validation accuracy (mode = target bin)", "epoch", "accuracy", {}, false};
+  plot::Series ac{"all visible", {}, {}, {}, {}};
+  for (const CurvePoint& c : curve) {
+    if (std::isfinite(c.train_loss)) {
+      tr.x.push_back(c.epoch);
+      tr.y.push_back(c.train_loss);
+    }
+    if (std::isfinite(c.val_loss)) {
+      va.x.push_back(c.epoch);
+      va.y.push_back(c.val_loss);
+      vm.x.push_back(c.epoch);
+      vm.y.push_back(c.val_loss_masked);
+      ac.x.push_back(c.epoch);
+      ac.y.push_back(c.val_accuracy);
+    }
+  }
+  for (auto* s : {&tr, &va, &vm})
+    if (!s->x.empty()) loss.series.push_back(*s);
+  if (!ac.x.empty()) acc.series.push_back(ac);
+  if (!loss.series.empty()) fig.panels.push_back(loss);
+  if (!acc.series.empty()) fig.panels.push_back(acc);
+  return plot::WritePng(fig, path);
+}
+
+}  // namespace rdar::driving
