@@ -13,7 +13,7 @@ PACKAGES=(
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcairo2-dev libxxhash-dev
-  iproute2 procps python3
+  iproute2 procps python3 python3-yaml
 )
 
 missing=()

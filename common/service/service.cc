@@ -14,7 +14,8 @@ namespace rdar::service {
 const std::vector<std::string>& KnownSections() {
   static const std::vector<std::string> k = {"experiment", "scene",    "param_server", "learner", "actor",
                                              "sim_worker", "sim",      "evaluator",    "monitor", "driving",
-                                             "rdar",       "scenarios", "deploy",      "eval"};
+                                             "rdar",       "scenarios", "deploy",      "eval",
+                                             "sumo",       "town",      "methods",     "pictures"};
   return k;
 }
 

@@ -117,6 +117,7 @@ void ActorCore::OnAnswer(Slot* s, EnvObservation&& o, std::vector<rl::Unroll>* o
   s->awaiting = false;
   if (s->awaiting_reset) {
     s->awaiting_reset = false;
+    s->reset_failures = 0;
     if (s->buf.scenes.empty()) {
       NewBuffer(s, std::move(o.scene));
     } else {
@@ -155,7 +156,8 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     Status err;
     if (s.ep->Poll(&o, &err)) {
       if (!err.ok()) {
-        if (s.awaiting_reset) {
+        if (s.awaiting_reset && err.message().find("owned by") == std::string::npos &&
+            ++s.reset_failures < kMaxResetFailures) {
           ++stats_.reset_failures;
           log::Warn("reset on '{}' failed ({}); trying another scenario", id, err.ToString());
           StartEpisode(&s);

@@ -80,7 +80,9 @@ class ActorCore {
     double episode_return = 0;
     rl::Unroll buf;
     uint64_t first_version = 0;
+    int reset_failures = 0;      // consecutive; the endpoint is dropped after kMaxResetFailures
   };
+  static constexpr int kMaxResetFailures = 3;
   void StartEpisode(Slot* s);
   void NewBuffer(Slot* s, scene::Scene first);
   void Emit(Slot* s, std::vector<rl::Unroll>* out);

@@ -1,0 +1,152 @@
+// actor: discovers free sim_workers (Health topic), claims up to `max_workers` of them, keeps them
+// all busy with batched π^R (Gumbel top-k) and π^D inference (ActorCore), publishes unrolls as
+// Trajectories tagged with the behaviour policy version, and swaps in newer weights from the
+// parameter server between steps. A worker that dies or stalls is dropped (its partial unroll
+// discarded) and claimed again when it reports itself free.
+#include <map>
+#include <thread>
+
+#include "common/core/clock.h"
+#include "common/core/log.h"
+#include "common/service/reporter.h"
+#include "common/service/service.h"
+#include "common/transport/msg_convert.h"
+#include "common/transport/unroll_convert.h"
+#include "idl/rdarPubSubTypes.h"
+#include "services/actor/actor_core.h"
+#include "services/actor/dds_endpoint.h"
+#include "services/common/driver_loader.h"
+#include "services/common/rdar_config.h"
+
+namespace rdar::actor {
+namespace {
+
+class ActorService final : public service::Service {
+ public:
+  static Result<std::unique_ptr<service::Service>> Build(service::ServiceContext& ctx) {
+    auto svc = std::unique_ptr<ActorService>(new ActorService());
+    services::RdarSection rdar;
+    RDAR_RETURN_IF_ERROR(services::LoadRdarSection(ctx, &rdar));
+    RDAR_RETURN_IF_ERROR(LoadAndValidate(*ctx.section, &svc->opt_));
+    RDAR_ASSIGN_OR_RETURN(auto model, rl::RdarModel::Create(rdar.model, ctx.scene));
+    RDAR_ASSIGN_OR_RETURN(auto driver, services::LoadDriver(ctx));
+    svc->name_ = ctx.name();
+    svc->spec_ = ctx.scene;
+    svc->core_ = std::make_unique<ActorCore>(svc->opt_, model, driver, rdar.sampling.k_min, rdar.sampling.k_max,
+                                             rdar.unroll_length, svc->name_);
+    RDAR_ASSIGN_OR_RETURN(svc->participant_, transport::Participant::Create(ctx.experiment, ctx.name()));
+    auto& p = *svc->participant_;
+    RDAR_ASSIGN_OR_RETURN(svc->traj_, p.MakeWriter<msg::TrajectoryPubSubType>(transport::topics::kTrajectory,
+                                                                              transport::profiles::kTrajectoryWriter));
+    RDAR_ASSIGN_OR_RETURN(svc->weights_, p.MakeReader<msg::WeightSnapshotPubSubType>(transport::topics::kWeights,
+                                                                                    transport::profiles::kWeightsReader));
+    RDAR_ASSIGN_OR_RETURN(svc->health_, p.MakeReader<msg::HealthPubSubType>(transport::topics::kHealth,
+                                                                           transport::profiles::kStatsReader));
+    RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(p, ctx.role, ctx.id));
+    return std::unique_ptr<service::Service>(std::move(svc));
+  }
+
+  Status Run(const service::StopFlag& stop) override {
+    const Clock& clock = SystemClock::Get();
+    std::vector<rl::Unroll> unrolls;
+    msg::Trajectory out;
+    uint64_t steps_before = 0, episodes_before = 0;
+    while (!stop.requested()) {
+      TakeWeights();
+      Discover();
+      unrolls.clear();
+      const int answered = core_->Tick(&unrolls);
+      for (auto& u : unrolls) {
+        transport::UnrollToMsg(u, &out);
+        Status st = traj_->Write(out, 5.0);
+        if (!st.ok()) {
+          log::Warn("trajectory dropped: {}", st.ToString());
+          reporter_->Count("trajectories_dropped", 1);
+          continue;
+        }
+        reporter_->Count("trajectories", 1);
+        reporter_->Count("bytes_out", static_cast<double>(transport::TrajectoryBytes(out)));
+      }
+      const auto st = core_->stats();
+      reporter_->Count("env_steps", static_cast<double>(st.env_steps - steps_before));
+      reporter_->Count("episodes", static_cast<double>(st.episodes - episodes_before));
+      steps_before = st.env_steps;
+      episodes_before = st.episodes;
+      reporter_->Set("version", static_cast<double>(st.version));
+      reporter_->Set("workers", st.endpoints);
+      reporter_->Set("mean_episode_return", st.mean_episode_return);
+      reporter_->Set("dropped_workers", static_cast<double>(st.dropped_endpoints));
+      reporter_->Set("policy_lag", static_cast<double>(latest_seen_ - st.version));
+      Status r = reporter_->MaybeReport(opt_.report_period_s,
+                                        core_->has_weights() ? msg::HEALTH_OK : msg::HEALTH_STARTING,
+                                        core_->has_weights() ? "" : "waiting for weights from the param server");
+      if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
+      if (answered == 0 && unrolls.empty()) std::this_thread::sleep_for(std::chrono::microseconds(300));
+    }
+    return Status::Ok();
+  }
+
+ private:
+  ActorService() = default;
+
+  void TakeWeights() {
+    while (weights_->Take(&snap_)) {
+      latest_seen_ = std::max<uint64_t>(latest_seen_, snap_.version());
+      Status v = transport::VerifySnapshot(snap_);
+      if (v.ok()) v = core_->SetWeights(snap_.params(), snap_.version());
+      if (!v.ok()) {
+        log::Error("weight snapshot v{} refused: {}", snap_.version(), v.ToString());
+        reporter_->Count("snapshots_refused", 1);
+        continue;
+      }
+      log::Info("using weights v{}", snap_.version());
+    }
+  }
+
+  // Claims free workers seen on the Health topic; lets go of workers another actor owns.
+  void Discover() {
+    msg::Health h;
+    while (health_->Take(&h)) {
+      if (h.role() != "sim_worker") continue;
+      const std::string& id = h.id();
+      const bool mine = core_->HasEndpoint(id);
+      if (!h.owner().empty() && h.owner() != name_) {
+        if (mine) core_->RemoveEndpoint(id, "owned by " + h.owner());
+        continue;
+      }
+      if (mine || h.state() == msg::HEALTH_STOPPING) continue;
+      if (static_cast<int>(core_->EndpointIds().size()) >= opt_.max_workers) continue;
+      auto ep = DdsEnvEndpoint::Create(*participant_, id, name_, spec_);
+      if (!ep.ok()) {
+        log::Warn("cannot connect to sim worker '{}': {}", id, ep.status().ToString());
+        continue;
+      }
+      log::Info("claiming sim worker '{}'", id);
+      (void)core_->AddEndpoint(std::move(ep).value());
+    }
+  }
+
+  ActorOptions opt_;
+  std::string name_;
+  scene::SceneSpec spec_;
+  std::unique_ptr<ActorCore> core_;
+  msg::WeightSnapshot snap_;
+  uint64_t latest_seen_ = 0;
+  std::unique_ptr<transport::Participant> participant_;
+  std::unique_ptr<transport::Writer<msg::TrajectoryPubSubType>> traj_;
+  std::unique_ptr<transport::Reader<msg::WeightSnapshotPubSubType>> weights_;
+  std::unique_ptr<transport::Reader<msg::HealthPubSubType>> health_;
+  std::unique_ptr<service::Reporter> reporter_;
+};
+
+}  // namespace
+}  // namespace rdar::actor
+
+int main(int argc, char** argv) {
+  return rdar::service::ServiceMain(
+      argc, argv,
+      {"actor",
+       "RDAR actor: drives several sim_workers at once with the relevance policy (Gumbel top-k) and the frozen "
+       "driving policy, publishes trajectories to the learner, hot-swaps weights from the parameter server.",
+       nullptr, &rdar::actor::ActorService::Build});
+}
