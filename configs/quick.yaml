@@ -1,0 +1,55 @@
+# The main job's experiment (README, deploy/run.sh): a short local training run on generated towns.
+# Every key is optional (defaults in the options structs; units in the names or comments).
+experiment:
+  domain_id: 61              # DDS domain of this experiment (0..232)
+  topic_prefix: quick        # topics are rdar/quick/*: two experiments never mix
+  run_dir: runs/quick        # logs, checkpoints, results (relative to the repository)
+
+scene:
+  max_agents: 128            # N_max agent slots
+  agent_radius_m: 60
+
+rdar:
+  unroll_length: 16          # steps per Trajectory
+  sampling: {k_min: 2, k_max: 12}
+  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32, init_seed: 1}
+
+learner:
+  batch_size: 8              # unrolls per update
+  learning_rate: 3.0e-4      # higher than the paper's 2e-5: minutes, not days, of training
+  threads: 1
+  publish_every: 2           # updates between snapshots to the param server
+  checkpoint_every: 20
+  loss: {critic_weight: 0.1, entropy_weight: 0.2, smooth_weight: 0.05, discount: 0.99}
+
+actor:
+  scenario_set: train
+  max_workers: 2
+  driving_action: mode
+
+sim_worker:
+  backend: sumo
+  scenarios: runs/quick/scenarios/sets.yaml
+
+sim:
+  episode_steps: 50          # 10 s at 5 Hz
+  warmup_s: 60
+  start_jitter_s: 30
+
+driving:
+  kind: scripted             # the frozen π^D
+
+evaluator:
+  backend: sumo
+  scenario_sets: runs/quick/scenarios/sets.yaml
+  episodes: 4                # evaluation (town, seed) pairs per weight version
+  k: [4, 10]
+
+monitor:
+  refresh_s: 2
+  stale_after_s: 6
+
+deploy:
+  actors: 1
+  workers_per_actor: 2
+  evaluators: 1
