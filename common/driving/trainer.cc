@@ -144,6 +144,20 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
     const double u = static_cast<double>(Checksum64(&key, sizeof(key)) % 1000000) / 1e6;
     (u < o.val_fraction ? val : train).push_back(&s);
   }
+  if (val.empty() && o.val_fraction > 0) {
+    // Too few episodes for the fraction: hold out the last episode (if there are at least two).
+    uint32_t last = 0;
+    bool several = false;
+    for (const DrivingSample& s : samples) {
+      several |= !samples.empty() && s.episode != samples.front().episode;
+      last = std::max(last, s.episode);
+    }
+    if (several) {
+      std::vector<const DrivingSample*> keep;
+      for (const DrivingSample* s : train) (s->episode == last ? val : keep).push_back(s);
+      train = std::move(keep);
+    }
+  }
   if (train.empty()) return Status::InvalidArgument("TrainDrivingPolicy: no training samples (all held out or none given)");
   std::mt19937_64 rng(o.seed);
   std::vector<const DrivingSample*> val_eval = val;

@@ -1,0 +1,27 @@
+# pi^D (issue 5): options of rdar_drive_record / rdar_drive_train / rdar_drive_report and of
+# deploy/train_driving.sh. Every key is optional; defaults and units are documented in
+# common/driving/policy_model.h (model), trainer.h (train) and the tools' option structs.
+sim:
+  episode_steps: 250          # 50 s per recorded episode (the reset + warm-up dominates otherwise)
+model:
+  d_model: 48
+  heads: 4
+  mlp_hidden: 96
+  self_blocks: 1
+  head_hidden: 96
+  choice: mode                # mode | sample
+train:
+  epochs: 6
+  batch_size: 64
+  val_fraction: 0.1
+  mask_prob: 0.5              # random agent masking
+  mask_max_keep: 16
+  threads: 2
+  adam:
+    lr: 0.001
+record:
+  beta: 0.3                   # DAgger: share of expert actions while pi^D drives
+report:
+  visible_k: 10
+  dense_agents: 40
+  episode_steps: 150          # 30 s evaluation episodes
