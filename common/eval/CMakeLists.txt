@@ -4,4 +4,13 @@
 rdar_library(rdar_eval_core SOURCES scorer.cc scripted_policy.cc runner.cc metrics.cc
   DEPS rdar_model rdar_driving_api rdar_sim_core)
 rdar_library(rdar_eval_report SOURCES report.cc scene_picture.cc DEPS rdar_eval_core rdar_plot PkgConfig::CAIRO)
-rdar_test(eval_test SOURCES eval_test.cc DEPS rdar_eval_report TIMEOUT 600)
+
+
+# The evaluation plan (options, job list, per-process executor) reads scenario-set files of the
+# SUMO town generator, hence rdar_sim_sumo.
+if(RDAR_WITH_SUMO)
+  rdar_library(rdar_eval_plan SOURCES plan.cc DEPS rdar_eval_report rdar_sim_sumo)
+endif()
+if(RDAR_WITH_SUMO)
+  rdar_test(eval_test SOURCES eval_test.cc DEPS rdar_eval_plan TIMEOUT 900)
+endif()

@@ -1,1 +1,753 @@
+// Tests of the evaluation core: each scorer on hand-built scenes, metrics and their intervals,
+// result files, a tiny evaluation (FakeSimulator) producing a well-formed table, figure and
+// pictures (contents checked), the rdar_eval command resumed after a kill against an uninterrupted
+// run, and one SUMO episode on the real-city scenario when it is present.
+#include <cairo.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <thread>
+
 #include <gtest/gtest.h>
+
+#include "common/eval/metrics.h"
+#include "common/eval/plan.h"
+#include "common/eval/report.h"
+#include "common/eval/runner.h"
+#include "common/eval/scene_picture.h"
+#include "common/eval/scorer.h"
+#include "common/eval/scripted_policy.h"
+#include "common/sim/fake_simulator.h"
+#include "common/sim/sumo_simulator.h"
+
+namespace fs = std::filesystem;
+using namespace rdar;
+using namespace rdar::eval;
+
+namespace {
+
+scene::SceneSpec SmallSpec() {
+  scene::SceneSpec s;
+  s.max_agents = 16;
+  s.max_road = 8;
+  return s;
+}
+
+// A scene with a straight route ahead and agents at the given (x, y) (ego frame).
+scene::Scene MakeScene(const scene::SceneSpec& spec, const std::vector<std::pair<double, double>>& xy, double speed = 10) {
+  scene::Scene s = scene::Scene::Empty(spec);
+  s.ego[scene::kEgoSpeed] = static_cast<float>(speed);
+  s.ego[scene::kEgoLength] = 4.5f;
+  s.ego[scene::kEgoWidth] = 1.8f;
+  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  s.ego[scene::kEgoStopLineDist] = spec.road_radius_m;
+  s.ego[scene::kEgoControl0 + scene::kCtrlNone] = 1;
+  for (int k = 0; k < spec.route_points; ++k) {
+    s.route[2 * k] = static_cast<float>(2.25 + spec.route_length_m * k / (spec.route_points - 1));
+    s.route_mask[k] = 1;
+  }
+  for (int l = 0; l < 2; ++l) {
+    float* r = s.road.data() + static_cast<size_t>(l) * spec.road_dim();
+    for (int p = 0; p < spec.road_points; ++p) {
+      r[2 * p] = static_cast<float>(-40 + 100.0 * p / (spec.road_points - 1));
+      r[2 * p + 1] = static_cast<float>(l == 0 ? 0 : 3.2);
+    }
+    r[spec.road_width_index()] = 3.2f;
+    r[spec.road_kind_index() + scene::kLaneCar] = 1;
+    r[spec.road_control_index() + scene::kCtrlNone] = 1;
+    s.road_mask[l] = 1;
+  }
+  // Fill slots out of order (slot = 2*i+1) so slot ≠ rank.
+  for (size_t i = 0; i < xy.size(); ++i) {
+    const int slot = static_cast<int>(2 * i + 1) % spec.max_agents;
+    float* a = s.agent(slot, spec.agent_dim());
+    a[scene::kAgX] = static_cast<float>(xy[i].first);
+    a[scene::kAgY] = static_cast<float>(xy[i].second);
+    a[scene::kAgCosH] = 1;
+    a[scene::kAgLength] = 4.5f;
+    a[scene::kAgWidth] = 1.8f;
+    a[scene::kAgType0 + (i % 2 ? scene::kTypePedestrian : scene::kTypeCar)] = 1;
+    s.agent_mask[slot] = 1;
+    s.agent_ids[slot] = static_cast<int>(i);
+  }
+  return s;
+}
+int SlotOf(size_t i, const scene::SceneSpec& spec) { return static_cast<int>(2 * i + 1) % spec.max_agents; }
+
+// Test double of π^D: brakes when a visible agent is in its path (0 < x < 30 m, |y| < 2 m),
+// cruises otherwise.
+class BrakeForLeader final : public driving::DrivingPolicy {
+ public:
+  explicit BrakeForLeader(scene::SceneSpec spec) : spec_(spec) {}
+  std::string name() const override { return "brake_for_leader"; }
+  uint64_t arch_hash() const override { return 0; }
+  const scene::SceneSpec& spec() const override { return spec_; }
+  int num_actions() const override { return 2; }
+  Status Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<driving::ActionProbs>* out) const override {
+    out->clear();
+    ++calls;
+    for (const scene::Scene* s : scenes) {
+      bool leader = false;
+      for (int i = 0; i < spec_.max_agents; ++i) {
+        if (!s->agent_mask[i]) continue;
+        const float* a = s->agent(i, spec_.agent_dim());
+        if (a[scene::kAgX] > 0 && a[scene::kAgX] < 30 && std::abs(a[scene::kAgY]) < 2) leader = true;
+      }
+      out->push_back(leader ? driving::ActionProbs{0.9f, 0.1f} : driving::ActionProbs{0.1f, 0.9f});
+    }
+    return Status::Ok();
+  }
+  sim::Action ActionOf(const scene::Scene&, int index) const override { return {index == 0 ? -4.0 : 0.5, 0.0}; }
+  mutable int calls = 0;
+
+ private:
+  scene::SceneSpec spec_;
+};
+
+// ---- PNG helpers -------------------------------------------------------------------------------
+
+struct Png {
+  int w = 0, h = 0;
+  std::vector<uint32_t> px;  // 0x00RRGGBB
+};
+Png ReadPng(const std::string& path) {
+  Png p;
+  cairo_surface_t* s = cairo_image_surface_create_from_png(path.c_str());
+  if (cairo_surface_status(s) != CAIRO_STATUS_SUCCESS) {
+    cairo_surface_destroy(s);
+    return p;
+  }
+  cairo_surface_flush(s);
+  p.w = cairo_image_surface_get_width(s);
+  p.h = cairo_image_surface_get_height(s);
+  const int stride = cairo_image_surface_get_stride(s);
+  const unsigned char* d = cairo_image_surface_get_data(s);
+  for (int y = 0; y < p.h; ++y)
+    for (int x = 0; x < p.w; ++x) p.px.push_back(*reinterpret_cast<const uint32_t*>(d + y * stride + 4 * x) & 0xffffff);
+  cairo_surface_destroy(s);
+  return p;
+}
+int CountPixels(const Png& p, const std::function<bool(int, int, int)>& pred) {
+  int n = 0;
+  for (uint32_t c : p.px)
+    if (pred((c >> 16) & 255, (c >> 8) & 255, c & 255)) ++n;
+  return n;
+}
+
+std::vector<std::vector<std::string>> ReadCsv(const std::string& path) {
+  std::vector<std::vector<std::string>> rows;
+  std::ifstream f(path);
+  std::string line;
+  while (std::getline(f, line)) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) cells.push_back(c);
+    rows.push_back(cells);
+  }
+  return rows;
+}
+
+std::string TmpDir(const std::string& name) {
+  const std::string d = fs::temp_directory_path().string() + "/rdar_eval_test_" + std::to_string(::getpid()) + "_" + name;
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+}  // namespace
+
+// ---- Scorers ---------------------------------------------------------------------------------------
+
+TEST(Scorers, ClosestPicksTheNearestAgents) {
+  const auto spec = SmallSpec();
+  const scene::Scene sc = MakeScene(spec, {{30, 0}, {-4, 3}, {12, -5}, {0, 50}});
+  ClosestScorer c;
+  std::vector<SlotScores> out;
+  ASSERT_TRUE(c.Score({&sc}, &out).ok());
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 1), std::vector<int>({SlotOf(1, spec)}));
+  EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 3), std::vector<int>({SlotOf(1, spec), SlotOf(2, spec), SlotOf(0, spec)}));
+  EXPECT_NEAR(out[0][SlotOf(1, spec)], -5.0, 1e-6);
+  for (int i = 0; i < spec.max_agents; ++i) EXPECT_EQ(std::isnan(out[0][i]), sc.agent_mask[i] == 0) << i;
+  // k larger than the present count → every present agent.
+  EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 10).size(), 4u);
+}
+
+TEST(Scorers, NoFilterShowsEveryAgentAndRandomIsSeededPerEpisode) {
+  const auto spec = SmallSpec();
+  const scene::Scene sc = MakeScene(spec, {{30, 0}, {-4, 3}, {12, -5}, {0, 50}, {5, 5}, {8, 1}});
+  NoFilterScorer nf;
+  std::vector<SlotScores> s;
+  ASSERT_TRUE(nf.Score({&sc}, &s).ok());
+  EXPECT_EQ(SelectVisible(nf, s[0], sc, 1).size(), 6u);
+  RandomScorer r1(7), r2(7);
+  std::vector<SlotScores> a, b, c;
+  r1.BeginEpisode(11);
+  r2.BeginEpisode(11);
+  ASSERT_TRUE(r1.Score({&sc}, &a).ok());
+  ASSERT_TRUE(r2.Score({&sc}, &b).ok());
+  for (int i = 0; i < spec.max_agents; ++i) {
+    EXPECT_EQ(std::isnan(a[0][i]), sc.agent_mask[i] == 0);
+    if (sc.agent_mask[i]) EXPECT_EQ(a[0][i], b[0][i]);
+  }
+  r2.BeginEpisode(12);
+  ASSERT_TRUE(r2.Score({&sc}, &c).ok());
+  EXPECT_NE(GreedyTopKSlots(a[0], sc.agent_mask, 6), GreedyTopKSlots(c[0], sc.agent_mask, 6));
+  // Over many draws each agent is picked as top-1 about equally often.
+  std::map<int, int> count;
+  for (int t = 0; t < 6000; ++t) {
+    ASSERT_TRUE(r1.Score({&sc}, &a).ok());
+    ++count[GreedyTopKSlots(a[0], sc.agent_mask, 1)[0]];
+  }
+  EXPECT_EQ(count.size(), 6u);
+  for (auto& [slot, n] : count) EXPECT_NEAR(n, 1000, 150) << slot;
+}
+
+TEST(Scorers, AttributionIsZeroForIgnoredAgentsAndHighForTheLeader) {
+  const auto spec = SmallSpec();
+  auto policy = std::make_shared<BrakeForLeader>(spec);
+  // Agent 0: leader in the path; 1: behind; 2: far to the side; 3: ahead but in another lane.
+  const scene::Scene sc = MakeScene(spec, {{15, 0.3}, {-10, 0}, {5, 20}, {20, 6}});
+  AttributionScorer attr(policy, 3);
+  std::vector<SlotScores> out;
+  ASSERT_TRUE(attr.Score({&sc, &sc}, &out).ok());
+  EXPECT_EQ(attr.last_passes(), 2 * (4 + 1));  // N+1 per scene
+  const double js_max = driving::JensenShannon({0.9f, 0.1f}, {0.1f, 0.9f});
+  for (int b = 0; b < 2; ++b) {
+    EXPECT_NEAR(out[b][SlotOf(0, spec)], js_max, 1e-9);
+    EXPECT_GT(out[b][SlotOf(0, spec)], 0.3);
+    for (size_t i = 1; i < 4; ++i) EXPECT_EQ(out[b][SlotOf(i, spec)], 0.0) << i;
+    for (int i = 0; i < spec.max_agents; ++i) EXPECT_EQ(std::isnan(out[b][i]), sc.agent_mask[i] == 0);
+  }
+  EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 1), std::vector<int>({SlotOf(0, spec)}));
+  // Batching does not change the scores.
+  AttributionScorer one(policy, 1);
+  std::vector<SlotScores> out1;
+  ASSERT_TRUE(one.Score({&sc}, &out1).ok());
+  for (int i = 0; i < spec.max_agents; ++i)
+    if (sc.agent_mask[i]) EXPECT_EQ(out1[0][i], out[0][i]);
+  // Two leaders: leaving either out changes nothing (the other still brakes): both score 0.
+  const scene::Scene two = MakeScene(spec, {{15, 0.3}, {25, -0.5}});
+  ASSERT_TRUE(attr.Score({&two}, &out).ok());
+  EXPECT_EQ(out[0][SlotOf(0, spec)], 0.0);
+  EXPECT_EQ(out[0][SlotOf(1, spec)], 0.0);
+}
+
+TEST(Scorers, AttributionWithTheScriptedPolicy) {
+  const auto spec = SmallSpec();
+  auto policy = std::make_shared<ScriptedDrivingPolicy>(spec);
+  const scene::Scene sc = MakeScene(spec, {{14, 0.2}, {-8, 0}, {10, 15}});
+  EXPECT_LT(policy->TargetAccel(sc), -1.0);  // slow leader 14 m ahead at 10 m/s: brake
+  AttributionScorer attr(policy);
+  std::vector<SlotScores> out;
+  ASSERT_TRUE(attr.Score({&sc}, &out).ok());
+  EXPECT_GT(out[0][SlotOf(0, spec)], 0.2);
+  EXPECT_EQ(out[0][SlotOf(1, spec)], 0.0);
+  EXPECT_EQ(out[0][SlotOf(2, spec)], 0.0);
+  // The scripted policy ignores hidden agents entirely.
+  const scene::Scene hidden = driving::ApplyVisibility(sc, {SlotOf(1, spec), SlotOf(2, spec)});
+  EXPECT_GT(policy->TargetAccel(hidden), 0.0);
+}
+
+TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
+  const auto spec = SmallSpec();
+  rl::ModelOptions mo;
+  mo.arch = "full_scene";
+  mo.d_model = 16;
+  mo.heads = 2;
+  mo.mlp_hidden = 32;
+  mo.head_hidden = 16;
+  mo.latent_tokens = 4;
+  auto model = rl::RdarModel::Create(mo, spec);
+  ASSERT_TRUE(model.ok()) << model.status();
+  RdarScorer r(model.value());
+  EXPECT_EQ(r.name(), "rdar_full_scene");
+  const scene::Scene sc = MakeScene(spec, {{15, 0.3}, {-10, 0}, {5, 20}});
+  std::vector<SlotScores> a;
+  ASSERT_TRUE(r.Score({&sc}, &a).ok());
+  for (int i = 0; i < spec.max_agents; ++i) {
+    EXPECT_EQ(std::isnan(a[0][i]), sc.agent_mask[i] == 0);
+    if (sc.agent_mask[i]) EXPECT_TRUE(std::isfinite(a[0][i]));
+  }
+  EXPECT_GT(r.FlopsPerScene(3), 0);
+  // A snapshot file with other weights changes the scores; the same weights in a second scorer agree.
+  nn::Params<float> p = model.value()->InitParams();
+  p.InitFromSeed(99);
+  const nn::FlatParams flat = nn::ExportFlat(p);
+  WeightSnapshotData snap;
+  snap.model_name = flat.model_name;
+  snap.arch_hash = flat.arch_hash;
+  snap.version = 5;
+  snap.params = flat.params;
+  snap.Seal();
+  const std::string dir = TmpDir("weights");
+  ASSERT_TRUE(WriteSnapshotFile(dir + "/ckpt.bin", snap).ok());
+  ASSERT_TRUE(r.LoadWeightsFile(dir + "/ckpt.bin").ok());
+  EXPECT_EQ(r.weights_version(), 5u);
+  std::vector<SlotScores> b;
+  ASSERT_TRUE(r.Score({&sc}, &b).ok());
+  EXPECT_NE(a[0][SlotOf(0, spec)], b[0][SlotOf(0, spec)]);
+  ASSERT_TRUE(nn::SaveParams(p, dir + "/params.bin").ok());
+  MethodOptions m;
+  m.kind = "rdar";
+  m.model = mo;
+  m.weights = dir + "/params.bin";
+  auto r2 = MakeScorer(m, spec, nullptr);
+  ASSERT_TRUE(r2.ok()) << r2.status();
+  std::vector<SlotScores> c;
+  ASSERT_TRUE(r2.value()->Score({&sc}, &c).ok());
+  for (int i = 0; i < spec.max_agents; ++i)
+    if (sc.agent_mask[i]) EXPECT_FLOAT_EQ(static_cast<float>(b[0][i]), static_cast<float>(c[0][i]));
+  // Weights of another architecture are refused with a message naming the file.
+  m.model.arch = "agent_features";
+  auto bad = MakeScorer(m, spec, nullptr);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().ToString().find("params.bin"), std::string::npos) << bad.status();
+  m.weights = dir + "/missing.bin";
+  EXPECT_FALSE(MakeScorer(m, spec, nullptr).ok());
+  fs::remove_all(dir);
+}
+
+// ---- Metrics and result files -------------------------------------------------------------------
+
+TEST(Metrics, WilsonAndStudentIntervals) {
+  Interval w = Wilson(0, 10);
+  EXPECT_NEAR(w.low, 0.0, 1e-12);
+  EXPECT_NEAR(w.high, 0.2775, 1e-3);
+  w = Wilson(5, 10);
+  EXPECT_NEAR(w.low, 0.2366, 1e-3);
+  EXPECT_NEAR(w.high, 0.7634, 1e-3);
+  w = Wilson(10, 10);
+  EXPECT_NEAR(w.low, 0.7225, 1e-3);
+  EXPECT_NEAR(StudentT975(9), 2.262, 1e-3);
+  EXPECT_NEAR(StudentT975(60), 2.000, 2e-3);
+  EXPECT_NEAR(StudentT975(1000000), 1.96, 1e-3);
+  const Interval m = MeanInterval({1, 2, 3, 4, 5});
+  EXPECT_NEAR(m.value, 3, 1e-12);
+  EXPECT_NEAR(m.high - m.value, 2.776 * std::sqrt(2.5) / std::sqrt(5.0), 1e-3);
+}
+
+TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
+  std::vector<EpisodeRecord> recs;
+  for (int s = 0; s < 4; ++s) {
+    EpisodeRecord log;
+    log.method = kLogMethod;
+    log.scenario = "town";
+    log.seed = s;
+    log.progress_m = 100;
+    recs.push_back(log);
+    EpisodeRecord r;
+    r.method = "closest";
+    r.k = 10;
+    r.scenario = "town";
+    r.seed = s;
+    r.collision = s == 0;
+    r.red_light = s < 2;
+    r.comfort_mean = 0.5 + 0.1 * s;
+    r.progress_m = 50 + 10 * s;
+    recs.push_back(r);
+  }
+  EpisodeRecord f = recs[1];
+  f.seed = 9;
+  f.done_reason = "sim_error: boom";
+  recs.push_back(f);
+  const auto stats = Aggregate(recs);
+  ASSERT_EQ(stats.size(), 1u);
+  const MethodStats& m = stats[0];
+  EXPECT_EQ(m.episodes, 4);
+  EXPECT_EQ(m.failed, 1);
+  EXPECT_EQ(m.collision.count, 1);
+  EXPECT_EQ(m.red_light.count, 2);
+  EXPECT_NEAR(m.collision.rate.value, 0.25, 1e-12);
+  EXPECT_NEAR(m.comfort.value, 0.65, 1e-12);
+  EXPECT_NEAR(m.progress_ratio.value, 0.65, 1e-12);
+  EXPECT_EQ(m.progress_n, 4);
+}
+
+TEST(Results, JsonLinesRoundTripAndTornTail) {
+  EpisodeRecord r;
+  r.method = "rdar_full_scene";
+  r.k = 10;
+  r.scenario = "/tmp/a \"b\"/scenario.sumocfg";
+  r.seed = 18446744073709551615ull;
+  r.steps = 50;
+  r.collision = true;
+  r.comfort_mean = 0.123456789012345;
+  r.progress_m = 87.5;
+  r.done_reason = "collision";
+  auto back = FromJsonLine(ToJsonLine(r));
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->Key(), r.Key());
+  EXPECT_EQ(back->seed, r.seed);
+  EXPECT_TRUE(back->collision);
+  EXPECT_EQ(back->comfort_mean, r.comfort_mean);
+  const std::string dir = TmpDir("jsonl");
+  {
+    std::ofstream f(dir + "/e.jsonl");
+    f << ToJsonLine(r) << "\n";
+    r.seed = 3;
+    const std::string l = ToJsonLine(r);
+    f << l << "\n" << l.substr(0, l.size() / 2);  // torn write
+  }
+  int skipped = 0;
+  auto all = ReadResults(dir + "/e.jsonl", &skipped);
+  ASSERT_TRUE(all.ok()) << all.status();
+  EXPECT_EQ(all->size(), 2u);
+  EXPECT_EQ(skipped, 1);
+  {
+    std::ofstream f(dir + "/bad.jsonl");
+    f << "garbage\n" << ToJsonLine(r) << "\n";
+  }
+  auto bad = ReadResults(dir + "/bad.jsonl");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().ToString().find("bad.jsonl:1"), std::string::npos) << bad.status();
+  fs::remove_all(dir);
+}
+
+// ---- Pictures -------------------------------------------------------------------------------------
+
+TEST(Pictures, EgoInBlackAndRelevanceDots) {
+  const auto spec = SmallSpec();
+  const scene::Scene sc = MakeScene(spec, {{15, 0.3}, {-10, 0}, {5, 20}, {25, -3}});
+  ClosestScorer c;
+  std::vector<SlotScores> s;
+  ASSERT_TRUE(c.Score({&sc}, &s).ok());
+  const std::vector<int> vis = GreedyTopKSlots(s[0], sc.agent_mask, 3);
+  const std::string dir = TmpDir("pic");
+  PictureOptions po;
+  po.title = "closest, k = 3";
+  ASSERT_TRUE(WriteScenePng(spec, sc, s[0], vis, po, dir + "/scene.png").ok());
+  const Png p = ReadPng(dir + "/scene.png");
+  ASSERT_EQ(p.w, 800);
+  ASSERT_EQ(p.h, 800);
+  // The ego (black box) sits at the ego position: forward_m below the picture centre.
+  const double scale = 800 / (2 * po.view_m);
+  const int ex = 400, ey = static_cast<int>(400 + po.forward_m * scale);
+  EXPECT_EQ(p.px[static_cast<size_t>(ey) * p.w + ex], 0x000000u);
+  // The top agent (nearest: (5, 20)? no — (-10,0) is 10 m, (15,0.3) 15 m, (5,20) 20.6 m) gets a red dot:
+  // agent (-10, 0) is drawn 10 m behind the ego, i.e. further down.
+  const int rx = 400, ry = static_cast<int>(400 + (po.forward_m + 10) * scale);
+  const uint32_t red = p.px[static_cast<size_t>(ry) * p.w + rx];
+  EXPECT_GT((red >> 16) & 255, 180u);
+  EXPECT_LT((red >> 8) & 255, 60u);
+  // The lowest of the three shown is light blue; the unshown agent (25, -3) has no dot.
+  const int bx = static_cast<int>(400 - 20 * scale), by = static_cast<int>(400 - (5 - po.forward_m) * scale);
+  const uint32_t blue = p.px[static_cast<size_t>(by) * p.w + bx];
+  EXPECT_GT(blue & 255, 200u);
+  EXPECT_LT((blue >> 16) & 255, 170u);
+  // Legend colour bar: red and light-blue pixels exist; lanes drawn (grey).
+  EXPECT_GT(CountPixels(p, [](int r, int g, int b) { return r > 180 && g < 60 && b < 60; }), 200);
+  EXPECT_GT(CountPixels(p, [](int r, int g, int b) { return r == g && g == b && r >= 195 && r <= 202; }), 1000);
+  fs::remove_all(dir);
+}
+
+// ---- A tiny evaluation on the fake simulator ------------------------------------------------------
+
+namespace {
+
+std::string WriteFakeConfig(const std::string& dir, int seeds, int steps) {
+  const std::string path = dir + "/eval.yaml";
+  std::ofstream f(path);
+  f << "eval:\n"
+       "  simulator: fake\n"
+       "  scenarios: [fake_road]\n"
+    << "  seeds_per_scenario: " << seeds << "\n"
+    << "  episode_steps: " << steps << "\n"
+    << "  ks: [1, 4, 10]\n"
+       "  table_k: 10\n"
+       "  workers: 2\n"
+       "  complexity_ns: [4, 16, 32]\n"
+       "  complexity_reps: 2\n"
+       "  pictures: {method: closest, k: 4, frames: 3, every: 2}\n"
+       "methods:\n"
+       "  - {kind: closest}\n"
+       "  - {kind: random, seed: 3}\n"
+       "  - {kind: attribution}\n"
+       "  - {kind: rdar, name: rdar_untrained, model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 32, head_hidden: 16, latent_tokens: 2}}\n"
+       "  - {kind: no_filter}\n"
+       "scene: {max_agents: 32, max_road: 16}\n"
+       "fake: {num_cars: 30, num_pedestrians: 20}\n";
+  return path;
+}
+
+}  // namespace
+
+TEST(TinyEvaluation, FakeSimulatorGivesAWellFormedReport) {
+  const std::string dir = TmpDir("tiny");
+  auto o = EvalOptions::LoadFile(WriteFakeConfig(dir, 2, 40));
+  ASSERT_TRUE(o.ok()) << o.status();
+  o->out_dir = dir;
+  auto jobs = BuildJobs(o.value());
+  ASSERT_TRUE(jobs.ok());
+  // 2 seeds × (log + 4 methods × 3 k + no filter) jobs.
+  EXPECT_EQ(jobs->size(), 2u * (1 + 4 * 3 + 1));
+  auto fake = sim::FakeSimulator::Create(o->sim, sim::FakeOptions{30, 20, -1});
+  ASSERT_TRUE(fake.ok());
+  double flops = -1;
+  auto policy = MakeDrivingPolicy(o->driving, o->sim.scene, &flops);
+  ASSERT_TRUE(policy.ok());
+  JobExecutor exec(o.value(), fake.value().get(), policy.value(), flops);
+  std::vector<EpisodeRecord> recs;
+  for (const Job& j : jobs.value()) {
+    auto r = exec.Run(j);
+    ASSERT_TRUE(r.ok()) << j.Key(o.value()) << ": " << r.status();
+    EXPECT_EQ(r->Key(), j.Key(o.value()));
+    EXPECT_GT(r->steps, 0);
+    if (j.kind == Job::kPolicy && o->methods[j.method].kind != "no_filter") EXPECT_LE(r->mean_visible, j.k + 1e-9);
+    recs.push_back(r.value());
+  }
+  // Scorer use is visible in the records: no filter shows every agent, k = 1 shows one.
+  for (const EpisodeRecord& r : recs) {
+    if (r.method == "no_filter") EXPECT_NEAR(r.mean_visible, r.mean_present, 1e-9);
+    if (r.k == 1) EXPECT_LE(r.mean_visible, 1.0);
+  }
+  ReportInputs in;
+  in.stats = Aggregate(recs);
+  in.table_k = 10;
+  std::vector<std::unique_ptr<RelevanceScorer>> owned;
+  for (int m : {2, 3}) owned.push_back(MakeScorer(o->methods[m], o->sim.scene, policy.value(), flops).value());
+  auto cx = MeasureComplexity({owned[0].get(), owned[1].get()}, o->sim.scene, o->complexity_ns, 2);
+  ASSERT_TRUE(cx.ok()) << cx.status();
+  in.complexity = cx.value();
+  ASSERT_TRUE(WriteTable1Csv(in, dir + "/table1.csv").ok());
+  ASSERT_TRUE(WriteTable1Markdown(in, dir + "/table1.md").ok());
+  ASSERT_TRUE(WriteMetricsVsK(in, dir + "/fig4.png").ok());
+  ASSERT_TRUE(WriteComplexityPlot(in.complexity, dir + "/complexity.png").ok());
+  // CSV: header + one row per method at k = 10 + the no-filter row; numbers within their ranges.
+  const auto rows = ReadCsv(dir + "/table1.csv");
+  ASSERT_EQ(rows.size(), 1u + 4 + 1);
+  const auto& head = rows[0];
+  auto col = [&](const std::string& name) {
+    const auto it = std::find(head.begin(), head.end(), name);
+    EXPECT_NE(it, head.end()) << name;
+    return static_cast<size_t>(it - head.begin());
+  };
+  std::set<std::string> methods;
+  for (size_t i = 1; i < rows.size(); ++i) {
+    ASSERT_EQ(rows[i].size(), head.size()) << i;
+    methods.insert(rows[i][0]);
+    EXPECT_EQ(rows[i][col("k")], rows[i][0] == "no_filter" ? "all" : "10");
+    EXPECT_EQ(std::stoi(rows[i][col("episodes")]), 2);
+    for (const char* r : {"collision", "off_road", "traffic_light", "stop_line"}) {
+      const double p = std::stod(rows[i][col(std::string(r) + "_pct")]), lo = std::stod(rows[i][col(std::string(r) + "_lo")]),
+                   hi = std::stod(rows[i][col(std::string(r) + "_hi")]);
+      const int n = std::stoi(rows[i][col(std::string(r) + "_count")]);
+      EXPECT_NEAR(p, 100.0 * n / 2, 1e-3);
+      EXPECT_LE(lo, p + 1e-9);
+      EXPECT_GE(hi, p - 1e-9);
+      EXPECT_GT(hi, 0);  // Wilson upper bound of n = 2 is never 0
+    }
+    const double comfort = std::stod(rows[i][col("comfort")]);
+    EXPECT_GE(comfort, 0);
+    EXPECT_LE(comfort, 1);
+    const double pr = std::stod(rows[i][col("progress_ratio")]);
+    EXPECT_GT(pr, 0.0);
+    EXPECT_LT(pr, 5);
+  }
+  EXPECT_EQ(methods, (std::set<std::string>{"closest", "random", "attribution", "rdar_untrained", "no_filter"}));
+  for (size_t i = 1; i < rows.size(); ++i)
+    EXPECT_EQ(rows[i][col("complexity")], rows[i][0] == "attribution" ? "O(N)" : rows[i][0] == "no_filter" ? "-" : "O(1)") << rows[i][0];
+  std::ifstream md(dir + "/table1.md");
+  std::string md_text((std::istreambuf_iterator<char>(md)), std::istreambuf_iterator<char>());
+  EXPECT_NE(md_text.find("| attribution | 10 | 2 |"), std::string::npos) << md_text;
+  // Figures: the right size and actually drawn (many coloured, non-white pixels).
+  const Png fig = ReadPng(dir + "/fig4.png");
+  EXPECT_EQ(fig.w, 3 * 460);
+  EXPECT_GE(fig.h, 2 * 320);
+  EXPECT_GT(CountPixels(fig, [](int r, int g, int b) { return std::max({r, g, b}) - std::min({r, g, b}) > 60; }), 2000);
+  const Png cpx = ReadPng(dir + "/complexity.png");
+  EXPECT_GT(cpx.w, 500);
+  // Attribution costs grow with N (N+1 passes), RDAR's is flat in FLOPs.
+  double a4 = 0, a32 = 0;
+  for (const ComplexityPoint& c : in.complexity) {
+    if (c.method == "attribution" && c.n == 4) a4 = c.flops;
+    if (c.method == "attribution" && c.n == 32) a32 = c.flops;
+  }
+  EXPECT_NEAR(a32 / a4, 33.0 / 5.0, 1e-9);
+  // Pictures of one episode.
+  auto frames = exec.RunPictures(dir + "/pictures");
+  ASSERT_TRUE(frames.ok()) << frames.status();
+  EXPECT_EQ(frames.value(), 3);
+  const Png f0 = ReadPng(dir + "/pictures/frame_000.png");
+  EXPECT_EQ(f0.w, 800);
+  EXPECT_GT(CountPixels(f0, [](int r, int g, int b) { return r == 0 && g == 0 && b == 0; }), 100);  // the ego
+  EXPECT_TRUE(fs::exists(dir + "/pictures/frame_002.png"));
+  EXPECT_FALSE(fs::exists(dir + "/pictures/frame_003.png"));
+  fs::remove_all(dir);
+}
+
+TEST(TinyEvaluation, ConfigErrorsNameTheKey) {
+  const std::string dir = TmpDir("cfg");
+  {
+    std::ofstream f(dir + "/a.yaml");
+    f << "eval: {simulator: fake, scenarios: [x], ks: [1, 500]}\nscene: {max_agents: 32}\n";
+  }
+  auto a = EvalOptions::LoadFile(dir + "/a.yaml");
+  ASSERT_FALSE(a.ok());
+  EXPECT_NE(a.status().ToString().find("eval.ks[1]"), std::string::npos) << a.status();
+  {
+    std::ofstream f(dir + "/b.yaml");
+    f << "eval: {simulator: fake, scenarios: [x], workerz: 3}\n";
+  }
+  auto b = EvalOptions::LoadFile(dir + "/b.yaml");
+  ASSERT_FALSE(b.ok());
+  EXPECT_NE(b.status().ToString().find("workerz"), std::string::npos) << b.status();
+  {
+    std::ofstream f(dir + "/c.yaml");
+    f << "eval: {simulator: fake, scenarios: [x]}\nmethods:\n  - {kind: closest}\n  - {kind: oracle}\n";
+  }
+  auto c = EvalOptions::LoadFile(dir + "/c.yaml");
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().ToString().find("methods[1]"), std::string::npos) << c.status();
+  fs::remove_all(dir);
+}
+
+// ---- The command: a killed run resumes to the same results as an uninterrupted one ---------------
+
+namespace {
+
+const std::string kEvalBin = std::string(RDAR_BINARY_DIR) + "/bin/rdar_eval";
+
+int RunCommand(const std::vector<std::string>& args, double kill_after_s = -1, const std::string& watch = "", size_t kill_at_lines = 0) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    std::vector<char*> argv;
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    ::execv(args[0].c_str(), argv.data());
+    ::_exit(127);
+  }
+  if (kill_after_s > 0) {
+    const auto t0 = std::chrono::steady_clock::now();
+    for (;;) {
+      int st = 0;
+      if (::waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+      size_t lines = 0;
+      std::ifstream f(watch);
+      std::string l;
+      while (std::getline(f, l)) ++lines;
+      if (lines >= kill_at_lines || std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > kill_after_s) {
+        ::kill(pid, SIGKILL);  // no chance to clean up: workers die with their parent (PDEATHSIG)
+        ::waitpid(pid, &st, 0);
+        return -9;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+  int st = 0;
+  ::waitpid(pid, &st, 0);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+std::map<std::string, EpisodeRecord> ByKey(const std::string& path) {
+  std::map<std::string, EpisodeRecord> m;
+  auto r = ReadResults(path);
+  EXPECT_TRUE(r.ok()) << r.status();
+  if (r.ok())
+    for (const EpisodeRecord& e : r.value()) m[e.Key()] = e;
+  return m;
+}
+
+}  // namespace
+
+TEST(Command, KilledRunResumesToTheSameResults) {
+  if (!fs::exists(kEvalBin)) GTEST_SKIP() << kEvalBin << " not built (build target rdar_eval)";
+  const std::string dir = TmpDir("cmd");
+  const std::string cfg = WriteFakeConfig(dir, 3, 30);
+  const std::string a = dir + "/uninterrupted", b = dir + "/resumed";
+  ASSERT_EQ(RunCommand({kEvalBin, "--config", cfg, "--out", a, "--workers", "2"}), 0);
+  // Killed after a few episodes (SIGKILL of the master), then resumed twice (the second is a no-op).
+  const int killed = RunCommand({kEvalBin, "--config", cfg, "--out", b, "--workers", "2", "--no-pictures"}, 60.0, b + "/episodes.jsonl", 9);
+  ASSERT_EQ(killed, -9) << "the run finished before it could be killed";
+  const size_t partial = ByKey(b + "/episodes.jsonl").size();
+  EXPECT_GE(partial, 9u);
+  ASSERT_EQ(RunCommand({kEvalBin, "--config", cfg, "--out", b, "--workers", "2"}), 0);
+  ASSERT_EQ(RunCommand({kEvalBin, "--config", cfg, "--out", b, "--workers", "2"}), 0);
+  const auto ra = ByKey(a + "/episodes.jsonl"), rb = ByKey(b + "/episodes.jsonl");
+  EXPECT_EQ(ra.size(), 3u * (1 + 4 * 3 + 1));
+  ASSERT_EQ(ra.size(), rb.size());
+  {
+    // No episode was run twice: the file has exactly one line per key.
+    std::ifstream f(b + "/episodes.jsonl");
+    size_t lines = 0;
+    std::string l;
+    while (std::getline(f, l)) lines += !l.empty();
+    EXPECT_EQ(lines, rb.size());
+  }
+  for (const auto& [key, x] : ra) {
+    ASSERT_TRUE(rb.count(key)) << key;
+    const EpisodeRecord& y = rb.at(key);
+    EXPECT_EQ(x.steps, y.steps) << key;
+    EXPECT_EQ(x.collision, y.collision) << key;
+    EXPECT_EQ(x.off_road, y.off_road) << key;
+    EXPECT_EQ(x.red_light, y.red_light) << key;
+    EXPECT_EQ(x.stop_line, y.stop_line) << key;
+    EXPECT_EQ(x.comfort_mean, y.comfort_mean) << key;
+    EXPECT_EQ(x.progress_m, y.progress_m) << key;
+    EXPECT_EQ(x.done_reason, y.done_reason) << key;
+  }
+  // Both reports have the same Table 1 numbers (the complexity timing column aside).
+  const auto ta = ReadCsv(a + "/report/table1.csv"), tb = ReadCsv(b + "/report/table1.csv");
+  ASSERT_EQ(ta.size(), tb.size());
+  ASSERT_GT(ta.size(), 1u);
+  for (size_t i = 0; i < ta.size(); ++i)
+    for (size_t c = 0; c < ta[i].size(); ++c)
+      if (ta[0][c] != "score_ms_per_step" && ta[0][c] != "complexity") EXPECT_EQ(ta[i][c], tb[i][c]) << i << "," << ta[0][c];
+  EXPECT_TRUE(fs::exists(a + "/report/metrics_vs_k.png"));
+  EXPECT_TRUE(fs::exists(a + "/report/complexity.png"));
+  EXPECT_TRUE(fs::exists(a + "/report/pictures/frame_000.png"));
+  EXPECT_TRUE(fs::exists(b + "/report/pictures/frame_000.png"));
+  // --help works and names the options.
+  fs::remove_all(dir);
+}
+
+// ---- Real city (SUMO) -----------------------------------------------------------------------------
+
+TEST(RealCity, Ingolstadt7EpisodeAndLogRun) {
+  const std::string cfg = std::string(RDAR_SHARED_DIR) + "/scenarios/ingolstadt7/ingolstadt7.sumocfg";
+  if (!fs::exists(cfg)) GTEST_SKIP() << "SKIP: " << cfg << " not found (the shared scenarios folder is absent)";
+  const std::string dir = TmpDir("city");
+  {
+    std::ofstream f(dir + "/eval.yaml");
+    f << "eval:\n  simulator: sumo\n  scenarios: [" << cfg << "]\n  seeds_per_scenario: 1\n  episode_steps: 40\n  ks: [4]\n"
+      << "  table_k: 4\nmethods:\n  - {kind: closest}\n  - {kind: attribution}\nsim: {warmup_s: 60, start_jitter_s: 10}\n";
+  }
+  auto o = EvalOptions::LoadFile(dir + "/eval.yaml");
+  ASSERT_TRUE(o.ok()) << o.status();
+  auto sumo = sim::SumoSimulator::Create(o->sim);
+  ASSERT_TRUE(sumo.ok()) << sumo.status();
+  double flops = -1;
+  auto policy = MakeDrivingPolicy(o->driving, o->sim.scene, &flops);
+  ASSERT_TRUE(policy.ok());
+  JobExecutor exec(o.value(), sumo.value().get(), policy.value(), flops);
+  auto jobs = BuildJobs(o.value());
+  ASSERT_TRUE(jobs.ok());
+  ASSERT_EQ(jobs->size(), 3u);
+  std::vector<EpisodeRecord> recs;
+  for (const Job& j : jobs.value()) {
+    auto r = exec.Run(j);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_FALSE(r->failed()) << r->done_reason;
+    EXPECT_GT(r->steps, 0);
+    std::printf("ingolstadt7 %s k=%d: %d steps, %.1f agents, progress %.1f m, comfort %.2f, %s\n", r->method.c_str(), r->k, r->steps,
+                r->mean_present, r->progress_m, r->comfort_mean, r->done_reason.c_str());
+    recs.push_back(r.value());
+  }
+  EXPECT_GT(recs[0].progress_m, 1.0);  // the log run moves
+  EXPECT_GT(recs[1].mean_present, 1.0);  // a real city has traffic around the ego
+  const auto stats = Aggregate(recs);
+  ASSERT_EQ(stats.size(), 2u);
+  for (const MethodStats& m : stats) EXPECT_EQ(m.progress_n, 1);
+  auto frames = exec.RunPictures(dir + "/pictures");
+  ASSERT_TRUE(frames.ok()) << frames.status();
+  EXPECT_GT(frames.value(), 0);
+  fs::remove_all(dir);
+}

@@ -1,0 +1,274 @@
+#include "common/eval/plan.h"
+
+#include <filesystem>
+#include <set>
+
+#include <fmt/format.h>
+
+#include "common/sim/scenario_gen.h"
+
+namespace rdar::eval {
+
+Status DrivingOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("kind", &kind));
+  RDAR_RETURN_IF_ERROR(s.Read("flops_per_scene", &flops_per_scene));
+  RDAR_ASSIGN_OR_RETURN(ConfigSection sc, s.Section("scripted"));
+  RDAR_RETURN_IF_ERROR(scripted.LoadFrom(sc));
+  RDAR_RETURN_IF_ERROR(sc.Finish());
+  return Status::Ok();
+}
+
+Status DrivingOptions::Validate() const {
+  if (kind != "scripted")
+    return Status::InvalidArgument(fmt::format("key 'driving.kind' = '{}': expected 'scripted' (the only π^D implemented so far)", kind));
+  Status s = scripted.Validate();
+  return s.ok() ? s : s.WithContext("driving.scripted");
+}
+
+Result<std::shared_ptr<const driving::DrivingPolicy>> MakeDrivingPolicy(const DrivingOptions& o, const scene::SceneSpec& spec,
+                                                                        double* flops_per_scene) {
+  RDAR_RETURN_IF_ERROR(o.Validate());
+  auto p = std::make_shared<ScriptedDrivingPolicy>(spec, o.scripted);
+  if (flops_per_scene) *flops_per_scene = o.flops_per_scene > 0 ? o.flops_per_scene : p->FlopsPerScene(spec.max_agents / 2);
+  return std::shared_ptr<const driving::DrivingPolicy>(p);
+}
+
+Status PictureJobOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("method", &method));
+  RDAR_RETURN_IF_ERROR(s.Read("k", &k));
+  RDAR_RETURN_IF_ERROR(s.Read("episode", &episode));
+  RDAR_RETURN_IF_ERROR(s.Read("frames", &frames));
+  RDAR_RETURN_IF_ERROR(s.Read("every", &every));
+  return Status::Ok();
+}
+
+Result<EvalOptions> EvalOptions::LoadFile(const std::string& path) {
+  EvalOptions o;
+  RDAR_ASSIGN_OR_RETURN(YAML::Node root_node, LoadYamlFile(path));
+  if (!root_node.IsMap()) return Status::InvalidArgument(fmt::format("{}: expected a mapping at the top level", path));
+  ConfigSection root(root_node, path);
+  root.Allow({"methods", "sumo", "fake"});
+  auto finish = [&](ConfigSection& s) -> Status {
+    Status st = s.Finish();
+    return st;
+  };
+  {
+    RDAR_ASSIGN_OR_RETURN(ConfigSection e, root.Section("eval"));
+    RDAR_RETURN_IF_ERROR(e.Read("out_dir", &o.out_dir));
+    RDAR_RETURN_IF_ERROR(e.Read("workers", &o.workers));
+    RDAR_RETURN_IF_ERROR(e.Read("ks", &o.ks));
+    RDAR_RETURN_IF_ERROR(e.Read("table_k", &o.table_k));
+    RDAR_RETURN_IF_ERROR(e.Read("simulator", &o.simulator));
+    RDAR_RETURN_IF_ERROR(e.Read("scenario_sets", &o.scenario_sets));
+    RDAR_RETURN_IF_ERROR(e.Read("scenarios", &o.scenarios));
+    RDAR_RETURN_IF_ERROR(e.Read("seeds_per_scenario", &o.seeds_per_scenario));
+    RDAR_RETURN_IF_ERROR(e.Read("seed_base", &o.seed_base));
+    RDAR_RETURN_IF_ERROR(e.Read("max_episodes", &o.max_episodes));
+    RDAR_RETURN_IF_ERROR(e.Read("episode_steps", &o.episode_steps));
+    RDAR_RETURN_IF_ERROR(e.Read("action", &o.action));
+    RDAR_RETURN_IF_ERROR(e.Read("complexity_ns", &o.complexity_ns));
+    RDAR_RETURN_IF_ERROR(e.Read("complexity_reps", &o.complexity_reps));
+    RDAR_RETURN_IF_ERROR(e.Read("retries", &o.retries));
+    RDAR_ASSIGN_OR_RETURN(ConfigSection pics, e.Section("pictures"));
+    RDAR_RETURN_IF_ERROR(o.pictures.LoadFrom(pics));
+    RDAR_RETURN_IF_ERROR(finish(pics));
+    RDAR_RETURN_IF_ERROR(finish(e));
+  }
+  {
+    RDAR_ASSIGN_OR_RETURN(ConfigSection d, root.Section("driving"));
+    RDAR_RETURN_IF_ERROR(o.driving.LoadFrom(d));
+    RDAR_RETURN_IF_ERROR(finish(d));
+  }
+  {
+    RDAR_ASSIGN_OR_RETURN(ConfigSection s, root.Section("sim"));
+    RDAR_RETURN_IF_ERROR(o.sim.LoadFrom(s));
+    RDAR_RETURN_IF_ERROR(finish(s));
+    RDAR_ASSIGN_OR_RETURN(ConfigSection sc, root.Section("scene"));
+    RDAR_RETURN_IF_ERROR(o.sim.scene.LoadFrom(sc));
+    RDAR_RETURN_IF_ERROR(finish(sc));
+  }
+  const YAML::Node methods = root_node["methods"];
+  if (methods) {
+    if (!methods.IsSequence()) return Status::InvalidArgument(fmt::format("{}: key 'methods': expected a list of mappings", path));
+    for (size_t i = 0; i < methods.size(); ++i) {
+      if (!methods[i].IsMap()) return Status::InvalidArgument(fmt::format("{}: key 'methods[{}]': expected a mapping", path, i));
+      ConfigSection m(methods[i], path, fmt::format("methods[{}]", i));
+      MethodOptions mo;
+      RDAR_RETURN_IF_ERROR(mo.LoadFrom(m));
+      RDAR_RETURN_IF_ERROR(m.Finish());
+      Status v = mo.Validate();
+      if (!v.ok()) return v.WithContext(fmt::format("{}: methods[{}]", path, i));
+      o.methods.push_back(mo);
+    }
+  } else {
+    for (const char* k : {"closest", "random", "attribution", "no_filter"}) {
+      MethodOptions mo;
+      mo.kind = k;
+      o.methods.push_back(mo);
+    }
+  }
+  o.sumo_node = root_node["sumo"];
+  o.fake_node = root_node["fake"];
+  RDAR_RETURN_IF_ERROR(root.Finish());
+  Status v = o.Validate();
+  if (!v.ok()) return v.WithContext(path);
+  return o;
+}
+
+Status EvalOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.workers", workers, 1, 256));
+  if (ks.empty()) return Status::InvalidArgument("key 'eval.ks': at least one k");
+  for (size_t i = 0; i < ks.size(); ++i) RDAR_RETURN_IF_ERROR(CheckRange(fmt::format("eval.ks[{}]", i), ks[i], 1, sim.scene.max_agents));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.table_k", table_k, 1, sim.scene.max_agents));
+  if (simulator != "sumo" && simulator != "fake")
+    return Status::InvalidArgument(fmt::format("key 'eval.simulator' = '{}': expected sumo | fake", simulator));
+  if (scenario_sets.empty() && scenarios.empty())
+    return Status::InvalidArgument("keys 'eval.scenario_sets' / 'eval.scenarios': give the evaluation scenarios (one of them)");
+  if (!scenario_sets.empty() && !scenarios.empty())
+    return Status::InvalidArgument("keys 'eval.scenario_sets' and 'eval.scenarios': give only one");
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.seeds_per_scenario", seeds_per_scenario, 1, 1000000));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.seed_base", static_cast<double>(seed_base), 0, 9e15));
+  if (episode_steps != -1) RDAR_RETURN_IF_ERROR(CheckRange("eval.episode_steps", episode_steps, 1, 100000));
+  if (action != "mode" && action != "sample")
+    return Status::InvalidArgument(fmt::format("key 'eval.action' = '{}': expected mode | sample", action));
+  for (size_t i = 0; i < complexity_ns.size(); ++i)
+    RDAR_RETURN_IF_ERROR(CheckRange(fmt::format("eval.complexity_ns[{}]", i), complexity_ns[i], 0, sim.scene.max_agents));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.complexity_reps", complexity_reps, 1, 10000));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.retries", retries, 0, 100));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.pictures.k", pictures.k, 1, sim.scene.max_agents));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.pictures.frames", pictures.frames, 0, 100000));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.pictures.every", pictures.every, 1, 100000));
+  RDAR_RETURN_IF_ERROR(CheckRange("eval.pictures.episode", pictures.episode, 0, 1e9));
+  if (methods.empty()) return Status::InvalidArgument("key 'methods': at least one method");
+  std::set<std::string> labels;
+  for (size_t i = 0; i < methods.size(); ++i) {
+    Status s = methods[i].Validate();
+    if (!s.ok()) return s.WithContext(fmt::format("methods[{}]", i));
+    if (!labels.insert(methods[i].Label()).second)
+      return Status::InvalidArgument(fmt::format("methods[{}]: duplicate method name '{}' (set 'name')", i, methods[i].Label()));
+    if (methods[i].Label() == kLogMethod) return Status::InvalidArgument(fmt::format("methods[{}]: the name 'log' is reserved", i));
+  }
+  if (!pictures.method.empty() && !labels.count(pictures.method))
+    return Status::InvalidArgument(fmt::format("key 'eval.pictures.method' = '{}': not one of the methods", pictures.method));
+  RDAR_RETURN_IF_ERROR(driving.Validate());
+  return sim.Validate();
+}
+
+std::string Job::Key(const EvalOptions& o) const {
+  if (kind == kLog) return EpisodeKey(kLogMethod, kAllAgents, scenario, seed);
+  return EpisodeKey(o.methods[static_cast<size_t>(method)].Label(), k, scenario, seed);
+}
+
+Result<std::vector<std::pair<std::string, uint64_t>>> EvalEpisodes(const EvalOptions& o) {
+  std::vector<std::pair<std::string, uint64_t>> eps;
+  if (!o.scenario_sets.empty()) {
+    RDAR_ASSIGN_OR_RETURN(sim::ScenarioSets sets, sim::ReadScenarioSets(o.scenario_sets));
+    eps = sets.eval;
+    if (eps.empty()) return Status::InvalidArgument(fmt::format("{}: no evaluation scenarios", o.scenario_sets));
+  } else {
+    // Seed-major order, so a truncated list still spans every scenario.
+    for (int s = 0; s < o.seeds_per_scenario; ++s)
+      for (const std::string& sc : o.scenarios) eps.emplace_back(sc, static_cast<uint64_t>(o.seed_base + s));
+  }
+  if (o.max_episodes >= 0 && static_cast<size_t>(o.max_episodes) < eps.size()) eps.resize(static_cast<size_t>(o.max_episodes));
+  return eps;
+}
+
+Result<std::vector<Job>> BuildJobs(const EvalOptions& o) {
+  RDAR_ASSIGN_OR_RETURN(auto eps, EvalEpisodes(o));
+  std::vector<Job> jobs;
+  for (const auto& [sc, seed] : eps) {
+    Job log;
+    log.kind = Job::kLog;
+    log.scenario = sc;
+    log.seed = seed;
+    jobs.push_back(log);
+    for (size_t m = 0; m < o.methods.size(); ++m) {
+      Job j;
+      j.method = static_cast<int>(m);
+      j.scenario = sc;
+      j.seed = seed;
+      if (o.methods[m].kind == "no_filter") {
+        jobs.push_back(j);
+        continue;
+      }
+      for (int k : o.ks) {
+        j.k = k;
+        jobs.push_back(j);
+      }
+    }
+  }
+  return jobs;
+}
+
+JobExecutor::JobExecutor(const EvalOptions& options, sim::Simulator* sim, std::shared_ptr<const driving::DrivingPolicy> policy,
+                         double driving_flops_per_scene)
+    : opt_(options), sim_(sim), policy_(std::move(policy)), flops_(driving_flops_per_scene) {}
+
+Result<RelevanceScorer*> JobExecutor::Scorer(int method) {
+  if (method < 0 || static_cast<size_t>(method) >= opt_.methods.size())
+    return Status::OutOfRange(fmt::format("method index {} of {}", method, opt_.methods.size()));
+  auto it = scorers_.find(method);
+  if (it == scorers_.end()) {
+    RDAR_ASSIGN_OR_RETURN(auto s, MakeScorer(opt_.methods[static_cast<size_t>(method)], sim_->spec(), policy_, flops_));
+    it = scorers_.emplace(method, std::move(s)).first;
+  }
+  return it->second.get();
+}
+
+Result<EpisodeRecord> JobExecutor::Run(const Job& job) {
+  sim::EpisodeRequest req;
+  req.scenario = job.scenario;
+  req.seed = job.seed;
+  req.episode_steps = opt_.episode_steps;
+  if (job.kind == Job::kLog) return RunLogEpisode(sim_, req);
+  RDAR_ASSIGN_OR_RETURN(RelevanceScorer * s, Scorer(job.method));
+  RunnerOptions ro;
+  ro.k = job.k;
+  ro.choice = opt_.action == "sample" ? driving::ActionChoice::kSample : driving::ActionChoice::kMode;
+  RDAR_ASSIGN_OR_RETURN(EpisodeRecord r, RunEpisode(sim_, *policy_, s, req, ro));
+  r.method = opt_.methods[static_cast<size_t>(job.method)].Label();
+  return r;
+}
+
+Result<int> JobExecutor::RunPictures(const std::string& dir) {
+  RDAR_ASSIGN_OR_RETURN(auto eps, EvalEpisodes(opt_));
+  if (eps.empty()) return Status::InvalidArgument("pictures: no evaluation episodes");
+  const auto& [scenario, seed] = eps[std::min(eps.size() - 1, static_cast<size_t>(opt_.pictures.episode))];
+  int method = -1;
+  for (size_t m = 0; m < opt_.methods.size(); ++m) {
+    const std::string label = opt_.methods[m].Label();
+    if (opt_.pictures.method.empty() ? opt_.methods[m].kind != "no_filter" : label == opt_.pictures.method) {
+      method = static_cast<int>(m);
+      break;
+    }
+  }
+  if (method < 0) method = 0;
+  RDAR_ASSIGN_OR_RETURN(RelevanceScorer * s, Scorer(method));
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) return Status::IoError(fmt::format("{}: {}", dir, ec.message()));
+  sim::EpisodeRequest req;
+  req.scenario = scenario;
+  req.seed = seed;
+  req.episode_steps = opt_.episode_steps;
+  RunnerOptions ro;
+  ro.k = opt_.pictures.k;
+  int frames = 0;
+  Status draw_status;
+  const std::string label = opt_.methods[static_cast<size_t>(method)].Label();
+  auto observer = [&](const StepRecord& st) {
+    if (!draw_status.ok() || frames >= opt_.pictures.frames || st.step % opt_.pictures.every != 0) return;
+    PictureOptions po;
+    po.title = fmt::format("{}, k = {}, seed {}, step {} (t = {:.1f} s)", label, s->shows_all() ? std::string("all") : std::to_string(ro.k),
+                           seed, st.step, st.before ? st.before->sim_time : 0.0);
+    draw_status = WriteScenePng(sim_->spec(), *st.scene, *st.scores, *st.visible, po, fmt::format("{}/frame_{:03d}.png", dir, frames));
+    ++frames;
+  };
+  RDAR_ASSIGN_OR_RETURN(EpisodeRecord r, RunEpisode(sim_, *policy_, s, req, ro, observer));
+  RDAR_RETURN_IF_ERROR(draw_status);
+  (void)r;
+  return frames;
+}
+
+}  // namespace rdar::eval

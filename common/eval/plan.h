@@ -1,0 +1,110 @@
+// The evaluation plan of the rdar_eval command (issue 8): its options (methods × k values ×
+// evaluation scenario seeds, report and picture settings), the deterministic job list derived from
+// them (the log run of every scenario seed, then every method at every k, interleaved by seed so a
+// partial run covers whole seeds), and the per-process executor that runs one job on a Simulator
+// (building each scorer once). Processes, pipes and files are the command's business; this file
+// has none of them, so tests run jobs in process.
+// Thread-safety: EvalOptions and the job list are plain values; a JobExecutor is single-threaded.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <yaml-cpp/yaml.h>
+
+#include "common/core/config.h"
+#include "common/driving/driving_policy.h"
+#include "common/eval/runner.h"
+#include "common/eval/scene_picture.h"
+#include "common/eval/scorer.h"
+#include "common/eval/scripted_policy.h"
+#include "common/sim/sim_options.h"
+#include "common/sim/simulator.h"
+
+namespace rdar::eval {
+
+// Which π^D drives. Only "scripted" (scripted_policy.h) exists until the trained π^D's loader
+// lands in common/driving; MakeDrivingPolicy is the one place to add it.
+struct DrivingOptions {
+  std::string kind = "scripted";
+  ScriptedPolicyOptions scripted;  // sub-section `scripted`
+  double flops_per_scene = -1;     // π^D cost per scene for the attribution FLOP count (-1: policy's own estimate if any)
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+Result<std::shared_ptr<const driving::DrivingPolicy>> MakeDrivingPolicy(const DrivingOptions& o, const scene::SceneSpec& spec,
+                                                                        double* flops_per_scene);
+
+// The episode frames of `pictures:` (one episode drawn step by step).
+struct PictureJobOptions {
+  std::string method;    // method label ("" = the first method that is not no_filter)
+  int k = 10;
+  int episode = 0;       // index into the evaluation scenario seeds
+  int frames = 25;       // first this many steps are drawn
+  int every = 1;         // draw every n-th step
+  Status LoadFrom(ConfigSection& s);
+};
+
+struct EvalOptions {
+  std::string out_dir = "eval_run";            // run folder: episodes.jsonl, report/
+  int workers = 2;                             // worker processes (one simulator each)
+  std::vector<int> ks = {1, 2, 4, 6, 8, 10, 15, 20};  // agents shown to π^D
+  int table_k = 10;                            // k of Table 1
+  std::string simulator = "sumo";              // "sumo" | "fake"
+  std::string scenario_sets;                   // sets.yaml of rdar_scenarios (its eval list), or
+  std::vector<std::string> scenarios;          // explicit scenarios (any SUMO scenario: .sumocfg, dir, net)…
+  int seeds_per_scenario = 5;                  // …with this many episode seeds each…
+  long long seed_base = 1000;                  // …seed_base, seed_base+1, …
+  int max_episodes = -1;                       // use only the first n scenario seeds (-1: all)
+  int episode_steps = -1;                      // override of sim.episode_steps (-1: keep)
+  std::string action = "mode";                 // π^D action: "mode" | "sample"
+  std::vector<int> complexity_ns = {8, 16, 32, 64, 96, 128};  // N of the complexity plot
+  int complexity_reps = 5;                     // timed repetitions per point
+  int retries = 1;                             // re-runs of a job whose worker died
+  PictureJobOptions pictures;
+  std::vector<MethodOptions> methods;          // `methods:` list; default closest, random, attribution, no_filter
+  DrivingOptions driving;                      // `driving:` section
+  sim::SimOptions sim;                         // `sim:` section (+ top-level `scene:`)
+  YAML::Node sumo_node, fake_node;             // `sumo:` / `fake:` sections, read by the command
+
+  // Reads the whole file: an `eval:` section, `methods:`, `driving:`, `sim:`, `scene:`, `sumo:`,
+  // `fake:`; unknown keys are errors naming the key.
+  static Result<EvalOptions> LoadFile(const std::string& path);
+  Status Validate() const;
+};
+
+struct Job {
+  enum Kind { kLog, kPolicy } kind = kPolicy;
+  int method = -1;  // index into EvalOptions::methods (kPolicy)
+  int k = kAllAgents;
+  std::string scenario;
+  uint64_t seed = 0;
+  std::string Key(const EvalOptions& o) const;  // EpisodeRecord::Key of its result
+};
+
+// The scenario seeds of the options (sets file or explicit list), truncated to max_episodes.
+Result<std::vector<std::pair<std::string, uint64_t>>> EvalEpisodes(const EvalOptions& o);
+// Every job, deterministic for given options.
+Result<std::vector<Job>> BuildJobs(const EvalOptions& o);
+
+// Runs jobs in one process on one simulator; scorers are built on first use.
+class JobExecutor {
+ public:
+  JobExecutor(const EvalOptions& options, sim::Simulator* sim, std::shared_ptr<const driving::DrivingPolicy> policy,
+              double driving_flops_per_scene);
+  Result<EpisodeRecord> Run(const Job& job);
+  // Draws the picture episode into `dir` (frame_000.png …); returns the number of frames.
+  Result<int> RunPictures(const std::string& dir);
+  Result<RelevanceScorer*> Scorer(int method);
+
+ private:
+  const EvalOptions& opt_;
+  sim::Simulator* sim_;
+  std::shared_ptr<const driving::DrivingPolicy> policy_;
+  double flops_;
+  std::map<int, std::unique_ptr<RelevanceScorer>> scorers_;
+};
+
+}  // namespace rdar::eval
