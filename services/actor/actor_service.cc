@@ -99,6 +99,8 @@ class ActorService final : public service::Service {
         reporter_->Count("snapshots_refused", 1);
         continue;
       }
+      // From the learner's publication (created_unix_ns) to its use here.
+      reporter_->Set("weights_delay_ms", (SystemClock::Get().UnixNanos() - snap_.created_unix_ns()) / 1e6);
       log::Info("using weights v{}", snap_.version());
     }
   }

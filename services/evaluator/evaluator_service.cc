@@ -194,6 +194,8 @@ class EvaluatorService final : public service::Service {
       version_ = snap_.version();
       next_job_ = 0;
       changed = true;
+      // From the learner's publication to its first use (the next episode starts now).
+      reporter_->Set("weights_delay_ms", (SystemClock::Get().UnixNanos() - snap_.created_unix_ns()) / 1e6);
       log::Info("evaluating weights v{}", version_);
     }
     return changed;

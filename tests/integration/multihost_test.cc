@@ -1,0 +1,136 @@
+// Multi-host (issue 7): the same experiment with actors on two "machines" — network namespaces
+// made by the test, joined by a bridge inside a third namespace that runs the parameter server,
+// learner, monitor and a Fast DDS discovery server. Every address lives only inside namespaces
+// the test created; they are deleted at the end. Skipped with a message where namespaces cannot
+// be created (no CAP_NET_ADMIN).
+#include <unistd.h>
+
+#include <chrono>
+#include <csignal>
+#include <cstdlib>
+#include <fstream>
+#include <map>
+#include <regex>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "common/testing/testing.h"
+
+namespace rdar {
+namespace {
+
+using testing::BinaryPath;
+using testing::ChildProcess;
+
+int Sh(const std::string& cmd) { return std::system((cmd + " >/dev/null 2>&1").c_str()); }
+
+class Namespaces {
+ public:
+  Namespaces() {
+    const int tag = static_cast<int>(getpid() % 200) + 20;
+    base_ = "rdar" + std::to_string(getpid());
+    subnet_ = "10.231." + std::to_string(tag);
+    for (const char* s : {"s", "a", "b"}) {
+      if (Sh("ip netns add " + base_ + s) != 0) return;
+      made_.push_back(base_ + s);
+      Sh("ip netns exec " + base_ + s + " ip link set lo up");
+    }
+    const std::string S = ns("s");
+    ok_ = Sh("ip netns exec " + S + " ip link add br0 type bridge") == 0 &&
+          Sh("ip netns exec " + S + " ip addr add " + subnet_ + ".1/24 dev br0") == 0 &&
+          Sh("ip netns exec " + S + " ip link set br0 up") == 0;
+    int host = 2;
+    for (const char* h : {"a", "b"}) {
+      const std::string v = base_.substr(4) + h, peer = v + "p";
+      ok_ = ok_ && Sh("ip link add " + v + " type veth peer name " + peer) == 0 &&
+            Sh("ip link set " + v + " netns " + ns(h)) == 0 && Sh("ip link set " + peer + " netns " + S) == 0 &&
+            Sh("ip netns exec " + S + " ip link set " + peer + " master br0 up") == 0 &&
+            Sh("ip netns exec " + ns(h) + " ip addr add " + subnet_ + "." + std::to_string(host++) + "/24 dev " + v) == 0 &&
+            Sh("ip netns exec " + ns(h) + " ip link set " + v + " up") == 0;
+    }
+  }
+  ~Namespaces() {
+    for (const auto& n : made_) Sh("ip netns del " + n);
+  }
+  bool ok() const { return ok_; }
+  std::string ns(const std::string& h) const { return base_ + h; }
+  std::string server_ip() const { return subnet_ + ".1"; }
+
+ private:
+  std::string base_, subnet_;
+  std::vector<std::string> made_;
+  bool ok_ = false;
+};
+
+double LastMetric(const std::string& jsonl, const std::string& role, const std::string& id, const std::string& m) {
+  std::ifstream f(jsonl);
+  std::string line;
+  double v = -1;
+  const std::string who = "\"role\":\"" + role + "\",\"id\":\"" + id + "\"";
+  std::regex re("\"" + m + "\":([-0-9.e+]+)");
+  std::smatch sm;
+  while (std::getline(f, line)) {
+    if (line.find(who) == std::string::npos) continue;
+    if (std::regex_search(line, sm, re)) v = std::stod(sm[1]);
+  }
+  return v;
+}
+
+TEST(MultiHost, ActorsInTwoNamespacesWithDiscoveryServer) {
+  if (geteuid() != 0) GTEST_SKIP() << "network namespaces need root (CAP_NET_ADMIN); skipped";
+  Namespaces net;
+  if (!net.ok()) GTEST_SKIP() << "cannot create network namespaces with veth/bridge here (ip netns add failed); skipped";
+  const std::string dir = testing::MakeTempDir("multihost");
+  const std::string config = dir + "/mh.yaml", jsonl = dir + "/monitor.jsonl";
+  const std::string ds = net.server_ip() + ":11811";
+  testing::WriteFile(config, std::string(R"(experiment:
+  domain_id: 7
+  topic_prefix: mh
+  run_dir: )") + dir + R"(
+  qos_file: )" + RDAR_SOURCE_DIR + R"(/configs/qos/rdar_qos_network.xml
+  discovery_server: ")" + ds + R"("
+rdar:
+  unroll_length: 8
+  sampling: {k_min: 1, k_max: 4}
+  model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}
+learner: {batch_size: 2, learning_rate: 1.0e-3, publish_every: 1, report_period_s: 0.3}
+actor: {max_workers: 1, report_period_s: 0.3}
+sim_worker: {backend: fake, report_period_s: 0.3}
+sim: {episode_steps: 20}
+)");
+  auto in = [&](const std::string& h, std::vector<std::string> argv) {
+    std::vector<std::string> a = {"/usr/sbin/ip", "netns", "exec", net.ns(h)};
+    a.insert(a.end(), argv.begin(), argv.end());
+    return a;
+  };
+  auto svc = [&](const std::string& h, const std::string& role, const std::string& id) {
+    return ChildProcess(in(h, {BinaryPath(role), "--config=" + config, "--id=" + id, "--log-level=info"}),
+                        dir + "/" + role + "-" + id + ".log");
+  };
+  std::map<std::string, ChildProcess> p;
+  p.emplace("ds", ChildProcess(in("s", {"/usr/bin/fast-discovery-server", "-i", "0", "-l", net.server_ip(), "-p", "11811"}),
+                               dir + "/ds.log"));
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  p.emplace("mon", ChildProcess(in("s", {BinaryPath("monitor"), "--config=" + config, "--jsonl=" + jsonl}), dir + "/mon.log"));
+  p.emplace("ps", svc("s", "param_server", "0"));
+  p.emplace("learner", svc("s", "learner", "0"));
+  p.emplace("wa", svc("a", "sim_worker", "a0w0"));
+  p.emplace("wb", svc("b", "sim_worker", "a1w0"));
+  p.emplace("aa", svc("a", "actor", "0"));
+  p.emplace("ab", svc("b", "actor", "1"));
+  bool ok = false;
+  for (int i = 0; i < 600 && !ok; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    ok = LastMetric(jsonl, "learner", "0", "version") >= 4 && LastMetric(jsonl, "actor", "0", "version") >= 2 &&
+         LastMetric(jsonl, "actor", "1", "version") >= 2 && LastMetric(jsonl, "actor", "0", "env_steps_total") > 0 &&
+         LastMetric(jsonl, "actor", "1", "env_steps_total") > 0;
+  }
+  std::string logs;
+  for (auto& [n, c] : p) logs += "==== " + n + "\n" + c.ReadLog().substr(0, 3000) + "\n";
+  EXPECT_TRUE(ok) << logs;
+  for (const char* n : {"aa", "ab", "wa", "wb", "learner", "ps", "mon"}) EXPECT_EQ(p.at(n).Stop(SIGTERM, 30), 0) << n << "\n" << logs;
+}
+
+}  // namespace
+}  // namespace rdar
