@@ -9,7 +9,7 @@ rdar_library(rdar_eval_report SOURCES report.cc scene_picture.cc DEPS rdar_eval_
 # The evaluation plan (options, job list, per-process executor) reads scenario-set files of the
 # SUMO town generator, hence rdar_sim_sumo.
 if(RDAR_WITH_SUMO)
-  rdar_library(rdar_eval_plan SOURCES plan.cc DEPS rdar_eval_report rdar_sim_sumo)
+  rdar_library(rdar_eval_plan SOURCES plan.cc DEPS rdar_eval_report rdar_sim_sumo rdar_driving)
 endif()
 if(RDAR_WITH_SUMO)
   rdar_test(eval_test SOURCES eval_test.cc DEPS rdar_eval_plan TIMEOUT 900)

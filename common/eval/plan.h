@@ -25,10 +25,11 @@
 
 namespace rdar::eval {
 
-// Which π^D drives. Only "scripted" (scripted_policy.h) exists until the trained π^D's loader
-// lands in common/driving; MakeDrivingPolicy is the one place to add it.
+// Which π^D drives: "model" = a frozen π^D file (common/driving/policy_model.h, LoadDrivingPolicy),
+// "scripted" = the rule-based stand-in (scripted_policy.h).
 struct DrivingOptions {
   std::string kind = "scripted";
+  std::string model_file;          // kind = model: the frozen π^D file
   ScriptedPolicyOptions scripted;  // sub-section `scripted`
   double flops_per_scene = -1;     // π^D cost per scene for the attribution FLOP count (-1: policy's own estimate if any)
   Status LoadFrom(ConfigSection& s);
