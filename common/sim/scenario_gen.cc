@@ -89,11 +89,11 @@ Result<TownInfo> GenerateTown(const TownOptions& o, uint64_t seed, const std::st
                              pick(3, 4), pick(3, 4), uni(100, 150), uni(100, 150));
   } else if (info.shape == "spider") {
     shape_args = fmt::format("--spider --spider.arm-number {} --spider.circle-number {} --spider.space-radius {:.0f} --spider.omit-center true",
-                             pick(5, 6), pick(3, 3), uni(70, 100));
+                             pick(5, 6), pick(2, 3), uni(60, 85));
   } else {
-    shape_args = fmt::format("--rand --rand.iterations {} --rand.bidi-probability 1 --rand.min-distance 80 --rand.max-distance 200 "
+    shape_args = fmt::format("--rand --rand.iterations {} --rand.bidi-probability 1 --rand.min-distance 70 --rand.max-distance 160 "
                              "--rand.min-angle 60 --rand.connectivity 0.9",
-                             pick(25, 40));
+                             pick(16, 26));
   }
   const std::string net1 = dir + "/base.net.xml", net = dir + "/net.net.xml";
   RDAR_RETURN_IF_ERROR(Run(fmt::format("{} netgenerate {} -L {} -S 13.89 --default-junction-type priority_stop --sidewalks.guess "

@@ -21,10 +21,10 @@ struct TownOptions {
   double allway_fraction = 0.2;    // share turned into all-way stops (the rest: priority_stop)
   double density = 1.0;            // multiplies every demand rate
   double car_period_s = 0.35;      // mean s between car departures at density 1 (≈ 30–120
-  double truck_period_s = 4.0;     // agents within 60 m of the ego after the default warm-up)
-  double bus_period_s = 8.0;
-  double bike_period_s = 1.0;
-  double ped_period_s = 0.25;
+  double truck_period_s = 4.0;     // agents within 60 m of the ego after the default warm-up,
+  double bus_period_s = 8.0;       // common/sim/README.md "Density")
+  double bike_period_s = 0.8;
+  double ped_period_s = 0.3;
   double duration_s = 600.0;       // demand departs in [0, duration)
   std::string sumo_home = "/usr/share/sumo";
   Status LoadFrom(ConfigSection& s);

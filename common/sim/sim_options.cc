@@ -92,6 +92,7 @@ Status SimOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("start_jitter_s", &start_jitter_s));
   RDAR_RETURN_IF_ERROR(s.Read("min_route_m", &min_route_m));
   RDAR_RETURN_IF_ERROR(s.Read("ego_insert_attempts", &ego_insert_attempts));
+  RDAR_RETURN_IF_ERROR(s.Read("ego_start_busy_fraction", &ego_start_busy_fraction));
   auto sub = [&s](const char* key, auto* opts) -> Status {
     auto sec = s.Section(key);
     if (!sec.ok()) return sec.status();
@@ -113,6 +114,7 @@ Status SimOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sim.start_jitter_s", start_jitter_s, 0, 86400));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.min_route_m", min_route_m, 0, 100000));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.ego_insert_attempts", ego_insert_attempts, 1, 1000));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.ego_start_busy_fraction", ego_start_busy_fraction, 0.01, 1));
   RDAR_RETURN_IF_ERROR(ego.Validate());
   RDAR_RETURN_IF_ERROR(events.Validate());
   RDAR_RETURN_IF_ERROR(comfort.Validate());

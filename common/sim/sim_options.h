@@ -76,6 +76,10 @@ struct SimOptions {
   double start_jitter_s = 60.0;  // …plus a seed-dependent extra in [0, jitter) (multiples of step_s)
   double min_route_m = 250.0;    // random ego routes at least this long
   int ego_insert_attempts = 8;   // routes tried before Reset gives up
+  // Random ego routes start on one of the busiest car edges: edges are ranked by the agents
+  // within scene.agent_radius_m of their midpoint at insertion time, and the start is drawn
+  // (seeded) from this top fraction (1 = any edge on which a car is running, the old rule).
+  double ego_start_busy_fraction = 0.15;
   EgoOptions ego;
   EventOptions events;
   ComfortOptions comfort;

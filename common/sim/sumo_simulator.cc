@@ -3,10 +3,13 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <regex>
 #include <sstream>
+
+#include <unistd.h>
 
 #include <fmt/format.h>
 #include <libsumo/libsumo.h>
@@ -100,6 +103,7 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("time_to_teleport_s", &time_to_teleport_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_args", &extra_args));
   RDAR_RETURN_IF_ERROR(s.Read("quiet", &quiet));
+  RDAR_RETURN_IF_ERROR(s.Read("state_cache_dir", &state_cache_dir));
   return s.Finish();
 }
 Status SumoOptions::Validate() const { return CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6); }
@@ -305,18 +309,37 @@ Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edge
   return r;
 }
 
-Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng) const {
-  // Start where traffic is: on the edge of a random running car (else a random car edge).
-  std::vector<std::string> starts;
-  std::vector<std::string> vehs = libsumo::Vehicle::getIDList();
-  std::sort(vehs.begin(), vehs.end());
-  for (const auto& v : vehs) {
-    const std::string e = libsumo::Vehicle::getRoadID(v);
-    if (edge_car_lanes_.count(e)) starts.push_back(e);
+Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng, int insert_attempt) const {
+  // Start where traffic is: car edges ranked by the agents within the scene radius of their
+  // midpoint; the start is drawn from the busiest ego_start_busy_fraction of them.
+  std::vector<Vec2> agents;
+  for (const auto& v : libsumo::Vehicle::getIDList()) {
+    const auto p = libsumo::Vehicle::getPosition(v);
+    agents.emplace_back(p.x, p.y);
   }
-  if (starts.empty()) starts = car_edges_;
-  for (int attempt = 0; attempt < 40; ++attempt) {
-    const std::string from = starts[rng() % starts.size()];
+  for (const auto& v : libsumo::Person::getIDList()) {
+    const auto p = libsumo::Person::getPosition(v);
+    agents.emplace_back(p.x, p.y);
+  }
+  const double r2 = static_cast<double>(opt_.scene.agent_radius_m) * opt_.scene.agent_radius_m;
+  std::vector<std::pair<int, std::string>> ranked;  // (-count, edge): deterministic order
+  for (const auto& e : car_edges_) {
+    const Polyline line(lane_shape_.at(edge_car_lanes_.at(e)[0]));
+    const Vec2 mid = line.PointAt(line.length() * 0.5);
+    int n = 0;
+    for (const Vec2& a : agents) n += (a.x - mid.x) * (a.x - mid.x) + (a.y - mid.y) * (a.y - mid.y) <= r2;
+    ranked.emplace_back(-n, e);
+  }
+  std::sort(ranked.begin(), ranked.end());
+  // A busy edge may be jammed (no free spot for the ego): every two failed insertions double the
+  // fraction, the last attempts take any car edge.
+  const double frac = insert_attempt + 2 >= opt_.ego_insert_attempts ? 1.0 : std::min(1.0, opt_.ego_start_busy_fraction * (1 << (insert_attempt / 2)));
+  const size_t keep = std::max<size_t>(1, static_cast<size_t>(std::ceil(frac * ranked.size())));
+  std::vector<std::string> starts;
+  for (size_t i = 0; i < ranked.size() && i < keep; ++i) starts.push_back(ranked[i].second);
+  for (int attempt = 0; attempt < 60; ++attempt) {
+    // After 20 failed tries (short dead-end edges), widen to every car edge.
+    const std::string from = attempt < 20 ? starts[rng() % starts.size()] : car_edges_[rng() % car_edges_.size()];
     const std::string to = car_edges_[rng() % car_edges_.size()];
     if (from == to) continue;
     const auto st = libsumo::Simulation::findRoute(from, to, kEgoType);
@@ -330,7 +353,7 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
   for (int attempt = 0; attempt < opt_.ego_insert_attempts; ++attempt) {
     std::vector<std::string> edges = req.ego_route;
     if (edges.empty()) {
-      auto rr = RandomRoute(rng);
+      auto rr = RandomRoute(rng, attempt);
       if (!rr.ok()) return rr.status();
       edges = std::move(rr).value();
     }
@@ -384,18 +407,32 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   mode_ = req.mode;
   RDAR_RETURN_IF_ERROR(LoadScenario(req));
   try {
-    // The ego's type: SUMO's default car with our size and a perfect driver (log mode).
-    libsumo::VehicleType::copy("DEFAULT_VEHTYPE", kEgoType);
-    libsumo::VehicleType::setLength(kEgoType, opt_.ego.length_m);
-    libsumo::VehicleType::setWidth(kEgoType, opt_.ego.width_m);
-    libsumo::VehicleType::setImperfection(kEgoType, 0.0);
-    libsumo::VehicleType::setSpeedFactor(kEgoType, 1.0);
-    libsumo::VehicleType::setSpeedDeviation(kEgoType, 0.0);
     // Warm-up: fixed part plus a seed-dependent jitter, in whole steps.
     const int jitter_steps = static_cast<int>(opt_.start_jitter_s / opt_.step_s);
     const uint64_t mix = req.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E5ull;
     const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
-    for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
+    last_reset_from_cache_ = false;
+    const std::string state = StatePath(req, warm);
+    if (!state.empty() && fs::exists(state)) {
+      libsumo::Simulation::loadState(state);
+      last_reset_from_cache_ = true;
+    } else {
+      DefineEgoType();
+      for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
+      if (!state.empty()) {
+        // Save, then start from the file like every later episode will (a continuation after
+        // saveState is not bit-identical to a loadState of it).
+        std::error_code ec;
+        fs::create_directories(fs::path(state).parent_path(), ec);
+        const std::string tmp = fmt::format("{}.tmp-{}", state, static_cast<long>(::getpid()));
+        libsumo::Simulation::saveState(tmp);
+        fs::rename(tmp, state, ec);
+        if (ec) return Status::IoError(fmt::format("state cache: rename '{}' → '{}': {}", tmp, state, ec.message()));
+        RDAR_RETURN_IF_ERROR(LoadScenario(req));
+        libsumo::Simulation::loadState(state);
+      }
+    }
+    DefineEgoType();
     std::mt19937_64 rng(req.seed ^ 0xA5A5A5A5ull);
     RDAR_RETURN_IF_ERROR(InsertEgo(req, rng));
   } catch (const std::exception& e) {
@@ -406,6 +443,32 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   out.sim_time = world_.time;
   core_.Observe(world_, &out);
   return out;
+}
+
+void SumoSimulator::DefineEgoType() {
+  // The ego's type: SUMO's default car with our size and a perfect driver (log mode). Defined
+  // again after loadState, which may or may not restore dynamically added types.
+  const auto types = libsumo::VehicleType::getIDList();
+  if (std::find(types.begin(), types.end(), kEgoType) == types.end()) libsumo::VehicleType::copy("DEFAULT_VEHTYPE", kEgoType);
+  libsumo::VehicleType::setLength(kEgoType, opt_.ego.length_m);
+  libsumo::VehicleType::setWidth(kEgoType, opt_.ego.width_m);
+  libsumo::VehicleType::setImperfection(kEgoType, 0.0);
+  libsumo::VehicleType::setSpeedFactor(kEgoType, 1.0);
+  libsumo::VehicleType::setSpeedDeviation(kEgoType, 0.0);
+}
+
+std::string SumoSimulator::StatePath(const EpisodeRequest& r, int warm_steps) const {
+  if (sumo_.state_cache_dir.empty()) return "";
+  std::error_code ec;
+  const fs::path sc = fs::absolute(r.scenario, ec);
+  const auto mtime = fs::last_write_time(sc, ec);
+  std::string key = fmt::format("{}|{}|{}|{}|{}|{}|{}", sc.string(), ec ? 0 : mtime.time_since_epoch().count(), r.seed, opt_.step_s,
+                                warm_steps, sumo_.time_to_teleport_s, sumo_.quiet);
+  for (const auto& a : sumo_.extra_args) key += "|" + a;
+  // FNV-1a 64: stable across processes and builds (std::hash is not guaranteed to be).
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : key) h = (h ^ c) * 1099511628211ull;
+  return (fs::path(sumo_.state_cache_dir) / fmt::format("{}_s{}_{:016x}.xml", sc.filename().string(), r.seed, h)).string();
 }
 
 EgoKinematics SumoSimulator::ReadSumoEgo(const EgoKinematics* prev) const {

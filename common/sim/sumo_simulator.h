@@ -22,6 +22,11 @@ struct SumoOptions {
   double time_to_teleport_s = 120;       // SUMO --time-to-teleport (s; <0 disables)
   std::vector<std::string> extra_args;   // appended to the SUMO command line
   bool quiet = true;                     // --no-warnings, --no-step-log
+  // Warm-start cache: when non-empty, the state after the warm-up of each (scenario, seed, step
+  // length, warm-up steps, SUMO args) is saved there once (saveState, written to a temporary file
+  // and renamed, so several processes may share the folder) and every episode — the first one
+  // included — starts from load + loadState of it: reproducible and ~50 ms instead of the warm-up.
+  std::string state_cache_dir;
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };
@@ -59,6 +64,10 @@ class SumoSimulator final : public Simulator {
   const RouteInfo& route() const { return core_.route(); }
   // Time spent in the last Step inside libsumo's simulationStep (s), for benchmarks.
   double last_sumo_step_s() const { return last_sumo_step_s_; }
+  // Changes the warm-start cache folder for the following Resets ("" disables it).
+  void SetStateCacheDir(std::string dir) { sumo_.state_cache_dir = std::move(dir); }
+  // Whether the last Reset started from a cached state file (false: it ran the warm-up).
+  bool last_reset_from_cache() const { return last_reset_from_cache_; }
 
  private:
   SumoSimulator(const SimOptions& options, const SumoOptions& sumo);
@@ -73,9 +82,11 @@ class SumoSimulator final : public Simulator {
     scene::AgentType type;
   };
   Status LoadScenario(const EpisodeRequest& r);
+  void DefineEgoType();
+  std::string StatePath(const EpisodeRequest& r, int warm_steps) const;
   Status BuildMap();
   Result<RouteInfo> BuildRoute(const std::vector<std::string>& edges, int* depart_lane) const;
-  Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng) const;
+  Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng, int insert_attempt) const;
   Status InsertEgo(const EpisodeRequest& r, std::mt19937_64& rng);
   void ReadWorld(WorldState* w);
   void ReadSignals(std::vector<scene::Control>* s) const;
@@ -102,6 +113,7 @@ class SumoSimulator final : public Simulator {
   WorldState world_;
   int route_counter_ = 0;
   double last_sumo_step_s_ = 0;
+  bool last_reset_from_cache_ = false;
   bool loaded_ = false;
 };
 

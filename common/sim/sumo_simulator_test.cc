@@ -4,7 +4,10 @@
 #include "common/sim/sumo_simulator.h"
 
 #include <filesystem>
+#include <chrono>
 #include <fstream>
+
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 #include <libsumo/libsumo.h>
@@ -131,6 +134,39 @@ TEST(SumoSimulator, SameSeedSameEpisode) {
   }
   EXPECT_EQ(obs[0], obs[1]);
   EXPECT_EQ(rew[0], rew[1]);
+}
+
+TEST(SumoSimulator, StateCacheGivesFastReproducibleResets) {
+  const std::string town = Town(11, "grid");
+  const std::string cache = std::string(RDAR_BINARY_DIR) + "/test_state_cache_" + std::to_string(::getpid());
+  fs::remove_all(cache);
+  Sim()->SetStateCacheDir(cache);
+  auto run = [&](std::vector<std::vector<float>>* agents, double* reset_s) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = Sim()->Reset({town, 9});
+    *reset_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    ASSERT_TRUE(r.ok()) << r.status();
+    agents->push_back(r->scene.agents);
+    for (int i = 0; i < 10; ++i) {
+      auto s = Sim()->Step(Follow(*r, 0.5));
+      ASSERT_TRUE(s.ok()) << s.status();
+      agents->push_back(s->scene.agents);
+    }
+  };
+  std::vector<std::vector<float>> a, b;
+  double first_s = 0, cached_s = 0;
+  run(&a, &first_s);
+  EXPECT_FALSE(Sim()->last_reset_from_cache());
+  int files = 0;
+  for (const auto& e : fs::directory_iterator(cache)) files += e.path().extension() == ".xml";
+  EXPECT_EQ(files, 1);
+  run(&b, &cached_s);
+  EXPECT_TRUE(Sim()->last_reset_from_cache());
+  EXPECT_EQ(a, b);  // the first episode also started from the saved state
+  EXPECT_LT(cached_s, first_s);
+  std::printf("reset with warm-up + save: %.0f ms, from the cache: %.0f ms\n", first_s * 1e3, cached_s * 1e3);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(cache);
 }
 
 TEST(SumoSimulator, RunningARedLightIsDetectedAtTheCrossingStep) {

@@ -46,7 +46,11 @@ class SimWorkerService final : public service::Service {
                 catalog.sets().eval.size());
     }
     if (opt.backend == "sumo") {
-      RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(sim_opt, opt.sumo));
+      sim::SumoOptions so = opt.sumo;
+      if (!opt.state_cache) so.state_cache_dir.clear();
+      else if (so.state_cache_dir.empty())
+        so.state_cache_dir = (std::filesystem::absolute(ctx.experiment.run_dir) / "state_cache").string();
+      RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(sim_opt, so));
       sim = std::move(s);
     } else {
       RDAR_ASSIGN_OR_RETURN(auto s, sim::FakeSimulator::Create(sim_opt, opt.fake));

@@ -24,6 +24,7 @@ Status WorkerOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("scenarios", &scenarios));
   RDAR_RETURN_IF_ERROR(s.Read("owner_timeout_s", &owner_timeout_s));
   RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("state_cache", &state_cache));
   RDAR_RETURN_IF_ERROR(s.Read("default_train_towns", &default_train_towns));
   RDAR_RETURN_IF_ERROR(s.Read("default_eval_towns", &default_eval_towns));
   RDAR_RETURN_IF_ERROR(s.Read("default_eval_seeds", &default_eval_seeds));

@@ -32,6 +32,10 @@ struct WorkerOptions {
   int default_eval_towns = 2;
   int default_eval_seeds = 4;        // episode seeds per default eval town
   uint64_t default_master_seed = 1;  // as rdar_scenarios --seed
+  // Warm-start cache (sumo backend): episode starts load a saved post-warm-up state per
+  // (town, seed) instead of re-running the warm-up. Folder: sumo.state_cache_dir, or
+  // <run_dir>/state_cache when that is empty. false: every reset runs the warm-up.
+  bool state_cache = true;
   sim::SumoOptions sumo;             // nested `sumo:` section
   sim::FakeOptions fake;             // nested `fake:` section
   sim::TownOptions town;             // nested `town:` section (towns of the default set)

@@ -1,55 +1,257 @@
-// Simulator benchmark: bare SUMO stepping (libsumo) vs our SumoSimulator step (ego push,
-// agents, observation, events, reward) on generated towns of increasing demand; ratio in one run.
-// The TraCI-client peer (libtracicpp against a sumo server) is not measured yet.
+// Simulator benchmark, ratios in one run (DESIGN.md §5). Default: on grid towns of three demand
+// levels (~50, ~120, ~190 agents within 60 m), steps/s of bare SUMO stepping (libsumo), our
+// SumoSimulator step in process (ego push, agents, observation, events, reward), a sim_worker
+// process stepped through DDS from this process, and the TraCI peer (a `sumo` server driven by
+// libtracicpp reading the same observation inputs, with plain getters and with a context
+// subscription); each also as a ratio to bare SUMO. `--density`: agents within 60 m of the ego per
+// town shape with the default demand (the ego follows its route with a pure-pursuit controller).
 #include <chrono>
+#include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
+#include <regex>
+#include <thread>
 
+#include <CLI/CLI.hpp>
 #include <libsumo/libsumo.h>
 
 #include "common/sim/scenario_gen.h"
 #include "common/sim/sumo_simulator.h"
+#include "common/testing/testing.h"
+#include "common/transport/dds.h"
+#include "idl/rdarPubSubTypes.h"
 
+using namespace rdar;
 using namespace rdar::sim;
 using Clock = std::chrono::steady_clock;
 
-int main() {
+namespace {
+
+// Pure pursuit on the observed route (ego frame) towards 8 m/s: the same actions whether the
+// scene came from the simulator in process or over DDS, so both runs drive identically.
+Action Follow(const std::vector<float>& ego, const std::vector<float>& route, const std::vector<uint8_t>& mask) {
+  Action a{0, 0};
+  const double v = ego[scene::kEgoSpeed];
+  a.accel = std::clamp(0.8 * (8.0 - v), -3.0, 1.5);
+  for (size_t i = 0; i < mask.size(); ++i) {
+    if (!mask[i]) continue;
+    const double x = route[2 * i], y = route[2 * i + 1];
+    if (x * x + y * y < 64) continue;
+    a.curvature = std::clamp(2 * y / (x * x + y * y), -0.45, 0.45);
+    break;
+  }
+  return a;
+}
+
+double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+std::string Town(const std::string& shape, double density, uint64_t seed) {
+  TownOptions t;
+  t.shapes = {shape};
+  t.density = density;
+  const std::string dir = fmt::format("{}/bench_scenarios/{}_d{:.0f}_s{}", RDAR_BINARY_DIR, shape, density * 100, seed);
+  if (!std::filesystem::exists(dir + "/scenario.sumocfg")) {
+    auto g = GenerateTown(t, seed, dir);
+    if (!g.ok()) {
+      std::fprintf(stderr, "%s\n", g.status().ToString().c_str());
+      std::exit(1);
+    }
+  }
+  return dir;
+}
+
+int DensityTable(SumoSimulator& sim, int steps, const std::vector<std::string>& shapes) {
+  std::printf("| town | episodes (2 towns × 2 seeds) | agents in sim | agents ≤60 m mean | p10 | p90 | steps in 30–120 | SUMO step ms |\n"
+              "|---|---|---|---|---|---|---|---|\n");
+  for (const std::string& shape : shapes) {
+    std::vector<int> counts;
+    double in_sim = 0, step_s = 0;
+    int episodes = 0;
+    for (uint64_t town_seed : {101, 202}) {
+      const std::string dir = Town(shape, 1.0, town_seed);
+      for (uint64_t ep : {1, 2}) {
+        EpisodeRequest req{dir, ep};
+        req.episode_steps = steps;
+        auto r = sim.Reset(req);
+        if (!r.ok()) {
+          std::fprintf(stderr, "%s: %s\n", dir.c_str(), r.status().ToString().c_str());
+          continue;
+        }
+        ++episodes;
+        in_sim += libsumo::Vehicle::getIDCount() + libsumo::Person::getIDCount();
+        scene::Scene s = r->scene;
+        for (int i = 0; i < steps; ++i) {
+          auto st = sim.Step(Follow(s.ego, s.route, s.route_mask));
+          if (!st.ok() || st->done && st->step < 1) break;
+          s = st->scene;
+          counts.push_back(s.num_agents());
+          step_s += sim.last_sumo_step_s();
+          if (st->done) break;
+        }
+      }
+    }
+    if (counts.empty()) continue;
+    std::vector<int> sorted = counts;
+    std::sort(sorted.begin(), sorted.end());
+    double mean = 0;
+    int in_band = 0;
+    for (int c : counts) {
+      mean += c;
+      in_band += c >= 30 && c <= 120;
+    }
+    std::printf("| %s | %d | %.0f | %.1f | %d | %d | %.0f %% | %.2f |\n", shape.c_str(), episodes, in_sim / episodes,
+                mean / counts.size(), sorted[sorted.size() / 10], sorted[sorted.size() * 9 / 10], 100.0 * in_band / counts.size(),
+                1e3 * step_s / counts.size());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+// A sim_worker process stepped over DDS: steps/s of request → answer round trips.
+struct DdsResult {
+  double steps_per_s = 0, agents = 0;
+  int steps = 0;
+};
+DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp) {
+  DdsResult res;
+  auto ex = testing::LoopbackExperiment("simbench");
+  const std::string config = ex.run_dir + "/exp.yaml";
+  testing::WriteFile(config, fmt::format("experiment:\n  domain_id: {}\n  topic_prefix: {}\n  run_dir: {}\nsim_worker:\n  backend: sumo\n"
+                                         "  scenarios: {}/sets.yaml\nsim:\n  start_jitter_s: 0\n  episode_steps: 100000\n"
+                                         "  events: {{terminate_on_collision: false, terminate_on_offroad: false}}\n",
+                                         ex.domain_id, ex.topic_prefix, ex.run_dir, tmp));
+  testing::ChildProcess w({testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b"}, ex.run_dir + "/worker.log");
+  auto p = std::move(transport::Participant::Create(ex, "bench").value());
+  auto cmd = std::move(p->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("b"), transport::profiles::kCommandWriter).value());
+  auto obs = std::move(p->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("b"), transport::profiles::kCommandReader).value());
+  if (!cmd->WaitForMatched(1, 60) || !obs->WaitForMatched(1, 60)) {
+    std::fprintf(stderr, "sim_worker did not match: %s\n", w.ReadLog().c_str());
+    return res;
+  }
+  msg::DriveCommand c;
+  c.worker_id("b");
+  c.actor_id("bench");
+  c.episode_id(1);
+  msg::Observation o;
+  auto call = [&](double timeout_s) {
+    if (!cmd->Write(c).ok()) return false;
+    const auto end = Clock::now() + std::chrono::duration<double>(timeout_s);
+    while (Clock::now() < end)
+      if (obs->Wait(0.5))
+        while (obs->Take(&o))
+          if (o.request_seq() == c.request_seq()) return o.error().empty();
+    return false;
+  };
+  c.kind(msg::CMD_RESET);
+  c.request_seq(1);
+  c.scenario_set(scenario);
+  c.scenario_seed(1);
+  if (!call(120)) {
+    std::fprintf(stderr, "reset over DDS failed: %s %s\n", o.error().c_str(), w.ReadLog().c_str());
+    return res;
+  }
+  c.kind(msg::CMD_STEP);
+  long agents = 0;
+  std::vector<uint8_t> route_mask;
+  const auto t0 = Clock::now();
+  for (int i = 0; i < steps; ++i) {
+    route_mask.assign(o.scene().route_mask().begin(), o.scene().route_mask().end());
+    const Action a = Follow(o.scene().ego(), o.scene().route(), route_mask);
+    c.request_seq(2 + i);
+    c.accel(static_cast<float>(a.accel));
+    c.steer(static_cast<float>(a.curvature));
+    if (!call(30)) break;
+    ++res.steps;
+    for (auto m : o.scene().agent_mask()) agents += m != 0;
+    if (o.done()) break;
+  }
+  res.steps_per_s = res.steps / Since(t0);
+  res.agents = res.steps ? double(agents) / res.steps : 0;
+  w.Stop(SIGTERM, 20);
+  return res;
+}
+
+// The TraCI peer binary; returns steps/s and agents within the radius (uncapped).
+std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<std::string>& route, int warm, int steps,
+                                    const std::string& mode) {
+  std::string edges;
+  for (const auto& e : route) edges += (edges.empty() ? "" : ",") + e;
+  const std::string log = fmt::format("{}/bench_scenarios/traci_{}.log", RDAR_BINARY_DIR, mode);
+  std::filesystem::remove(log);
+  testing::ChildProcess t({std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
+                           fmt::format("--warm-steps={}", warm), fmt::format("--steps={}", steps), "--mode=" + mode},
+                          log);
+  t.Wait(600);
+  std::smatch m;
+  const std::string out = t.ReadLog();
+  if (!std::regex_search(out, m, std::regex("steps_per_s ([0-9.]+) agents_in_view ([0-9.]+)"))) {
+    std::fprintf(stderr, "traci peer failed: %s\n", out.c_str());
+    return {0, 0};
+  }
+  return {std::stod(m[1].str()), std::stod(m[2].str())};
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"sim_bench: bare SUMO vs SumoSimulator vs sim_worker over DDS vs TraCI; --density: agents in view per town"};
+  bool density = false;
+  int steps = 250;
+  std::vector<double> levels = {0.35, 0.8, 1.4};
+  app.add_flag("--density", density, "agents-in-view table per town shape instead of the speed table");
+  app.add_option("--steps", steps, "steps per measurement");
+  app.add_option("--levels", levels, "town.density of the grid towns of the speed table");
+  std::vector<std::string> shapes = {"grid", "spider", "rand"};
+  app.add_option("--shapes", shapes, "town shapes of the --density table");
+  CLI11_PARSE(app, argc, argv);
+  setenv("SUMO_HOME", "/usr/share/sumo", 0);
   SimOptions o;
+  o.start_jitter_s = 0;  // warm-up = warmup_s exactly, so every peer starts from the same state
   o.events.terminate_on_collision = false;
   o.events.terminate_on_offroad = false;
   auto sim = std::move(SumoSimulator::Create(o).value());
-  const int kSteps = 250;
-  std::printf("| density | agents in sim | agents ≤60 m | bare SUMO steps/s | ours steps/s | ours / bare |\n|---|---|---|---|---|---|\n");
-  for (double density : {0.3, 0.7, 1.2}) {
-    TownOptions t;
-    t.shapes = {"grid"};
-    t.density = density;
-    t.duration_s = 600;
-    const std::string dir = std::string(RDAR_BINARY_DIR) + "/bench_scenarios/grid_d" + std::to_string(int(density * 10));
-    if (!std::filesystem::exists(dir + "/scenario.sumocfg")) {
-      auto g = GenerateTown(t, 7, dir);
-      if (!g.ok()) { std::printf("%s\n", g.status().ToString().c_str()); return 1; }
-    }
+  if (density) return DensityTable(*sim, 50, shapes);
+
+  const int warm = static_cast<int>(o.warmup_s / o.step_s);
+  std::printf("| town.density | agents in sim | ≤60 m (TraCI, uncapped) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
+              "ours via DDS | TraCI getters | TraCI context sub. |\n|---|---|---|---|---|---|---|---|---|\n");
+  for (double d : levels) {
+    const std::string dir = Town("grid", d, 7);
     EpisodeRequest req{dir, 1};
     req.episode_steps = 100000;
-    // Bare: same load + warm-up, then plain steps.
+    // Bare: same load + warm-up + ego, then plain steps.
     if (!sim->Reset(req).ok()) return 1;
     const int n_sim = libsumo::Vehicle::getIDCount() + libsumo::Person::getIDCount();
     auto t0 = Clock::now();
-    for (int i = 0; i < kSteps; ++i) libsumo::Simulation::step();
-    const double bare = kSteps / std::chrono::duration<double>(Clock::now() - t0).count();
+    for (int i = 0; i < steps; ++i) libsumo::Simulation::step();
+    const double bare = steps / Since(t0);
+    // Ours, in process.
     auto r = sim->Reset(req);
     if (!r.ok()) return 1;
+    const std::vector<std::string> route = sim->route().edges;
+    scene::Scene s = r->scene;
     long agents = 0;
     int n = 0;
     t0 = Clock::now();
-    for (; n < kSteps; ++n) {
-      auto s = sim->Step({0.0, 0.0});
-      if (!s.ok() || s->done) break;
-      agents += s->scene.num_agents();
+    for (; n < steps; ++n) {
+      auto st = sim->Step(Follow(s.ego, s.route, s.route_mask));
+      if (!st.ok()) break;
+      s = st->scene;
+      agents += s.num_agents();
+      if (st->done) break;
     }
-    const double ours = n / std::chrono::duration<double>(Clock::now() - t0).count();
-    std::printf("| %.1f | %d | %.1f | %.0f | %.0f | %.2f |\n", density, n_sim, n ? double(agents) / n : 0.0, bare, ours, ours / bare);
+    const double ours = n / Since(t0);
+    // Through DDS from a sim_worker process (this process's SUMO idles meanwhile).
+    const std::string tmp = testing::MakeTempDir("simbench_sets");
+    (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
+    const DdsResult dds = StepThroughDds(dir, steps, tmp);
+    const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters");
+    const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context");
+    std::printf("| %.2f | %d | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) |\n", d, n_sim, tg.second,
+                n ? double(agents) / n : 0.0, bare, ours, ours / bare, dds.steps_per_s, dds.steps_per_s / bare, tg.first, tg.first / bare,
+                tc.first, tc.first / bare);
+    std::fflush(stdout);
   }
   return 0;
 }

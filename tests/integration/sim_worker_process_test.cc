@@ -230,9 +230,17 @@ TEST(SimWorkerProcess, SumoBackendDefaultSetsTwoWorkers) {
     auto s = d0.Make("actorA", msg::CMD_STEP, 1);
     s.accel(0.5f);
     ASSERT_TRUE(d0.Call(s, &o)) << w0.ReadLog();
-    ASSERT_EQ(o.error(), "");
+    ASSERT_EQ(o.error(), "") << o.done_reason();
     EXPECT_EQ(o.step(), static_cast<uint32_t>(i));
   }
+  // Same town and seed again: started from the warm-start state saved by the first reset.
+  const auto tr = std::chrono::steady_clock::now();
+  ASSERT_TRUE(d0.Call(d0.Make("actorA", msg::CMD_RESET, 2), &o, 60)) << w0.ReadLog();
+  ASSERT_EQ(o.error(), "");
+  std::printf("cached reset over DDS: %.0f ms\n", 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - tr).count());
+  int states = 0;
+  for (const auto& entry : fs::directory_iterator(e.dir + "/state_cache")) states += entry.path().extension() == ".xml";
+  EXPECT_EQ(states, 1);
   auto ev = d1.Make("actorB", msg::CMD_RESET, 9);
   ev.scenario_set("eval");
   ASSERT_TRUE(d1.Call(ev, &o, 60)) << w1.ReadLog();

@@ -1,0 +1,107 @@
+// TraCI peer for sim_bench (a separate binary: libtracicpp and libsumocpp are not linked into one
+// process). Starts a `sumo` server on loopback (libtraci picks a free --remote-port), warms it up
+// like SumoSimulator does, inserts an ego on the given route, then per step pushes the ego
+// (moveToXY at its own pose: the same one call our ego push costs), steps, and reads the same
+// observation inputs: every agent's position (to filter the radius), then angle, speed and type of
+// those within it, and every traffic light's state. Mode "getters" does this with plain calls
+// (one socket round trip each, as SUMO-RL style toolkits do); mode "context" with one context
+// subscription per domain on the ego. Prints "steps_per_s X agents_in_view Y".
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <libsumo/libtraci.h>
+
+using Clock = std::chrono::steady_clock;
+
+int main(int argc, char** argv) {
+  CLI::App app{"sim_bench TraCI peer"};
+  std::string cfg, route, mode = "getters";
+  int seed = 1, warm = 600, steps = 250;
+  double radius = 60, step_s = 0.2;
+  app.add_option("--cfg", cfg, "scenario.sumocfg")->required();
+  app.add_option("--route", route, "ego route edges, comma-separated")->required();
+  app.add_option("--seed", seed);
+  app.add_option("--warm-steps", warm);
+  app.add_option("--steps", steps);
+  app.add_option("--radius", radius);
+  app.add_option("--mode", mode, "getters | context");
+  CLI11_PARSE(app, argc, argv);
+  std::vector<std::string> edges;
+  {
+    std::stringstream ss(route);
+    for (std::string e; std::getline(ss, e, ',');) edges.push_back(e);
+  }
+  try {
+    libtraci::Simulation::start({"sumo", "-c", cfg, "--step-length", std::to_string(step_s), "--seed", std::to_string(seed),
+                                 "--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor",
+                                 "0", "--time-to-teleport", "120", "--no-step-log", "true", "--no-warnings", "true",
+                                 "--duration-log.disable", "true", "--end", "1e9"});
+    for (int i = 0; i < warm; ++i) libtraci::Simulation::step();
+    libtraci::Route::add("ego_route", edges);
+    libtraci::Vehicle::add("ego", "ego_route", "DEFAULT_VEHTYPE", "now", "best", "free", "max");
+    libtraci::Simulation::step();
+    if (mode == "context") {
+      const std::vector<int> vars = {libsumo::VAR_POSITION, libsumo::VAR_ANGLE, libsumo::VAR_SPEED, libsumo::VAR_TYPE};
+      libtraci::Vehicle::subscribeContext("ego", libsumo::CMD_GET_VEHICLE_VARIABLE, radius, vars);
+      libtraci::Vehicle::subscribeContext("ego", libsumo::CMD_GET_PERSON_VARIABLE, radius, vars);
+    }
+    const std::vector<std::string> tls = libtraci::TrafficLight::getIDList();
+    std::map<std::string, std::pair<double, double>> type_size;
+    auto size_of = [&](const std::string& type) {
+      auto it = type_size.find(type);
+      if (it == type_size.end())
+        it = type_size.emplace(type, std::make_pair(libtraci::VehicleType::getLength(type), libtraci::VehicleType::getWidth(type))).first;
+      return it->second;
+    };
+    long in_view = 0;
+    double checksum = 0;
+    int n = 0;
+    const auto t0 = Clock::now();
+    for (; n < steps; ++n) {
+      const auto ep = libtraci::Vehicle::getPosition("ego");
+      libtraci::Vehicle::moveToXY("ego", "", 0, ep.x, ep.y, libtraci::Vehicle::getAngle("ego"), 3);
+      libtraci::Simulation::step();
+      const auto arrived = libtraci::Simulation::getArrivedIDList();
+      bool gone = false;
+      for (const auto& a : arrived) gone |= a == "ego";
+      if (gone) break;
+      const auto e = libtraci::Vehicle::getPosition("ego");
+      if (mode == "context") {
+        for (const auto& [id, vars] : libtraci::Vehicle::getContextSubscriptionResults("ego")) {
+          if (id == "ego") continue;
+          ++in_view;
+          const auto* v = dynamic_cast<const libsumo::TraCIDouble*>(vars.at(libsumo::VAR_SPEED).get());
+          checksum += (v ? v->value : 0.0) + size_of(vars.at(libsumo::VAR_TYPE)->getString()).first;
+        }
+      } else {
+        for (int domain = 0; domain < 2; ++domain) {
+          const auto ids = domain == 0 ? libtraci::Vehicle::getIDList() : libtraci::Person::getIDList();
+          for (const auto& id : ids) {
+            if (id == "ego") continue;
+            const auto p = domain == 0 ? libtraci::Vehicle::getPosition(id) : libtraci::Person::getPosition(id);
+            if (std::hypot(p.x - e.x, p.y - e.y) > radius) continue;
+            ++in_view;
+            const double ang = domain == 0 ? libtraci::Vehicle::getAngle(id) : libtraci::Person::getAngle(id);
+            const double v = domain == 0 ? libtraci::Vehicle::getSpeed(id) : libtraci::Person::getSpeed(id);
+            const std::string type = domain == 0 ? libtraci::Vehicle::getTypeID(id) : libtraci::Person::getTypeID(id);
+            checksum += ang + v + size_of(type).first;
+          }
+        }
+      }
+      for (const auto& t : tls) checksum += static_cast<double>(libtraci::TrafficLight::getRedYellowGreenState(t).size());
+    }
+    const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+    libtraci::Simulation::close();
+    std::printf("steps_per_s %.2f agents_in_view %.1f steps %d checksum %.0f\n", n / s, n ? double(in_view) / n : 0.0, n, checksum);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "traci peer: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
