@@ -144,9 +144,17 @@ Status WriteScenePng(const scene::SceneSpec& spec, const scene::Scene& sc, const
       const double a = std::isnan(scores[x]) ? -1e300 : scores[x], b = std::isnan(scores[y]) ? -1e300 : scores[y];
       return a > b;
     });
+  // Colour by the score normalised over the shown agents (equal scores → equal colour, mid-scale).
+  double lo = 1e300, hi = -1e300;
+  for (int sl : shown)
+    if (!scores.empty() && !std::isnan(scores[sl])) {
+      lo = std::min(lo, scores[sl]);
+      hi = std::max(hi, scores[sl]);
+    }
   for (size_t j = 0; j < shown.size(); ++j) {
     const float* a = sc.agent(shown[j], ad);
-    const double t = shown.size() > 1 ? 1.0 - static_cast<double>(j) / (shown.size() - 1) : 1.0;
+    const double v = scores.empty() ? NoScore() : scores[shown[j]];
+    const double t = (std::isnan(v) || !(hi > lo)) ? 0.5 : (v - lo) / (hi - lo);
     double r, g, b;
     RelevanceColour(t, &r, &g, &b);
     cairo_arc(cr, a[scene::kAgX], a[scene::kAgY], 1.3, 0, 2 * M_PI);

@@ -27,7 +27,8 @@ struct PictureOptions {
 void RelevanceColour(double t, double* r, double* g, double* b);
 
 // Writes one PNG. `scores` (NaN on absent slots) and `visible` (the shown slots) may be empty (no
-// dots). The dot colour is by the rank of the score among the visible agents. IoError on write.
+// dots). The dot colour is the score normalised over the visible agents (min → light blue, max →
+// red; all equal → mid-scale). Small red/yellow discs at lane ends are signal states. IoError on write.
 Status WriteScenePng(const scene::SceneSpec& spec, const scene::Scene& scene, const SlotScores& scores,
                      const std::vector<int>& visible, const PictureOptions& options, const std::string& path);
 
