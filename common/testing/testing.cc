@@ -139,7 +139,9 @@ std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before) 
   std::set<std::string> old(before.begin(), before.end());
   std::vector<std::string> fresh;
   for (auto& n : ShmFiles()) {
-    if (!old.count(n) && n.find("_el") == std::string::npos) fresh.push_back(n);
+    // Only participant memory segments count: "fastrtps_port<N>" files are the per-port listening
+    // queues Fast DDS keeps for reuse (removed by `fastdds shm clean`), and "_el" are their locks.
+    if (!old.count(n) && n.find("_el") == std::string::npos && n.rfind("fastrtps_port", 0) != 0) fresh.push_back(n);
   }
   if (fresh.empty()) return fresh;
   std::set<std::string> mapped;

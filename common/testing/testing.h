@@ -53,8 +53,9 @@ std::string ReadFile(const std::string& path);
 int CountShmFiles();
 // Fast DDS SHM files in /dev/shm now (names only).
 std::vector<std::string> ShmFiles();
-// Files of `after` that are not in `before` and that no live process maps: segments leaked by a
-// process that has exited (robust to other processes using SHM at the same time).
+// Segment files (not the shared per-port queue files) that are not in `before` and that no live
+// process maps: segments leaked by a process that has exited (robust to other processes using SHM
+// at the same time).
 std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before);
 // Path of a built binary (build/bin/<name>).
 std::string BinaryPath(const std::string& name);

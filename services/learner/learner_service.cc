@@ -23,7 +23,6 @@ struct LearnerServiceOptions {
   std::string checkpoint_dir;     // "" = <run_dir>/learner
   int max_queue = 256;            // unrolls held at most; beyond, the oldest arrivals are dropped
   double report_period_s = 1.0;   // s between Throughput/Health reports
-  std::string model_name = "rdar";  // name stamped on snapshots
 
   Status LoadFrom(ConfigSection& s) {
     RDAR_RETURN_IF_ERROR(s.Read("publish_every", &publish_every));
@@ -31,7 +30,6 @@ struct LearnerServiceOptions {
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_dir", &checkpoint_dir));
     RDAR_RETURN_IF_ERROR(s.Read("max_queue", &max_queue));
     RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
-    RDAR_RETURN_IF_ERROR(s.Read("model_name", &model_name));
     return Status::Ok();
   }
   Status Validate() const {
@@ -39,7 +37,7 @@ struct LearnerServiceOptions {
     RDAR_RETURN_IF_ERROR(CheckRange("learner.checkpoint_every", checkpoint_every, 1, 1e9));
     RDAR_RETURN_IF_ERROR(CheckRange("learner.max_queue", max_queue, 1, 100000));
     RDAR_RETURN_IF_ERROR(CheckRange("learner.report_period_s", report_period_s, 0.05, 60));
-    return CheckNonEmpty("learner.model_name", model_name);
+    return Status::Ok();
   }
 };
 
@@ -137,7 +135,7 @@ class LearnerService final : public service::Service {
   Status Publish() {
     const auto flat = learner_->ExportWeights();
     WeightSnapshotData s;
-    s.model_name = opt_.model_name;
+    s.model_name = flat.model_name;  // the layout's model type, e.g. "rdar_full_scene"
     s.arch_hash = flat.arch_hash;
     s.version = learner_->version();
     s.params = flat.params;

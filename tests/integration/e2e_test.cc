@@ -5,6 +5,7 @@
 // the learner; the learner resumes from its checkpoint; a restarted param server serves the latest.
 #include <chrono>
 #include <csignal>
+#include <algorithm>
 #include <fstream>
 #include <map>
 #include <regex>
@@ -124,24 +125,33 @@ TEST(EndToEnd, TrainsPropagatesVersionsAndSurvivesFailures) {
     return LastMetric(e.jsonl, "actor/0", "version") >= 2 && LastMetric(e.jsonl, "actor/1", "version") >= 2 &&
            LastMetric(e.jsonl, "evaluator/0", "version") >= 2;
   }, 60)) << Logs(e);
-  EXPECT_GT(LastMetric(e.jsonl, "actor/0", "env_steps_total"), 0);
-  EXPECT_GT(LastMetric(e.jsonl, "actor/1", "trajectories_total"), 0);
+  ASSERT_TRUE(WaitFor([&] {
+    return LastMetric(e.jsonl, "actor/0", "env_steps_total") > 0 && LastMetric(e.jsonl, "actor/1", "trajectories_total") > 0;
+  }, 60)) << Logs(e);
   // The monitor saw every process.
-  for (const char* p : {"param_server/0", "learner/0", "actor/0", "actor/1", "evaluator/0", "sim_worker/a0w0",
-                        "sim_worker/a0w1", "sim_worker/a1w0", "sim_worker/a1w1"}) {
+  auto seen = [&](const std::string& s) {
     std::ifstream f(e.jsonl);
     std::string all((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-    const std::string s(p);
     const auto slash = s.find('/');
-    EXPECT_NE(all.find("\"role\":\"" + s.substr(0, slash) + "\",\"id\":\"" + s.substr(slash + 1) + "\""), std::string::npos) << p;
+    return all.find("\"role\":\"" + s.substr(0, slash) + "\",\"id\":\"" + s.substr(slash + 1) + "\"") != std::string::npos;
+  };
+  for (const char* p : {"param_server/0", "learner/0", "actor/0", "actor/1", "evaluator/0", "sim_worker/a0w0",
+                        "sim_worker/a0w1", "sim_worker/a1w0", "sim_worker/a1w1"}) {
+    EXPECT_TRUE(WaitFor([&] { return seen(p); }, 20)) << p;
   }
 
   // kill -9 of a sim_worker and of an actor: the rest goes on, nothing malformed reaches the learner.
   const double v_before = LastMetric(e.jsonl, "learner/0", "version");
   EXPECT_EQ(e.P("sim_worker/a0w0").Stop(SIGKILL, 5), 128 + SIGKILL);
   EXPECT_EQ(e.P("actor/1").Stop(SIGKILL, 5), 128 + SIGKILL);
+  const auto killed_at = std::chrono::steady_clock::now();
   ASSERT_TRUE(WaitFor([&] { return LastMetric(e.jsonl, "learner/0", "version") >= v_before + 4; }, 90)) << Logs(e);
   EXPECT_EQ(LastMetric(e.jsonl, "learner/0", "rejected"), 0) << Logs(e);
+  // A SIGKILLed process cannot release its SHM segment (deploy/rdar stop runs `fastdds shm clean`
+  // for such leftovers). Peers unmap a dead participant's segment when its lease (3 s) expires:
+  // record the leftovers after that, so that the final check sees only what clean stops leave.
+  std::this_thread::sleep_until(killed_at + std::chrono::seconds(5));
+  const auto killed_leftovers = testing::LeakedShmFiles(shm_before);
   // The restarted worker is claimed again.
   e.Start("sim_worker", "a0w0");
   e.Start("actor", "1");
@@ -172,7 +182,10 @@ TEST(EndToEnd, TrainsPropagatesVersionsAndSurvivesFailures) {
   for (auto& [name, p] : e.procs) {
     if (p.Running()) EXPECT_EQ(p.Stop(SIGTERM, 30), 0) << name << "\n" << p.ReadLog();
   }
-  EXPECT_TRUE(testing::LeakedShmFiles(shm_before).empty());
+  for (const auto& f : testing::LeakedShmFiles(shm_before)) {
+    EXPECT_NE(std::find(killed_leftovers.begin(), killed_leftovers.end(), f), killed_leftovers.end())
+        << "SHM segment " << f << " left by a cleanly stopped process";
+  }
 }
 
 }  // namespace
