@@ -66,6 +66,24 @@ Result<EpisodeOutcome> RunEpisode(sim::Simulator* sim, sim::EpisodeRequest reque
     act.curvature = std::clamp(act.curvature, -o.clip_curvature, o.clip_curvature);
     RDAR_ASSIGN_OR_RETURN(sim::StepResult next, sim->Step(act));
     ++out.steps;
+    if (next.events.collision) {
+      const int ad = static_cast<int>(cur.scene.agents.size() / std::max<size_t>(1, cur.scene.agent_mask.size()));
+      double best = 1e18;
+      for (size_t i = 0; i < cur.scene.agent_mask.size(); ++i) {
+        if (!cur.scene.agent_mask[i]) continue;
+        const float* f = cur.scene.agent(static_cast<int>(i), ad);
+        const double d = std::hypot(f[scene::kAgX], f[scene::kAgY]);
+        if (d < best) {
+          best = d;
+          out.hit_x = f[scene::kAgX];
+          out.hit_y = f[scene::kAgY];
+          out.hit_type = 0;
+          for (int t = 0; t < scene::kNumAgentTypes; ++t)
+            if (f[scene::kAgType0 + t] > 0.5f) out.hit_type = t;
+        }
+      }
+      out.hit_ego_speed = cur.scene.ego[scene::kEgoSpeed];
+    }
     if (on_step) RDAR_RETURN_IF_ERROR(on_step(cur, o.driver == Driver::kLog ? next.applied_action : act, next));
     cur = std::move(next);
   }

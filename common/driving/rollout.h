@@ -45,6 +45,10 @@ struct EpisodeOutcome {
   sim::EpisodeSummary summary;
   double mean_agents = 0;  // present agents per observation
   int steps = 0;
+  // At a collision: the nearest agent in the observation before it (ego frame, m; type) and the
+  // ego speed — tells rear-end (x < 0), head-on/leader (x > 0) and side impacts apart.
+  double hit_x = 0, hit_y = 0, hit_ego_speed = 0;
+  int hit_type = -1;
 };
 
 // Runs one episode to its end. policy may be null for kLog/kExpert.

@@ -24,6 +24,7 @@ Status TrainOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("mask_prob", &mask_prob));
   RDAR_RETURN_IF_ERROR(s.Read("mask_max_keep", &mask_max_keep));
   RDAR_RETURN_IF_ERROR(s.Read("label_smoothing", &label_smoothing));
+  RDAR_RETURN_IF_ERROR(s.Read("label", &label));
   RDAR_RETURN_IF_ERROR(s.Read("warmup_fraction", &warmup_fraction));
   RDAR_RETURN_IF_ERROR(s.Read("min_lr_ratio", &min_lr_ratio));
   RDAR_RETURN_IF_ERROR(s.Read("threads", &threads));
@@ -44,6 +45,8 @@ Status TrainOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("mask_prob", mask_prob, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("mask_max_keep", mask_max_keep, 0, 4096));
   RDAR_RETURN_IF_ERROR(CheckRange("label_smoothing", label_smoothing, 0, 0.5));
+  if (label != "auto" && label != "expert" && label != "applied")
+    return Status::InvalidArgument(fmt::format("key 'label' = '{}': expected auto | expert | applied", label));
   RDAR_RETURN_IF_ERROR(CheckRange("warmup_fraction", warmup_fraction, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("min_lr_ratio", min_lr_ratio, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("threads", threads, 1, 64));
@@ -87,12 +90,18 @@ double SoftCe(const Mat<float>& logits, const Mat<float>& targets, Mat<float>* d
   return loss;
 }
 
+const sim::Action& LabelOf(const DrivingSample& s, const std::string& mode) {
+  if (mode == "expert") return s.expert;
+  if (mode == "applied") return s.applied;
+  return s.label();
+}
+
 void Targets(const DrivingModel& m, const std::vector<const scene::Scene*>& scenes, const std::vector<const DrivingSample*>& src,
-             double smoothing, Mat<float>* t) {
+             double smoothing, const std::string& label, Mat<float>* t) {
   const int A = m.num_actions();
   t->resize(static_cast<Eigen::Index>(scenes.size()), A);
   for (size_t i = 0; i < scenes.size(); ++i) {
-    m.EncodeTarget(*scenes[i], src[i]->label(), t->row(static_cast<Eigen::Index>(i)).data());
+    m.EncodeTarget(*scenes[i], LabelOf(*src[i], label), t->row(static_cast<Eigen::Index>(i)).data());
     for (int k = 0; k < A; ++k) (*t)(i, k) = static_cast<float>((1 - smoothing) * (*t)(i, k) + smoothing / A);
   }
 }
@@ -100,7 +109,7 @@ void Targets(const DrivingModel& m, const std::vector<const scene::Scene*>& scen
 }  // namespace
 
 EvalLoss EvaluateLoss(const DrivingModel& model, const nn::Params<float>& params, const std::vector<const DrivingSample*>& samples,
-                      int keep, uint64_t seed, double label_smoothing) {
+                      int keep, uint64_t seed, double label_smoothing, const std::string& label) {
   EvalLoss r;
   if (samples.empty()) return r;
   std::mt19937_64 rng(seed);
@@ -122,7 +131,7 @@ EvalLoss EvaluateLoss(const DrivingModel& model, const nn::Params<float>& params
       }
     }
     Mat<float> t, logits;
-    Targets(model, scenes, src, label_smoothing, &t);
+    Targets(model, scenes, src, label_smoothing, label, &t);
     model.Forward<float>(params, model.Pack<float>(scenes), &logits, nullptr);
     loss += SoftCe(logits, t, nullptr, 1.f, &correct);
   }
@@ -137,26 +146,23 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
   RDAR_RETURN_IF_ERROR(o.Validate());
   const auto t0 = std::chrono::steady_clock::now();
   auto secs = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
-  // Split by episode: (source file is folded into the episode index by the caller).
+  // Split by episode: every round(1/val_fraction)-th distinct episode (in a seeded shuffled order)
+  // is held out, so the validation share is as asked whatever the number of episodes.
   std::vector<const DrivingSample*> train, val;
-  for (const DrivingSample& s : samples) {
-    const uint64_t key = static_cast<uint64_t>(s.episode) * 0x9E3779B97F4A7C15ull ^ o.seed;
-    const double u = static_cast<double>(Checksum64(&key, sizeof(key)) % 1000000) / 1e6;
-    (u < o.val_fraction ? val : train).push_back(&s);
-  }
-  if (val.empty() && o.val_fraction > 0) {
-    // Too few episodes for the fraction: hold out the last episode (if there are at least two).
-    uint32_t last = 0;
-    bool several = false;
-    for (const DrivingSample& s : samples) {
-      several |= !samples.empty() && s.episode != samples.front().episode;
-      last = std::max(last, s.episode);
+  {
+    std::vector<uint32_t> eps;
+    for (const DrivingSample& s : samples) eps.push_back(s.episode);
+    std::sort(eps.begin(), eps.end());
+    eps.erase(std::unique(eps.begin(), eps.end()), eps.end());
+    std::mt19937_64 split_rng(o.seed ^ 0x5EEDull);
+    std::shuffle(eps.begin(), eps.end(), split_rng);
+    std::vector<uint32_t> held;
+    if (o.val_fraction > 0 && eps.size() >= 2) {
+      const size_t n_val = std::max<size_t>(1, static_cast<size_t>(std::lround(o.val_fraction * eps.size())));
+      held.assign(eps.begin(), eps.begin() + std::min(n_val, eps.size() - 1));
+      std::sort(held.begin(), held.end());
     }
-    if (several) {
-      std::vector<const DrivingSample*> keep;
-      for (const DrivingSample* s : train) (s->episode == last ? val : keep).push_back(s);
-      train = std::move(keep);
-    }
+    for (const DrivingSample& s : samples) (std::binary_search(held.begin(), held.end(), s.episode) ? val : train).push_back(&s);
   }
   if (train.empty()) return Status::InvalidArgument("TrainDrivingPolicy: no training samples (all held out or none given)");
   std::mt19937_64 rng(o.seed);
@@ -182,8 +188,8 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
     c.epoch = epoch;
     c.step = adam.step();
     c.train_loss = train_loss;
-    const EvalLoss full = EvaluateLoss(model, res.params, val_eval, -1, o.seed + 7, o.label_smoothing);
-    const EvalLoss m10 = EvaluateLoss(model, res.params, val_eval, 10, o.seed + 7, o.label_smoothing);
+    const EvalLoss full = EvaluateLoss(model, res.params, val_eval, -1, o.seed + 7, o.label_smoothing, o.label);
+    const EvalLoss m10 = EvaluateLoss(model, res.params, val_eval, 10, o.seed + 7, o.label_smoothing, o.label);
     c.val_loss = val_eval.empty() ? std::numeric_limits<double>::quiet_NaN() : full.loss;
     c.val_loss_masked = val_eval.empty() ? std::numeric_limits<double>::quiet_NaN() : m10.loss;
     c.val_accuracy = full.accuracy;
@@ -230,7 +236,7 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
         std::vector<const scene::Scene*> sc(scenes.begin() + lo, scenes.begin() + hi);
         std::vector<const DrivingSample*> sr(src.begin() + lo, src.begin() + hi);
         Mat<float> t, logits, dl;
-        Targets(model, sc, sr, o.label_smoothing, &t);
+        Targets(model, sc, sr, o.label_smoothing, o.label, &t);
         DrivingModel::Cache<float> cache;
         model.Forward<float>(res.params, model.Pack<float>(sc), &logits, &cache);
         losses[w] = SoftCe(logits, t, &dl, 1.f / B, nullptr);

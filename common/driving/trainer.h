@@ -29,6 +29,11 @@ struct TrainOptions {
   double mask_prob = 0.5;
   int mask_max_keep = 16;
   double label_smoothing = 0.01;  // mass spread uniformly over all actions
+  // Which recorded action is the target: "auto" = DrivingSample::label() (log samples: SUMO's
+  // applied action; others: expert), "expert" = the expert controller's action everywhere (log
+  // states relabelled, DAgger-style: a function of the observation, so easier to clone),
+  // "applied" = the action that was actually taken.
+  std::string label = "auto";
   double warmup_fraction = 0.05;  // of all steps, linear lr warm-up; then cosine to min_lr_ratio
   double min_lr_ratio = 0.05;
   int threads = 2;                // gradient worker threads
@@ -73,7 +78,7 @@ struct EvalLoss {
   double loss = 0, accuracy = 0;
 };
 EvalLoss EvaluateLoss(const DrivingModel& model, const nn::Params<float>& params, const std::vector<const DrivingSample*>& samples,
-                      int keep, uint64_t seed, double label_smoothing);
+                      int keep, uint64_t seed, double label_smoothing, const std::string& label = "auto");
 
 // CSV (epoch,step,train_loss,val_loss,val_loss_masked,val_accuracy,lr,seconds) and a PNG plot.
 Status WriteCurveCsv(const std::vector<CurvePoint>& curve, const std::string& path);

@@ -27,7 +27,11 @@ struct ReportOptions {
   double dense_agents = 40;       // an episode is "dense" when the log saw at least this many agents per step
   int episode_steps = -1;         // > 0 overrides sim.episode_steps
   std::string choice = "";        // "" = the model's configured choice; else mode | sample
+  // Eval pairs whose LOG episode ends by collision/off-road within this many steps are excluded
+  // (the ego was inserted in contact or off the lanes: a scenario artefact, not driving); counted.
+  int invalid_start_steps = 2;
   Status LoadFrom(ConfigSection& s) {
+    RDAR_RETURN_IF_ERROR(s.Read("invalid_start_steps", &invalid_start_steps));
     RDAR_RETURN_IF_ERROR(s.Read("max_episodes", &max_episodes));
     RDAR_RETURN_IF_ERROR(s.Read("visible_k", &visible_k));
     RDAR_RETURN_IF_ERROR(s.Read("dense_agents", &dense_agents));
@@ -40,6 +44,7 @@ struct ReportOptions {
     RDAR_RETURN_IF_ERROR(CheckRange("report.visible_k", visible_k, 0, 4096));
     RDAR_RETURN_IF_ERROR(CheckRange("report.dense_agents", dense_agents, 0, 4096));
     RDAR_RETURN_IF_ERROR(CheckRange("report.episode_steps", episode_steps, -1, 100000));
+    RDAR_RETURN_IF_ERROR(CheckRange("report.invalid_start_steps", invalid_start_steps, 0, 100000));
     if (!choice.empty() && choice != "mode" && choice != "sample")
       return Status::InvalidArgument(fmt::format("key 'report.choice' = '{}': expected mode | sample", choice));
     return Status::Ok();
@@ -91,9 +96,9 @@ int main(int argc, char** argv) {
   std::vector<EvalEpisode> all[3], dense[3];
   FILE* csv = std::fopen((out + "/episodes.csv").c_str(), "w");
   if (!csv) tools::DieIf(Status::IoError("cannot write " + out + "/episodes.csv"), "output");
-  std::fprintf(csv, "scenario,seed,condition,steps,mean_agents,collision,off_road,red_light,stop_line,comfort,progress_m,log_progress_m,done_reason\n");
+  std::fprintf(csv, "scenario,seed,condition,steps,mean_agents,collision,off_road,red_light,stop_line,comfort,progress_m,log_progress_m,done_reason,hit_x,hit_y,hit_type,hit_ego_speed\n");
   const auto t0 = std::chrono::steady_clock::now();
-  int skipped = 0;
+  int skipped = 0, invalid = 0;
   for (size_t i = 0; i < evals.size(); ++i) {
     sim::EpisodeRequest req;
     req.scenario = evals[i].first;
@@ -117,9 +122,16 @@ int main(int argc, char** argv) {
         break;
       }
       oc[c] = *r;
+      if (c == 0 && oc[0].steps <= ro.invalid_start_steps && (oc[0].summary.collision || oc[0].summary.off_road)) {
+        log::Info("eval {} ({}, seed {}): log ended at step {} by {}: invalid start, excluded", i, req.scenario, req.seed, oc[0].steps,
+                  oc[0].summary.done_reason);
+        ++invalid;
+        ok = false;
+        break;
+      }
     }
     if (!ok) {
-      ++skipped;
+      skipped += 1;
       continue;
     }
     const bool is_dense = oc[0].mean_agents >= ro.dense_agents;
@@ -128,9 +140,9 @@ int main(int argc, char** argv) {
       all[c].push_back(e);
       if (is_dense) dense[c].push_back(e);
       const auto& s = oc[c].summary;
-      std::fprintf(csv, "%s,%llu,%s,%d,%.1f,%d,%d,%d,%d,%.4f,%.2f,%.2f,%s\n", req.scenario.c_str(), static_cast<unsigned long long>(req.seed),
+      std::fprintf(csv, "%s,%llu,%s,%d,%.1f,%d,%d,%d,%d,%.4f,%.2f,%.2f,%s,%.1f,%.1f,%d,%.1f\n", req.scenario.c_str(), static_cast<unsigned long long>(req.seed),
                    c == 0 ? "log" : c == 1 ? "all" : "random_k", oc[c].steps, oc[c].mean_agents, s.collision, s.off_road, s.red_light,
-                   s.stop_line, s.comfort_mean, s.progress_m, oc[0].summary.progress_m, s.done_reason.c_str());
+                   s.stop_line, s.comfort_mean, s.progress_m, oc[0].summary.progress_m, s.done_reason.c_str(), oc[c].hit_x, oc[c].hit_y, oc[c].hit_type, oc[c].hit_ego_speed);
     }
     std::fflush(csv);
     const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -141,10 +153,10 @@ int main(int argc, char** argv) {
   }
   std::fclose(csv);
 
-  std::string md = fmt::format("# pi^D closed-loop quality report\n\nmodel `{}`, sets `{}`, {} eval episodes ({} skipped), "
+  std::string md = fmt::format("# pi^D closed-loop quality report\n\nmodel `{}`, sets `{}`, {} eval episodes ({} excluded: {} invalid starts where the log collided/left the road within {} steps, {} simulator errors), "
                                "episode {} steps × {} s, choice {}, masked condition: random {} agents visible per step; "
                                "dense = log saw ≥ {} agents per step. Rates in % with Wilson 95 % CI and counts; means with normal 95 % CI.\n",
-                               model_path, sets_path, all[0].size(), skipped, ro.episode_steps > 0 ? ro.episode_steps : so.episode_steps,
+                               model_path, sets_path, all[0].size(), skipped, invalid, ro.invalid_start_steps, skipped - invalid, ro.episode_steps > 0 ? ro.episode_steps : so.episode_steps,
                                so.step_s, choice == ActionChoice::kMode ? "mode" : "sample", ro.visible_k, ro.dense_agents);
   ConditionMetrics m[2][3];
   for (int subset = 0; subset < 2; ++subset) {
