@@ -6,10 +6,13 @@ rdar_library(rdar_eval_core SOURCES scorer.cc scripted_policy.cc runner.cc metri
 rdar_library(rdar_eval_report SOURCES report.cc scene_picture.cc DEPS rdar_eval_core rdar_plot PkgConfig::CAIRO)
 
 
+# The π^D factory of the `driving:` section (shared with the actor and evaluator services).
+rdar_library(rdar_driving_factory SOURCES driving_factory.cc DEPS rdar_eval_core rdar_driving)
+
 # The evaluation plan (options, job list, per-process executor) reads scenario-set files of the
 # SUMO town generator, hence rdar_sim_sumo.
 if(RDAR_WITH_SUMO)
-  rdar_library(rdar_eval_plan SOURCES plan.cc DEPS rdar_eval_report rdar_sim_sumo rdar_driving)
+  rdar_library(rdar_eval_plan SOURCES plan.cc DEPS rdar_eval_report rdar_sim_sumo rdar_driving_factory)
 endif()
 if(RDAR_WITH_SUMO)
   rdar_test(eval_test SOURCES eval_test.cc DEPS rdar_eval_plan TIMEOUT 900)

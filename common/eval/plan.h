@@ -17,6 +17,7 @@
 #include "common/core/config.h"
 #include "common/driving/driving_policy.h"
 #include "common/eval/runner.h"
+#include "common/eval/driving_factory.h"
 #include "common/eval/scene_picture.h"
 #include "common/eval/scorer.h"
 #include "common/eval/scripted_policy.h"
@@ -24,19 +25,6 @@
 #include "common/sim/simulator.h"
 
 namespace rdar::eval {
-
-// Which π^D drives: "model" = a frozen π^D file (common/driving/policy_model.h, LoadDrivingPolicy),
-// "scripted" = the rule-based stand-in (scripted_policy.h).
-struct DrivingOptions {
-  std::string kind = "scripted";
-  std::string model_file;          // kind = model: the frozen π^D file
-  ScriptedPolicyOptions scripted;  // sub-section `scripted`
-  double flops_per_scene = -1;     // π^D cost per scene for the attribution FLOP count (-1: policy's own estimate if any)
-  Status LoadFrom(ConfigSection& s);
-  Status Validate() const;
-};
-Result<std::shared_ptr<const driving::DrivingPolicy>> MakeDrivingPolicy(const DrivingOptions& o, const scene::SceneSpec& spec,
-                                                                        double* flops_per_scene);
 
 // The episode frames of `pictures:` (one episode drawn step by step).
 struct PictureJobOptions {
