@@ -111,7 +111,13 @@ class ActorService final : public service::Service {
     while (health_->Take(&h)) {
       if (h.role() != "sim_worker") continue;
       const std::string& id = h.id();
-      const bool mine = core_->HasEndpoint(id);
+      bool mine = core_->HasEndpoint(id);
+      // A worker that restarted (new pid) lost our episode: drop it now rather than at the stall
+      // timeout, and claim it again below.
+      if (mine && claimed_pid_.count(id) && claimed_pid_[id] != h.pid()) {
+        core_->RemoveEndpoint(id, "restarted (pid " + std::to_string(h.pid()) + ")");
+        mine = false;
+      }
       if (!h.owner().empty() && h.owner() != name_) {
         if (mine) core_->RemoveEndpoint(id, "owned by " + h.owner());
         continue;
@@ -123,7 +129,8 @@ class ActorService final : public service::Service {
         log::Warn("cannot connect to sim worker '{}': {}", id, ep.status().ToString());
         continue;
       }
-      log::Info("claiming sim worker '{}'", id);
+      log::Info("claiming sim worker '{}' (pid {})", id, h.pid());
+      claimed_pid_[id] = h.pid();
       (void)core_->AddEndpoint(std::move(ep).value());
     }
   }
@@ -134,6 +141,7 @@ class ActorService final : public service::Service {
   std::unique_ptr<ActorCore> core_;
   msg::WeightSnapshot snap_;
   uint64_t latest_seen_ = 0;
+  std::map<std::string, long> claimed_pid_;  // worker id → pid it had when claimed
   std::unique_ptr<transport::Participant> participant_;
   std::unique_ptr<transport::Writer<msg::TrajectoryPubSubType>> traj_;
   std::unique_ptr<transport::Reader<msg::WeightSnapshotPubSubType>> weights_;
