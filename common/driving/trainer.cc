@@ -45,8 +45,8 @@ Status TrainOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("mask_prob", mask_prob, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("mask_max_keep", mask_max_keep, 0, 4096));
   RDAR_RETURN_IF_ERROR(CheckRange("label_smoothing", label_smoothing, 0, 0.5));
-  if (label != "auto" && label != "expert" && label != "applied")
-    return Status::InvalidArgument(fmt::format("key 'label' = '{}': expected auto | expert | applied", label));
+  if (label != "auto" && label != "expert" && label != "applied" && label != "hybrid")
+    return Status::InvalidArgument(fmt::format("key 'label' = '{}': expected auto | expert | applied | hybrid", label));
   RDAR_RETURN_IF_ERROR(CheckRange("warmup_fraction", warmup_fraction, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("min_lr_ratio", min_lr_ratio, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("threads", threads, 1, 64));
@@ -90,9 +90,10 @@ double SoftCe(const Mat<float>& logits, const Mat<float>& targets, Mat<float>* d
   return loss;
 }
 
-const sim::Action& LabelOf(const DrivingSample& s, const std::string& mode) {
+sim::Action LabelOf(const DrivingSample& s, const std::string& mode) {
   if (mode == "expert") return s.expert;
   if (mode == "applied") return s.applied;
+  if (mode == "hybrid") return s.source == SampleSource::kLog ? sim::Action{s.applied.accel, s.expert.curvature} : s.expert;
   return s.label();
 }
 

@@ -32,7 +32,8 @@ struct TrainOptions {
   // Which recorded action is the target: "auto" = DrivingSample::label() (log samples: SUMO's
   // applied action; others: expert), "expert" = the expert controller's action everywhere (log
   // states relabelled, DAgger-style: a function of the observation, so easier to clone),
-  // "applied" = the action that was actually taken.
+  // "applied" = the action that was actually taken, "hybrid" = log samples: SUMO's acceleration
+  // with the expert's (pure-pursuit) curvature, other samples: the expert's action.
   std::string label = "auto";
   double warmup_fraction = 0.05;  // of all steps, linear lr warm-up; then cosine to min_lr_ratio
   double min_lr_ratio = 0.05;
