@@ -140,6 +140,9 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
       "--duration-log.disable", "true", "--end", "1e9"};
   args.insert(args.end(), common.begin(), common.end());
   if (sumo_.quiet) args.insert(args.end(), {"--no-warnings", "true"});
+  // Without --save-state.transportables SUMO's saveState drops every person: a warm start would
+  // have no pedestrians until new ones depart (and a different busiest-edge ego start).
+  if (!sumo_.state_cache_dir.empty()) args.insert(args.end(), {"--save-state.transportables", "true", "--save-state.rng", "true"});
   args.insert(args.end(), sumo_.extra_args.begin(), sumo_.extra_args.end());
   try {
     libsumo::Simulation::load(args);
@@ -384,8 +387,37 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
       if (!req.ego_route.empty() && attempt + 1 >= opt_.ego_insert_attempts) break;
       continue;
     }
+    bool moved = false;
+    double moved_pos = 0;
+    if (req.ego_depart_pos_m < 0 && libsumo::Vehicle::getLaneID(kEgo) == first_lane) {
+      // "free" may put the front at the very start of the lane (SUMO allows position 0): the body
+      // then hangs behind the lane, off the network on a fringe edge, and the first step ends the
+      // episode as off-road. Move it forward so that the whole body is on the lane, if the gap to
+      // the leader allows; otherwise try another start.
+      const double lp = libsumo::Vehicle::getLanePosition(kEgo);
+      const double need = opt_.ego.length_m + 0.1;
+      if (lp < need) {
+        const auto leader = libsumo::Vehicle::getLeader(kEgo, 100.0);
+        const bool room = need <= len0 - 0.5 && (leader.first.empty() || leader.second - (need - lp) >= 0.5);
+        if (!room) {
+          libsumo::Vehicle::remove(kEgo);
+          libsumo::Simulation::step();  // frees the id before the next attempt adds it again
+          continue;
+        }
+        libsumo::Vehicle::moveTo(kEgo, first_lane, need);
+        moved = true;
+        moved_pos = need;
+      }
+    }
     if (mode_ == EgoMode::kPolicy) libsumo::Vehicle::setSpeedMode(kEgo, 0);
     ego_ = ReadSumoEgo(nullptr);
+    if (moved) {
+      // SUMO's getPosition is cached until the next step: take the pose from the lane shape.
+      const Polyline lane(lane_shape_.at(first_lane));
+      const double s = moved_pos * lane.length() / std::max(len0, 1e-6);
+      ego_.centre.yaw = lane.HeadingAt(s);
+      ego_.centre.p = CentreFromFront(lane.PointAt(s), ego_.centre.yaw, opt_.ego.length_m);
+    }
     if (mode_ == EgoMode::kPolicy) ego_.speed = std::min(ego_.speed, opt_.ego.depart_speed_mps);
     ego_.accel = 0;
     ego_.yaw_rate = 0;
@@ -413,10 +445,22 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
     last_reset_from_cache_ = false;
     const std::string state = StatePath(req, warm);
-    if (!state.empty() && fs::exists(state)) {
-      libsumo::Simulation::loadState(state);
-      last_reset_from_cache_ = true;
-    } else {
+    bool cached = !state.empty() && fs::exists(state);
+    if (cached) {
+      try {
+        libsumo::Simulation::loadState(state);
+        last_reset_from_cache_ = true;
+      } catch (const std::exception& e) {
+        // Not written by a crashed run (files appear only by rename), but e.g. by another SUMO
+        // version: replace it with a fresh warm-up.
+        log::Warn("sim: cached state '{}' could not be loaded ({}): warming up again", state, e.what());
+        std::error_code ec;
+        fs::remove(state, ec);
+        cached = false;
+        RDAR_RETURN_IF_ERROR(LoadScenario(req));
+      }
+    }
+    if (!cached) {
       DefineEgoType();
       for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
       if (!state.empty()) {
@@ -461,9 +505,25 @@ std::string SumoSimulator::StatePath(const EpisodeRequest& r, int warm_steps) co
   if (sumo_.state_cache_dir.empty()) return "";
   std::error_code ec;
   const fs::path sc = fs::absolute(r.scenario, ec);
-  const auto mtime = fs::last_write_time(sc, ec);
-  std::string key = fmt::format("{}|{}|{}|{}|{}|{}|{}", sc.string(), ec ? 0 : mtime.time_since_epoch().count(), r.seed, opt_.step_s,
-                                warm_steps, sumo_.time_to_teleport_s, sumo_.quiet);
+  // Invalidation: the newest mtime of the scenario's files (a scenario folder's own mtime does not
+  // change when a file inside is rewritten in place); "net,routes" lists are checked part by part.
+  long long mtime = 0;
+  auto note = [&mtime](const fs::path& p) {
+    std::error_code e;
+    const auto t = fs::last_write_time(p, e);
+    if (!e) mtime = std::max<long long>(mtime, t.time_since_epoch().count());
+  };
+  if (fs::is_directory(sc, ec)) {
+    for (const auto& entry : fs::directory_iterator(sc, ec))
+      if (entry.is_regular_file(ec)) note(entry.path());
+  } else {
+    std::stringstream parts(r.scenario);
+    for (std::string part; std::getline(parts, part, ',');)
+      if (!part.empty()) note(part);
+  }
+  // "v2": states written with persons (--save-state.transportables); older files lack them.
+  std::string key = fmt::format("v2|{}|{}|{}|{}|{}|{}|{}", sc.string(), mtime, r.seed, opt_.step_s, warm_steps,
+                                sumo_.time_to_teleport_s, sumo_.quiet);
   for (const auto& a : sumo_.extra_args) key += "|" + a;
   // FNV-1a 64: stable across processes and builds (std::hash is not guaranteed to be).
   uint64_t h = 1469598103934665603ull;

@@ -153,6 +153,12 @@ TEST(SumoSimulator, StateCacheGivesFastReproducibleResets) {
       agents->push_back(s->scene.agents);
     }
   };
+  // Reference: the same episode start without the cache (plain warm-up).
+  Sim()->SetStateCacheDir("");
+  ASSERT_TRUE(Sim()->Reset({town, 9}).ok());
+  const size_t persons_plain = libsumo::Person::getIDList().size();
+  const std::string lane_plain = libsumo::Vehicle::getLaneID("rdar_ego");
+  Sim()->SetStateCacheDir(cache);
   std::vector<std::vector<float>> a, b;
   double first_s = 0, cached_s = 0;
   run(&a, &first_s);
@@ -162,6 +168,13 @@ TEST(SumoSimulator, StateCacheGivesFastReproducibleResets) {
   EXPECT_EQ(files, 1);
   run(&b, &cached_s);
   EXPECT_TRUE(Sim()->last_reset_from_cache());
+  // The saved state keeps the pedestrians (SUMO drops persons unless --save-state.transportables),
+  // so the ego starts where it would after the plain warm-up.
+  auto again = Sim()->Reset({town, 9});
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_GT(persons_plain, 0u);
+  EXPECT_EQ(libsumo::Person::getIDList().size(), persons_plain);
+  EXPECT_EQ(libsumo::Vehicle::getLaneID("rdar_ego"), lane_plain);
   EXPECT_EQ(a, b);  // the first episode also started from the saved state
   EXPECT_LT(cached_s, first_s);
   std::printf("reset with warm-up + save: %.0f ms, from the cache: %.0f ms\n", first_s * 1e3, cached_s * 1e3);
