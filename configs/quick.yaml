@@ -44,6 +44,7 @@ evaluator:
   scenario_sets: runs/quick/scenarios/sets.yaml
   episodes: 4                # evaluation (town, seed) pairs per weight version
   k: [4, 10]
+  finish_set: true           # complete reports: a version finishes the list before the next is taken
 
 monitor:
   refresh_s: 2

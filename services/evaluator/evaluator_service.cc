@@ -40,6 +40,9 @@ struct EvaluatorOptions {
   std::string results_file;            // "" = <run_dir>/eval/results.jsonl (one episode a line)
   std::string reports_file;            // "" = <run_dir>/eval/reports.jsonl (one report a line)
   double report_period_s = 1.0;        // s between Throughput/Health reports
+  // false: a newer version is taken at the next episode (a report may then cover part of the
+  // list); true: the current version finishes the whole list first (complete reports).
+  bool finish_set = false;
 
   Status LoadFrom(ConfigSection& s) {
     RDAR_RETURN_IF_ERROR(s.Read("backend", &backend));
@@ -51,6 +54,7 @@ struct EvaluatorOptions {
     RDAR_RETURN_IF_ERROR(s.Read("results_file", &results_file));
     RDAR_RETURN_IF_ERROR(s.Read("reports_file", &reports_file));
     RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
+    RDAR_RETURN_IF_ERROR(s.Read("finish_set", &finish_set));
     return Status::Ok();
   }
   Status Validate() const {
@@ -65,9 +69,10 @@ struct EvaluatorOptions {
   }
 };
 
-std::string WithVersion(const std::string& json_line, uint64_t version) {
-  // Every result records the weight version that produced it.
-  return "{\"version\":" + std::to_string(version) + "," + json_line.substr(1);
+// Every result records the weight version that produced it and when the episode ran.
+std::string WithVersion(const std::string& json_line, uint64_t version, int64_t start_ns, int64_t end_ns) {
+  return "{\"version\":" + std::to_string(version) + ",\"start_unix_ns\":" + std::to_string(start_ns) +
+         ",\"end_unix_ns\":" + std::to_string(end_ns) + "," + json_line.substr(1);
 }
 
 class EvaluatorService final : public service::Service {
@@ -125,8 +130,8 @@ class EvaluatorService final : public service::Service {
     if (!results) return Status::IoError(fmt::format("cannot append to '{}'", opt_.results_file));
     const size_t jobs = opt_.k.size() * pairs_.size();
     while (!stop.requested()) {
-      // Hot reload between episodes only.
-      const bool newer = TakeWeights();
+      // Hot reload between episodes only (with finish_set, only once the list is done).
+      const bool newer = (opt_.finish_set && has_weights_ && next_job_ < jobs) ? false : TakeWeights();
       if (newer) {
         if (!records_.empty()) PublishReports(/*complete=*/false);  // the old version's partial set
         report_version_ = version_;
@@ -142,28 +147,35 @@ class EvaluatorService final : public service::Service {
       }
       const int k = opt_.k[next_job_ / pairs_.size()];
       const auto& [scenario, seed] = pairs_[next_job_ % pairs_.size()];
-      ++next_job_;
       sim::EpisodeRequest req;
       req.scenario = scenario;
       req.seed = seed;
       if (!logs_.count({scenario, seed})) {
+        // The progress reference of this pair first; the loop then re-checks the weights, so the
+        // policy episode that follows uses the newest ones.
+        const int64_t t0 = SystemClock::Get().UnixNanos();
         auto log_rec = eval::RunLogEpisode(sim_.get(), req);
         if (!log_rec.ok()) {
           log::Warn("log episode {} seed {} failed: {}", scenario, seed, log_rec.status().ToString());
+          ++next_job_;
           continue;
         }
         logs_[{scenario, seed}] = *log_rec;
-        results << WithVersion(eval::ToJsonLine(*log_rec), 0) << "\n";
+        results << WithVersion(eval::ToJsonLine(*log_rec), 0, t0, SystemClock::Get().UnixNanos()) << "\n";
+        continue;
       }
+      ++next_job_;
       eval::RunnerOptions ro;
       ro.k = k;
+      const int64_t t0 = SystemClock::Get().UnixNanos();
       auto rec = eval::RunEpisode(sim_.get(), *driver_, scorer_.get(), req, ro);
       if (!rec.ok()) {
         log::Warn("episode {} seed {} k {} failed: {}", scenario, seed, k, rec.status().ToString());
+        if (next_job_ >= jobs && !records_.empty()) PublishReports(/*complete=*/true);
         continue;
       }
       records_.push_back(*rec);
-      results << WithVersion(eval::ToJsonLine(*rec), version_) << "\n";
+      results << WithVersion(eval::ToJsonLine(*rec), version_, t0, SystemClock::Get().UnixNanos()) << "\n";
       results.flush();
       reporter_->Count("episodes", 1);
       reporter_->Count("env_steps", rec->steps);

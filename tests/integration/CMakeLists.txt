@@ -9,3 +9,4 @@ foreach(t IN ITEMS param_server_process_test sim_worker_process_test e2e_test mu
     rdar_test(${t} SOURCES ${t}.cc DEPS rdar_testing rdar_msgconv TIMEOUT 300)
   endif()
 endforeach()
+rdar_test(evaluator_hot_reload_test SOURCES evaluator_hot_reload_test.cc DEPS rdar_testing rdar_msgconv rdar_model TIMEOUT 300)
