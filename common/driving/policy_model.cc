@@ -402,7 +402,7 @@ Status NeuralDrivingPolicy::Distribution(const std::vector<const scene::Scene*>&
   }
   out->assign(scenes.size(), {});
   const int A = num_actions();
-  constexpr size_t kChunk = 64;
+  constexpr size_t kChunk = 8;  // measured (driving_bench): larger batches are slower per scene (memory-bound)
   for (size_t b0 = 0; b0 < scenes.size(); b0 += kChunk) {
     const size_t b1 = std::min(scenes.size(), b0 + kChunk);
     std::vector<const scene::Scene*> part(scenes.begin() + b0, scenes.begin() + b1);

@@ -1,6 +1,6 @@
 // driving_bench: π^D forward time per scene against the number of visible agents (1..128), at
 // batch 1 and batched (64 scenes per call), with the implied cost of the attribution baseline
-// (N + 1 passes per step, run as one batch) — all measured in the same run. Default model options.
+// (N + 1 passes per step, run as one call, chunked by 64) — all measured in the same run. Default model options.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -39,8 +39,8 @@ int main() {
   int roads = 0;
   for (auto m : base.road_mask) roads += m;
   std::printf("pi^D forward (%s), road tokens %d, median of repeats, 1 thread\n", model->layout()->Summary().c_str(), roads);
-  std::printf("| visible agents N | batch 1 [us/scene] | batch 64 [us/scene] | batched speed-up | attribution N+1 passes [ms/step] |\n");
-  std::printf("|---|---|---|---|---|\n");
+  std::printf("| visible agents N | batch 1 [us/scene] | batch 8 [us/scene] | batch 64 [us/scene] | best batched speed-up | attribution N+1 passes [ms/step] |\n");
+  std::printf("|---|---|---|---|---|---|\n");
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<float> U(-1, 1);
   for (int n : {1, 2, 4, 8, 16, 32, 64, 128}) {
@@ -66,7 +66,8 @@ int main() {
     const scene::Scene* one = &s;
     const int reps1 = 200;
     const double t1 = Seconds([&] { (void)pol->Distribution({one}, &out); }, reps1);
-    std::vector<const scene::Scene*> batch(64, &s);
+    std::vector<const scene::Scene*> batch8(8, &s), batch(64, &s);
+    const double t8 = Seconds([&] { (void)pol->Distribution(batch8, &out); }, 40) / 8;
     const double t64 = Seconds([&] { (void)pol->Distribution(batch, &out); }, 15) / 64;
     // Attribution: the full scene plus N leave-one-out scenes, one batched call.
     std::vector<scene::Scene> loo;
@@ -81,7 +82,7 @@ int main() {
     std::vector<const scene::Scene*> attr = {&s};
     for (auto& l : loo) attr.push_back(&l);
     const double ta = Seconds([&] { (void)pol->Distribution(attr, &out); }, 7);
-    std::printf("| %d | %.1f | %.1f | %.2fx | %.2f |\n", n, 1e6 * t1, 1e6 * t64, t1 / t64, 1e3 * ta);
+    std::printf("| %d | %.1f | %.1f | %.1f | %.2fx | %.2f |\n", n, 1e6 * t1, 1e6 * t8, 1e6 * t64, t1 / std::min(t8, t64), 1e3 * ta);
   }
   return 0;
 }
