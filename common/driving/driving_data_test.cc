@@ -54,6 +54,7 @@ TEST(DrivingData, RoundTripIsExact) {
   const auto samples = Record(2);
   ASSERT_EQ(samples.size(), 40u);
   const std::string path = Dir() + "/ok.rdd";
+  std::filesystem::remove(path);  // from an earlier run
   auto w = DatasetWriter::Create(path, scene::SceneSpec{}).value();
   for (const auto& s : samples) ASSERT_TRUE(w->Append(s).ok());
   EXPECT_FALSE(std::filesystem::exists(path));  // only the .tmp until Finish
