@@ -53,6 +53,29 @@ Status ModelOptions::Validate() const {
 
 template <typename T>
 SceneBatch<T> PackScenes(const scene::SceneSpec& spec, const std::vector<const scene::Scene*>& scenes) {
+  // Fixed input scales (the scene is in SI units, up to ±60 m): lengths /20 m, speeds /10 m/s,
+  // box sizes /5 m, accelerations /3 m/s²; angles (cos/sin), rates and one-hots as they are.
+  constexpr T kPos = T(1) / 20, kVel = T(1) / 10, kSize = T(1) / 5, kAcc = T(1) / 3;
+  static const std::vector<T> ego_scale = [] {
+    std::vector<T> s(scene::kEgoDim, T(1));
+    s[scene::kEgoSpeed] = kVel;
+    s[scene::kEgoAccel] = kAcc;
+    s[scene::kEgoLength] = kSize;
+    s[scene::kEgoWidth] = kSize;
+    s[scene::kEgoSpeedLimit] = kVel;
+    s[scene::kEgoStopLineDist] = kPos;
+    return s;
+  }();
+  static const std::vector<T> agent_scale = [] {
+    std::vector<T> s(scene::kAgentDim, T(1));
+    s[scene::kAgX] = s[scene::kAgY] = kPos;
+    s[scene::kAgVx] = s[scene::kAgVy] = kVel;
+    s[scene::kAgLength] = s[scene::kAgWidth] = kSize;
+    return s;
+  }();
+  std::vector<T> road_scale(spec.road_dim(), T(1));
+  for (int i = 0; i < spec.road_points * 2; ++i) road_scale[i] = kPos;
+  road_scale[spec.road_width_index()] = kSize;
   const int B = static_cast<int>(scenes.size());
   const int N = spec.max_agents, L = spec.max_road, R = spec.route_points;
   const int ed = spec.ego_dim(), ad = spec.agent_dim(), rd = spec.road_dim();
@@ -66,17 +89,17 @@ SceneBatch<T> PackScenes(const scene::SceneSpec& spec, const std::vector<const s
   out.route.resize(B, 3 * R);
   for (int b = 0; b < B; ++b) {
     const scene::Scene& s = *scenes[b];
-    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f]);
+    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f]) * ego_scale[f];
     T* ag = out.agents.data() + static_cast<size_t>(b) * N * ad;
-    for (size_t i = 0; i < static_cast<size_t>(N) * ad; ++i) ag[i] = static_cast<T>(s.agents[i]);
+    for (size_t i = 0; i < static_cast<size_t>(N) * ad; ++i) ag[i] = static_cast<T>(s.agents[i]) * agent_scale[i % ad];
     T* rp = out.road.data() + static_cast<size_t>(b) * L * rd;
-    for (size_t i = 0; i < static_cast<size_t>(L) * rd; ++i) rp[i] = static_cast<T>(s.road[i]);
+    for (size_t i = 0; i < static_cast<size_t>(L) * rd; ++i) rp[i] = static_cast<T>(s.road[i]) * road_scale[i % rd];
     for (int i = 0; i < N; ++i) out.agent_mask(b, i) = s.agent_mask[i];
     for (int i = 0; i < L; ++i) out.road_mask(b, i) = s.road_mask[i];
     for (int i = 0; i < R; ++i) {
       const bool m = s.route_mask[i] != 0;
-      out.route(b, 3 * i) = m ? static_cast<T>(s.route[2 * i]) : T(0);
-      out.route(b, 3 * i + 1) = m ? static_cast<T>(s.route[2 * i + 1]) : T(0);
+      out.route(b, 3 * i) = m ? static_cast<T>(s.route[2 * i]) * kPos : T(0);
+      out.route(b, 3 * i + 1) = m ? static_cast<T>(s.route[2 * i + 1]) * kPos : T(0);
       out.route(b, 3 * i + 2) = m ? T(1) : T(0);
     }
   }

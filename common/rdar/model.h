@@ -52,6 +52,8 @@ struct SceneBatch {
   nn::Mat<T> route;      // B × (route_points * 3): x, y, mask per point, as one token
 };
 
+// Packs scenes into model inputs, scaling SI features to order one (lengths /20 m, speeds /10 m/s,
+// box sizes /5 m, accelerations /3 m/s²).
 template <typename T>
 SceneBatch<T> PackScenes(const scene::SceneSpec& spec, const std::vector<const scene::Scene*>& scenes);
 

@@ -1,0 +1,180 @@
+// System benchmark (issue 7): env steps/s of the deployed system (param server, learner, one
+// actor with M = 1, 2, 4 SUMO sim_workers, monitor; the learner trains throughout) against bare
+// libsumo stepping of the same towns on the same cores, measured in the same run (ratio); the
+// policy-lag distribution seen by the learner (median, max); and the time from a snapshot's
+// publication by the learner to its use in the actor and the evaluator (median, max).
+// Usage: system_bench [seconds per configuration, default 60]
+#include <algorithm>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <regex>
+#include <thread>
+
+#include <libsumo/libsumo.h>
+
+#include "common/sim/scenario_gen.h"
+#include "common/testing/testing.h"
+
+using namespace rdar;
+
+namespace {
+
+struct Series {
+  std::vector<double> v;
+  double Median() const {
+    if (v.empty()) return 0;
+    auto c = v;
+    std::sort(c.begin(), c.end());
+    return c[c.size() / 2];
+  }
+  double Max() const { return v.empty() ? 0 : *std::max_element(v.begin(), v.end()); }
+};
+
+// Values of metric m for processes of `role` over monitor time [t0, t1].
+Series Collect(const std::string& jsonl, const std::string& role, const std::string& m, double t0, double t1) {
+  Series s;
+  std::ifstream f(jsonl);
+  std::string line;
+  std::regex tre("\"time_s\":([0-9.]+)"), mre("\"" + m + "\":([-0-9.e+]+)");
+  std::smatch a, b;
+  while (std::getline(f, line)) {
+    if (line.find("\"type\":\"throughput\"") == std::string::npos || line.find("\"role\":\"" + role + "\"") == std::string::npos) continue;
+    if (!std::regex_search(line, a, tre) || !std::regex_search(line, b, mre)) continue;
+    const double t = std::stod(a[1]);
+    if (t >= t0 && t <= t1) s.v.push_back(std::stod(b[1]));
+  }
+  return s;
+}
+
+// Total of counter m (from <m>_total) summed over processes of `role`, at the last report <= t.
+double TotalAt(const std::string& jsonl, const std::string& role, const std::string& m, double t) {
+  std::ifstream f(jsonl);
+  std::string line;
+  std::map<std::string, double> last;
+  std::regex tre("\"time_s\":([0-9.]+)"), ire("\"id\":\"([^\"]+)\""), mre("\"" + m + "_total\":([-0-9.e+]+)");
+  std::smatch a, b, c;
+  while (std::getline(f, line)) {
+    if (line.find("\"role\":\"" + role + "\"") == std::string::npos) continue;
+    if (!std::regex_search(line, a, tre) || std::stod(a[1]) > t) continue;
+    if (std::regex_search(line, b, ire) && std::regex_search(line, c, mre)) last[b[1]] = std::stod(c[1]);
+  }
+  double s = 0;
+  for (auto& [k, v] : last) s += v;
+  return s;
+}
+
+double BareSumoStepsPerSecond(const std::vector<std::string>& cfgs, int steps) {
+  double total_s = 0;
+  int total = 0;
+  for (const auto& cfg : cfgs) {
+    libsumo::Simulation::load({"-c", cfg, "--step-length", "0.2", "--no-warnings", "--no-step-log", "--begin", "0"});
+    for (int i = 0; i < 300; ++i) libsumo::Simulation::step();  // warm-up (60 s): traffic present
+    const auto a = std::chrono::steady_clock::now();
+    for (int i = 0; i < steps; ++i) libsumo::Simulation::step();
+    total_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
+    total += steps;
+  }
+  libsumo::Simulation::close();
+  return total / total_s;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const double secs = argc > 1 ? std::atof(argv[1]) : 60.0;
+  const std::string dir = testing::MakeTempDir("sysbench");
+  std::printf("system_bench: towns into %s ...\n", dir.c_str());
+  std::fflush(stdout);
+  sim::TownOptions town;
+  sim::ScenarioSets sets;
+  for (int i = 0; i < 2; ++i) {
+    auto t = sim::GenerateTown(town, 900 + i, dir + "/town" + std::to_string(i));
+    if (!t.ok()) {
+      std::fprintf(stderr, "%s\n", t.status().ToString().c_str());
+      return 1;
+    }
+    sets.train.push_back(t->dir);
+    sets.eval.emplace_back(t->dir, 1);
+  }
+  if (!sim::WriteScenarioSets(sets, dir + "/sets.yaml").ok()) return 1;
+  std::vector<std::string> cfgs;
+  for (auto& d : sets.train) cfgs.push_back(d + "/scenario.sumocfg");
+
+  struct Row {
+    int workers;
+    double steps_per_s, bare, lag_med, lag_max, actor_ms_med, actor_ms_max, eval_ms_med, eval_ms_max;
+  };
+  std::vector<Row> rows;
+  for (int m : {1, 2, 4}) {
+    auto ex = testing::LoopbackExperiment("sysbench" + std::to_string(m));
+    const std::string cfg = ex.run_dir + "/exp.yaml", jsonl = ex.run_dir + "/monitor.jsonl";
+    testing::WriteFile(cfg, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
+                                "\n  run_dir: " + ex.run_dir +
+                                "\nrdar:\n  unroll_length: 16\n  sampling: {k_min: 2, k_max: 12}\n"
+                                "  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, head_hidden: 32}\n"
+                                "learner: {batch_size: 4, learning_rate: 3.0e-4, publish_every: 1, report_period_s: 0.5}\n"
+                                "actor: {max_workers: " + std::to_string(m) + ", report_period_s: 0.5}\n"
+                                "sim_worker: {backend: sumo, scenarios: " + dir + "/sets.yaml, report_period_s: 0.5}\n"
+                                "sim: {warmup_s: 60, start_jitter_s: 20}\n"
+                                "evaluator: {backend: sumo, scenario_sets: " + dir + "/sets.yaml, episodes: 2, k: [6], report_period_s: 0.5}\n");
+    std::vector<testing::ChildProcess> procs;
+    auto start = [&](const std::string& role, const std::string& id) {
+      procs.emplace_back(std::vector<std::string>{testing::BinaryPath(role), "--config=" + cfg, "--id=" + id},
+                         ex.run_dir + "/" + role + "-" + id + ".log");
+    };
+    procs.emplace_back(std::vector<std::string>{testing::BinaryPath("monitor"), "--config=" + cfg, "--jsonl=" + jsonl},
+                       ex.run_dir + "/monitor.log");
+    start("param_server", "0");
+    start("learner", "0");
+    for (int w = 0; w < m; ++w) start("sim_worker", "w" + std::to_string(w));
+    start("actor", "0");
+    start("evaluator", "0");
+    // Warm-up: until the actor has stepped for a while, then the measured window.
+    const auto t_begin = std::chrono::steady_clock::now();
+    double t0 = -1;
+    while (std::chrono::steady_clock::now() - t_begin < std::chrono::seconds(180)) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+      if (TotalAt(jsonl, "actor", "env_steps", 1e9) > 50) {
+        t0 = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
+        break;
+      }
+    }
+    if (t0 < 0) {
+      std::fprintf(stderr, "M=%d: the actor never stepped; see %s\n", m, ex.run_dir.c_str());
+      return 1;
+    }
+    std::this_thread::sleep_for(std::chrono::duration<double>(secs));
+    for (auto& p : procs) p.Stop(SIGTERM, 20);
+    // Monitor time ≈ bench time since start (the monitor started first).
+    const double t1 = t0 + secs;
+    const double steps = TotalAt(jsonl, "actor", "env_steps", t1) - TotalAt(jsonl, "actor", "env_steps", t0);
+    Row r;
+    r.workers = m;
+    r.steps_per_s = steps / secs;
+    auto lag = Collect(jsonl, "learner", "policy_lag", t0, t1);
+    auto lagmax = Collect(jsonl, "learner", "policy_lag_max", t0, t1);
+    auto ad = Collect(jsonl, "actor", "weights_delay_ms", t0, t1);
+    auto ed = Collect(jsonl, "evaluator", "weights_delay_ms", t0, t1);
+    r.lag_med = lag.Median();
+    r.lag_max = lagmax.Max();
+    r.actor_ms_med = ad.Median();
+    r.actor_ms_max = ad.Max();
+    r.eval_ms_med = ed.Median();
+    r.eval_ms_max = ed.Max();
+    rows.push_back(r);
+    std::printf("M=%d: %.1f env steps/s over %.0f s\n", m, r.steps_per_s, secs);
+    std::fflush(stdout);
+  }
+  const double bare = BareSumoStepsPerSecond(cfgs, 300);
+  std::printf("\nRDAR system benchmark (2 SUMO towns, learner training, evaluator running; %.0f s per row)\n\n", secs);
+  std::printf("| sim_workers per actor | env steps/s (system) | bare SUMO steps/s (1 process) | ratio | policy lag median / max | snapshot→actor ms median / max | snapshot→evaluator ms median / max |\n");
+  std::printf("|---|---|---|---|---|---|---|\n");
+  for (const auto& r : rows) {
+    std::printf("| %d | %.1f | %.1f | %.3f | %.1f / %.0f | %.1f / %.1f | %.0f / %.0f |\n", r.workers, r.steps_per_s, bare,
+                r.steps_per_s / bare, r.lag_med, r.lag_max, r.actor_ms_med, r.actor_ms_max, r.eval_ms_med, r.eval_ms_max);
+  }
+  return 0;
+}
