@@ -1,0 +1,72 @@
+// deploy/rdar (issue 7): start a whole experiment from one config (fake simulators), see every
+// process up in `status`, a SIGKILLed sim_worker restarted by the supervisor, and `stop` end
+// everything cleanly with no stray process left.
+#include <signal.h>
+
+#include <chrono>
+#include <fstream>
+#include <regex>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "common/testing/testing.h"
+
+namespace rdar {
+namespace {
+
+std::string RunTool(const std::vector<std::string>& argv, const std::string& log, int* code) {
+  testing::ChildProcess p(argv, log, {std::string("BUILD_DIR=") + RDAR_BINARY_DIR});
+  *code = p.Wait(120);
+  return p.ReadLog();
+}
+
+TEST(Deploy, StartStatusRestartStop) {
+  auto ex = testing::LoopbackExperiment("deploy");
+  const std::string dir = ex.run_dir, cfg = dir + "/exp.yaml", tool = std::string(RDAR_SOURCE_DIR) + "/deploy/rdar";
+  testing::WriteFile(cfg, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
+                              "\n  run_dir: " + dir +
+                              "\nrdar:\n  unroll_length: 8\n  model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n"
+                              "learner: {batch_size: 2}\nsim_worker: {backend: fake}\nevaluator: {backend: fake, episodes: 2}\n"
+                              "deploy: {actors: 2, workers_per_actor: 2, evaluators: 1, restart_delay_s: 0.2, grace_s: 15}\n");
+  int code = -1;
+  std::string out = RunTool({tool, "start", cfg}, dir + "/start.log", &code);
+  ASSERT_EQ(code, 0) << out;
+  EXPECT_NE(out.find("4 sim_worker"), std::string::npos) << out;
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  out = RunTool({tool, "status", "--run-dir", dir}, dir + "/status1.log", &code);
+  ASSERT_EQ(code, 0) << out;
+  for (const char* p : {"param_server/0", "learner/0", "actor/0", "actor/1", "evaluator/0", "sim_worker/a0w0", "sim_worker/a1w1"}) {
+    EXPECT_TRUE(std::regex_search(out, std::regex(std::string(p) + "\\s+\\d+\\s+up"))) << p << "\n" << out;
+  }
+  // SIGKILL a worker: the supervisor restarts it.
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(out, m, std::regex("sim_worker/a0w1\\s+(\\d+)")));
+  const int pid = std::stoi(m[1]);
+  ASSERT_EQ(kill(pid, SIGKILL), 0);
+  bool restarted = false;
+  for (int i = 0; i < 50 && !restarted; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    out = RunTool({tool, "status", "--run-dir", dir}, dir + "/status2.log", &code);
+    restarted = std::regex_search(out, std::regex("sim_worker/a0w1\\s+\\d+\\s+up\\s+1\\s"));
+  }
+  EXPECT_TRUE(restarted) << out;
+  // Stop: every process ends; none is left running.
+  out = RunTool({tool, "stop", "--run-dir", dir}, dir + "/stop.log", &code);
+  EXPECT_EQ(code, 0) << out;
+  EXPECT_NE(out.find("rdar: stopped"), std::string::npos) << out;
+  out = RunTool({tool, "status", "--run-dir", dir}, dir + "/status3.log", &code);
+  EXPECT_EQ(out.find(" up "), std::string::npos) << out;
+  EXPECT_NE(out.find("not running"), std::string::npos) << out;
+  // Logs per process in the run directory.
+  std::ifstream learner_log(dir + "/logs/learner-0.log");
+  EXPECT_TRUE(learner_log.good());
+  // A bad config is refused with a message naming the key.
+  testing::WriteFile(dir + "/bad.yaml", "deploy: {actorz: 2}\n");
+  out = RunTool({tool, "start", dir + "/bad.yaml"}, dir + "/bad.log", &code);
+  EXPECT_NE(code, 0);
+  EXPECT_NE(out.find("deploy.actorz"), std::string::npos) << out;
+}
+
+}  // namespace
+}  // namespace rdar
