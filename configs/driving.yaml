@@ -12,9 +12,10 @@ model:
   choice: mode                # mode | sample
 train:
   epochs: 6
+  label: hybrid               # log states: SUMO acceleration + expert pure-pursuit curvature
   batch_size: 64
   val_fraction: 0.1
-  mask_prob: 0.5              # random agent masking
+  mask_prob: 0.4              # random agent masking
   mask_max_keep: 16
   threads: 2
   adam:

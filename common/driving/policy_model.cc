@@ -131,6 +131,23 @@ double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a
   return std::clamp(2.0 * y / d2, -a.max_abs_curvature, a.max_abs_curvature);
 }
 
+double RouteCurvatureAhead(const scene::Scene& sc, double s0, double s1) {
+  const int R = static_cast<int>(sc.route_mask.size());
+  int n = 0;
+  while (n < R && sc.route_mask[n]) ++n;
+  double best = 0, s = 0;
+  for (int k = 1; k + 1 < n; ++k) {
+    const double ax = sc.route[2 * k] - sc.route[2 * k - 2], ay = sc.route[2 * k + 1] - sc.route[2 * k - 1];
+    const double bx = sc.route[2 * k + 2] - sc.route[2 * k], by = sc.route[2 * k + 3] - sc.route[2 * k + 1];
+    const double la = std::hypot(ax, ay), lb = std::hypot(bx, by);
+    s += la;
+    if (la < 1e-3 || lb < 1e-3 || s < s0 || s > s1) continue;
+    const double ang = std::atan2(ax * by - ay * bx, ax * bx + ay * by);
+    best = std::max(best, std::abs(ang) / (0.5 * (la + lb)));
+  }
+  return best;
+}
+
 namespace {
 
 // Projection of a point (ego frame) onto the scene's route polyline: arc length from the front
@@ -248,6 +265,11 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
     const scene::Scene& s = *scenes[b];
     for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f] * (f < 7 ? kEgoScale[f] : 1.f));
     out.ego(b, ed) = static_cast<T>(10.0 * ReferenceCurvature(s, opt_.actions));
+    const double k_near = RouteCurvatureAhead(s, 0, 20), k_far = RouteCurvatureAhead(s, 20, 50);
+    const double v = s.ego[scene::kEgoSpeed];
+    out.ego(b, ed + 1) = static_cast<T>(std::min(10.0 * k_near, 5.0));
+    out.ego(b, ed + 2) = static_cast<T>(std::min(10.0 * k_far, 5.0));
+    out.ego(b, ed + 3) = static_cast<T>(std::min(v * v * std::max(k_near, k_far) / 4.0, 5.0));
     int n_route = 0;
     while (n_route < R && s.route_mask[n_route]) ++n_route;
     for (int i = 0; i < R; ++i) {

@@ -56,6 +56,10 @@ struct DrivingModelOptions {
   std::string ToYaml() const;
 };
 
+// Largest |curvature| (1/m) of the scene's route between s0 and s1 m ahead of the front bumper
+// (turning angle between consecutive route segments / their spacing).
+double RouteCurvatureAhead(const scene::Scene& scene, double s0, double s1);
+
 // Extra per-agent features appended to the scene's (relation to the route): arc length along the
 // route ahead /20, signed lateral offset /4, speed along the route /10, in-corridor flag.
 constexpr int kAgentExtra = 4;
@@ -98,7 +102,7 @@ class DrivingModel {
   const scene::SceneSpec& spec() const { return spec_; }
   std::shared_ptr<const nn::ParamLayout> layout() const { return layout_; }
   uint64_t arch_hash() const { return layout_->ArchHash(); }
-  int ego_in() const { return spec_.ego_dim() + 1; }
+  int ego_in() const { return spec_.ego_dim() + 4; }  // + κ_ref, route curvature ahead (0–20 m, 20–50 m), v²·κ
   int agent_in() const { return spec_.agent_dim() + kAgentExtra; }
   int route_in() const { return spec_.route_points * 3; }
 
