@@ -18,4 +18,6 @@ town:                    # rdar_scenarios --config configs/sim.yaml
   tls_fraction: 0.35
   allway_fraction: 0.2
   density: 1.0
+  reference_road_m: 5400 # demand ∝ car-lane length / this (0: absolute rates)
+  spider_demand: 0.7     # extra factor on spider towns (more road within 60 m)
   duration_s: 600

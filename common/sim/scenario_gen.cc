@@ -25,6 +25,8 @@ Status TownOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("bus_period_s", &bus_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("bike_period_s", &bike_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("ped_period_s", &ped_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("reference_road_m", &reference_road_m));
+  RDAR_RETURN_IF_ERROR(s.Read("spider_demand", &spider_demand));
   RDAR_RETURN_IF_ERROR(s.Read("duration_s", &duration_s));
   RDAR_RETURN_IF_ERROR(s.Read("sumo_home", &sumo_home));
   return s.Finish();
@@ -41,6 +43,8 @@ Status TownOptions::Validate() const {
                       {"bike_period_s", bike_period_s}, {"ped_period_s", ped_period_s}})
     RDAR_RETURN_IF_ERROR(CheckRange(std::string("town.") + k, v, 0.05, 1e5));
   RDAR_RETURN_IF_ERROR(CheckRange("town.duration_s", duration_s, 10, 86400));
+  RDAR_RETURN_IF_ERROR(CheckRange("town.reference_road_m", reference_road_m, 0, 1e7));
+  RDAR_RETURN_IF_ERROR(CheckRange("town.spider_demand", spider_demand, 0.01, 100));
   if (!fs::exists(fs::path(sumo_home) / "tools" / "randomTrips.py"))
     return Status::NotFound(fmt::format("town.sumo_home = '{}': tools/randomTrips.py not found (install sumo-tools)", sumo_home));
   return Status::Ok();
@@ -59,6 +63,33 @@ Status Run(const std::string& cmd, const std::string& log) {
     return Status::Internal(fmt::format("command failed (rc {}): {}\n{}", rc, cmd, tail));
   }
   return Status::Ok();
+}
+// Total length of the non-internal lanes a passenger car may use, from a net.xml text.
+double CarLaneLength(const std::string& net) {
+  auto attr = [](const std::string& tag, const char* name, std::string* v) {
+    const std::string key = std::string(" ") + name + "=\"";
+    const size_t p = tag.find(key);
+    if (p == std::string::npos) return false;
+    const size_t b = p + key.size(), e = tag.find('"', b);
+    *v = tag.substr(b, e - b);
+    return true;
+  };
+  double total = 0;
+  bool internal = false;
+  for (size_t p = 0; (p = net.find('<', p)) != std::string::npos; ++p) {
+    if (net.compare(p, 6, "<edge ") == 0) {
+      const std::string tag = net.substr(p, net.find('>', p) - p);
+      std::string id, fn;
+      internal = (attr(tag, "id", &id) && !id.empty() && id[0] == ':') || (attr(tag, "function", &fn) && fn == "internal");
+    } else if (net.compare(p, 6, "<lane ") == 0 && !internal) {
+      const std::string tag = net.substr(p, net.find('>', p) - p);
+      std::string allow, disallow, len;
+      const bool car = attr(tag, "allow", &allow) ? (" " + allow + " ").find(" passenger ") != std::string::npos
+                                                  : !(attr(tag, "disallow", &disallow) && (" " + disallow + " ").find(" passenger ") != std::string::npos);
+      if (car && attr(tag, "length", &len)) total += std::atof(len.c_str());
+    }
+  }
+  return total;
 }
 std::string ReadAll(const std::string& p) {
   std::ifstream f(p);
@@ -138,7 +169,10 @@ Result<TownInfo> GenerateTown(const TownOptions& o, uint64_t seed, const std::st
                                        "--tls.default-type static --seed {} -o '{}'",
                                        env, net1, dir, dir, seed % 2147483647, net),
                            log));
-  // Demand.
+  // Demand, scaled to the road length of this town.
+  info.car_lane_m = CarLaneLength(ReadAll(net));
+  info.demand_scale = o.density * (o.reference_road_m > 0 && info.car_lane_m > 0 ? info.car_lane_m / o.reference_road_m : 1.0) *
+                      (info.shape == "spider" ? o.spider_demand : 1.0);
   const std::string tools = o.sumo_home + "/tools/randomTrips.py";
   struct Demand { const char* prefix; const char* args; double period; };
   const Demand demand[] = {{"car", "--vehicle-class passenger --fringe-factor 5 --validate", o.car_period_s},
@@ -151,7 +185,7 @@ Result<TownInfo> GenerateTown(const TownOptions& o, uint64_t seed, const std::st
   for (const Demand& d : demand) {
     const std::string rou = fmt::format("{}/{}.rou.xml", dir, d.prefix);
     RDAR_RETURN_IF_ERROR(Run(fmt::format("{} python3 '{}' -n '{}' -o '{}/{}.trips.xml' -r '{}' -b 0 -e {:.0f} -p {:.3f} --prefix {} --seed {} {}",
-                                         env, tools, net, dir, d.prefix, rou, o.duration_s, d.period / o.density, d.prefix,
+                                         env, tools, net, dir, d.prefix, rou, o.duration_s, d.period / info.demand_scale, d.prefix,
                                          (seed * 31 + k++) % 2147483647, d.args),
                              log));
     routes += (routes.empty() ? "" : ",") + fs::path(rou).filename().string();

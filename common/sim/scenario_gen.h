@@ -25,6 +25,13 @@ struct TownOptions {
   double bus_period_s = 8.0;       // common/sim/README.md "Density")
   double bike_period_s = 0.8;
   double ped_period_s = 0.3;
+  // Demand rates scale with the town's car-lane length / reference_road_m (equal traffic per metre
+  // of road: compact spider and random towns otherwise gridlock and crowd the ego with > 120
+  // agents); 0 keeps the absolute rates above. 5400 m ≈ a 4 × 4 grid of 100–150 m blocks.
+  double reference_road_m = 5400.0;
+  // Extra factor on spider towns: their rings put about twice as much road within 60 m of the ego
+  // as a grid does, so at equal traffic per metre the ego sees ~30 % more agents (and the rings jam).
+  double spider_demand = 0.7;
   double duration_s = 600.0;       // demand departs in [0, duration)
   std::string sumo_home = "/usr/share/sumo";
   Status LoadFrom(ConfigSection& s);
@@ -36,6 +43,8 @@ struct TownInfo {
   std::string sumocfg;   // dir/scenario.sumocfg
   std::string shape;
   int junctions = 0, traffic_lights = 0, allway_stops = 0;
+  double car_lane_m = 0;      // total length of the lanes passenger cars may use (internal excluded)
+  double demand_scale = 1;    // applied to every rate: density × car_lane_m / reference_road_m
 };
 
 // Generates one town into `dir` (created). IoError/Internal with the failing command and its log

@@ -340,6 +340,15 @@ Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng
   const size_t keep = std::max<size_t>(1, static_cast<size_t>(std::ceil(frac * ranked.size())));
   std::vector<std::string> starts;
   for (size_t i = 0; i < ranked.size() && i < keep; ++i) starts.push_back(ranked[i].second);
+  if (insert_attempt + 2 >= opt_.ego_insert_attempts) {
+    // Last attempts: a gridlocked town has no free spot on its busy edges; start on the emptiest
+    // quarter of the car edges (occupancy of the rightmost car lane) instead.
+    std::vector<std::pair<double, std::string>> empty;
+    for (const auto& e : car_edges_) empty.emplace_back(libsumo::Lane::getLastStepOccupancy(edge_car_lanes_.at(e)[0]), e);
+    std::sort(empty.begin(), empty.end());
+    starts.clear();
+    for (size_t i = 0; i < empty.size() && i < std::max<size_t>(1, (empty.size() + 3) / 4); ++i) starts.push_back(empty[i].second);
+  }
   for (int attempt = 0; attempt < 60; ++attempt) {
     // After 20 failed tries (short dead-end edges), widen to every car edge.
     const std::string from = attempt < 20 ? starts[rng() % starts.size()] : car_edges_[rng() % car_edges_.size()];
@@ -380,44 +389,48 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
       libsumo::Vehicle::setSpeedFactor(kEgo, 2.0);
       libsumo::Vehicle::setLaneChangeMode(kEgo, 0);
     }
-    libsumo::Simulation::step();
-    const auto ids = libsumo::Vehicle::getIDList();
-    if (std::find(ids.begin(), ids.end(), kEgo) == ids.end()) {
+    // A scripted route has one possible start: leave the ego pending (SUMO retries the insertion
+    // every step) for a few steps per attempt, so a passing platoon or a light cycle can clear it.
+    const int wait_steps = req.ego_route.empty() ? 1 : 5;
+    bool in = false;
+    for (int k = 0; k < wait_steps && !in; ++k) {
+      libsumo::Simulation::step();
+      const auto ids = libsumo::Vehicle::getIDList();
+      in = std::find(ids.begin(), ids.end(), kEgo) != ids.end();
+    }
+    if (!in) {
+      log::Debug("sim: ego insertion attempt {} on '{}' (lane {}, {} vehicles there): no free spot", attempt, edges[0], depart_lane,
+                 libsumo::Lane::getLastStepVehicleNumber(first_lane));
       libsumo::Vehicle::remove(kEgo);
       if (!req.ego_route.empty() && attempt + 1 >= opt_.ego_insert_attempts) break;
       continue;
     }
-    bool moved = false;
-    double moved_pos = 0;
-    if (req.ego_depart_pos_m < 0 && libsumo::Vehicle::getLaneID(kEgo) == first_lane) {
-      // "free" may put the front at the very start of the lane (SUMO allows position 0): the body
-      // then hangs behind the lane, off the network on a fringe edge, and the first step ends the
-      // episode as off-road. Move it forward so that the whole body is on the lane, if the gap to
-      // the leader allows; otherwise try another start.
-      const double lp = libsumo::Vehicle::getLanePosition(kEgo);
-      const double need = opt_.ego.length_m + 0.1;
-      if (lp < need) {
-        const auto leader = libsumo::Vehicle::getLeader(kEgo, 100.0);
-        const bool room = need <= len0 - 0.5 && (leader.first.empty() || leader.second - (need - lp) >= 0.5);
-        if (!room) {
-          libsumo::Vehicle::remove(kEgo);
-          libsumo::Simulation::step();  // frees the id before the next attempt adds it again
-          continue;
-        }
-        libsumo::Vehicle::moveTo(kEgo, first_lane, need);
-        moved = true;
-        moved_pos = need;
+    if (req.ego_depart_pos_m < 0 && attempt + 1 < opt_.ego_insert_attempts && libsumo::Vehicle::getLaneID(kEgo) == first_lane &&
+        libsumo::Vehicle::getLanePosition(kEgo) < opt_.ego.length_m) {
+      // "free" may put the front near the very start of the lane (SUMO allows position 0): the
+      // body then hangs behind the lane, off the network on a fringe edge (off-road at the first
+      // step) or into the junction. Moving it (moveTo) leaves SUMO's partial-occupation records
+      // of the junction lanes stale, and a pedestrian on a crossing there later aborts SUMO
+      // (MSVehicle::getBackPositionOnLane assertion). So take it out the regular way and insert it
+      // again with its back at the lane start ("base"); if that spot is not free, try another start
+      // (a scripted route: the same one a little later). The last attempt takes what "free" gives.
+      libsumo::Vehicle::remove(kEgo);
+      libsumo::Simulation::step();  // frees the id
+      libsumo::Vehicle::add(kEgo, rid, kEgoType, "now", std::to_string(depart_lane), "base", "max");
+      if (mode_ == EgoMode::kPolicy) {
+        libsumo::Vehicle::setSpeedFactor(kEgo, 2.0);
+        libsumo::Vehicle::setLaneChangeMode(kEgo, 0);
+      }
+      libsumo::Simulation::step();
+      const auto again = libsumo::Vehicle::getIDList();
+      if (std::find(again.begin(), again.end(), kEgo) == again.end()) {
+        log::Debug("sim: ego insertion attempt {} on '{}': lane start occupied", attempt, edges[0]);
+        libsumo::Vehicle::remove(kEgo);
+        continue;
       }
     }
     if (mode_ == EgoMode::kPolicy) libsumo::Vehicle::setSpeedMode(kEgo, 0);
     ego_ = ReadSumoEgo(nullptr);
-    if (moved) {
-      // SUMO's getPosition is cached until the next step: take the pose from the lane shape.
-      const Polyline lane(lane_shape_.at(first_lane));
-      const double s = moved_pos * lane.length() / std::max(len0, 1e-6);
-      ego_.centre.yaw = lane.HeadingAt(s);
-      ego_.centre.p = CentreFromFront(lane.PointAt(s), ego_.centre.yaw, opt_.ego.length_m);
-    }
     if (mode_ == EgoMode::kPolicy) ego_.speed = std::min(ego_.speed, opt_.ego.depart_speed_mps);
     ego_.accel = 0;
     ego_.yaw_rate = 0;

@@ -225,6 +225,11 @@ TEST(SumoSimulator, SkippingAStopSignIsDetectedAtTheCrossingStep) {
   auto rt = Sim()->FindRouteThrough(scene::kCtrlStopSign, 40);
   if (!rt.ok()) rt = Sim()->FindRouteThrough(scene::kCtrlAllWayStop, 40);
   ASSERT_TRUE(rt.ok()) << rt.status();
+  // As at the red light: the ego does not stop, so it may touch traffic queued at the sign.
+  EventOptions ev = o.events;
+  ev.terminate_on_collision = false;
+  ev.terminate_on_offroad = false;
+  Sim()->SetEventOptions(ev);
   EpisodeRequest req{town, 4};
   req.ego_route = rt->edges;
   req.episode_steps = 200;
@@ -240,6 +245,7 @@ TEST(SumoSimulator, SkippingAStopSignIsDetectedAtTheCrossingStep) {
     if (n->events.stop_line && detected < 0) detected = t;
     s = *n;
   }
+  Sim()->SetEventOptions(o.events);
   ASSERT_GT(expected, 0) << s.done_reason;
   EXPECT_EQ(detected, expected);
 }

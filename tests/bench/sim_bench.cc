@@ -62,15 +62,15 @@ std::string Town(const std::string& shape, double density, uint64_t seed) {
 }
 
 int DensityTable(SumoSimulator& sim, int steps, const std::vector<std::string>& shapes) {
-  std::printf("| town | episodes (2 towns × 2 seeds) | agents in sim | agents ≤60 m mean | p10 | p90 | steps in 30–120 | SUMO step ms |\n"
+  std::printf("| town | episodes (3 towns × 3 seeds) | agents in sim | agents ≤60 m mean | p10 | p90 | steps in 30–120 | SUMO step ms |\n"
               "|---|---|---|---|---|---|---|---|\n");
   for (const std::string& shape : shapes) {
     std::vector<int> counts;
     double in_sim = 0, step_s = 0;
     int episodes = 0;
-    for (uint64_t town_seed : {101, 202}) {
+    for (uint64_t town_seed : {101, 202, 303}) {
       const std::string dir = Town(shape, 1.0, town_seed);
-      for (uint64_t ep : {1, 2}) {
+      for (uint64_t ep : {1, 2, 3}) {
         EpisodeRequest req{dir, ep};
         req.episode_steps = steps;
         auto r = sim.Reset(req);
