@@ -140,8 +140,9 @@ std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before) 
   std::vector<std::string> fresh;
   for (auto& n : ShmFiles()) {
     // Only participant memory segments count: "fastrtps_port<N>" files are the per-port listening
-    // queues Fast DDS keeps for reuse (removed by `fastdds shm clean`), and "_el" are their locks.
-    if (!old.count(n) && n.find("_el") == std::string::npos && n.rfind("fastrtps_port", 0) != 0) fresh.push_back(n);
+    // queues (and their "sem.…_mutex" semaphores) Fast DDS keeps for reuse (removed by
+    // `fastdds shm clean`), and "_el" are their locks.
+    if (!old.count(n) && n.find("_el") == std::string::npos && n.find("fastrtps_port") == std::string::npos) fresh.push_back(n);
   }
   if (fresh.empty()) return fresh;
   std::set<std::string> mapped;
