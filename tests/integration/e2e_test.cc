@@ -180,7 +180,9 @@ TEST(EndToEnd, TrainsPropagatesVersionsAndSurvivesFailures) {
 
   // Clean stop of everything; no leaked SHM segments.
   for (auto& [name, p] : e.procs) {
-    if (p.Running()) EXPECT_EQ(p.Stop(SIGTERM, 30), 0) << name << "\n" << p.ReadLog();
+    if (p.Running()) {
+      EXPECT_EQ(p.Stop(SIGTERM, 30), 0) << name << "\n" << p.ReadLog();
+    }
   }
   for (const auto& f : testing::LeakedShmFiles(shm_before)) {
     EXPECT_NE(std::find(killed_leftovers.begin(), killed_leftovers.end(), f), killed_leftovers.end())
