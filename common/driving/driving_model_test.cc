@@ -165,6 +165,49 @@ TEST(DrivingModel, ReferenceCurvatureFollowsARightBend) {
   EXPECT_GT(k, -2.0 / R);
 }
 
+TEST(DrivingModel, InteractionFeaturesSeeOnlyVisibleLeaderAndCrossers) {
+  scene::SceneSpec spec;
+  scene::Scene s = scene::Scene::Empty(spec);
+  s.ego[scene::kEgoLength] = 4.5f;
+  s.ego[scene::kEgoSpeed] = 10.f;
+  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  for (int k = 0; k < spec.route_points; ++k) {  // straight route ahead from the front bumper
+    s.route[2 * k] = static_cast<float>(2.25 + 100.0 * k / (spec.route_points - 1));
+    s.route_mask[k] = 1;
+  }
+  auto put = [&](int slot, float x, float y, float vx, float vy) {
+    float* f = s.agent(slot, spec.agent_dim());
+    f[scene::kAgX] = x;
+    f[scene::kAgY] = y;
+    f[scene::kAgCosH] = 1.f;
+    f[scene::kAgVx] = vx;
+    f[scene::kAgVy] = vy;
+    f[scene::kAgLength] = 4.f;
+    f[scene::kAgWidth] = 1.8f;
+    f[scene::kAgType0] = 1.f;
+  };
+  const InteractionFeatures free_road = ComputeInteractionFeatures(s);
+  EXPECT_EQ(free_road.v[0], 0.f);
+  EXPECT_GT(free_road.v[5], 0.f);  // IDM accelerates below the limit
+  put(3, 14.25f, 0.3f, 0.f, 0.f);    // stopped car 12 m past the front bumper (gap 12 - 2 = 10 m)
+  put(9, 22.f, 6.f, 0.f, -3.f);      // pedestrian-like crosser 6 m left moving right
+  // Hidden: features are exactly those of the empty scene.
+  const InteractionFeatures hidden = ComputeInteractionFeatures(s);
+  EXPECT_EQ(std::memcmp(hidden.v, free_road.v, sizeof(hidden.v)), 0);
+  s.agent_mask[3] = 1;
+  const InteractionFeatures lead = ComputeInteractionFeatures(s);
+  EXPECT_EQ(lead.v[0], 1.f);
+  EXPECT_NEAR(lead.v[1] * 20.f, 10.f, 0.05f);
+  EXPECT_NEAR(lead.v[3] * 10.f, 10.f, 1e-4f);  // closing speed
+  EXPECT_LT(lead.v[5] * 3.f, -4.f);              // IDM asks for hard braking
+  EXPECT_EQ(lead.v[7], 0.f);
+  s.agent_mask[9] = 1;
+  const InteractionFeatures both = ComputeInteractionFeatures(s);
+  EXPECT_EQ(both.v[7], 1.f);
+  EXPECT_NEAR(both.v[8] * 20.f, 22.f - 2.25f, 0.05f);
+  EXPECT_NEAR(both.v[9] * 3.f, (6.f - 1.6f - 0.9f) / 3.f, 1e-3f);
+}
+
 TEST(DrivingPolicyFile, RoundTripAndRefusals) {
   auto model = SmallModel();
   nn::Params<float> p = model->InitParams();

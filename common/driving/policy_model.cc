@@ -191,6 +191,12 @@ RouteProj ProjectOnRoute(const scene::Scene& sc, int n, double px, double py) {
   return best;
 }
 
+int RouteLength(const scene::Scene& s) {
+  int n = 0;
+  while (n < static_cast<int>(s.route_mask.size()) && s.route_mask[n]) ++n;
+  return n;
+}
+
 void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double* w1) {
   const int n = static_cast<int>(bins.size());
   if (n == 1 || v <= bins.front()) { *i0 = *i1 = 0; *w1 = 0; return; }
@@ -203,6 +209,66 @@ void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double*
 }
 
 }  // namespace
+
+// ---- Interaction features ------------------------------------------------------------------
+
+InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
+  constexpr double kCorridor = 1.6, kMaxGap = 80.0, kAMax = 2.0, kBComf = 3.0, kHeadway = 1.2, kMinGap = 2.5;
+  InteractionFeatures out;
+  const int n_route = RouteLength(s);
+  const int ad = scene::kAgentDim;
+  const int N = static_cast<int>(s.agent_mask.size());
+  const double v = std::max(0.0, static_cast<double>(s.ego[scene::kEgoSpeed]));
+  const double v0 = std::max(1.0, static_cast<double>(s.ego[scene::kEgoSpeedLimit]));
+  double gap = 1e9, v_lead = 0, cross_s = 1e9, cross_t = 0;
+  bool cross = false;
+  for (int i = 0; i < N; ++i) {
+    if (!s.agent_mask[i]) continue;  // only visible agents are read
+    const float* f = s.agent(i, ad);
+    if (std::hypot(f[scene::kAgX], f[scene::kAgY]) > kMaxGap + 20) continue;
+    const RouteProj pr = ProjectOnRoute(s, n_route, f[scene::kAgX], f[scene::kAgY]);
+    const double half_w = kCorridor + f[scene::kAgWidth] / 2;
+    const double v_along = f[scene::kAgVx] * pr.dx + f[scene::kAgVy] * pr.dy;
+    if (pr.s > -1.0 && std::abs(pr.lat) < half_w) {
+      const double g = pr.s - f[scene::kAgLength] / 2;
+      if (g < gap) {
+        gap = g;
+        v_lead = std::max(0.0, v_along);
+      }
+    } else if (pr.s > 0.0 && pr.s < 40.0) {
+      const double v_lat = -f[scene::kAgVx] * pr.dy + f[scene::kAgVy] * pr.dx;  // left +
+      const double toward = pr.lat > 0 ? -v_lat : v_lat;
+      if (toward > 0.2) {
+        const double t = (std::abs(pr.lat) - half_w) / toward;
+        if (t < 3.0 && pr.s < cross_s) {
+          cross = true;
+          cross_s = pr.s;
+          cross_t = t;
+        }
+      }
+    }
+  }
+  double idm = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4));
+  if (gap < 1e8) {
+    const double g = std::max(gap, 0.1);
+    const double closing = v - v_lead;
+    const double s_star = kMinGap + std::max(0.0, v * kHeadway + v * closing / (2 * std::sqrt(kAMax * kBComf)));
+    idm -= kAMax * std::pow(s_star / g, 2);
+    out.v[0] = 1.f;
+    out.v[1] = static_cast<float>(std::clamp(gap, -2.0, kMaxGap) / 20.0);
+    out.v[2] = static_cast<float>(v_lead / 10.0);
+    out.v[3] = static_cast<float>(closing / 10.0);
+    out.v[4] = static_cast<float>(std::min(2.0, std::max(0.0, closing) / std::max(gap, 0.5)));
+    out.v[6] = static_cast<float>(std::min(2.0, std::max(0.0, v * v - v_lead * v_lead) / (2 * std::max(gap - 1.0, 0.5)) / 5.0));
+  }
+  out.v[5] = static_cast<float>(std::clamp(idm, -8.0, 2.0) / 3.0);
+  if (cross) {
+    out.v[7] = 1.f;
+    out.v[8] = static_cast<float>(cross_s / 20.0);
+    out.v[9] = static_cast<float>(cross_t / 3.0);
+  }
+  return out;
+}
 
 // ---- Model ---------------------------------------------------------------------------------
 
@@ -270,6 +336,8 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
     out.ego(b, ed + 1) = static_cast<T>(std::min(10.0 * k_near, 5.0));
     out.ego(b, ed + 2) = static_cast<T>(std::min(10.0 * k_far, 5.0));
     out.ego(b, ed + 3) = static_cast<T>(std::min(v * v * std::max(k_near, k_far) / 4.0, 5.0));
+    const InteractionFeatures inter = ComputeInteractionFeatures(s);
+    for (int k = 0; k < kEgoInteraction; ++k) out.ego(b, ed + 4 + k) = static_cast<T>(inter.v[k]);
     int n_route = 0;
     while (n_route < R && s.route_mask[n_route]) ++n_route;
     for (int i = 0; i < R; ++i) {

@@ -64,6 +64,21 @@ double RouteCurvatureAhead(const scene::Scene& scene, double s0, double s1);
 // route ahead /20, signed lateral offset /4, speed along the route /10, in-corridor flag.
 constexpr int kAgentExtra = 4;
 
+// Extra ego features describing the interaction with the VISIBLE agents only (absent slots are
+// never read, so masking semantics stay exact), mirroring the expert's leader search:
+//  leader = nearest visible agent in the route corridor ahead (arc length > −1 m, |lateral| <
+//  1.6 m + half its width): has-leader flag, gap along the route /20 (capped at 80 m), its speed
+//  along the route /10, closing speed /10, inverse time-to-collision (1/s, ≤ 2), the IDM
+//  acceleration towards it /3 (speed limit as desired speed; free-road value without leader),
+//  the deceleration needed to match its speed before the gap closes /5 (≤ 2);
+//  crossing = nearest visible agent 0–40 m ahead outside the corridor whose lateral motion
+//  brings it into the corridor within 3 s: flag, arc length /20, time to enter /3.
+constexpr int kEgoInteraction = 10;
+struct InteractionFeatures {
+  float v[kEgoInteraction] = {};
+};
+InteractionFeatures ComputeInteractionFeatures(const scene::Scene& scene);
+
 // A batch of B scenes as network inputs (nn token conventions): present agents / road rows only,
 // padded to the batch maximum (≥ 1), features scaled to O(1).
 template <typename T>
@@ -102,7 +117,8 @@ class DrivingModel {
   const scene::SceneSpec& spec() const { return spec_; }
   std::shared_ptr<const nn::ParamLayout> layout() const { return layout_; }
   uint64_t arch_hash() const { return layout_->ArchHash(); }
-  int ego_in() const { return spec_.ego_dim() + 4; }  // + κ_ref, route curvature ahead (0–20 m, 20–50 m), v²·κ
+  // + κ_ref, route curvature ahead (0–20 m, 20–50 m), v²·κ, interaction features (visible agents)
+  int ego_in() const { return spec_.ego_dim() + 4 + kEgoInteraction; }
   int agent_in() const { return spec_.agent_dim() + kAgentExtra; }
   int route_in() const { return spec_.route_points * 3; }
 

@@ -25,6 +25,8 @@ Status TrainOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("mask_max_keep", &mask_max_keep));
   RDAR_RETURN_IF_ERROR(s.Read("label_smoothing", &label_smoothing));
   RDAR_RETURN_IF_ERROR(s.Read("label", &label));
+  RDAR_RETURN_IF_ERROR(s.Read("brake_weight", &brake_weight));
+  RDAR_RETURN_IF_ERROR(s.Read("brake_below_mps2", &brake_below_mps2));
   RDAR_RETURN_IF_ERROR(s.Read("warmup_fraction", &warmup_fraction));
   RDAR_RETURN_IF_ERROR(s.Read("min_lr_ratio", &min_lr_ratio));
   RDAR_RETURN_IF_ERROR(s.Read("threads", &threads));
@@ -47,6 +49,8 @@ Status TrainOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("label_smoothing", label_smoothing, 0, 0.5));
   if (label != "auto" && label != "expert" && label != "applied" && label != "hybrid")
     return Status::InvalidArgument(fmt::format("key 'label' = '{}': expected auto | expert | applied | hybrid", label));
+  RDAR_RETURN_IF_ERROR(CheckRange("brake_weight", brake_weight, 0.01, 100));
+  RDAR_RETURN_IF_ERROR(CheckRange("brake_below_mps2", brake_below_mps2, -10, 6));
   RDAR_RETURN_IF_ERROR(CheckRange("warmup_fraction", warmup_fraction, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("min_lr_ratio", min_lr_ratio, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("threads", threads, 1, 64));
@@ -69,7 +73,8 @@ std::vector<int> RandomVisibleSlots(const scene::Scene& s, int keep, std::mt1993
 namespace {
 
 // Soft cross-entropy of logits rows against targets; writes dlogits (scaled by `scale`) if given.
-double SoftCe(const Mat<float>& logits, const Mat<float>& targets, Mat<float>* dlogits, float scale, int* correct) {
+double SoftCe(const Mat<float>& logits, const Mat<float>& targets, Mat<float>* dlogits, float scale, int* correct,
+              const std::vector<float>* weights = nullptr) {
   const int B = static_cast<int>(logits.rows()), A = static_cast<int>(logits.cols());
   if (dlogits) dlogits->resize(B, A);
   double loss = 0;
@@ -79,9 +84,10 @@ double SoftCe(const Mat<float>& logits, const Mat<float>& targets, Mat<float>* d
     for (int k = 0; k < A; ++k) z += std::exp(static_cast<double>(logits(b, k) - mx));
     const double lz = std::log(z) + mx;
     int arg = 0, targ = 0;
+    const float w = weights ? (*weights)[b] : 1.f;
     for (int k = 0; k < A; ++k) {
-      loss -= targets(b, k) * (logits(b, k) - lz);
-      if (dlogits) (*dlogits)(b, k) = scale * static_cast<float>(std::exp(logits(b, k) - lz) - targets(b, k));
+      loss -= w * targets(b, k) * (logits(b, k) - lz);
+      if (dlogits) (*dlogits)(b, k) = w * scale * static_cast<float>(std::exp(logits(b, k) - lz) - targets(b, k));
       if (logits(b, k) > logits(b, arg)) arg = k;
       if (targets(b, k) > targets(b, targ)) targ = k;
     }
@@ -238,9 +244,12 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
         std::vector<const DrivingSample*> sr(src.begin() + lo, src.begin() + hi);
         Mat<float> t, logits, dl;
         Targets(model, sc, sr, o.label_smoothing, o.label, &t);
+        std::vector<float> wt(sr.size(), 1.f);
+        for (size_t i = 0; i < sr.size(); ++i)
+          if (LabelOf(*sr[i], o.label).accel < o.brake_below_mps2) wt[i] = static_cast<float>(o.brake_weight);
         DrivingModel::Cache<float> cache;
         model.Forward<float>(res.params, model.Pack<float>(sc), &logits, &cache);
-        losses[w] = SoftCe(logits, t, &dl, 1.f / B, nullptr);
+        losses[w] = SoftCe(logits, t, &dl, 1.f / B, nullptr, &wt);
         model.Backward<float>(res.params, cache, dl, &grads[w]);
       });
       for (int w = 1; w < pool.size(); ++w) grads[0].AddFrom(grads[w]);

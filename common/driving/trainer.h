@@ -35,6 +35,10 @@ struct TrainOptions {
   // "applied" = the action that was actually taken, "hybrid" = log samples: SUMO's acceleration
   // with the expert's (pure-pursuit) curvature, other samples: the expert's action.
   std::string label = "auto";
+  // Training samples whose label acceleration is below brake_below_mps2 get loss weight
+  // brake_weight (the rare braking decisions dominate the closed-loop collision rate).
+  double brake_weight = 1.0;
+  double brake_below_mps2 = -1.0;
   double warmup_fraction = 0.05;  // of all steps, linear lr warm-up; then cosine to min_lr_ratio
   double min_lr_ratio = 0.05;
   int threads = 2;                // gradient worker threads
