@@ -198,7 +198,7 @@ int main(int argc, char** argv) {
   CLI::App app{"sim_bench: bare SUMO vs SumoSimulator vs sim_worker over DDS vs TraCI; --density: agents in view per town"};
   bool density = false;
   int steps = 250;
-  std::vector<double> levels = {0.35, 0.8, 1.4};
+  std::vector<double> levels = {0.3, 0.65, 1.05};
   app.add_flag("--density", density, "agents-in-view table per town shape instead of the speed table");
   app.add_option("--steps", steps, "steps per measurement");
   app.add_option("--levels", levels, "town.density of the grid towns of the speed table");
@@ -214,8 +214,8 @@ int main(int argc, char** argv) {
   if (density) return DensityTable(*sim, 50, shapes);
 
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
-  std::printf("| town.density | agents in sim | ≤60 m (TraCI, uncapped) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
-              "ours via DDS | TraCI getters | TraCI context sub. |\n|---|---|---|---|---|---|---|---|---|\n");
+  std::printf("| town.density | agents in sim | ≤60 m (uncapped, bare run) | ≤60 m (TraCI peer) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
+              "ours via DDS | TraCI getters | TraCI context sub. |\n|---|---|---|---|---|---|---|---|---|---|\n");
   for (double d : levels) {
     const std::string dir = Town("grid", d, 7);
     EpisodeRequest req{dir, 1};
@@ -223,12 +223,31 @@ int main(int argc, char** argv) {
     // Bare: same load + warm-up + ego, then plain steps.
     if (!sim->Reset(req).ok()) return 1;
     const int n_sim = libsumo::Vehicle::getIDCount() + libsumo::Person::getIDCount();
-    auto t0 = Clock::now();
-    for (int i = 0; i < steps; ++i) libsumo::Simulation::step();
-    const double bare = steps / Since(t0);
+    // Only the steps are timed; between them, the agents within 60 m of the ego (uncapped).
+    double bare_s = 0;
+    long near = 0;
+    for (int i = 0; i < steps; ++i) {
+      const auto ts = Clock::now();
+      libsumo::Simulation::step();
+      bare_s += Since(ts);
+      const auto ids = libsumo::Vehicle::getIDList();
+      if (std::find(ids.begin(), ids.end(), "rdar_ego") == ids.end()) continue;
+      const auto e = libsumo::Vehicle::getPosition("rdar_ego");
+      for (const auto& id : ids)
+        if (id != "rdar_ego") {
+          const auto p = libsumo::Vehicle::getPosition(id);
+          near += std::hypot(p.x - e.x, p.y - e.y) <= 60;
+        }
+      for (const auto& id : libsumo::Person::getIDList()) {
+        const auto p = libsumo::Person::getPosition(id);
+        near += std::hypot(p.x - e.x, p.y - e.y) <= 60;
+      }
+    }
+    const double bare = steps / bare_s;
     // Ours, in process.
     auto r = sim->Reset(req);
     if (!r.ok()) return 1;
+    auto t0 = Clock::now();
     const std::vector<std::string> route = sim->route().edges;
     scene::Scene s = r->scene;
     long agents = 0;
@@ -248,7 +267,8 @@ int main(int argc, char** argv) {
     const DdsResult dds = StepThroughDds(dir, steps, tmp);
     const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters");
     const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context");
-    std::printf("| %.2f | %d | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) |\n", d, n_sim, tg.second,
+    std::printf("| %.2f | %d | %.0f | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) |\n", d, n_sim,
+                double(near) / steps, tg.second,
                 n ? double(agents) / n : 0.0, bare, ours, ours / bare, dds.steps_per_s, dds.steps_per_s / bare, tg.first, tg.first / bare,
                 tc.first, tc.first / bare);
     std::fflush(stdout);

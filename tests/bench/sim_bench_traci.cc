@@ -1,7 +1,7 @@
 // TraCI peer for sim_bench (a separate binary: libtracicpp and libsumocpp are not linked into one
 // process). Starts a `sumo` server on loopback (libtraci picks a free --remote-port), warms it up
-// like SumoSimulator does, inserts an ego on the given route, then per step pushes the ego
-// (moveToXY at its own pose: the same one call our ego push costs), steps, and reads the same
+// like SumoSimulator does, inserts an ego on the given route, then per step commands the ego
+// (one setSpeed call: the one call our moveToXY push costs; SUMO drives it along the route), steps, and reads the same
 // observation inputs: every agent's position (to filter the radius), then angle, speed and type of
 // those within it, and every traffic light's state. Mode "getters" does this with plain calls
 // (one socket round trip each, as SUMO-RL style toolkits do); mode "context" with one context
@@ -45,7 +45,18 @@ int main(int argc, char** argv) {
     for (int i = 0; i < warm; ++i) libtraci::Simulation::step();
     libtraci::Route::add("ego_route", edges);
     libtraci::Vehicle::add("ego", "ego_route", "DEFAULT_VEHTYPE", "now", "best", "free", "max");
-    libtraci::Simulation::step();
+    // Wait until SUMO has inserted the ego (on a busy first edge it stays pending for a while):
+    // otherwise every getPosition("ego") is the invalid position and nothing is "in view".
+    bool in = false;
+    for (int k = 0; k < 300 && !in; ++k) {
+      libtraci::Simulation::step();
+      for (const auto& id : libtraci::Vehicle::getIDList()) in |= id == "ego";
+    }
+    if (!in) {
+      std::fprintf(stderr, "traci peer: the ego could not be inserted on its route within 60 s\n");
+      libtraci::Simulation::close();
+      return 1;
+    }
     if (mode == "context") {
       const std::vector<int> vars = {libsumo::VAR_POSITION, libsumo::VAR_ANGLE, libsumo::VAR_SPEED, libsumo::VAR_TYPE};
       libtraci::Vehicle::subscribeContext("ego", libsumo::CMD_GET_VEHICLE_VARIABLE, radius, vars);
@@ -64,8 +75,10 @@ int main(int argc, char** argv) {
     int n = 0;
     const auto t0 = Clock::now();
     for (; n < steps; ++n) {
-      const auto ep = libtraci::Vehicle::getPosition("ego");
-      libtraci::Vehicle::moveToXY("ego", "", 0, ep.x, ep.y, libtraci::Vehicle::getAngle("ego"), 3);
+      // One ego command per step, as our push is one moveToXY; setSpeed lets SUMO drive it along
+      // the route at ≤ 8 m/s like the bench policy (a moveToXY to its own pose froze it at the
+      // insertion spot, so it saw a different scene than ours).
+      libtraci::Vehicle::setSpeed("ego", 8.0);
       libtraci::Simulation::step();
       const auto arrived = libtraci::Simulation::getArrivedIDList();
       bool gone = false;
