@@ -13,6 +13,13 @@ sim:
 sumo:
   time_to_teleport_s: 120
   quiet: true
+  # Extra cyclists / pedestrians for user scenarios (common/sim/README.md "Extra cyclists and
+  # pedestrians"): s between departures over the whole net, 0 = off; pedestrians only on nets with
+  # sidewalks/crossings. Generated once per (net, seed, periods) into extra_demand_dir.
+  extra_bike_period_s: 0
+  extra_ped_period_s: 0
+  extra_demand_duration_s: 3600   # departures in [begin, begin + this)
+  extra_demand_dir: ""            # "" → <state_cache_dir>/extra_demand or <tmp>/rdar_extra_demand
 town:                    # rdar_scenarios --config configs/sim.yaml
   shapes: [grid, spider, rand]
   tls_fraction: 0.35

@@ -57,6 +57,27 @@ scene::AgentType ClassToType(const std::string& vclass) {
   return scene::kTypeCar;
 }
 
+std::string ReadText(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// Whether a net.xml has crossings, walking areas or non-internal lanes whose allow list names
+// pedestrians (sidewalks, shared paths).
+bool NetHasPedestrianWays(const std::string& net) {
+  if (net.find("function=\"crossing\"") != std::string::npos || net.find("function=\"walkingarea\"") != std::string::npos) return true;
+  for (size_t p = 0; (p = net.find("<lane ", p)) != std::string::npos; ++p) {
+    const std::string tag = net.substr(p, net.find('>', p) - p);
+    const size_t a = tag.find(" allow=\"");
+    if (a == std::string::npos || tag.find("id=\":") != std::string::npos) continue;
+    const size_t b = a + 8, e = tag.find('"', b);
+    if ((" " + tag.substr(b, e - b) + " ").find(" pedestrian ") != std::string::npos) return true;
+  }
+  return false;
+}
+
 std::string EdgeOfLane(const std::string& lane) {
   const auto p = lane.rfind('_');
   return p == std::string::npos ? lane : lane.substr(0, p);
@@ -104,9 +125,18 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("extra_args", &extra_args));
   RDAR_RETURN_IF_ERROR(s.Read("quiet", &quiet));
   RDAR_RETURN_IF_ERROR(s.Read("state_cache_dir", &state_cache_dir));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_demand_dir", &extra_demand_dir));
   return s.Finish();
 }
-Status SumoOptions::Validate() const { return CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6); }
+Status SumoOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6));
+  for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s}})
+    if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.05, 1e5));
+  return CheckRange("sumo.extra_demand_duration_s", extra_demand_duration_s, 1, 7 * 86400);
+}
 
 Result<std::unique_ptr<SumoSimulator>> SumoSimulator::Create(const SimOptions& options, const SumoOptions& sumo) {
   RDAR_RETURN_IF_ERROR(options.Validate());
@@ -133,6 +163,7 @@ SumoSimulator::~SumoSimulator() {
 Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
   std::vector<std::string> args;
   RDAR_RETURN_IF_ERROR(ScenarioArgs(r.scenario, &args));
+  RDAR_RETURN_IF_ERROR(AddExtraDemand(r, &args));
   const std::vector<std::string> common = {
       "--step-length", fmt::format("{}", opt_.step_s), "--seed", std::to_string(r.seed % 2147483647),
       "--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor", "0",
@@ -158,6 +189,106 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
       return Status::Internal(fmt::format("reading network of '{}': {}", r.scenario, e.what()));
     }
     loaded_key_ = r.scenario;
+  }
+  return Status::Ok();
+}
+
+Status SumoSimulator::AddExtraDemand(const EpisodeRequest& r, std::vector<std::string>* args) {
+  if (sumo_.extra_bike_period_s <= 0 && sumo_.extra_ped_period_s <= 0) return Status::Ok();
+  // Net file, route files and begin time of the scenario.
+  std::string net;
+  std::vector<std::string> routes;
+  double begin = 0;
+  const bool cfg = (*args)[0] == "-c";
+  if (cfg) {
+    const fs::path dir = fs::path((*args)[1]).parent_path();
+    const std::string text = ReadText((*args)[1]);
+    auto resolve = [&dir](const std::string& f) { return fs::path(f).is_absolute() ? f : (dir / f).string(); };
+    std::smatch m;
+    if (!std::regex_search(text, m, std::regex("<net-file\\s+value=\"([^\"]+)\""))) return Status::InvalidArgument(fmt::format("extra demand: no <net-file> in '{}'", (*args)[1]));
+    net = resolve(m[1].str());
+    if (std::regex_search(text, m, std::regex("<route-files\\s+value=\"([^\"]*)\""))) {
+      std::stringstream ss(m[1].str());
+      for (std::string p; std::getline(ss, p, ',');)
+        if (!p.empty()) routes.push_back(resolve(p));
+    }
+    if (std::regex_search(text, m, std::regex("<begin\\s+value=\"([^\"]+)\""))) begin = std::atof(m[1].str().c_str());
+  } else {
+    net = (*args)[1];
+  }
+  std::error_code ec;
+  const std::string net_abs = fs::absolute(net, ec).lexically_normal().string();
+  const auto mtime = fs::last_write_time(net_abs, ec).time_since_epoch().count();
+  const std::string key = fmt::format("x1|{}|{}|{}|{}|{}|{}|{}", net_abs, static_cast<long long>(mtime), r.seed, sumo_.extra_bike_period_s,
+                                      sumo_.extra_ped_period_s, begin, sumo_.extra_demand_duration_s);
+  auto it = extra_routes_.find(key);
+  if (it == extra_routes_.end()) {
+    uint64_t h = 1469598103934665603ull;
+    for (unsigned char c : key) h = (h ^ c) * 1099511628211ull;
+    const fs::path dir = !sumo_.extra_demand_dir.empty() ? fs::path(sumo_.extra_demand_dir)
+                         : !sumo_.state_cache_dir.empty() ? fs::path(sumo_.state_cache_dir) / "extra_demand"
+                                                          : fs::temp_directory_path() / "rdar_extra_demand";
+    fs::create_directories(dir, ec);
+    if (ec) return Status::IoError(fmt::format("extra demand: cannot create '{}': {}", dir.string(), ec.message()));
+    std::string stem = fs::path(net_abs).filename().string();
+    stem = stem.substr(0, stem.find('.'));
+    std::vector<std::string> files;
+    struct Kind { const char* name; double period; const char* args; int k; };
+    for (const Kind& kind : {Kind{"bike", sumo_.extra_bike_period_s, "--vehicle-class bicycle", 1},
+                             Kind{"ped", sumo_.extra_ped_period_s, "--pedestrians --max-distance 600", 2}}) {
+      if (kind.period <= 0) continue;
+      const fs::path out = dir / fmt::format("{}_s{}_{:016x}.{}.rou.xml", stem, r.seed, h, kind.name);
+      if (!fs::exists(out)) {
+        if (kind.k == 2) {
+          // Pedestrians only where the net has room for them: lanes that explicitly allow them
+          // (sidewalks, shared paths) or crossings / walking areas. Default-permission lanes
+          // would also take them, but that puts people walking on car lanes.
+          if (!NetHasPedestrianWays(ReadText(net_abs))) {
+            log::Info("sim: extra pedestrians skipped for '{}': the net has no lane allowing pedestrians (allow=\"…pedestrian…\") and no "
+                      "crossing or walking area",
+                      net_abs);
+            continue;
+          }
+        }
+        const fs::path tmp = dir / fmt::format("tmp-{}-{:016x}-{}", static_cast<long>(::getpid()), h, kind.name);
+        fs::create_directories(tmp, ec);
+        const char* home = getenv("SUMO_HOME");
+        const std::string sumo_home = home ? home : "/usr/share/sumo";
+        const std::string cmd = fmt::format(
+            "SUMO_HOME='{}' python3 '{}/tools/randomTrips.py' -n '{}' -o '{}/trips.xml' -r '{}/routes.rou.xml' -b {} -e {} -p {} "
+            "--prefix rdar_x{} --seed {} {} >'{}/log' 2>&1",
+            sumo_home, sumo_home, net_abs, tmp.string(), tmp.string(), begin, begin + sumo_.extra_demand_duration_s, kind.period, kind.name,
+            (r.seed * 31 + kind.k) % 2147483647, kind.args, tmp.string());
+        const auto t0 = std::chrono::steady_clock::now();
+        const int rc = std::system(cmd.c_str());
+        if (rc != 0 || !fs::exists(tmp / "routes.rou.xml")) {
+          std::string tail = ReadText((tmp / "log").string());
+          if (tail.size() > 600) tail = tail.substr(tail.size() - 600);
+          fs::remove_all(tmp, ec);
+          return Status::Internal(fmt::format("extra demand: randomTrips.py failed (rc {}): {}\n{}", rc, cmd, tail));
+        }
+        fs::rename(tmp / "routes.rou.xml", out, ec);
+        if (ec) return Status::IoError(fmt::format("extra demand: rename → '{}': {}", out.string(), ec.message()));
+        fs::remove_all(tmp, ec);
+        log::Info("sim: extra {} demand for '{}' (seed {}, every {} s) → {} in {:.1f} s", kind.name, net_abs, r.seed, kind.period, out.string(),
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      }
+      files.push_back(out.string());
+    }
+    it = extra_routes_.emplace(key, std::move(files)).first;
+  }
+  if (it->second.empty()) return Status::Ok();
+  std::string extra;
+  for (const auto& f : it->second) extra += (extra.empty() ? "" : ",") + f;
+  if (cfg) {
+    // "-r" on the command line replaces the config's route files: list them all.
+    std::string all;
+    for (const auto& f : routes) all += f + ",";
+    args->insert(args->end(), {"-r", all + extra});
+  } else if (auto r_it = std::find(args->begin(), args->end(), "-r"); r_it != args->end()) {
+    *(r_it + 1) += "," + extra;
+  } else {
+    args->insert(args->end(), {"-r", extra});
   }
   return Status::Ok();
 }
@@ -538,6 +669,8 @@ std::string SumoSimulator::StatePath(const EpisodeRequest& r, int warm_steps) co
   std::string key = fmt::format("v2|{}|{}|{}|{}|{}|{}|{}", sc.string(), mtime, r.seed, opt_.step_s, warm_steps,
                                 sumo_.time_to_teleport_s, sumo_.quiet);
   for (const auto& a : sumo_.extra_args) key += "|" + a;
+  if (sumo_.extra_bike_period_s > 0 || sumo_.extra_ped_period_s > 0)
+    key += fmt::format("|xd{}|{}|{}", sumo_.extra_bike_period_s, sumo_.extra_ped_period_s, sumo_.extra_demand_duration_s);
   // FNV-1a 64: stable across processes and builds (std::hash is not guaranteed to be).
   uint64_t h = 1469598103934665603ull;
   for (unsigned char c : key) h = (h ^ c) * 1099511628211ull;

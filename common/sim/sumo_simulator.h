@@ -27,6 +27,20 @@ struct SumoOptions {
   // and renamed, so several processes may share the folder) and every episode — the first one
   // included — starts from load + loadState of it: reproducible and ~50 ms instead of the warm-up.
   std::string state_cache_dir;
+  // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
+  // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,
+  // randomTrips.py adds one departure every extra_bike_period_s (bicycles, vClass bicycle, on any
+  // lane that allows them — car lanes included) / extra_ped_period_s (pedestrians, only when the net
+  // has lanes explicitly allowing pedestrians or crossings/walking areas; else skipped with a log
+  // line) seconds over the whole network, departing in [begin, begin + extra_demand_duration_s)
+  // (begin: the .sumocfg's <begin>, else 0). Generated once per (net file and its mtime, episode
+  // seed, periods, begin, duration) into extra_demand_dir (temporary name + rename; shareable by
+  // processes) and loaded as extra route files. Deterministic per seed.
+  double extra_bike_period_s = 0;       // s between extra bicycle departures (0 = off)
+  double extra_ped_period_s = 0;        // s between extra pedestrian departures (0 = off)
+  double extra_demand_duration_s = 3600;  // s of extra departures from the scenario begin
+  // "" → <state_cache_dir>/extra_demand when the state cache is on, else <tmp>/rdar_extra_demand.
+  std::string extra_demand_dir;
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };
@@ -66,6 +80,12 @@ class SumoSimulator final : public Simulator {
   double last_sumo_step_s() const { return last_sumo_step_s_; }
   // Changes the warm-start cache folder for the following Resets ("" disables it).
   void SetStateCacheDir(std::string dir) { sumo_.state_cache_dir = std::move(dir); }
+  // Changes the extra cyclist/pedestrian demand (SumoOptions::extra_*) for the following Resets.
+  void SetExtraDemand(double bike_period_s, double ped_period_s, double duration_s = 3600) {
+    sumo_.extra_bike_period_s = bike_period_s;
+    sumo_.extra_ped_period_s = ped_period_s;
+    sumo_.extra_demand_duration_s = duration_s;
+  }
   // Whether the last Reset started from a cached state file (false: it ran the warm-up).
   bool last_reset_from_cache() const { return last_reset_from_cache_; }
 
@@ -82,6 +102,8 @@ class SumoSimulator final : public Simulator {
     scene::AgentType type;
   };
   Status LoadScenario(const EpisodeRequest& r);
+  // Adds the extra bicycle/pedestrian route files (generated on first use) to the SUMO args.
+  Status AddExtraDemand(const EpisodeRequest& r, std::vector<std::string>* args);
   void DefineEgoType();
   std::string StatePath(const EpisodeRequest& r, int warm_steps) const;
   Status BuildMap();
@@ -108,6 +130,7 @@ class SumoSimulator final : public Simulator {
   std::vector<std::pair<int, int>> signals_;          // signal → (tls, link index)
   std::map<std::pair<std::string, std::string>, int> signal_of_;  // (from, to lane) → signal
   std::unordered_map<std::string, TypeInfo> types_;
+  std::unordered_map<std::string, std::vector<std::string>> extra_routes_;  // demand key → route files
   EgoMode mode_ = EgoMode::kPolicy;
   EgoKinematics ego_;
   WorldState world_;

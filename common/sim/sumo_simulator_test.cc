@@ -445,5 +445,94 @@ TEST(SumoSimulator, RealNetworks) {
   std::printf("DRT osm: %d steps, %s, %d agents at the end\n", s.step, s.done_reason.c_str(), s.scene.num_agents());
 }
 
+// Agents of type `t` observed over an episode of `steps` steps of the expert (sum over steps), and
+// whether SUMO held any vehicle/person whose id starts with `prefix` at the end.
+int ObservedOfType(const EpisodeRequest& req, scene::AgentType t, const std::string& prefix, bool* in_sim) {
+  auto r = Sim()->Reset(req);
+  EXPECT_TRUE(r.ok()) << r.status();
+  if (!r.ok()) return -1;
+  StepResult s = *r;
+  const int ad = Sim()->spec().agent_dim();
+  int seen = 0;
+  for (;;) {
+    for (int i = 0; i < Sim()->spec().max_agents; ++i)
+      if (s.scene.agent_mask[i] && s.scene.agents[i * ad + scene::kAgType0 + t] != 0) ++seen;
+    if (s.done) break;
+    auto n = Sim()->Step(*Sim()->ExpertAction());
+    EXPECT_TRUE(n.ok()) << n.status();
+    if (!n.ok()) break;
+    s = *n;
+  }
+  *in_sim = false;
+  for (const auto& ids : {libsumo::Vehicle::getIDList(), libsumo::Person::getIDList()})
+    for (const auto& id : ids)
+      if (id.rfind(prefix, 0) == 0) *in_sim = true;
+  return seen;
+}
+
+struct ExtraDemandOff {
+  ~ExtraDemandOff() { Sim()->SetExtraDemand(0, 0); }
+};
+
+TEST(SumoSimulator, ExtraCyclistsOnAUserScenario) {
+  const std::string ingolstadt = std::string(RDAR_SHARED_DIR) + "/scenarios/ingolstadt7/ingolstadt7.sumocfg";
+  if (!fs::exists(ingolstadt)) GTEST_SKIP() << ingolstadt << " not found (the shared scenarios folder is absent)";
+  ExtraDemandOff off;
+  EpisodeRequest req{ingolstadt, 3};
+  req.episode_steps = 40;
+  bool in_sim = false;
+  const int without = ObservedOfType(req, scene::kTypeBicycle, "rdar_xbike", &in_sim);
+  EXPECT_EQ(without, 0);
+  EXPECT_FALSE(in_sim);
+  Sim()->SetExtraDemand(0.3, 0, 120);
+  const auto t0 = std::chrono::steady_clock::now();
+  const int with = ObservedOfType(req, scene::kTypeBicycle, "rdar_xbike", &in_sim);
+  const double first_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_GT(with, 0);
+  EXPECT_TRUE(in_sim);
+  // Second time: the cached route file, the same episode.
+  const auto t1 = std::chrono::steady_clock::now();
+  EXPECT_EQ(ObservedOfType(req, scene::kTypeBicycle, "rdar_xbike", &in_sim), with);
+  const double again_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+  std::printf("ingolstadt7: bicycle observations %d without, %d with extra cyclists (episode %.2f s first, %.2f s cached)\n", without,
+              with, first_s, again_s);
+}
+
+TEST(SumoSimulator, ExtraPedestriansWhereTheNetHasSidewalks) {
+  const std::string osm = "/usr/share/sumo/tools/game/DRT/osm.net.xml";
+  if (!fs::exists(osm)) GTEST_SKIP() << osm << " not found (install sumo-tools)";
+  SumoOptions bad;
+  bad.extra_ped_period_s = 0.01;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad.extra_ped_period_s = 0;
+  EXPECT_TRUE(bad.Validate().ok());
+  ExtraDemandOff off;
+  EpisodeRequest req{osm, 4};
+  req.episode_steps = 40;
+  bool in_sim = false;
+  EXPECT_EQ(ObservedOfType(req, scene::kTypePedestrian, "rdar_xped", &in_sim), 0);
+  EXPECT_FALSE(in_sim);
+  Sim()->SetExtraDemand(0, 0.2, 120);
+  const int with = ObservedOfType(req, scene::kTypePedestrian, "rdar_xped", &in_sim);
+  EXPECT_GT(with, 0);
+  EXPECT_TRUE(in_sim);
+  std::printf("DRT osm: %d pedestrian observations with extra pedestrians\n", with);
+  // A net without sidewalks or crossings: pedestrians are skipped (logged), cyclists still come.
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/no_sidewalks";
+  fs::create_directories(dir);
+  const std::string net = dir + "/grid.net.xml";
+  if (!fs::exists(net)) {
+    const std::string cmd = "netgenerate --grid --grid.number 3 --grid.length 120 -L 1 --no-turnarounds --seed 1 -o " + net + " >/dev/null 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0);
+  }
+  Sim()->SetExtraDemand(0.5, 0.2, 120);
+  EpisodeRequest plain{net, 2};
+  plain.episode_steps = 10;
+  EXPECT_EQ(ObservedOfType(plain, scene::kTypePedestrian, "rdar_xped", &in_sim), 0);
+  EXPECT_FALSE(in_sim);
+  ObservedOfType(plain, scene::kTypeBicycle, "rdar_xbike", &in_sim);
+  EXPECT_TRUE(in_sim);
+}
+
 }  // namespace
 }  // namespace rdar::sim
