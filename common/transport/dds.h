@@ -58,6 +58,17 @@ inline constexpr const char* kCommandReader = "command_reader";
 }  // namespace profiles
 
 namespace detail {
+// Polls `pred` every 10 ms until it holds or `timeout_s` passes; returns its last value.
+template <typename Pred>
+bool WaitUntil(Pred pred, double timeout_s) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (!pred()) {
+    if (std::chrono::steady_clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return true;
+}
+
 // Shared participant state; deleted (with every contained entity) when its last holder goes.
 struct ParticipantCore {
   eprosima::fastdds::dds::DomainParticipant* participant = nullptr;
@@ -102,12 +113,7 @@ class Writer {
     return st.current_count;
   }
   bool WaitForMatched(int n, double timeout_s) const {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-    while (matched() < n) {
-      if (std::chrono::steady_clock::now() >= deadline) return false;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return true;
+    return detail::WaitUntil([&] { return matched() >= n; }, timeout_s);
   }
   // Blocks until every matched reliable reader acknowledged all samples.
   Status WaitForAcks(double timeout_s) {
@@ -154,12 +160,7 @@ class Reader {
     return st.current_count;
   }
   bool WaitForMatched(int n, double timeout_s) const {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-    while (matched() < n) {
-      if (std::chrono::steady_clock::now() >= deadline) return false;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return true;
+    return detail::WaitUntil([&] { return matched() >= n; }, timeout_s);
   }
   const std::string& topic() const { return topic_; }
 

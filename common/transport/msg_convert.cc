@@ -17,7 +17,7 @@ void SceneToMsg(const scene::Scene& s, msg::SceneTensors* out) {
   out->route_mask(s.route_mask);
 }
 
-Status SceneFromMsg(const msg::SceneTensors& m, const scene::SceneSpec& spec, scene::Scene* out) {
+void CopySceneFromMsg(const msg::SceneTensors& m, scene::Scene* out) {
   out->ego = m.ego();
   out->agents = m.agents();
   out->agent_mask = m.agent_mask();
@@ -26,6 +26,10 @@ Status SceneFromMsg(const msg::SceneTensors& m, const scene::SceneSpec& spec, sc
   out->road_mask = m.road_mask();
   out->route = m.route();
   out->route_mask = m.route_mask();
+}
+
+Status SceneFromMsg(const msg::SceneTensors& m, const scene::SceneSpec& spec, scene::Scene* out) {
+  CopySceneFromMsg(m, out);
   return out->CheckAgainst(spec);
 }
 

@@ -15,6 +15,8 @@
 namespace rdar::transport {
 
 void SceneToMsg(const scene::Scene& s, msg::SceneTensors* out);
+// Copies every field, unchecked (the learner's ValidateUnroll checks unrolls with reasons).
+void CopySceneFromMsg(const msg::SceneTensors& m, scene::Scene* out);
 // Copies and validates against `spec` (sizes, finiteness, masks, ids).
 Status SceneFromMsg(const msg::SceneTensors& m, const scene::SceneSpec& spec, scene::Scene* out);
 

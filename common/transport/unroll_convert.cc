@@ -31,18 +31,7 @@ void UnrollFromMsg(const msg::Trajectory& m, rl::Unroll* out) {
   out->unroll_length = m.unroll_length();
   out->k_max = m.k_max();
   out->scenes.resize(m.scenes().size());
-  for (size_t i = 0; i < m.scenes().size(); ++i) {
-    const auto& s = m.scenes()[i];
-    auto& d = out->scenes[i];
-    d.ego = s.ego();
-    d.agents = s.agents();
-    d.agent_mask = s.agent_mask();
-    d.agent_ids = s.agent_ids();
-    d.road = s.road();
-    d.road_mask = s.road_mask();
-    d.route = s.route();
-    d.route_mask = s.route_mask();
-  }
+  for (size_t i = 0; i < m.scenes().size(); ++i) CopySceneFromMsg(m.scenes()[i], &out->scenes[i]);
   out->k = m.k();
   out->sample_idx = m.sample_idx();
   out->behaviour_logp = m.behaviour_logp();
