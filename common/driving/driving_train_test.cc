@@ -107,5 +107,18 @@ TEST(DrivingReport, IntervalsAndSummary) {
   EXPECT_NEAR(m.progress_ratio.mean, 1.0, 1e-12);
 }
 
+TEST(DrivingTrain, BrakeWeightAndMaskRelabelOptionsAreValidated) {
+  TrainOptions o;
+  EXPECT_TRUE(o.Validate().ok());
+  o.mask_relabel = "idm";
+  o.brake_weight = 3;
+  EXPECT_TRUE(o.Validate().ok());
+  o.mask_relabel = "oracle";
+  EXPECT_FALSE(o.Validate().ok());
+  o.mask_relabel = "none";
+  o.brake_weight = 0;
+  EXPECT_FALSE(o.Validate().ok());
+}
+
 }  // namespace
 }  // namespace rdar::driving

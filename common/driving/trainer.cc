@@ -27,6 +27,7 @@ Status TrainOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("label", &label));
   RDAR_RETURN_IF_ERROR(s.Read("brake_weight", &brake_weight));
   RDAR_RETURN_IF_ERROR(s.Read("brake_below_mps2", &brake_below_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("mask_relabel", &mask_relabel));
   RDAR_RETURN_IF_ERROR(s.Read("warmup_fraction", &warmup_fraction));
   RDAR_RETURN_IF_ERROR(s.Read("min_lr_ratio", &min_lr_ratio));
   RDAR_RETURN_IF_ERROR(s.Read("threads", &threads));
@@ -51,6 +52,8 @@ Status TrainOptions::Validate() const {
     return Status::InvalidArgument(fmt::format("key 'label' = '{}': expected auto | expert | applied | hybrid", label));
   RDAR_RETURN_IF_ERROR(CheckRange("brake_weight", brake_weight, 0.01, 100));
   RDAR_RETURN_IF_ERROR(CheckRange("brake_below_mps2", brake_below_mps2, -10, 6));
+  if (mask_relabel != "none" && mask_relabel != "idm")
+    return Status::InvalidArgument(fmt::format("key 'mask_relabel' = '{}': expected none | idm", mask_relabel));
   RDAR_RETURN_IF_ERROR(CheckRange("warmup_fraction", warmup_fraction, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("min_lr_ratio", min_lr_ratio, 0, 1));
   RDAR_RETURN_IF_ERROR(CheckRange("threads", threads, 1, 64));
@@ -104,11 +107,11 @@ sim::Action LabelOf(const DrivingSample& s, const std::string& mode) {
 }
 
 void Targets(const DrivingModel& m, const std::vector<const scene::Scene*>& scenes, const std::vector<const DrivingSample*>& src,
-             double smoothing, const std::string& label, Mat<float>* t) {
+             double smoothing, const std::string& label, Mat<float>* t, const std::vector<sim::Action>* labels = nullptr) {
   const int A = m.num_actions();
   t->resize(static_cast<Eigen::Index>(scenes.size()), A);
   for (size_t i = 0; i < scenes.size(); ++i) {
-    m.EncodeTarget(*scenes[i], LabelOf(*src[i], label), t->row(static_cast<Eigen::Index>(i)).data());
+    m.EncodeTarget(*scenes[i], labels ? (*labels)[i] : LabelOf(*src[i], label), t->row(static_cast<Eigen::Index>(i)).data());
     for (int k = 0; k < A; ++k) (*t)(i, k) = static_cast<float>((1 - smoothing) * (*t)(i, k) + smoothing / A);
   }
 }
@@ -220,8 +223,10 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
       std::vector<const scene::Scene*> scenes(B);
       std::vector<const DrivingSample*> src(train.begin() + b0, train.begin() + b1);
       std::uniform_real_distribution<double> U(0, 1);
+      std::vector<sim::Action> labels(B);
       for (int i = 0; i < B; ++i) {
         const scene::Scene& s = src[i]->scene;
+        labels[i] = LabelOf(*src[i], o.label);
         if (U(rng) < o.mask_prob) {
           std::vector<int> keep;
           if (U(rng) < 0.5) {
@@ -233,6 +238,10 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
           }
           masked[i] = ApplyVisibility(s, keep);
           scenes[i] = &masked[i];
+          if (o.mask_relabel == "idm") {
+            const double d = 3.0 * (ComputeInteractionFeatures(masked[i]).v[5] - ComputeInteractionFeatures(s).v[5]);
+            if (d > 0) labels[i].accel = std::min(labels[i].accel + d, std::max(labels[i].accel, 2.0));
+          }
         } else {
           scenes[i] = &s;
         }
@@ -242,11 +251,12 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
       pool.ParallelFor(B, [&](int w, int lo, int hi) {
         std::vector<const scene::Scene*> sc(scenes.begin() + lo, scenes.begin() + hi);
         std::vector<const DrivingSample*> sr(src.begin() + lo, src.begin() + hi);
+        std::vector<sim::Action> lb(labels.begin() + lo, labels.begin() + hi);
         Mat<float> t, logits, dl;
-        Targets(model, sc, sr, o.label_smoothing, o.label, &t);
+        Targets(model, sc, sr, o.label_smoothing, o.label, &t, &lb);
         std::vector<float> wt(sr.size(), 1.f);
         for (size_t i = 0; i < sr.size(); ++i)
-          if (LabelOf(*sr[i], o.label).accel < o.brake_below_mps2) wt[i] = static_cast<float>(o.brake_weight);
+          if (lb[i].accel < o.brake_below_mps2) wt[i] = static_cast<float>(o.brake_weight);
         DrivingModel::Cache<float> cache;
         model.Forward<float>(res.params, model.Pack<float>(sc), &logits, &cache);
         losses[w] = SoftCe(logits, t, &dl, 1.f / B, nullptr, &wt);

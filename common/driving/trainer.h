@@ -39,6 +39,11 @@ struct TrainOptions {
   // brake_weight (the rare braking decisions dominate the closed-loop collision rate).
   double brake_weight = 1.0;
   double brake_below_mps2 = -1.0;
+  // Labels of randomly masked samples: "none" = the full-scene label; "idm" = counterfactual: the
+  // label's acceleration shifted by how much the IDM term towards the leader changes when only
+  // the visible agents exist (IDM(visible) − IDM(all), ComputeInteractionFeatures), capped at
+  // max(label, 2 m/s²) — so π^D drives as if hidden agents were not there (masking matters).
+  std::string mask_relabel = "none";
   double warmup_fraction = 0.05;  // of all steps, linear lr warm-up; then cosine to min_lr_ratio
   double min_lr_ratio = 0.05;
   int threads = 2;                // gradient worker threads
