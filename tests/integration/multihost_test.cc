@@ -132,5 +132,57 @@ sim: {episode_steps: 20}
   for (const char* n : {"aa", "ab", "wa", "wb", "learner", "ps", "mon"}) EXPECT_EQ(p.at(n).Stop(SIGTERM, 30), 0) << n << "\n" << logs;
 }
 
+// The same through the deploy tool: `deploy/rdar start --hosts` run inside the server namespace
+// starts the discovery server, the parameter server and the learner there, and one actor with one
+// sim_worker on each "host" through its exec prefix; `stop` ends everything on every host.
+TEST(MultiHost, DeployToolStartsActorsOnOtherHosts) {
+  if (geteuid() != 0) GTEST_SKIP() << "network namespaces need root (CAP_NET_ADMIN); skipped";
+  Namespaces net;
+  if (!net.ok()) GTEST_SKIP() << "cannot create network namespaces with veth/bridge here (ip netns add failed); skipped";
+  const std::string dir = testing::MakeTempDir("multihost_deploy");
+  const std::string config = dir + "/mh.yaml", hosts = dir + "/hosts.yaml", jsonl = dir + "/monitor.jsonl";
+  const std::string ds = net.server_ip() + ":11811";
+  testing::WriteFile(config, std::string(R"(experiment:
+  domain_id: 8
+  topic_prefix: mhd
+  run_dir: )") + dir + R"(
+  qos_file: )" + RDAR_SOURCE_DIR + R"(/configs/qos/rdar_qos_network.xml
+  discovery_server: ")" + ds + R"("
+rdar:
+  unroll_length: 8
+  model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}
+learner: {batch_size: 2, publish_every: 1, report_period_s: 0.3}
+actor: {max_workers: 1, report_period_s: 0.3}
+sim_worker: {backend: fake, report_period_s: 0.3}
+deploy: {actors: 0, evaluators: 0, discovery_server: ")" + ds + R"(", grace_s: 15}
+)");
+  testing::WriteFile(hosts, "hosts:\n  - {name: a, exec: [/usr/sbin/ip, netns, exec, " + net.ns("a") +
+                                "], actors: 1, workers_per_actor: 1}\n  - {name: b, exec: [/usr/sbin/ip, netns, exec, " +
+                                net.ns("b") + "], actors: 1, workers_per_actor: 1}\n");
+  const std::string tool = std::string(RDAR_SOURCE_DIR) + "/deploy/rdar";
+  const std::vector<std::string> env = {std::string("BUILD_DIR=") + RDAR_BINARY_DIR};
+  auto in_s = [&](std::vector<std::string> argv) {
+    std::vector<std::string> a = {"/usr/sbin/ip", "netns", "exec", net.ns("s")};
+    a.insert(a.end(), argv.begin(), argv.end());
+    return a;
+  };
+  ChildProcess start(in_s({tool, "start", config, "--hosts", hosts}), dir + "/start.log", env);
+  ASSERT_EQ(start.Wait(60), 0) << start.ReadLog();
+  EXPECT_NE(start.ReadLog().find("1 discovery_server"), std::string::npos) << start.ReadLog();
+  ChildProcess mon(in_s({BinaryPath("monitor"), "--config=" + config, "--jsonl=" + jsonl}), dir + "/mon.log");
+  bool ok = false;
+  for (int i = 0; i < 600 && !ok; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    ok = LastMetric(jsonl, "learner", "0", "version") >= 4 && LastMetric(jsonl, "actor", "0", "env_steps_total") > 0 &&
+         LastMetric(jsonl, "actor", "1", "env_steps_total") > 0;
+  }
+  ChildProcess stop(in_s({tool, "stop", "--run-dir", dir}), dir + "/stop.log", env);
+  EXPECT_EQ(stop.Wait(90), 0) << stop.ReadLog();
+  EXPECT_NE(stop.ReadLog().find("rdar: stopped"), std::string::npos) << stop.ReadLog();
+  EXPECT_EQ(mon.Stop(SIGTERM, 20), 0);
+  EXPECT_TRUE(ok) << testing::ReadFile(dir + "/logs/actor-0.log") << testing::ReadFile(dir + "/logs/learner-0.log")
+                  << testing::ReadFile(dir + "/supervisor.log");
+}
+
 }  // namespace
 }  // namespace rdar
