@@ -17,6 +17,9 @@ train:
   val_fraction: 0.1
   mask_prob: 0.4              # random agent masking
   mask_max_keep: 16
+  brake_weight: 3.0           # loss weight of samples whose label accel < brake_below_mps2
+  brake_below_mps2: -1.0
+  mask_relabel: idm           # masked samples: label accel + IDM(visible) - IDM(all) (drive as if hidden agents were absent)
   threads: 2
   adam:
     lr: 0.001

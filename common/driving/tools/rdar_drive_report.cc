@@ -3,6 +3,7 @@
 // π^D with a random k agents visible each step — and DESIGN.md §4 metrics are reported with counts
 // and 95 % intervals (all episodes and the dense subset), with the issue-5 acceptance checks.
 // Writes <out>/report.md, <out>/episodes.csv. Thin main over common/driving/rollout.h.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -61,11 +62,14 @@ int main(int argc, char** argv) {
   CLI::App app{"Closed-loop quality report of pi^D vs the log on the eval scenario seeds (SUMO)"};
   std::string config, sets_path, model_path, out = "driving_report";
   int max_episodes = -1;
+  std::vector<int> skip_evals;
   app.add_option("--config", config, "YAML config (sections sim, sumo, report; others allowed)");
   app.add_option("--sets", sets_path, "scenario-set file (sets.yaml)")->required();
   app.add_option("--model", model_path, "pi^D model file")->required();
   app.add_option("--out", out, "output directory (report.md, episodes.csv)");
   app.add_option("--max-episodes", max_episodes, "overrides report.max_episodes");
+  app.add_option("--skip-evals", skip_evals,
+                 "indices (0-based, in sets.yaml order) of eval pairs not run, e.g. one that aborts SUMO (sumo.md); counted as simulator errors");
   CLI11_PARSE(app, argc, argv);
   log::InitLogging("rdar_drive_report");
   sim::SimOptions so;
@@ -100,6 +104,11 @@ int main(int argc, char** argv) {
   const auto t0 = std::chrono::steady_clock::now();
   int skipped = 0, invalid = 0;
   for (size_t i = 0; i < evals.size(); ++i) {
+    if (std::find(skip_evals.begin(), skip_evals.end(), static_cast<int>(i)) != skip_evals.end()) {
+      log::Warn("eval {} ({}, seed {}) skipped: --skip-evals", i, evals[i].first, evals[i].second);
+      skipped += 1;
+      continue;
+    }
     sim::EpisodeRequest req;
     req.scenario = evals[i].first;
     req.seed = evals[i].second;
