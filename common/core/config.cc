@@ -97,6 +97,9 @@ Status ConfigSection::Read(const std::string& key, bool* out) { return ReadScala
 Status ConfigSection::Read(const std::string& key, int* out) { return ReadScalar(key, out, "an integer"); }
 Status ConfigSection::Read(const std::string& key, long long* out) { return ReadScalar(key, out, "an integer"); }
 Status ConfigSection::Read(const std::string& key, unsigned* out) { return ReadScalar(key, out, "a non-negative integer"); }
+Status ConfigSection::Read(const std::string& key, uint64_t* out) {
+  return ReadScalar(key, out, "a non-negative integer");
+}
 Status ConfigSection::Read(const std::string& key, double* out) { return ReadScalar(key, out, "a number"); }
 Status ConfigSection::Read(const std::string& key, float* out) { return ReadScalar(key, out, "a number"); }
 Status ConfigSection::Read(const std::string& key, std::string* out) { return ReadScalar(key, out, "a string"); }

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cmath>
+#include <cstdint>
 #include <set>
 #include <string>
 #include <vector>
@@ -32,6 +33,7 @@ class ConfigSection {
   Status Read(const std::string& key, int* out);
   Status Read(const std::string& key, long long* out);
   Status Read(const std::string& key, unsigned* out);
+  Status Read(const std::string& key, uint64_t* out);
   Status Read(const std::string& key, double* out);
   Status Read(const std::string& key, float* out);
   Status Read(const std::string& key, std::string* out);

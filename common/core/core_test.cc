@@ -101,3 +101,39 @@ TEST(Config, MissingFileAndSyntaxError) {
 
 }  // namespace
 }  // namespace rdar
+
+#include "common/core/bytes.h"
+
+namespace rdar {
+namespace {
+
+TEST(Bytes, RoundTripAndBounds) {
+  std::vector<uint8_t> b;
+  bytes::Put<uint64_t>(&b, 42);
+  bytes::PutStr(&b, "hello");
+  bytes::Put<float>(&b, 1.5f);
+  EXPECT_EQ(b.size(), 8u + 4u + 5u + 4u);
+  bytes::Reader<std::vector<uint8_t>> r{b};
+  uint64_t v = 0;
+  std::string s;
+  float f = 0;
+  ASSERT_TRUE(r.Get(&v) && r.GetStr(&s) && r.Get(&f));
+  EXPECT_EQ(v, 42u);
+  EXPECT_EQ(s, "hello");
+  EXPECT_EQ(f, 1.5f);
+  EXPECT_FALSE(r.Get(&v));  // past the end
+}
+
+TEST(Config, Uint64KeysRefuseNegativeValues) {
+  std::string path = ::testing::TempDir() + "/cfg_u64.yaml";
+  std::ofstream(path) << "a: 18446744073709551615\nb: -3\n";
+  ConfigSection s(LoadYamlFile(path).value(), path);
+  uint64_t a = 0, b = 7;
+  ASSERT_TRUE(s.Read("a", &a).ok());
+  EXPECT_EQ(a, 18446744073709551615ull);
+  EXPECT_TRUE(s.Read("b", &b).IsInvalidArgument());
+  EXPECT_EQ(b, 7u);
+}
+
+}  // namespace
+}  // namespace rdar

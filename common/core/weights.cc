@@ -10,6 +10,7 @@
 #include <fmt/format.h>
 #include <unistd.h>
 
+#include "common/core/bytes.h"
 #include "common/core/checksum.h"
 
 namespace rdar {
@@ -18,34 +19,7 @@ namespace {
 constexpr char kMagic[8] = {'R', 'D', 'A', 'R', 'W', 'T', 'S', '1'};
 constexpr uint32_t kFormat = 1;
 
-template <typename T>
-void Put(std::string* b, T v) {
-  b->append(reinterpret_cast<const char*>(&v), sizeof(T));
-}
-void PutStr(std::string* b, const std::string& s) {
-  Put<uint32_t>(b, static_cast<uint32_t>(s.size()));
-  b->append(s);
-}
-
-struct Cursor {
-  const std::string& b;
-  size_t pos = 0;
-  bool Get(void* out, size_t n) {
-    if (pos + n > b.size()) return false;
-    std::memcpy(out, b.data() + pos, n);
-    pos += n;
-    return true;
-  }
-  template <typename T>
-  bool Get(T* v) { return Get(v, sizeof(T)); }
-  bool GetStr(std::string* s) {
-    uint32_t n = 0;
-    if (!Get(&n) || n > (1u << 20) || pos + n > b.size()) return false;
-    s->assign(b.data() + pos, n);
-    pos += n;
-    return true;
-  }
-};
+using Cursor = bytes::Reader<std::string>;
 
 Status FsyncPath(const std::string& path, int flags) {
   int fd = ::open(path.c_str(), flags);
@@ -72,16 +46,16 @@ Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s) {
   std::string b;
   b.reserve(s.params.size() * 4 + 256);
   b.append(kMagic, 8);
-  Put<uint32_t>(&b, kFormat);
-  PutStr(&b, s.model_name);
-  Put<uint64_t>(&b, s.arch_hash);
-  Put<uint64_t>(&b, s.version);
-  Put<int64_t>(&b, s.created_unix_ns);
-  PutStr(&b, s.producer);
-  Put<uint64_t>(&b, s.params.size());
-  Put<uint64_t>(&b, s.checksum);
+  bytes::Put<uint32_t>(&b, kFormat);
+  bytes::PutStr(&b, s.model_name);
+  bytes::Put<uint64_t>(&b, s.arch_hash);
+  bytes::Put<uint64_t>(&b, s.version);
+  bytes::Put<int64_t>(&b, s.created_unix_ns);
+  bytes::PutStr(&b, s.producer);
+  bytes::Put<uint64_t>(&b, s.params.size());
+  bytes::Put<uint64_t>(&b, s.checksum);
   b.append(reinterpret_cast<const char*>(s.params.data()), s.params.size() * sizeof(float));
-  Put<uint64_t>(&b, Checksum64(b.data(), b.size()));
+  bytes::Put<uint64_t>(&b, Checksum64(b.data(), b.size()));
 
   const std::filesystem::path p(path);
   std::error_code ec;

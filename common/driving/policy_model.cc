@@ -1,5 +1,7 @@
 #include "common/driving/policy_model.h"
 
+#include "common/core/bytes.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -54,9 +56,7 @@ Status DrivingModelOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("mlp_hidden", &mlp_hidden));
   RDAR_RETURN_IF_ERROR(s.Read("self_blocks", &self_blocks));
   RDAR_RETURN_IF_ERROR(s.Read("head_hidden", &head_hidden));
-  long long seed = static_cast<long long>(init_seed);
-  RDAR_RETURN_IF_ERROR(s.Read("init_seed", &seed));
-  init_seed = static_cast<uint64_t>(seed);
+  RDAR_RETURN_IF_ERROR(s.Read("init_seed", &init_seed));
   RDAR_RETURN_IF_ERROR(s.Read("choice", &choice));
   RDAR_ASSIGN_OR_RETURN(ConfigSection a, s.Section("actions"));
   RDAR_RETURN_IF_ERROR(actions.LoadFrom(a));
@@ -518,34 +518,9 @@ namespace {
 constexpr char kMagic[8] = {'R', 'D', 'A', 'R', 'P', 'I', 'D', '1'};
 constexpr uint32_t kFormat = 1;
 
-template <typename T>
-void Put(std::vector<uint8_t>* b, T v) {
-  const auto* p = reinterpret_cast<const uint8_t*>(&v);
-  b->insert(b->end(), p, p + sizeof(T));
-}
-void PutStr(std::vector<uint8_t>* b, const std::string& s) {
-  Put<uint32_t>(b, static_cast<uint32_t>(s.size()));
-  b->insert(b->end(), s.begin(), s.end());
-}
-struct Reader {
-  const std::vector<uint8_t>& b;
-  size_t pos = 0;
-  bool Get(void* out, size_t n) {
-    if (pos + n > b.size()) return false;
-    std::memcpy(out, b.data() + pos, n);
-    pos += n;
-    return true;
-  }
-  template <typename T>
-  bool Get(T* v) { return Get(v, sizeof(T)); }
-  bool GetStr(std::string* s) {
-    uint32_t n = 0;
-    if (!Get(&n) || n > (1u << 20) || pos + n > b.size()) return false;
-    s->assign(reinterpret_cast<const char*>(b.data() + pos), n);
-    pos += n;
-    return true;
-  }
-};
+using Reader = bytes::Reader<std::vector<uint8_t>>;
+using bytes::Put;
+using bytes::PutStr;
 }  // namespace
 
 Status SaveDrivingPolicy(const DrivingModel& model, const nn::Params<float>& params, const std::string& path) {

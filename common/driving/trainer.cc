@@ -31,9 +31,7 @@ Status TrainOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("warmup_fraction", &warmup_fraction));
   RDAR_RETURN_IF_ERROR(s.Read("min_lr_ratio", &min_lr_ratio));
   RDAR_RETURN_IF_ERROR(s.Read("threads", &threads));
-  long long sd = static_cast<long long>(seed);
-  RDAR_RETURN_IF_ERROR(s.Read("seed", &sd));
-  seed = static_cast<uint64_t>(sd);
+  RDAR_RETURN_IF_ERROR(s.Read("seed", &seed));
   RDAR_RETURN_IF_ERROR(s.Read("max_val_samples", &max_val_samples));
   RDAR_ASSIGN_OR_RETURN(ConfigSection a, s.Section("adam"));
   RDAR_RETURN_IF_ERROR(adam.LoadFrom(a));

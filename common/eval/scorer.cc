@@ -218,9 +218,7 @@ Status MethodOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("name", &name));
   RDAR_RETURN_IF_ERROR(s.Read("kind", &kind));
   RDAR_RETURN_IF_ERROR(s.Read("weights", &weights));
-  long long sd = static_cast<long long>(seed);
-  RDAR_RETURN_IF_ERROR(s.Read("seed", &sd));
-  seed = static_cast<uint64_t>(sd);
+  RDAR_RETURN_IF_ERROR(s.Read("seed", &seed));
   RDAR_RETURN_IF_ERROR(s.Read("attribution_batch", &attribution_batch));
   if (s.Has("model")) {
     RDAR_ASSIGN_OR_RETURN(ConfigSection m, s.Section("model"));

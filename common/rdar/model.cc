@@ -33,9 +33,7 @@ Status ModelOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("mlp_hidden", &mlp_hidden));
   RDAR_RETURN_IF_ERROR(s.Read("latent_tokens", &latent_tokens));
   RDAR_RETURN_IF_ERROR(s.Read("head_hidden", &head_hidden));
-  long long seed = static_cast<long long>(init_seed);
-  RDAR_RETURN_IF_ERROR(s.Read("init_seed", &seed));
-  init_seed = static_cast<uint64_t>(seed);
+  RDAR_RETURN_IF_ERROR(s.Read("init_seed", &init_seed));
   return Status::Ok();
 }
 
