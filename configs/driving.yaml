@@ -11,7 +11,7 @@ model:
   head_hidden: 96
   choice: mode                # mode | sample
 train:
-  epochs: 6
+  epochs: 8
   label: hybrid               # log states: SUMO acceleration + expert pure-pursuit curvature
   batch_size: 64
   val_fraction: 0.1

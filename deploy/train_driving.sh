@@ -4,10 +4,12 @@
 # 1. scenario towns (rdar_scenarios) unless SETS_YAML is given or OUT_DIR/scenarios/sets.yaml exists;
 # 2. behaviour-cloning data on the train seeds: SUMO-driven log episodes + noisy-expert episodes;
 # 3. training with random agent masking -> OUT_DIR/pi_d_bc.bin;
-# 4. one DAgger round (pi^D drives, the expert relabels) and fine-tuning -> OUT_DIR/pi_d.bin;
+# 4. DAGGER_ROUNDS rounds of DAgger (the latest pi^D drives, the expert relabels; fine-tuning on
+#    all data so far) -> OUT_DIR/pi_d.bin;
 # 5. the closed-loop quality report on the eval seeds -> OUT_DIR/report/report.md.
 # Progress is printed by every step. Env: BUILD_DIR (default <repo>/build), CONFIG (default
-# configs/driving.yaml), LOG_EPISODES / PERT_EPISODES / DAGGER_EPISODES / REPORT_EPISODES, SKIP_REPORT=1.
+# configs/driving.yaml), LOG_EPISODES / PERT_EPISODES / DAGGER_EPISODES (per round) / DAGGER_ROUNDS /
+# REPORT_EPISODES, SKIP_REPORT=1. An interrupted run resumes: finished data chunks and models are kept.
 # Each data chunk is its own file: a SUMO abort (sumo.md) loses one chunk, never the run.
 set -euo pipefail
 OUT=${1:?usage: deploy/train_driving.sh OUT_DIR [SETS_YAML]}
@@ -18,6 +20,7 @@ CONFIG=${CONFIG:-$REPO/configs/driving.yaml}
 LOG_EPISODES=${LOG_EPISODES:-24}
 PERT_EPISODES=${PERT_EPISODES:-12}
 DAGGER_EPISODES=${DAGGER_EPISODES:-12}
+DAGGER_ROUNDS=${DAGGER_ROUNDS:-3}
 REPORT_EPISODES=${REPORT_EPISODES:-40}
 CHUNK=${CHUNK:-6}
 export SUMO_HOME=${SUMO_HOME:-/usr/share/sumo}
@@ -47,10 +50,21 @@ echo "== [2/5] recording $LOG_EPISODES log + $PERT_EPISODES perturbed episodes"
 record log 1000 "$LOG_EPISODES" log
 record perturbed 2000 "$PERT_EPISODES" pert
 echo "== [3/5] behaviour cloning with random agent masking"
-"$BIN/rdar_drive_train" --config "$CONFIG" --data "$OUT"/data/log_*.rdd "$OUT"/data/pert_*.rdd --out "$OUT/pi_d_bc.bin"
-echo "== [4/5] DAgger: $DAGGER_EPISODES episodes driven by pi^D, relabelled by the expert; fine-tune"
-record policy 3000 "$DAGGER_EPISODES" dagger --model "$OUT/pi_d_bc.bin"
-"$BIN/rdar_drive_train" --config "$CONFIG" --data "$OUT"/data/*.rdd --init "$OUT/pi_d_bc.bin" --epochs 3 --out "$OUT/pi_d.bin"
+if [[ -f $OUT/pi_d_bc.bin ]]; then echo "   $OUT/pi_d_bc.bin exists, kept"; else
+  "$BIN/rdar_drive_train" --config "$CONFIG" --data "$OUT"/data/log_*.rdd "$OUT"/data/pert_*.rdd --out "$OUT/pi_d_bc.bin"
+fi
+model=$OUT/pi_d_bc.bin
+for (( r = 1; r <= DAGGER_ROUNDS; ++r )); do
+  echo "== [4/5] DAgger round $r/$DAGGER_ROUNDS: $DAGGER_EPISODES episodes driven by $(basename "$model"), relabelled by the expert; fine-tune"
+  next=$OUT/pi_d_dagger$r.bin
+  (( r == DAGGER_ROUNDS )) && next=$OUT/pi_d.bin
+  if [[ -f $next ]]; then echo "   $next exists, kept"; else
+    record policy $(( 3000 + 1000 * r )) "$DAGGER_EPISODES" "dagger$r" --model "$model"
+    "$BIN/rdar_drive_train" --config "$CONFIG" --data "$OUT"/data/*.rdd --init "$model" --epochs 3 --out "$next"
+  fi
+  model=$next
+done
+(( DAGGER_ROUNDS > 0 )) || cp "$model" "$OUT/pi_d.bin"
 if [[ ${SKIP_REPORT:-0} != 1 ]]; then
   echo "== [5/5] closed-loop quality report on the eval seeds"
   "$BIN/rdar_drive_report" --config "$CONFIG" --sets "$SETS" --model "$OUT/pi_d.bin" --max-episodes "$REPORT_EPISODES" --out "$OUT/report"

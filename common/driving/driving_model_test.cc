@@ -247,5 +247,57 @@ TEST(DrivingPolicyFile, RoundTripAndRefusals) {
   EXPECT_TRUE((*loaded)->Distribution({&small}, &a).IsMismatch());
 }
 
+// A pedestrian waiting at the inside corner of a tight right turn is not a leader (SUMO's driver
+// passes it; treating it as one deadlocked π^D there), one on the path is, and so is a car at the
+// same offset (vehicles keep the wider 1.6 m corridor). The scene's route points are 5.3 m apart,
+// so this also checks the densified projection: their chords cut the corner by ~0.6 m.
+TEST(DrivingModel, InteractionFeaturesPedestrianCorridorOnATightTurn) {
+  scene::SceneSpec spec;
+  scene::Scene s = scene::Scene::Empty(spec);
+  s.ego[scene::kEgoLength] = 4.5f;
+  s.ego[scene::kEgoSpeed] = 3.f;
+  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  const double R = 6.0, arc_end = R * M_PI / 2;  // quarter circle to the right, then straight (−y)
+  auto path = [&](double a, double* x, double* y) {
+    if (a <= arc_end) {
+      *x = 2.25 + R * std::sin(a / R);
+      *y = -R * (1 - std::cos(a / R));
+    } else {
+      *x = 2.25 + R;
+      *y = -R - (a - arc_end);
+    }
+  };
+  for (int k = 0; k < spec.route_points; ++k) {
+    double x, y;
+    path(100.0 * k / (spec.route_points - 1), &x, &y);
+    s.route[2 * k] = static_cast<float>(x);
+    s.route[2 * k + 1] = static_cast<float>(y);
+    s.route_mask[k] = 1;
+  }
+  auto put = [&](float inside_m, int type) {
+    std::fill(s.agents.begin(), s.agents.end(), 0.f);
+    std::fill(s.agent_mask.begin(), s.agent_mask.end(), 0);
+    // Midway between the first two route points, where their chord cuts the corner most (0.57 m).
+    const double th = 0.5 * (100.0 / (spec.route_points - 1)) / R, r = R - inside_m;
+    float* f = s.agent(0, spec.agent_dim());
+    f[scene::kAgX] = static_cast<float>(2.25 + r * std::sin(th));
+    f[scene::kAgY] = static_cast<float>(-R + r * std::cos(th));
+    f[scene::kAgCosH] = 1.f;
+    f[scene::kAgLength] = type == scene::kTypePedestrian ? 0.3f : 4.f;
+    f[scene::kAgWidth] = type == scene::kTypePedestrian ? 0.5f : 1.8f;
+    f[scene::kAgType0 + type] = 1.f;
+    s.agent_mask[0] = 1;
+    return ComputeInteractionFeatures(s);
+  };
+  const InteractionFeatures corner = put(1.8f, scene::kTypePedestrian);
+  EXPECT_EQ(corner.v[0], 0.f) << "lateral " << corner.leader_lat;
+  const InteractionFeatures on_path = put(0.3f, scene::kTypePedestrian);
+  EXPECT_EQ(on_path.v[0], 1.f);
+  EXPECT_NEAR(on_path.leader_lat, -0.3f, 0.4f);  // the spline still errs ~0.35 m where the arc meets the straight
+  const InteractionFeatures car = put(1.8f, scene::kTypeCar);
+  EXPECT_EQ(car.v[0], 1.f);
+  EXPECT_NEAR(car.leader_lat, -1.8f, 0.4f);
+}
+
 }  // namespace
 }  // namespace rdar::driving

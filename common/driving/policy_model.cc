@@ -156,22 +156,54 @@ struct RouteProj {
   double s = 0, lat = 0, dx = 1, dy = 0;
 };
 
-RouteProj ProjectOnRoute(const scene::Scene& sc, int n, double px, double py) {
+// The scene's route points are ~5 m apart: on a tight turn their chords cut the corner by up to
+// a metre, which put pedestrians waiting at the corner "in the corridor". The projection uses a
+// Catmull-Rom densification (kRouteSub points per segment) that passes through every route point.
+constexpr int kRouteSub = 4;
+
+std::vector<double> DenseRoute(const scene::Scene& sc, int n) {
+  std::vector<double> d;
+  if (n < 2) {
+    for (int k = 0; k < n; ++k) d.insert(d.end(), {sc.route[2 * k], sc.route[2 * k + 1]});
+    return d;
+  }
+  d.reserve(static_cast<size_t>(2 * ((n - 1) * kRouteSub + 1)));
+  auto P = [&](int k, int c) -> double {
+    if (k < 0) return 2 * sc.route[c] - sc.route[2 + c];  // reflected end points
+    if (k >= n) return 2 * sc.route[2 * (n - 1) + c] - sc.route[2 * (n - 2) + c];
+    return sc.route[2 * k + c];
+  };
+  for (int k = 0; k + 1 < n; ++k) {
+    for (int j = 0; j < kRouteSub; ++j) {
+      const double t = static_cast<double>(j) / kRouteSub, t2 = t * t, t3 = t2 * t;
+      for (int c = 0; c < 2; ++c) {
+        const double p0 = P(k - 1, c), p1 = P(k, c), p2 = P(k + 1, c), p3 = P(k + 2, c);
+        d.push_back(0.5 * (2 * p1 + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2 + (-p0 + 3 * p1 - 3 * p2 + p3) * t3));
+      }
+    }
+  }
+  d.insert(d.end(), {sc.route[2 * (n - 1)], sc.route[2 * (n - 1) + 1]});
+  return d;
+}
+
+// `pts`: a polyline as x,y pairs (ego frame), e.g. DenseRoute.
+RouteProj ProjectOnRoute(const std::vector<double>& pts, double px, double py) {
   RouteProj best;
+  const int n = static_cast<int>(pts.size() / 2);
   if (n == 0) {
     best.s = px;
     best.lat = py;
     return best;
   }
   if (n == 1) {
-    best.s = px - sc.route[0];
-    best.lat = py - sc.route[1];
+    best.s = px - pts[0];
+    best.lat = py - pts[1];
     return best;
   }
   double best_d = 1e18, s_acc = 0;
   for (int k = 0; k + 1 < n; ++k) {
-    const double ax = sc.route[2 * k], ay = sc.route[2 * k + 1];
-    const double bx = sc.route[2 * k + 2], by = sc.route[2 * k + 3];
+    const double ax = pts[2 * k], ay = pts[2 * k + 1];
+    const double bx = pts[2 * k + 2], by = pts[2 * k + 3];
     const double ex = bx - ax, ey = by - ay, len = std::max(1e-6, std::hypot(ex, ey));
     const double ux = ex / len, uy = ey / len;
     double t = (px - ax) * ux + (py - ay) * uy;
@@ -189,6 +221,12 @@ RouteProj ProjectOnRoute(const scene::Scene& sc, int n, double px, double py) {
     s_acc += len;
   }
   return best;
+}
+
+// Half width (m) of the route corridor for an agent: the expert's rule (sim_options.h,
+// ExpertOptions): 1.6 m for vehicles, 1.1 m for pedestrians, plus half the agent's width.
+double CorridorHalfWidth(const float* f) {
+  return (f[scene::kAgType0 + scene::kTypePedestrian] > 0.5f ? 1.1 : 1.6) + f[scene::kAgWidth] / 2;
 }
 
 int RouteLength(const scene::Scene& s) {
@@ -213,9 +251,9 @@ void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double*
 // ---- Interaction features ------------------------------------------------------------------
 
 InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
-  constexpr double kCorridor = 1.6, kMaxGap = 80.0, kAMax = 2.0, kBComf = 3.0, kHeadway = 1.2, kMinGap = 2.5;
+  constexpr double kMaxGap = 80.0, kAMax = 2.0, kBComf = 3.0, kHeadway = 1.2, kMinGap = 2.5;
   InteractionFeatures out;
-  const int n_route = RouteLength(s);
+  const std::vector<double> route = DenseRoute(s, RouteLength(s));
   const int ad = scene::kAgentDim;
   const int N = static_cast<int>(s.agent_mask.size());
   const double v = std::max(0.0, static_cast<double>(s.ego[scene::kEgoSpeed]));
@@ -226,14 +264,16 @@ InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
     if (!s.agent_mask[i]) continue;  // only visible agents are read
     const float* f = s.agent(i, ad);
     if (std::hypot(f[scene::kAgX], f[scene::kAgY]) > kMaxGap + 20) continue;
-    const RouteProj pr = ProjectOnRoute(s, n_route, f[scene::kAgX], f[scene::kAgY]);
-    const double half_w = kCorridor + f[scene::kAgWidth] / 2;
+    const RouteProj pr = ProjectOnRoute(route, f[scene::kAgX], f[scene::kAgY]);
+    const double half_w = CorridorHalfWidth(f);
     const double v_along = f[scene::kAgVx] * pr.dx + f[scene::kAgVy] * pr.dy;
     if (pr.s > -1.0 && std::abs(pr.lat) < half_w) {
       const double g = pr.s - f[scene::kAgLength] / 2;
       if (g < gap) {
         gap = g;
         v_lead = std::max(0.0, v_along);
+        out.leader_slot = i;
+        out.leader_lat = static_cast<float>(pr.lat);
       }
     } else if (pr.s > 0.0 && pr.s < 40.0) {
       const double v_lat = -f[scene::kAgVx] * pr.dy + f[scene::kAgVy] * pr.dx;  // left +
@@ -242,6 +282,7 @@ InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
         const double t = (std::abs(pr.lat) - half_w) / toward;
         if (t < 3.0 && pr.s < cross_s) {
           cross = true;
+          out.cross_slot = i;
           cross_s = pr.s;
           cross_t = t;
         }
@@ -273,7 +314,7 @@ InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
 // ---- Model ---------------------------------------------------------------------------------
 
 DrivingModel::DrivingModel(const DrivingModelOptions& o, const scene::SceneSpec& spec) : opt_(o), spec_(spec) {
-  layout_ = std::make_shared<nn::ParamLayout>("driving_policy");
+  layout_ = std::make_shared<nn::ParamLayout>("driving_policy_f2");
   nn::ParamLayout* L = layout_.get();
   const int d = o.d_model;
   const auto relu = nn::Activation::kReLU;
@@ -338,8 +379,7 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
     out.ego(b, ed + 3) = static_cast<T>(std::min(v * v * std::max(k_near, k_far) / 4.0, 5.0));
     const InteractionFeatures inter = ComputeInteractionFeatures(s);
     for (int k = 0; k < kEgoInteraction; ++k) out.ego(b, ed + 4 + k) = static_cast<T>(inter.v[k]);
-    int n_route = 0;
-    while (n_route < R && s.route_mask[n_route]) ++n_route;
+    const std::vector<double> dense_route = DenseRoute(s, RouteLength(s));
     for (int i = 0; i < R; ++i) {
       const bool m = s.route_mask[i] != 0;
       out.route(b, 3 * i) = m ? static_cast<T>(s.route[2 * i] / 20.f) : T(0);
@@ -360,9 +400,9 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
       o[scene::kAgLength] = static_cast<T>(f[scene::kAgLength] / 5.f);
       o[scene::kAgWidth] = static_cast<T>(f[scene::kAgWidth] / 2.f);
       for (int t = 0; t < scene::kNumAgentTypes; ++t) o[scene::kAgType0 + t] = static_cast<T>(f[scene::kAgType0 + t]);
-      const RouteProj pr = ProjectOnRoute(s, n_route, f[scene::kAgX], f[scene::kAgY]);
+      const RouteProj pr = ProjectOnRoute(dense_route, f[scene::kAgX], f[scene::kAgY]);
       const double v_along = f[scene::kAgVx] * pr.dx + f[scene::kAgVy] * pr.dy;
-      const bool corridor = std::abs(pr.lat) < 1.6 + f[scene::kAgWidth] / 2 && pr.s > -3.0;
+      const bool corridor = std::abs(pr.lat) < CorridorHalfWidth(f) && pr.s > -3.0;
       o[ad + 0] = static_cast<T>(std::clamp(pr.s, -60.0, 120.0) / 20.0);
       o[ad + 1] = static_cast<T>(std::clamp(pr.lat, -20.0, 20.0) / 4.0);
       o[ad + 2] = static_cast<T>(v_along / 10.0);

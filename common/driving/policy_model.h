@@ -76,6 +76,10 @@ constexpr int kAgentExtra = 4;
 constexpr int kEgoInteraction = 10;
 struct InteractionFeatures {
   float v[kEgoInteraction] = {};
+  // Diagnostics (not model inputs): slots of the leader / crossing agent (-1: none) and the
+  // leader's signed lateral offset from the route, m.
+  int leader_slot = -1, cross_slot = -1;
+  float leader_lat = 0;
 };
 InteractionFeatures ComputeInteractionFeatures(const scene::Scene& scene);
 

@@ -372,7 +372,8 @@ Action EpisodeCore::Expert(const WorldState& world) const {
   for (const AgentState& a : world.agents) {
     if ((a.centre.p - ego_.centre.p).norm() > horizon) continue;
     const auto pr = route_.line.Project(a.centre.p, s_front_ - 2.0, s_front_ + horizon);
-    if (pr.s <= s_front_ - 1.0 || std::abs(pr.lateral) > e.corridor_half_width_m + a.width / 2) continue;
+    const double corridor = a.type == scene::kTypePedestrian ? e.pedestrian_corridor_half_width_m : e.corridor_half_width_m;
+    if (pr.s <= s_front_ - 1.0 || std::abs(pr.lateral) > corridor + a.width / 2) continue;
     const double g = pr.s - a.length / 2 - s_front_;
     if (g < gap) {
       gap = g;

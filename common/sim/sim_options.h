@@ -61,6 +61,10 @@ struct ExpertOptions {
   double comfort_decel_mps2 = 3.0;
   double max_decel_mps2 = 6.0;
   double corridor_half_width_m = 1.6;
+  // Pedestrians count as an obstacle only this close to the route (m, + half their width): the
+  // ego's half width plus a margin. The wide car corridor made a pedestrian waiting at a corner of
+  // a tight turn a "leader" (SUMO's driver passes it), and the ego then deadlocked there.
+  double pedestrian_corridor_half_width_m = 1.1;
   double lookahead_min_m = 6.0;
   double lookahead_time_s = 0.8;
   Status LoadFrom(ConfigSection& s);

@@ -5,13 +5,19 @@
 // Writes <out>/report.md, <out>/episodes.csv. Thin main over common/driving/rollout.h.
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <sstream>
+
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 
 #include "common/core/log.h"
+#include "common/driving/policy_model.h"
 #include "common/driving/rollout.h"
 #include "common/driving/tools/tool_util.h"
 #include "common/sim/scenario_gen.h"
@@ -56,13 +62,74 @@ std::string Pct(const Rate& r) { return fmt::format("{:.1f} [{:.1f}, {:.1f}] ({}
 std::string Mci(const MeanCi& m, int digits = 3) {
   return fmt::format("{:.{}f} [{:.{}f}, {:.{}f}] (n={})", m.mean, digits, m.lo, digits, m.hi, digits, m.n);
 }
+
+// Runs `run` (one eval pair, 3 episodes) in a forked child and returns its code (0 ok, 1 error, 2
+// invalid start; 3 = the child died, e.g. a SUMO assertion) with the outcomes passed back over a
+// pipe as text. The parent never starts SUMO.
+template <typename F>
+int RunPairIsolated(F&& run, EpisodeOutcome* oc, FILE* trace) {
+  std::fflush(stdout);
+  std::fflush(stderr);
+  if (trace) std::fflush(trace);
+  int fd[2];
+  if (pipe(fd) != 0) return 3;
+  const pid_t pid = fork();
+  if (pid < 0) return 3;
+  if (pid == 0) {
+    close(fd[0]);
+    const int code = run(oc);
+    std::string out = fmt::format("{}\n", code);
+    for (int c = 0; c < 3 && code == 0; ++c) {
+      const auto& x = oc[c];
+      std::string reason = x.summary.done_reason;
+      std::replace(reason.begin(), reason.end(), '\n', ' ');
+      out += fmt::format("{} {:.17g} {} {} {} {} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {} {:.17g} {}\n", x.steps, x.mean_agents,
+                         int(x.summary.collision), int(x.summary.off_road), int(x.summary.red_light), int(x.summary.stop_line),
+                         x.summary.comfort_mean, x.summary.progress_m, x.summary.total_reward, x.hit_x, x.hit_y, x.hit_type, x.hit_ego_speed,
+                         reason.empty() ? "-" : reason);
+    }
+    if (trace) std::fflush(trace);
+    for (size_t off = 0; off < out.size();) {
+      const ssize_t w = write(fd[1], out.data() + off, out.size() - off);
+      if (w <= 0) break;
+      off += static_cast<size_t>(w);
+    }
+    close(fd[1]);
+    std::fflush(stdout);
+    std::fflush(stderr);
+    _exit(0);
+  }
+  close(fd[1]);
+  std::string in;
+  char buf[4096];
+  for (ssize_t n; (n = read(fd[0], buf, sizeof buf)) > 0;) in.append(buf, static_cast<size_t>(n));
+  close(fd[0]);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0 || in.empty()) return 3;
+  std::istringstream is(in);
+  int code = 3;
+  is >> code;
+  for (int c = 0; c < 3 && code == 0; ++c) {
+    auto& x = oc[c];
+    int col, off, red, stop;
+    is >> x.steps >> x.mean_agents >> col >> off >> red >> stop >> x.summary.comfort_mean >> x.summary.progress_m >> x.summary.total_reward >>
+        x.hit_x >> x.hit_y >> x.hit_type >> x.hit_ego_speed;
+    std::getline(is >> std::ws, x.summary.done_reason);
+    if (!is) return 3;
+    x.summary.steps = x.steps;
+    x.summary.collision = col, x.summary.off_road = off, x.summary.red_light = red, x.summary.stop_line = stop;
+  }
+  return code;
+}
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"Closed-loop quality report of pi^D vs the log on the eval scenario seeds (SUMO)"};
   std::string config, sets_path, model_path, out = "driving_report";
   int max_episodes = -1;
-  std::vector<int> skip_evals;
+  std::vector<int> skip_evals, only_evals;
+  std::string trace_path;
   app.add_option("--config", config, "YAML config (sections sim, sumo, report; others allowed)");
   app.add_option("--sets", sets_path, "scenario-set file (sets.yaml)")->required();
   app.add_option("--model", model_path, "pi^D model file")->required();
@@ -70,6 +137,9 @@ int main(int argc, char** argv) {
   app.add_option("--max-episodes", max_episodes, "overrides report.max_episodes");
   app.add_option("--skip-evals", skip_evals,
                  "indices (0-based, in sets.yaml order) of eval pairs not run, e.g. one that aborts SUMO (sumo.md); counted as simulator errors");
+  app.add_option("--only-evals", only_evals, "indices (0-based) of the only eval pairs run (diagnosis)");
+  app.add_option("--trace", trace_path,
+                 "per-step CSV of every episode (ego speed, action, stop line, leader/crossing features, nearest agent) for diagnosis");
   CLI11_PARSE(app, argc, argv);
   log::InitLogging("rdar_drive_report");
   sim::SimOptions so;
@@ -88,8 +158,7 @@ int main(int argc, char** argv) {
   tools::DieIf(sets.status(), "scenario sets");
   auto pol = LoadNeuralDrivingPolicy(model_path, so.scene);
   tools::DieIf(pol.status(), "model");
-  auto simr = sim::SumoSimulator::Create(so, sumo);
-  tools::DieIf(simr.status(), "simulator");
+  tools::DieIf(sim::SumoSimulator::Create(so, sumo).status(), "simulator");  // options check; each eval pair runs its own
   std::filesystem::create_directories(out);
   const ActionChoice choice = ro.choice.empty() ? (*pol)->choice() : ro.choice == "sample" ? ActionChoice::kSample : ActionChoice::kMode;
 
@@ -101,9 +170,17 @@ int main(int argc, char** argv) {
   FILE* csv = std::fopen((out + "/episodes.csv").c_str(), "w");
   if (!csv) tools::DieIf(Status::IoError("cannot write " + out + "/episodes.csv"), "output");
   std::fprintf(csv, "scenario,seed,condition,steps,mean_agents,collision,off_road,red_light,stop_line,comfort,progress_m,log_progress_m,done_reason,hit_x,hit_y,hit_type,hit_ego_speed\n");
+  FILE* trace = nullptr;
+  if (!trace_path.empty()) {
+    trace = std::fopen(trace_path.c_str(), "w");
+    if (!trace) tools::DieIf(Status::IoError("cannot write " + trace_path), "output");
+    std::fprintf(trace, "eval,condition,step,route_s,speed,accel,curvature,expert_accel,stop_dist,control,has_stopped,lead,lead_gap_m,lead_v,idm,cross,cross_s_m,"
+                        "lead_lat,lead_x,lead_y,lead_type,near_x,near_y,near_type,near_vx,near_vy,visible,event\n");
+  }
   const auto t0 = std::chrono::steady_clock::now();
   int skipped = 0, invalid = 0;
   for (size_t i = 0; i < evals.size(); ++i) {
+    if (!only_evals.empty() && std::find(only_evals.begin(), only_evals.end(), static_cast<int>(i)) == only_evals.end()) continue;
     if (std::find(skip_evals.begin(), skip_evals.end(), static_cast<int>(i)) != skip_evals.end()) {
       log::Warn("eval {} ({}, seed {}) skipped: --skip-evals", i, evals[i].first, evals[i].second);
       skipped += 1;
@@ -113,7 +190,14 @@ int main(int argc, char** argv) {
     req.scenario = evals[i].first;
     req.seed = evals[i].second;
     req.episode_steps = ro.episode_steps;
-    EpisodeOutcome oc[3];
+    // One eval pair (log, all visible, random k) in a child process: a SUMO assertion (sumo.md,
+    // e.g. MSVehicle::getBackPositionOnLane) then costs that pair, never the report.
+    auto run_pair = [&](EpisodeOutcome* oc) -> int {  // 0 ok, 1 error, 2 invalid start
+    auto simr = sim::SumoSimulator::Create(so, sumo);
+    if (!simr.ok()) {
+      log::Warn("eval {}: {}", i, simr.status().ToString());
+      return 1;
+    }
     bool ok = true;
     for (int c = 0; c < 3 && ok; ++c) {
       RolloutOptions opt;
@@ -124,23 +208,65 @@ int main(int argc, char** argv) {
       opt.clip_accel_min = so.ego.accel_min_mps2;
       opt.clip_accel_max = so.ego.accel_max_mps2;
       opt.clip_curvature = so.ego.max_abs_curvature * 0.98;
-      auto r = RunEpisode(simr->get(), req, pol->get(), opt);
+      StepCallback cb;
+      if (trace) {
+        cb = [&, i, c](const sim::StepResult& b, const sim::Action& a, const sim::StepResult& after) -> Status {
+          const auto& sc = b.scene;
+          const InteractionFeatures in = ComputeInteractionFeatures(sc);
+          int ctrl = 0;
+          for (int k = 0; k < scene::kNumControls; ++k)
+            if (sc.ego[scene::kEgoControl0 + k] > 0.5f) ctrl = k;
+          int near = -1;
+          double best = 1e9;
+          int visible = 0;
+          for (size_t j = 0; j < sc.agent_mask.size(); ++j) {
+            if (!sc.agent_mask[j]) continue;
+            ++visible;
+            const float* f = sc.agent(static_cast<int>(j), scene::kAgentDim);
+            const double d = std::hypot(f[scene::kAgX], f[scene::kAgY]);
+            if (d < best) best = d, near = static_cast<int>(j);
+          }
+          const float* nf = near >= 0 ? sc.agent(near, scene::kAgentDim) : nullptr;
+          int nt = -1;
+          if (nf)
+            for (int k = 0; k < scene::kNumAgentTypes; ++k)
+              if (nf[scene::kAgType0 + k] > 0.5f) nt = k;
+          const float* lf = in.leader_slot >= 0 ? sc.agent(in.leader_slot, scene::kAgentDim) : nullptr;
+          int lt = -1;
+          if (lf)
+            for (int k = 0; k < scene::kNumAgentTypes; ++k)
+              if (lf[scene::kAgType0 + k] > 0.5f) lt = k;
+          const auto& e = after.events;
+          std::string ev = e.collision ? "collision:" + e.collided_with : e.red_light ? "red_light" : e.stop_line ? "stop_line" : e.off_road ? "off_road" : "";
+          fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
+                     i, c == 0 ? "log" : c == 1 ? "all" : "random_k", b.step, b.ego.route_s, b.ego.kin.speed, a.accel, a.curvature,
+                     b.expert_action.accel, sc.ego[scene::kEgoStopLineDist], ctrl, sc.ego[scene::kEgoHasStopped], in.v[0], in.v[1] * 20.0,
+                     in.v[2] * 10.0, in.v[5] * 3.0, in.v[7], in.v[8] * 20.0, in.leader_lat, lf ? lf[scene::kAgX] : 0.f, lf ? lf[scene::kAgY] : 0.f,
+                     lt, nf ? nf[scene::kAgX] : 0.f, nf ? nf[scene::kAgY] : 0.f, nt, nf ? nf[scene::kAgVx] : 0.f, nf ? nf[scene::kAgVy] : 0.f, visible, ev);
+          return Status::Ok();
+        };
+      }
+      auto r = RunEpisode(simr->get(), req, pol->get(), opt, cb);
       if (!r.ok()) {
         log::Warn("eval {} ({}, seed {}) {} skipped: {}", i, req.scenario, req.seed, names[c], r.status().ToString());
-        ok = false;
-        break;
+        return 1;
       }
       oc[c] = *r;
       if (c == 0 && oc[0].steps <= ro.invalid_start_steps && (oc[0].summary.collision || oc[0].summary.off_road)) {
         log::Info("eval {} ({}, seed {}): log ended at step {} by {}: invalid start, excluded", i, req.scenario, req.seed, oc[0].steps,
                   oc[0].summary.done_reason);
-        ++invalid;
-        ok = false;
-        break;
+        return 2;
       }
     }
-    if (!ok) {
+    (void)ok;
+    return 0;
+    };
+    EpisodeOutcome oc[3];
+    const int code = RunPairIsolated(run_pair, oc, trace);
+    if (code == 3) log::Warn("eval {} ({}, seed {}): the simulator process died (SUMO abort): counted as a simulator error", i, req.scenario, req.seed);
+    if (code != 0) {
       skipped += 1;
+      invalid += code == 2;
       continue;
     }
     const bool is_dense = oc[0].mean_agents >= ro.dense_agents;
@@ -161,6 +287,7 @@ int main(int argc, char** argv) {
                  el / (i + 1) * (evals.size() - i - 1));
   }
   std::fclose(csv);
+  if (trace) std::fclose(trace);
 
   std::string md = fmt::format("# pi^D closed-loop quality report\n\nmodel `{}`, sets `{}`, {} eval episodes ({} excluded: {} invalid starts where the log collided/left the road within {} steps, {} simulator errors), "
                                "episode {} steps × {} s, choice {}, masked condition: random {} agents visible per step; "
