@@ -10,6 +10,10 @@ model:
   self_blocks: 1
   head_hidden: 96
   choice: mode                # mode | sample
+  actions:
+    # m/s²: bins at the expert's hard brake (-6) and between, so emergency labels are not split
+    # between -7 and -4.5 (SUMO's usual maximum), where the mode then under-braked
+    accel_bins: [-7.0, -6.0, -5.0, -4.0, -3.0, -2.0, -1.2, -0.6, 0.0, 0.4, 0.8, 1.3, 1.9, 2.6]
 train:
   epochs: 8
   label: hybrid               # log states: SUMO acceleration + expert pure-pursuit curvature
@@ -17,8 +21,8 @@ train:
   val_fraction: 0.1
   mask_prob: 0.4              # random agent masking
   mask_max_keep: 16
-  brake_weight: 3.0           # loss weight of samples whose label accel < brake_below_mps2
-  brake_below_mps2: -1.0
+  brake_weight: 4.0           # loss weight of samples whose label accel < brake_below_mps2
+  brake_below_mps2: -1.5
   mask_relabel: idm           # masked samples: label accel + IDM(visible) - IDM(all) (drive as if hidden agents were absent)
   threads: 2
   adam:

@@ -299,5 +299,33 @@ TEST(DrivingModel, InteractionFeaturesPedestrianCorridorOnATightTurn) {
   EXPECT_NEAR(car.leader_lat, -1.8f, 0.4f);
 }
 
+// The stop-line features: present for a red light (deceleration v²/2d to stop 0.5 m before it)
+// and for a stop sign not yet served, absent at green and once the ego has stopped.
+TEST(DrivingModel, InteractionFeaturesStopLine) {
+  scene::SceneSpec spec;
+  scene::Scene s = scene::Scene::Empty(spec);
+  s.ego[scene::kEgoLength] = 4.5f;
+  s.ego[scene::kEgoSpeed] = 12.f;
+  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  s.ego[scene::kEgoStopLineDist] = 20.f;
+  for (int k = 0; k < spec.route_points; ++k) {
+    s.route[2 * k] = static_cast<float>(2.25 + 100.0 * k / (spec.route_points - 1));
+    s.route_mask[k] = 1;
+  }
+  auto with = [&](int control, bool stopped) {
+    for (int k = 0; k < scene::kNumControls; ++k) s.ego[scene::kEgoControl0 + k] = k == control ? 1.f : 0.f;
+    s.ego[scene::kEgoHasStopped] = stopped ? 1.f : 0.f;
+    return ComputeInteractionFeatures(s);
+  };
+  const InteractionFeatures red = with(scene::kCtrlRed, false);
+  EXPECT_EQ(red.v[10], 1.f);
+  EXPECT_NEAR(red.v[11] * 5.f, 144.f / (2 * 19.5f), 1e-3f);
+  EXPECT_LT(red.v[12] * 3.f, -3.f);  // IDM brakes hard for a standing obstacle 19.5 m ahead at 12 m/s
+  EXPECT_EQ(with(scene::kCtrlGreen, false).v[10], 0.f);
+  EXPECT_EQ(with(scene::kCtrlStopSign, false).v[10], 1.f);
+  EXPECT_EQ(with(scene::kCtrlStopSign, true).v[10], 0.f);
+  EXPECT_EQ(with(scene::kCtrlNone, false).v[11], 0.f);
+}
+
 }  // namespace
 }  // namespace rdar::driving

@@ -308,6 +308,18 @@ InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
     out.v[8] = static_cast<float>(cross_s / 20.0);
     out.v[9] = static_cast<float>(cross_t / 3.0);
   }
+  // The stop line the expert holds at (sim/episode_core.cc, Expert): without its deceleration
+  // rule the model braked for red lights by the distance alone, too late at speed.
+  const bool red = s.ego[scene::kEgoControl0 + scene::kCtrlRed] > 0.5f, yellow = s.ego[scene::kEgoControl0 + scene::kCtrlYellow] > 0.5f;
+  const bool stop_sign = s.ego[scene::kEgoControl0 + scene::kCtrlStopSign] > 0.5f || s.ego[scene::kEgoControl0 + scene::kCtrlAllWayStop] > 0.5f;
+  if (red || yellow || (stop_sign && s.ego[scene::kEgoHasStopped] < 0.5f)) {
+    const double d = std::max(0.1, static_cast<double>(s.ego[scene::kEgoStopLineDist]) - 0.5);
+    const double s_star = 0.5 + v * kHeadway + v * v / (2 * std::sqrt(kAMax * kBComf));
+    const double idm_line = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4)) - kAMax * std::pow(s_star / d, 2);
+    out.v[10] = 1.f;
+    out.v[11] = static_cast<float>(std::min(2.0, v * v / (2 * d) / 5.0));
+    out.v[12] = static_cast<float>(std::clamp(idm_line, -8.0, 2.0) / 3.0);
+  }
   return out;
 }
 

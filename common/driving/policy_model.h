@@ -72,8 +72,11 @@ constexpr int kAgentExtra = 4;
 //  acceleration towards it /3 (speed limit as desired speed; free-road value without leader),
 //  the deceleration needed to match its speed before the gap closes /5 (≤ 2);
 //  crossing = nearest visible agent 0–40 m ahead outside the corridor whose lateral motion
-//  brings it into the corridor within 3 s: flag, arc length /20, time to enter /3.
-constexpr int kEgoInteraction = 10;
+//  brings it into the corridor within 3 s: flag, arc length /20, time to enter /3;
+//  stop line = the next line the expert would hold at (red, yellow, or a stop sign the ego has
+//  not yet stopped for; from the ego features, not agents): flag, deceleration needed to stop
+//  0.5 m before it /5 (≤ 2), the IDM acceleration towards it as a standing obstacle /3.
+constexpr int kEgoInteraction = 13;
 struct InteractionFeatures {
   float v[kEgoInteraction] = {};
   // Diagnostics (not model inputs): slots of the leader / crossing agent (-1: none) and the
