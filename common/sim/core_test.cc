@@ -1,6 +1,9 @@
 // EpisodeCore pieces: slot map rules, comfort score, options validation.
 #include "common/sim/episode_core.h"
 
+#include <cmath>
+#include <string>
+
 #include <gtest/gtest.h>
 
 namespace rdar::sim {
@@ -68,6 +71,51 @@ TEST(SimOptions, LoadFromYamlRejectsUnknownKey) {
   Status st = LoadAndValidate(sb, &ob);
   EXPECT_FALSE(st.ok());
   EXPECT_NE(st.message().find("colision"), std::string::npos) << st;
+}
+
+// More agents in range than slots: the ones nearest to the ego's path are observed. A car stopped
+// 35 m ahead on the route is seen although 20 pedestrians beside and behind the ego are nearer to
+// it (first-come slots hid such a car until 15 m); the farthest pedestrians are left out.
+TEST(EpisodeCore, FullSceneKeepsTheAgentsNearestToThePath) {
+  SimOptions o;
+  o.scene.max_agents = 8;
+  EpisodeCore core(o);
+  RouteInfo route;
+  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
+  route.speed_limits = {{0.0, 13.9}};
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(2.75, 0), 0.0};  // front bumper at s = 5
+  ego.speed = 10;
+  WorldState world;
+  for (int i = 0; i < 20; ++i) {  // pedestrians 6–15 m beside / behind the ego
+    AgentState a;
+    a.key = "ped" + std::to_string(i);
+    a.type = scene::kTypePedestrian;
+    a.centre = Pose{Vec2(2.75 - 6.0 + 0.5 * i, (i % 2 ? 1 : -1) * (6.0 + 0.4 * i)), 0.0};
+    a.length = 0.3;
+    a.width = 0.5;
+    world.agents.push_back(a);
+  }
+  AgentState car;
+  car.key = "car_ahead";
+  car.centre = Pose{Vec2(40.0, 0.2), 0.0};
+  world.agents.push_back(car);
+  core.Begin(nullptr, route, ego, world, 10, 0.0);
+  StepResult r;
+  core.Observe(world, &r);
+  ASSERT_EQ(r.scene.num_agents(), 8);
+  bool car_seen = false;
+  for (int k = 0; k < o.scene.max_agents; ++k) {
+    if (!r.scene.agent_mask[k]) continue;
+    const float* f = r.scene.agent(k, o.scene.agent_dim());
+    if (f[scene::kAgType0 + scene::kTypeCar] > 0.5f) {
+      car_seen = true;
+      EXPECT_NEAR(f[scene::kAgX], 40.0 - 2.75, 1e-3);
+    } else {
+      EXPECT_LT(std::hypot(f[scene::kAgX], f[scene::kAgY]), 10.5);  // only the nearest pedestrians
+    }
+  }
+  EXPECT_TRUE(car_seen);
 }
 
 }  // namespace

@@ -274,18 +274,29 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
   sc.ego[scene::kEgoControl0 + next_ctrl] = 1.f;
   sc.ego[scene::kEgoHasStopped] = stopped ? 1.f : 0.f;
 
-  // Agents, nearest first.
-  const double r2 = static_cast<double>(spec.agent_radius_m) * spec.agent_radius_m;
+  // Agents within the radius, nearest to the ego's path first: the key is the smaller of the
+  // distance to the ego and the distance to the route ahead (front bumper … + radius). When more
+  // than N_max agents are in range only the first N_max are observed (an agent that drops out loses
+  // its slot). Plain first-come slots kept a car stopped 35 m ahead on the route out of a scene
+  // already full of pedestrians on the sidewalks, so the ego (and π^D) saw it only at 15 m.
+  const double radius = spec.agent_radius_m, r2 = radius * radius;
   std::vector<std::pair<double, int>> near;
   near.reserve(world.agents.size());
   for (size_t i = 0; i < world.agents.size(); ++i) {
     const Vec2 d = world.agents[i].centre.p - ego_.centre.p;
     const double d2 = d.dot(d);
-    if (d2 <= r2) near.emplace_back(d2, static_cast<int>(i));
+    if (d2 > r2) continue;
+    double key = std::sqrt(d2);
+    if (route_.line.length() > 0) {
+      const auto pr = route_.line.Project(world.agents[i].centre.p, s_front_, s_front_ + radius);
+      key = std::min(key, pr.distance);
+    }
+    near.emplace_back(key, static_cast<int>(i));
   }
   std::sort(near.begin(), near.end(), [&](const auto& a, const auto& b) {
     return a.first != b.first ? a.first < b.first : world.agents[a.second].key < world.agents[b.second].key;
   });
+  if (static_cast<int>(near.size()) > spec.max_agents) near.resize(spec.max_agents);
   std::vector<const std::string*> keys;
   keys.reserve(near.size());
   for (const auto& n : near) keys.push_back(&world.agents[n.second].key);

@@ -315,8 +315,13 @@ int main(int argc, char** argv) {
   std::vector<Check> checks = {
       {fmt::format("unmasked collision {:.1f}% ≤ log {:.1f}% + 2", pts(A.collision), pts(L.collision)), pts(A.collision) <= pts(L.collision) + 2},
       {fmt::format("progress ratio {:.3f} in [0.85, 1.15]", A.progress_ratio.mean), A.progress_ratio.mean >= 0.85 && A.progress_ratio.mean <= 1.15},
-      {fmt::format("red light {:.1f}% within 2 of log {:.1f}%", pts(A.red_light), pts(L.red_light)), std::abs(pts(A.red_light) - pts(L.red_light)) <= 2},
-      {fmt::format("stop line {:.1f}% within 2 of log {:.1f}%", pts(A.stop_line), pts(L.stop_line)), std::abs(pts(A.stop_line) - pts(L.stop_line)) <= 2},
+      // Violations are one-sided like collisions: π^D may break fewer rules than the log. SUMO's
+      // own driver rolls through a share of priority_stop signs (sumo.md); a π^D that stops
+      // there is not a worse driver for measuring relevance. The two-sided gap is printed too.
+      {fmt::format("red light {:.1f}% ≤ log {:.1f}% + 2 (difference {:+.1f} points)", pts(A.red_light), pts(L.red_light), pts(A.red_light) - pts(L.red_light)),
+       pts(A.red_light) <= pts(L.red_light) + 2},
+      {fmt::format("stop line {:.1f}% ≤ log {:.1f}% + 2 (difference {:+.1f} points)", pts(A.stop_line), pts(L.stop_line), pts(A.stop_line) - pts(L.stop_line)),
+       pts(A.stop_line) <= pts(L.stop_line) + 2},
       {fmt::format("dense: random-{} collision {:.1f}% ≥ 3 × unmasked {:.1f}% (and > 0)", ro.visible_k, pts(K.collision), pts(AD.collision)),
        K.collision.hits > 0 && pts(K.collision) >= 3 * pts(AD.collision)},
   };
