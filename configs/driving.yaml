@@ -16,7 +16,7 @@ model:
     accel_bins: [-7.0, -6.0, -5.0, -4.0, -3.0, -2.0, -1.2, -0.6, 0.0, 0.4, 0.8, 1.3, 1.9, 2.6]
 train:
   epochs: 8
-  label: hybrid               # log states: SUMO acceleration + expert pure-pursuit curvature
+  label: expert               # the expert controller's action on every state (sim_options.h, ExpertOptions): one consistent driver
   batch_size: 64
   val_fraction: 0.1
   mask_prob: 0.4              # random agent masking

@@ -37,7 +37,8 @@ sim:
   start_jitter_s: 30
 
 driving:
-  kind: scripted             # the frozen π^D
+  kind: model                # the frozen π^D (issue 5); `kind: scripted` = the rule-based stand-in
+  model_file: models/pi_d.bin  # relative to this file; reproduced by deploy/train_driving.sh (common/driving/README.md)
 
 evaluator:
   backend: sumo

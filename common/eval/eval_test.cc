@@ -17,6 +17,8 @@
 
 #include <gtest/gtest.h>
 
+#include "common/driving/rollout.h"
+#include "common/eval/driving_factory.h"
 #include "common/eval/metrics.h"
 #include "common/eval/plan.h"
 #include "common/eval/report.h"
@@ -750,4 +752,42 @@ TEST(RealCity, Ingolstadt7EpisodeAndLogRun) {
   ASSERT_TRUE(frames.ok()) << frames.status();
   EXPECT_GT(frames.value(), 0);
   fs::remove_all(dir);
+}
+
+// The main job's π^D (configs/quick.yaml, `driving:`): the committed model file loads for the
+// experiment's scene spec (its model family, architecture and spec hashes match this code; a
+// feature change without retraining fails here) and drives fake-simulator episodes, with every
+// agent visible and with 4.
+TEST(DefaultDrivingPolicy, MainJobConfigLoadsTheCommittedModelAndItDrives) {
+  const std::string cfg = std::string(RDAR_SOURCE_DIR) + "/configs/quick.yaml";
+  auto root = LoadYamlFile(cfg);
+  ASSERT_TRUE(root.ok()) << root.status();
+  ConfigSection top(*root, cfg);
+  auto sec = top.Section("driving");
+  ASSERT_TRUE(sec.ok()) << sec.status();
+  DrivingOptions d;
+  ASSERT_TRUE(d.LoadFrom(*sec).ok());
+  ASSERT_TRUE(d.Validate().ok());
+  EXPECT_EQ(d.kind, "model");
+  ASSERT_TRUE(fs::exists(d.model_file)) << d.model_file;
+  sim::SimOptions so;
+  auto scene_sec = top.Section("scene");
+  ASSERT_TRUE(scene_sec.ok());
+  ASSERT_TRUE(LoadAndValidate(*scene_sec, &so.scene).ok());
+  double flops = -1;
+  auto pol = MakeDrivingPolicy(d, so.scene, &flops);
+  ASSERT_TRUE(pol.ok()) << pol.status();
+  so.episode_steps = 120;
+  auto fake = sim::FakeSimulator::Create(so);
+  ASSERT_TRUE(fake.ok());
+  for (int k : {-1, 4}) {
+    driving::RolloutOptions ro;
+    ro.driver = driving::Driver::kPolicy;
+    ro.visible_k = k;
+    ro.seed = 7;
+    auto ep = driving::RunEpisode(fake->get(), {"fake", 11}, pol->get(), ro);
+    ASSERT_TRUE(ep.ok()) << ep.status();
+    EXPECT_FALSE(ep->summary.off_road) << "visible " << k;
+    EXPECT_GT(ep->summary.progress_m, 30.0) << "visible " << k << ": " << ep->summary.done_reason;
+  }
 }

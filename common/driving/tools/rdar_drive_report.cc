@@ -167,6 +167,7 @@ int main(int argc, char** argv) {
   if (evals.empty()) tools::DieIf(Status::InvalidArgument(fmt::format("'{}' has no eval scenarios", sets_path)), "scenario sets");
   const char* names[3] = {"log", "all visible", "random k visible"};
   std::vector<EvalEpisode> all[3], dense[3];
+  int stationary_hits[3] = {0, 0, 0}, hits[3] = {0, 0, 0};  // collisions / those with the ego (nearly) stopped
   FILE* csv = std::fopen((out + "/episodes.csv").c_str(), "w");
   if (!csv) tools::DieIf(Status::IoError("cannot write " + out + "/episodes.csv"), "output");
   std::fprintf(csv, "scenario,seed,condition,steps,mean_agents,collision,off_road,red_light,stop_line,comfort,progress_m,log_progress_m,done_reason,hit_x,hit_y,hit_type,hit_ego_speed\n");
@@ -272,6 +273,10 @@ int main(int argc, char** argv) {
     const bool is_dense = oc[0].mean_agents >= ro.dense_agents;
     for (int c = 0; c < 3; ++c) {
       EvalEpisode e{oc[c].summary, oc[0].summary.progress_m, oc[c].mean_agents};
+      if (oc[c].summary.collision) {
+        ++hits[c];
+        stationary_hits[c] += oc[c].hit_ego_speed < 0.5;
+      }
       all[c].push_back(e);
       if (is_dense) dense[c].push_back(e);
       const auto& s = oc[c].summary;
@@ -325,6 +330,10 @@ int main(int argc, char** argv) {
       {fmt::format("dense: random-{} collision {:.1f}% ≥ 3 × unmasked {:.1f}% (and > 0)", ro.visible_k, pts(K.collision), pts(AD.collision)),
        K.collision.hits > 0 && pts(K.collision) >= 3 * pts(AD.collision)},
   };
+  md += fmt::format("\nCollisions with the ego (nearly) stopped (< 0.5 m/s when hit: the other agent ran into it — nuPlan counts these as not at "
+                    "fault): log {} of {}, all visible {} of {}, random {} {} of {}. "
+                    "The checks below count every collision (DESIGN.md §4).\n",
+                    stationary_hits[0], hits[0], stationary_hits[1], hits[1], ro.visible_k, stationary_hits[2], hits[2]);
   md += "\n## Acceptance checks (issue 5)\n\n";
   for (const auto& c : checks) md += fmt::format("- [{}] {}\n", c.pass ? "x" : " ", c.what);
   FILE* f = std::fopen((out + "/report.md").c_str(), "w");
