@@ -1,5 +1,6 @@
 #include "services/common/driver_loader.h"
 
+#include "common/core/log.h"
 #include "common/eval/driving_factory.h"
 
 namespace rdar::services {
@@ -10,7 +11,12 @@ Result<std::shared_ptr<const driving::DrivingPolicy>> LoadDriver(const service::
   eval::DrivingOptions o;
   RDAR_RETURN_IF_ERROR(LoadAndValidate(s, &o));
   double flops = 0;
-  return eval::MakeDrivingPolicy(o, ctx.scene, &flops);
+  auto p = eval::MakeDrivingPolicy(o, ctx.scene, &flops);
+  if (p.ok()) {
+    if (o.kind == "model") log::Info("driving policy: model '{}'", o.model_file);
+    else log::Info("driving policy: scripted stand-in (driving.kind: scripted)");
+  }
+  return p;
 }
 
 }  // namespace rdar::services
