@@ -165,16 +165,23 @@ TEST(DrivingModel, ReferenceCurvatureFollowsARightBend) {
   EXPECT_GT(k, -2.0 / R);
 }
 
-TEST(DrivingModel, InteractionFeaturesSeeOnlyVisibleLeaderAndCrossers) {
-  scene::SceneSpec spec;
+// An empty scene with an ego of 4.5 m at `speed` (limit 13.9 m/s); `straight` adds a straight
+// route from the front bumper 100 m ahead.
+scene::Scene EgoScene(const scene::SceneSpec& spec, float speed, bool straight) {
   scene::Scene s = scene::Scene::Empty(spec);
   s.ego[scene::kEgoLength] = 4.5f;
-  s.ego[scene::kEgoSpeed] = 10.f;
+  s.ego[scene::kEgoSpeed] = speed;
   s.ego[scene::kEgoSpeedLimit] = 13.9f;
-  for (int k = 0; k < spec.route_points; ++k) {  // straight route ahead from the front bumper
+  for (int k = 0; straight && k < spec.route_points; ++k) {
     s.route[2 * k] = static_cast<float>(2.25 + 100.0 * k / (spec.route_points - 1));
     s.route_mask[k] = 1;
   }
+  return s;
+}
+
+TEST(DrivingModel, InteractionFeaturesSeeOnlyVisibleLeaderAndCrossers) {
+  scene::SceneSpec spec;
+  scene::Scene s = EgoScene(spec, 10.f, true);
   auto put = [&](int slot, float x, float y, float vx, float vy) {
     float* f = s.agent(slot, spec.agent_dim());
     f[scene::kAgX] = x;
@@ -253,10 +260,7 @@ TEST(DrivingPolicyFile, RoundTripAndRefusals) {
 // so this also checks the densified projection: their chords cut the corner by ~0.6 m.
 TEST(DrivingModel, InteractionFeaturesPedestrianCorridorOnATightTurn) {
   scene::SceneSpec spec;
-  scene::Scene s = scene::Scene::Empty(spec);
-  s.ego[scene::kEgoLength] = 4.5f;
-  s.ego[scene::kEgoSpeed] = 3.f;
-  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  scene::Scene s = EgoScene(spec, 3.f, false);
   const double R = 6.0, arc_end = R * M_PI / 2;  // quarter circle to the right, then straight (−y)
   auto path = [&](double a, double* x, double* y) {
     if (a <= arc_end) {
@@ -303,15 +307,8 @@ TEST(DrivingModel, InteractionFeaturesPedestrianCorridorOnATightTurn) {
 // and for a stop sign not yet served, absent at green and once the ego has stopped.
 TEST(DrivingModel, InteractionFeaturesStopLine) {
   scene::SceneSpec spec;
-  scene::Scene s = scene::Scene::Empty(spec);
-  s.ego[scene::kEgoLength] = 4.5f;
-  s.ego[scene::kEgoSpeed] = 12.f;
-  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  scene::Scene s = EgoScene(spec, 12.f, true);
   s.ego[scene::kEgoStopLineDist] = 20.f;
-  for (int k = 0; k < spec.route_points; ++k) {
-    s.route[2 * k] = static_cast<float>(2.25 + 100.0 * k / (spec.route_points - 1));
-    s.route_mask[k] = 1;
-  }
   auto with = [&](int control, bool stopped) {
     for (int k = 0; k < scene::kNumControls; ++k) s.ego[scene::kEgoControl0 + k] = k == control ? 1.f : 0.f;
     s.ego[scene::kEgoHasStopped] = stopped ? 1.f : 0.f;
