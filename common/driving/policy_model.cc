@@ -250,10 +250,11 @@ void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double*
 
 // ---- Interaction features ------------------------------------------------------------------
 
-InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
+namespace {
+// `route`: DenseRoute of the scene (computed once per scene by the caller).
+InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vector<double>& route) {
   constexpr double kMaxGap = 80.0, kAMax = 2.0, kBComf = 3.0, kHeadway = 1.2, kMinGap = 2.5;
   InteractionFeatures out;
-  const std::vector<double> route = DenseRoute(s, RouteLength(s));
   const int ad = scene::kAgentDim;
   const int N = static_cast<int>(s.agent_mask.size());
   const double v = std::max(0.0, static_cast<double>(s.ego[scene::kEgoSpeed]));
@@ -322,6 +323,9 @@ InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) {
   }
   return out;
 }
+}  // namespace
+
+InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) { return InteractionFeaturesOn(s, DenseRoute(s, RouteLength(s))); }
 
 // ---- Model ---------------------------------------------------------------------------------
 
@@ -389,9 +393,9 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
     out.ego(b, ed + 1) = static_cast<T>(std::min(10.0 * k_near, 5.0));
     out.ego(b, ed + 2) = static_cast<T>(std::min(10.0 * k_far, 5.0));
     out.ego(b, ed + 3) = static_cast<T>(std::min(v * v * std::max(k_near, k_far) / 4.0, 5.0));
-    const InteractionFeatures inter = ComputeInteractionFeatures(s);
-    for (int k = 0; k < kEgoInteraction; ++k) out.ego(b, ed + 4 + k) = static_cast<T>(inter.v[k]);
     const std::vector<double> dense_route = DenseRoute(s, RouteLength(s));
+    const InteractionFeatures inter = InteractionFeaturesOn(s, dense_route);
+    for (int k = 0; k < kEgoInteraction; ++k) out.ego(b, ed + 4 + k) = static_cast<T>(inter.v[k]);
     for (int i = 0; i < R; ++i) {
       const bool m = s.route_mask[i] != 0;
       out.route(b, 3 * i) = m ? static_cast<T>(s.route[2 * i] / 20.f) : T(0);
