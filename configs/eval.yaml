@@ -25,8 +25,8 @@ eval:
     frames: 25
     every: 1                    # every n-th step
 driving:                        # π^D
-  kind: scripted                # scripted (rule-based IDM stand-in) | model (frozen π^D file)
-  # model_file: runs/driving/pi_d.bin   # kind = model: file written by rdar_drive_train
+  kind: model                   # model (frozen π^D file) | scripted (rule-based IDM stand-in)
+  model_file: models/pi_d.bin   # relative to this file: the committed default (deploy/train_driving.sh)
   flops_per_scene: -1           # π^D FLOPs per scene for attribution's FLOP count (-1: policy estimate)
   scripted: {sigma_mps2: 0.6, time_headway_s: 1.2, corridor_half_width_m: 1.6, horizon_m: 60}
 methods:                        # one entry per method; `name` defaults to rdar_<arch> or the kind
