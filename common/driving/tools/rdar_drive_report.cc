@@ -180,8 +180,12 @@ int main(int argc, char** argv) {
   }
   const auto t0 = std::chrono::steady_clock::now();
   int skipped = 0, invalid = 0;
+  size_t todo = 0, done = 0;  // pairs selected by --only-evals (all by default) / finished
+  for (size_t i = 0; i < evals.size(); ++i)
+    todo += only_evals.empty() || std::find(only_evals.begin(), only_evals.end(), static_cast<int>(i)) != only_evals.end();
   for (size_t i = 0; i < evals.size(); ++i) {
     if (!only_evals.empty() && std::find(only_evals.begin(), only_evals.end(), static_cast<int>(i)) == only_evals.end()) continue;
+    ++done;  // skipped and failed pairs count too (progress and ETA over the selected pairs)
     if (std::find(skip_evals.begin(), skip_evals.end(), static_cast<int>(i)) != skip_evals.end()) {
       log::Warn("eval {} ({}, seed {}) skipped: --skip-evals", i, evals[i].first, evals[i].second);
       skipped += 1;
@@ -199,8 +203,7 @@ int main(int argc, char** argv) {
       log::Warn("eval {}: {}", i, simr.status().ToString());
       return 1;
     }
-    bool ok = true;
-    for (int c = 0; c < 3 && ok; ++c) {
+    for (int c = 0; c < 3; ++c) {
       RolloutOptions opt;
       opt.driver = c == 0 ? Driver::kLog : Driver::kPolicy;
       opt.choice = choice;
@@ -259,7 +262,6 @@ int main(int argc, char** argv) {
         return 2;
       }
     }
-    (void)ok;
     return 0;
     };
     EpisodeOutcome oc[3];
@@ -286,10 +288,10 @@ int main(int argc, char** argv) {
     }
     std::fflush(csv);
     const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::fprintf(stderr, "[report] %zu/%zu  agents %.0f  log %s %.0fm | all %s %.0fm | random-%d %s %.0fm   %.0fs, ETA %.0fs\n", i + 1,
-                 evals.size(), oc[0].mean_agents, oc[0].summary.done_reason.c_str(), oc[0].summary.progress_m, oc[1].summary.done_reason.c_str(),
+    std::fprintf(stderr, "[report] pair %zu: %zu/%zu  agents %.0f  log %s %.0fm | all %s %.0fm | random-%d %s %.0fm   %.0fs, ETA %.0fs\n", i, done,
+                 todo, oc[0].mean_agents, oc[0].summary.done_reason.c_str(), oc[0].summary.progress_m, oc[1].summary.done_reason.c_str(),
                  oc[1].summary.progress_m, ro.visible_k, oc[2].summary.done_reason.c_str(), oc[2].summary.progress_m, el,
-                 el / (i + 1) * (evals.size() - i - 1));
+                 el / done * (todo - done));
   }
   std::fclose(csv);
   if (trace) std::fclose(trace);
