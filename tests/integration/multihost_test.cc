@@ -56,12 +56,25 @@ class Namespaces {
   bool ok() const { return ok_; }
   std::string ns(const std::string& h) const { return base_ + h; }
   std::string server_ip() const { return subnet_ + ".1"; }
+  // `argv` run inside namespace `h` (ip netns exec).
+  std::vector<std::string> In(const std::string& h, const std::vector<std::string>& argv) const {
+    std::vector<std::string> a = {"/usr/sbin/ip", "netns", "exec", ns(h)};
+    a.insert(a.end(), argv.begin(), argv.end());
+    return a;
+  }
 
  private:
   std::string base_, subnet_;
   std::vector<std::string> made_;
   bool ok_ = false;
 };
+
+// The `experiment:` section both tests share: its own domain and topics, the network QoS profile
+// and the discovery server at `ds` (ip:port).
+std::string NetworkExperiment(int domain, const std::string& prefix, const std::string& dir, const std::string& ds) {
+  return "experiment:\n  domain_id: " + std::to_string(domain) + "\n  topic_prefix: " + prefix + "\n  run_dir: " + dir +
+         "\n  qos_file: " + RDAR_SOURCE_DIR + "/configs/qos/rdar_qos_network.xml\n  discovery_server: \"" + ds + "\"\n";
+}
 
 double LastMetric(const std::string& jsonl, const std::string& role, const std::string& id, const std::string& m) {
   std::ifstream f(jsonl);
@@ -84,13 +97,7 @@ TEST(MultiHost, ActorsInTwoNamespacesWithDiscoveryServer) {
   const std::string dir = testing::MakeTempDir("multihost");
   const std::string config = dir + "/mh.yaml", jsonl = dir + "/monitor.jsonl";
   const std::string ds = net.server_ip() + ":11811";
-  testing::WriteFile(config, std::string(R"(experiment:
-  domain_id: 7
-  topic_prefix: mh
-  run_dir: )") + dir + R"(
-  qos_file: )" + RDAR_SOURCE_DIR + R"(/configs/qos/rdar_qos_network.xml
-  discovery_server: ")" + ds + R"("
-rdar:
+  testing::WriteFile(config, NetworkExperiment(7, "mh", dir, ds) + R"(rdar:
   unroll_length: 8
   sampling: {k_min: 1, k_max: 4}
   model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}
@@ -99,11 +106,7 @@ actor: {max_workers: 1, report_period_s: 0.3}
 sim_worker: {backend: fake, report_period_s: 0.3}
 sim: {episode_steps: 20}
 )");
-  auto in = [&](const std::string& h, std::vector<std::string> argv) {
-    std::vector<std::string> a = {"/usr/sbin/ip", "netns", "exec", net.ns(h)};
-    a.insert(a.end(), argv.begin(), argv.end());
-    return a;
-  };
+  auto in = [&](const std::string& h, const std::vector<std::string>& argv) { return net.In(h, argv); };
   auto svc = [&](const std::string& h, const std::string& role, const std::string& id) {
     return ChildProcess(in(h, {BinaryPath(role), "--config=" + config, "--id=" + id, "--log-level=info"}),
                         dir + "/" + role + "-" + id + ".log");
@@ -142,13 +145,7 @@ TEST(MultiHost, DeployToolStartsActorsOnOtherHosts) {
   const std::string dir = testing::MakeTempDir("multihost_deploy");
   const std::string config = dir + "/mh.yaml", hosts = dir + "/hosts.yaml", jsonl = dir + "/monitor.jsonl";
   const std::string ds = net.server_ip() + ":11811";
-  testing::WriteFile(config, std::string(R"(experiment:
-  domain_id: 8
-  topic_prefix: mhd
-  run_dir: )") + dir + R"(
-  qos_file: )" + RDAR_SOURCE_DIR + R"(/configs/qos/rdar_qos_network.xml
-  discovery_server: ")" + ds + R"("
-rdar:
+  testing::WriteFile(config, NetworkExperiment(8, "mhd", dir, ds) + R"(rdar:
   unroll_length: 8
   model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}
 learner: {batch_size: 2, publish_every: 1, report_period_s: 0.3}
@@ -161,11 +158,7 @@ deploy: {actors: 0, evaluators: 0, discovery_server: ")" + ds + R"(", grace_s: 1
                                 net.ns("b") + "], actors: 1, workers_per_actor: 1}\n");
   const std::string tool = std::string(RDAR_SOURCE_DIR) + "/deploy/rdar";
   const std::vector<std::string> env = {std::string("BUILD_DIR=") + RDAR_BINARY_DIR};
-  auto in_s = [&](std::vector<std::string> argv) {
-    std::vector<std::string> a = {"/usr/sbin/ip", "netns", "exec", net.ns("s")};
-    a.insert(a.end(), argv.begin(), argv.end());
-    return a;
-  };
+  auto in_s = [&](const std::vector<std::string>& argv) { return net.In("s", argv); };
   ChildProcess start(in_s({tool, "start", config, "--hosts", hosts}), dir + "/start.log", env);
   ASSERT_EQ(start.Wait(60), 0) << start.ReadLog();
   EXPECT_NE(start.ReadLog().find("1 discovery_server"), std::string::npos) << start.ReadLog();
