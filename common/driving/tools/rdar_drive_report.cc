@@ -198,71 +198,71 @@ int main(int argc, char** argv) {
     // One eval pair (log, all visible, random k) in a child process: a SUMO assertion (sumo.md,
     // e.g. MSVehicle::getBackPositionOnLane) then costs that pair, never the report.
     auto run_pair = [&](EpisodeOutcome* oc) -> int {  // 0 ok, 1 error, 2 invalid start
-    auto simr = sim::SumoSimulator::Create(so, sumo);
-    if (!simr.ok()) {
-      log::Warn("eval {}: {}", i, simr.status().ToString());
-      return 1;
-    }
-    for (int c = 0; c < 3; ++c) {
-      RolloutOptions opt;
-      opt.driver = c == 0 ? Driver::kLog : Driver::kPolicy;
-      opt.choice = choice;
-      opt.visible_k = c == 2 ? ro.visible_k : -1;
-      opt.seed = req.seed;
-      opt.clip_accel_min = so.ego.accel_min_mps2;
-      opt.clip_accel_max = so.ego.accel_max_mps2;
-      opt.clip_curvature = so.ego.max_abs_curvature * 0.98;
-      StepCallback cb;
-      if (trace) {
-        cb = [&, i, c](const sim::StepResult& b, const sim::Action& a, const sim::StepResult& after) -> Status {
-          const auto& sc = b.scene;
-          const InteractionFeatures in = ComputeInteractionFeatures(sc);
-          int ctrl = 0;
-          for (int k = 0; k < scene::kNumControls; ++k)
-            if (sc.ego[scene::kEgoControl0 + k] > 0.5f) ctrl = k;
-          int near = -1;
-          double best = 1e9;
-          int visible = 0;
-          for (size_t j = 0; j < sc.agent_mask.size(); ++j) {
-            if (!sc.agent_mask[j]) continue;
-            ++visible;
-            const float* f = sc.agent(static_cast<int>(j), scene::kAgentDim);
-            const double d = std::hypot(f[scene::kAgX], f[scene::kAgY]);
-            if (d < best) best = d, near = static_cast<int>(j);
-          }
-          const float* nf = near >= 0 ? sc.agent(near, scene::kAgentDim) : nullptr;
-          int nt = -1;
-          if (nf)
-            for (int k = 0; k < scene::kNumAgentTypes; ++k)
-              if (nf[scene::kAgType0 + k] > 0.5f) nt = k;
-          const float* lf = in.leader_slot >= 0 ? sc.agent(in.leader_slot, scene::kAgentDim) : nullptr;
-          int lt = -1;
-          if (lf)
-            for (int k = 0; k < scene::kNumAgentTypes; ++k)
-              if (lf[scene::kAgType0 + k] > 0.5f) lt = k;
-          const auto& e = after.events;
-          std::string ev = e.collision ? "collision:" + e.collided_with : e.red_light ? "red_light" : e.stop_line ? "stop_line" : e.off_road ? "off_road" : "";
-          fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
-                     i, c == 0 ? "log" : c == 1 ? "all" : "random_k", b.step, b.ego.route_s, b.ego.kin.speed, a.accel, a.curvature,
-                     b.expert_action.accel, sc.ego[scene::kEgoStopLineDist], ctrl, sc.ego[scene::kEgoHasStopped], in.v[0], in.v[1] * 20.0,
-                     in.v[2] * 10.0, in.v[5] * 3.0, in.v[7], in.v[8] * 20.0, in.leader_lat, lf ? lf[scene::kAgX] : 0.f, lf ? lf[scene::kAgY] : 0.f,
-                     lt, nf ? nf[scene::kAgX] : 0.f, nf ? nf[scene::kAgY] : 0.f, nt, nf ? nf[scene::kAgVx] : 0.f, nf ? nf[scene::kAgVy] : 0.f, visible, ev);
-          return Status::Ok();
-        };
-      }
-      auto r = RunEpisode(simr->get(), req, pol->get(), opt, cb);
-      if (!r.ok()) {
-        log::Warn("eval {} ({}, seed {}) {} skipped: {}", i, req.scenario, req.seed, names[c], r.status().ToString());
+      auto simr = sim::SumoSimulator::Create(so, sumo);
+      if (!simr.ok()) {
+        log::Warn("eval {}: {}", i, simr.status().ToString());
         return 1;
       }
-      oc[c] = *r;
-      if (c == 0 && oc[0].steps <= ro.invalid_start_steps && (oc[0].summary.collision || oc[0].summary.off_road)) {
-        log::Info("eval {} ({}, seed {}): log ended at step {} by {}: invalid start, excluded", i, req.scenario, req.seed, oc[0].steps,
-                  oc[0].summary.done_reason);
-        return 2;
+      for (int c = 0; c < 3; ++c) {
+        RolloutOptions opt;
+        opt.driver = c == 0 ? Driver::kLog : Driver::kPolicy;
+        opt.choice = choice;
+        opt.visible_k = c == 2 ? ro.visible_k : -1;
+        opt.seed = req.seed;
+        opt.clip_accel_min = so.ego.accel_min_mps2;
+        opt.clip_accel_max = so.ego.accel_max_mps2;
+        opt.clip_curvature = so.ego.max_abs_curvature * 0.98;
+        StepCallback cb;
+        if (trace) {
+          cb = [&, i, c](const sim::StepResult& b, const sim::Action& a, const sim::StepResult& after) -> Status {
+            const auto& sc = b.scene;
+            const InteractionFeatures in = ComputeInteractionFeatures(sc);
+            int ctrl = 0;
+            for (int k = 0; k < scene::kNumControls; ++k)
+              if (sc.ego[scene::kEgoControl0 + k] > 0.5f) ctrl = k;
+            int near = -1;
+            double best = 1e9;
+            int visible = 0;
+            for (size_t j = 0; j < sc.agent_mask.size(); ++j) {
+              if (!sc.agent_mask[j]) continue;
+              ++visible;
+              const float* f = sc.agent(static_cast<int>(j), scene::kAgentDim);
+              const double d = std::hypot(f[scene::kAgX], f[scene::kAgY]);
+              if (d < best) best = d, near = static_cast<int>(j);
+            }
+            const float* nf = near >= 0 ? sc.agent(near, scene::kAgentDim) : nullptr;
+            int nt = -1;
+            if (nf)
+              for (int k = 0; k < scene::kNumAgentTypes; ++k)
+                if (nf[scene::kAgType0 + k] > 0.5f) nt = k;
+            const float* lf = in.leader_slot >= 0 ? sc.agent(in.leader_slot, scene::kAgentDim) : nullptr;
+            int lt = -1;
+            if (lf)
+              for (int k = 0; k < scene::kNumAgentTypes; ++k)
+                if (lf[scene::kAgType0 + k] > 0.5f) lt = k;
+            const auto& e = after.events;
+            std::string ev = e.collision ? "collision:" + e.collided_with : e.red_light ? "red_light" : e.stop_line ? "stop_line" : e.off_road ? "off_road" : "";
+            fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
+                       i, c == 0 ? "log" : c == 1 ? "all" : "random_k", b.step, b.ego.route_s, b.ego.kin.speed, a.accel, a.curvature,
+                       b.expert_action.accel, sc.ego[scene::kEgoStopLineDist], ctrl, sc.ego[scene::kEgoHasStopped], in.v[0], in.v[1] * 20.0,
+                       in.v[2] * 10.0, in.v[5] * 3.0, in.v[7], in.v[8] * 20.0, in.leader_lat, lf ? lf[scene::kAgX] : 0.f, lf ? lf[scene::kAgY] : 0.f,
+                       lt, nf ? nf[scene::kAgX] : 0.f, nf ? nf[scene::kAgY] : 0.f, nt, nf ? nf[scene::kAgVx] : 0.f, nf ? nf[scene::kAgVy] : 0.f, visible, ev);
+            return Status::Ok();
+          };
+        }
+        auto r = RunEpisode(simr->get(), req, pol->get(), opt, cb);
+        if (!r.ok()) {
+          log::Warn("eval {} ({}, seed {}) {} skipped: {}", i, req.scenario, req.seed, names[c], r.status().ToString());
+          return 1;
+        }
+        oc[c] = *r;
+        if (c == 0 && oc[0].steps <= ro.invalid_start_steps && (oc[0].summary.collision || oc[0].summary.off_road)) {
+          log::Info("eval {} ({}, seed {}): log ended at step {} by {}: invalid start, excluded", i, req.scenario, req.seed, oc[0].steps,
+                    oc[0].summary.done_reason);
+          return 2;
+        }
       }
-    }
-    return 0;
+      return 0;
     };
     EpisodeOutcome oc[3];
     const int code = RunPairIsolated(run_pair, oc, trace);
