@@ -148,6 +148,36 @@ TEST(DrivingModel, TargetsAndActions) {
   EXPECT_NEAR(model->ActionOf(s, static_cast<int>(std::max_element(t.begin(), t.end()) - t.begin())).accel, -7.0, 1e-9);
 }
 
+TEST(DrivingModel, LocalMeanDecodeRecoversTheLabelAndIgnoresAFarMode) {
+  auto model = SmallModel();
+  auto scenes = FakeScenes(1, 2);
+  const scene::Scene& s = scenes[0];
+  const double kref = ReferenceCurvature(s, model->options().actions);
+  // A sharp two-hot distribution (the training target of accel 0.55, curvature offset +0.02)
+  // plus a second mode far away (hard brake): the mode bin alone is off by a bin's fraction, the
+  // local mean around it gives the label back; the far mode does not pull it.
+  ActionProbs p(model->num_actions());
+  model->EncodeTarget(s, {0.55, kref + 0.02}, p.data());
+  for (float& x : p) x *= 0.75f;
+  ActionProbs brake(model->num_actions());
+  model->EncodeTarget(s, {-7.0, kref}, brake.data());
+  for (size_t i = 0; i < p.size(); ++i) p[i] += 0.25f * brake[i];
+  const int mode = Choose(p, ActionChoice::kMode, nullptr);
+  const sim::Action bin = model->ActionOf(s, mode);
+  EXPECT_GT(std::abs(bin.accel - 0.55) + std::abs(bin.curvature - kref - 0.02), 0.05);
+  const sim::Action a = model->Decode(s, p, mode);
+  EXPECT_NEAR(a.accel, 0.55, 1e-5);
+  EXPECT_NEAR(a.curvature, kref + 0.02, 1e-5);
+  // decode: bin is the bin itself.
+  DrivingModelOptions o = model->options();
+  o.decode = "bin";
+  auto binned = DrivingModel::Create(o, scene::SceneSpec{}).value();
+  EXPECT_EQ(binned->Decode(s, p, mode).accel, bin.accel);
+  EXPECT_EQ(binned->Decode(s, p, mode).curvature, bin.curvature);
+  o.decode = "nearest";
+  EXPECT_FALSE(o.Validate().ok());
+}
+
 TEST(DrivingModel, ReferenceCurvatureFollowsARightBend) {
   scene::SceneSpec spec;
   scene::Scene s = scene::Scene::Empty(spec);

@@ -37,6 +37,13 @@ class DrivingPolicy {
   // The simulator action of discrete action `index` in `scene` (an action may be relative to the
   // scene, e.g. to the route's curvature ahead).
   virtual sim::Action ActionOf(const scene::Scene& scene, int index) const = 0;
+  // The action to drive when `index` was chosen from `probs` (Choose): ActionOf(scene, index) by
+  // default; a policy whose bins discretise a continuous label may refine it from the
+  // distribution around the chosen bin (NeuralDrivingPolicy, option `decode`).
+  virtual sim::Action Decode(const scene::Scene& scene, const ActionProbs& probs, int index) const {
+    (void)probs;
+    return ActionOf(scene, index);
+  }
 };
 
 // Picks an action index from a distribution: the mode (ties → lowest index) or a sample.

@@ -33,8 +33,7 @@ Status CheckIncreasing(const std::string& key, const std::vector<double>& v, siz
 Status ActionSpaceOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("accel_bins", &accel_bins));
   RDAR_RETURN_IF_ERROR(s.Read("curvature_offsets", &curvature_offsets));
-  RDAR_RETURN_IF_ERROR(s.Read("lookahead_min_m", &lookahead_min_m));
-  RDAR_RETURN_IF_ERROR(s.Read("lookahead_time_s", &lookahead_time_s));
+  RDAR_RETURN_IF_ERROR(tracking.LoadFrom(s));
   RDAR_RETURN_IF_ERROR(s.Read("max_abs_curvature", &max_abs_curvature));
   return Status::Ok();
 }
@@ -44,8 +43,7 @@ Status ActionSpaceOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckIncreasing("curvature_offsets", curvature_offsets, 1));
   if (accel_bins.front() < -10.0 || accel_bins.back() > 6.0)
     return Status::OutOfRange("key 'accel_bins': values must lie in the ego's range -10..6 m/s²");
-  RDAR_RETURN_IF_ERROR(CheckRange("lookahead_min_m", lookahead_min_m, 0.5, 50));
-  RDAR_RETURN_IF_ERROR(CheckRange("lookahead_time_s", lookahead_time_s, 0, 10));
+  RDAR_RETURN_IF_ERROR(tracking.Validate(""));
   RDAR_RETURN_IF_ERROR(CheckRange("max_abs_curvature", max_abs_curvature, 0.01, 0.5));
   return Status::Ok();
 }
@@ -58,6 +56,7 @@ Status DrivingModelOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("head_hidden", &head_hidden));
   RDAR_RETURN_IF_ERROR(s.Read("init_seed", &init_seed));
   RDAR_RETURN_IF_ERROR(s.Read("choice", &choice));
+  RDAR_RETURN_IF_ERROR(s.Read("decode", &decode));
   RDAR_ASSIGN_OR_RETURN(ConfigSection a, s.Section("actions"));
   RDAR_RETURN_IF_ERROR(actions.LoadFrom(a));
   RDAR_RETURN_IF_ERROR(a.Finish());
@@ -74,6 +73,8 @@ Status DrivingModelOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("head_hidden", head_hidden, 1, 8192));
   if (choice != "mode" && choice != "sample")
     return Status::InvalidArgument(fmt::format("key 'choice' = '{}': expected mode | sample", choice));
+  if (decode != "bin" && decode != "local_mean")
+    return Status::InvalidArgument(fmt::format("key 'decode' = '{}': expected bin | local_mean", decode));
   RDAR_RETURN_IF_ERROR(actions.Validate().WithContext("actions"));
   return Status::Ok();
 }
@@ -88,48 +89,20 @@ std::string DrivingModelOptions::ToYaml() const {
   e << YAML::Key << "head_hidden" << YAML::Value << head_hidden;
   e << YAML::Key << "init_seed" << YAML::Value << static_cast<long long>(init_seed);
   e << YAML::Key << "choice" << YAML::Value << choice;
+  e << YAML::Key << "decode" << YAML::Value << decode;
   e << YAML::Key << "actions" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "accel_bins" << YAML::Value << YAML::Flow << actions.accel_bins;
   e << YAML::Key << "curvature_offsets" << YAML::Value << YAML::Flow << actions.curvature_offsets;
-  e << YAML::Key << "lookahead_min_m" << YAML::Value << actions.lookahead_min_m;
-  e << YAML::Key << "lookahead_time_s" << YAML::Value << actions.lookahead_time_s;
+  e << YAML::Key << "lambda_min_m" << YAML::Value << actions.tracking.lambda_min_m;
+  e << YAML::Key << "lambda_time_s" << YAML::Value << actions.tracking.lambda_time_s;
+  e << YAML::Key << "preview_min_m" << YAML::Value << actions.tracking.preview_min_m;
+  e << YAML::Key << "preview_time_s" << YAML::Value << actions.tracking.preview_time_s;
   e << YAML::Key << "max_abs_curvature" << YAML::Value << actions.max_abs_curvature;
   e << YAML::EndMap << YAML::EndMap;
   return e.c_str();
 }
 
 // ---- Geometry helpers ----------------------------------------------------------------------
-
-double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a) {
-  const int R = static_cast<int>(scene.route_mask.size());
-  int n = 0;
-  while (n < R && scene.route_mask[n]) ++n;
-  if (n == 0) return 0.0;
-  const double v = std::max(0.0, static_cast<double>(scene.ego[scene::kEgoSpeed]));
-  const double ld = std::max(a.lookahead_min_m, a.lookahead_time_s * v);
-  // Route point k lies k·spacing along the route from the front bumper; spacing from the points.
-  double spacing = 100.0 / std::max(1, R - 1);
-  if (n >= 2) {
-    double len = 0;
-    for (int k = 1; k < n; ++k)
-      len += std::hypot(scene.route[2 * k] - scene.route[2 * k - 2], scene.route[2 * k + 1] - scene.route[2 * k - 1]);
-    spacing = std::max(0.1, len / (n - 1));
-  }
-  const double along = std::max(0.0, ld - scene.ego[scene::kEgoLength] / 2.0);
-  const double f = along / spacing;
-  int k = static_cast<int>(std::floor(f));
-  double x, y;
-  if (k + 1 >= n) {
-    x = scene.route[2 * (n - 1)];
-    y = scene.route[2 * (n - 1) + 1];
-  } else {
-    const double t = f - k;
-    x = (1 - t) * scene.route[2 * k] + t * scene.route[2 * k + 2];
-    y = (1 - t) * scene.route[2 * k + 1] + t * scene.route[2 * k + 3];
-  }
-  const double d2 = std::max(x * x + y * y, 1e-6);
-  return std::clamp(2.0 * y / d2, -a.max_abs_curvature, a.max_abs_curvature);
-}
 
 double RouteCurvatureAhead(const scene::Scene& sc, double s0, double s1) {
   const int R = static_cast<int>(sc.route_mask.size());
@@ -325,12 +298,40 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vect
 }
 }  // namespace
 
+double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a) {
+  const int n = RouteLength(scene);
+  if (n < 2) return 0.0;
+  // The route (ego frame: box centre at the origin, heading +x) starts at the front bumper's
+  // projection; the centre's projection lies behind it, so the densified route is extended
+  // backwards along its first tangent by half a length + 3 m.
+  const std::vector<double> d = DenseRoute(scene, n);
+  std::vector<sim::Vec2> pts;
+  pts.reserve(d.size() / 2 + 1);
+  const sim::Vec2 p0(d[0], d[1]), p1(d[2], d[3]);
+  const sim::Vec2 t = p0 - p1;
+  const double back = scene.ego[scene::kEgoLength] / 2.0 + 3.0;
+  pts.push_back(p0 + t * (back / std::max(1e-6, t.norm())));
+  for (size_t k = 0; k + 1 < d.size(); k += 2) pts.emplace_back(d[k], d[k + 1]);
+  const sim::Polyline line(std::move(pts));
+  const auto pc = line.Project(sim::Vec2(0, 0));
+  auto heading = [&](double s) {
+    const sim::Vec2 q = line.PointAt(s + 1.0) - line.PointAt(s - 1.0);
+    return std::atan2(q.y, q.x);
+  };
+  const double v = std::max(0.0, static_cast<double>(scene.ego[scene::kEgoSpeed]));
+  const double pv = a.tracking.Preview(v);
+  const double h0 = heading(pc.s);
+  const double kp = sim::WrapAngle(heading(pc.s + pv) - h0) / pv;
+  const double k = sim::TrackingCurvature(pc.lateral, sim::WrapAngle(0.0 - h0), kp, v, a.tracking);
+  return std::clamp(k, -a.max_abs_curvature, a.max_abs_curvature);
+}
+
 InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) { return InteractionFeaturesOn(s, DenseRoute(s, RouteLength(s))); }
 
 // ---- Model ---------------------------------------------------------------------------------
 
 DrivingModel::DrivingModel(const DrivingModelOptions& o, const scene::SceneSpec& spec) : opt_(o), spec_(spec) {
-  layout_ = std::make_shared<nn::ParamLayout>("driving_policy_f2");
+  layout_ = std::make_shared<nn::ParamLayout>("driving_policy_f3");
   nn::ParamLayout* L = layout_.get();
   const int d = o.d_model;
   const auto relu = nn::Activation::kReLU;
@@ -511,6 +512,26 @@ sim::Action DrivingModel::ActionOf(const scene::Scene& scene, int index) const {
   a.accel = opt_.actions.accel_bins[index / nc];
   const double k = ReferenceCurvature(scene, opt_.actions) + opt_.actions.curvature_offsets[index % nc];
   a.curvature = std::clamp(k, -opt_.actions.max_abs_curvature, opt_.actions.max_abs_curvature);
+  return a;
+}
+
+sim::Action DrivingModel::Decode(const scene::Scene& scene, const ActionProbs& probs, int index) const {
+  const int nc = num_curv(), na = static_cast<int>(opt_.actions.accel_bins.size());
+  index = std::clamp(index, 0, num_actions() - 1);
+  if (opt_.decode == "bin" || static_cast<int>(probs.size()) != num_actions()) return ActionOf(scene, index);
+  const int ia = index / nc, ic = index % nc;
+  double w = 0, acc = 0, curv = 0;
+  for (int i = std::max(0, ia - 1); i <= std::min(na - 1, ia + 1); ++i)
+    for (int j = std::max(0, ic - 1); j <= std::min(nc - 1, ic + 1); ++j) {
+      const double p = probs[static_cast<size_t>(i * nc + j)];
+      w += p;
+      acc += p * opt_.actions.accel_bins[i];
+      curv += p * opt_.actions.curvature_offsets[j];
+    }
+  if (!(w > 0)) return ActionOf(scene, index);
+  sim::Action a;
+  a.accel = acc / w;
+  a.curvature = std::clamp(ReferenceCurvature(scene, opt_.actions) + curv / w, -opt_.actions.max_abs_curvature, opt_.actions.max_abs_curvature);
   return a;
 }
 

@@ -1,6 +1,6 @@
 // The learned frozen driving policy π^D (issue 5): a token transformer over ego, agent, road and
 // route tokens that outputs a categorical distribution over (acceleration bin × curvature-offset
-// bin) actions. The curvature of an action is relative to a pure-pursuit reference curvature
+// bin) actions. The curvature of an action is relative to a path-tracking reference curvature
 // computed from the scene's route ahead (ReferenceCurvature), so "follow the lane" is one action.
 //
 // Masking: absent agent slots (agent_mask == 0) are dropped while packing (PackDrivingBatch keeps
@@ -29,15 +29,17 @@ namespace rdar::driving {
 struct ActionSpaceOptions {
   std::vector<double> accel_bins = {-7.0, -4.5, -3.0, -2.0, -1.2, -0.6, 0.0, 0.4, 0.8, 1.3, 1.9, 2.6};  // m/s², increasing
   std::vector<double> curvature_offsets = {-0.1, -0.04, -0.015, 0.0, 0.015, 0.04, 0.1};  // 1/m added to κ_ref, increasing
-  double lookahead_min_m = 6.0;      // pure-pursuit lookahead from the box centre: max(min, time·v)
-  double lookahead_time_s = 0.8;
+  // The reference curvature's lateral law (common/sim/ego_model.h): the same as the expert's, so
+  // "follow the lane" is the zero offset. Keys lambda_min_m … preview_time_s in this section.
+  sim::PathTracking tracking;
   double max_abs_curvature = 0.45;   // |κ| of an action is clipped to this (1/m; ego limit is 0.5)
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };
 
-// Pure-pursuit curvature (1/m) towards the route point one lookahead ahead of the box centre,
-// from the scene's route polyline (ego frame; route point 0 is at the front bumper). 0 without route.
+// Path-tracking curvature (1/m, sim::TrackingCurvature) of the box centre on the scene's route
+// polyline (ego frame; route point 0 is at the front bumper), clipped to max_abs_curvature; 0
+// without route.
 double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a);
 
 // Architecture and behaviour options of the network.
@@ -49,6 +51,13 @@ struct DrivingModelOptions {
   int head_hidden = 96;    // hidden width of the action head
   uint64_t init_seed = 1;  // parameter initialisation seed
   std::string choice = "mode";  // "mode" | "sample": how a driver turns the distribution into an action
+  // How the chosen bin becomes an action: "bin" = its accel and curvature offset; "local_mean" =
+  // the probability-weighted mean of the accel bins and of the curvature offsets in the 3×3
+  // neighbourhood of the chosen bin. Labels are two-hot encoded between neighbouring bins, so a
+  // sharp distribution recovers the continuous label instead of snapping to a bin (the curvature
+  // offsets are 0.015–0.06 1/m apart: one bin of steering error held through a turn drifts the
+  // ego ~0.5 m towards the inside). The distribution itself is the same either way.
+  std::string decode = "local_mean";
   ActionSpaceOptions actions;
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
@@ -133,6 +142,8 @@ class DrivingModel {
   // accel and curvature − κ_ref are split linearly between their neighbouring bins.
   void EncodeTarget(const scene::Scene& scene, const sim::Action& a, float* target) const;
   sim::Action ActionOf(const scene::Scene& scene, int index) const;
+  // ActionOf refined by options().decode (see there); `probs` has num_actions() entries.
+  sim::Action Decode(const scene::Scene& scene, const ActionProbs& probs, int index) const;
 
  private:
   DrivingModel(const DrivingModelOptions& o, const scene::SceneSpec& spec);
@@ -166,6 +177,9 @@ class NeuralDrivingPolicy final : public DrivingPolicy {
   int num_actions() const override { return model_->num_actions(); }
   Status Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<ActionProbs>* out) const override;
   sim::Action ActionOf(const scene::Scene& scene, int index) const override { return model_->ActionOf(scene, index); }
+  sim::Action Decode(const scene::Scene& scene, const ActionProbs& probs, int index) const override {
+    return model_->Decode(scene, probs, index);
+  }
   // The configured choice (options().choice).
   ActionChoice choice() const { return model_->options().choice == "sample" ? ActionChoice::kSample : ActionChoice::kMode; }
   const DrivingModel& model() const { return *model_; }

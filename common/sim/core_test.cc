@@ -118,5 +118,85 @@ TEST(EpisodeCore, FullSceneKeepsTheAgentsNearestToThePath) {
   EXPECT_TRUE(car_seen);
 }
 
+
+// A route: 30 m straight east, a quarter circle of radius 8 m turning right, 30 m straight south.
+RouteInfo TightRightTurn() {
+  RouteInfo route;
+  std::vector<Vec2> pts = {Vec2(0, 0)};
+  for (int i = 0; i <= 30; ++i) pts.emplace_back(30.0 + 8.0 * std::sin(i * M_PI / 60), -8.0 + 8.0 * std::cos(i * M_PI / 60));
+  pts.emplace_back(38.0, -40.0);
+  route.line = Polyline(pts);
+  route.speed_limits = {{0.0, 7.0}};
+  return route;
+}
+
+TEST(EpisodeCore, ExpertTracksATightTurnWithoutCuttingTheCorner) {
+  SimOptions o;
+  const RouteInfo route = TightRightTurn();
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(2.75, 0), 0.0};
+  ego.speed = 7.0;
+  const WorldState world;
+  double worst = 0, turned = 0;
+  for (int step = 0; step < 45; ++step) {  // 7 m/s × 9 s: through the turn and onto the straight
+    EpisodeCore core(o);
+    core.Begin(nullptr, route, ego, world, 100, 0.0);
+    const Action a = core.Expert(world);
+    ego = StepEgo(ego, a, o.step_s, o.ego);
+    // The centre's distance from the path (the route line is the front bumper's path; the centre
+    // follows the same line).
+    worst = std::max(worst, route.line.Project(ego.centre.p).distance);
+    turned = ego.centre.yaw;
+  }
+  EXPECT_NEAR(turned, -M_PI / 2, 0.05);
+  // Pure pursuit with its 6 m lookahead (the expert's old law) cuts this corner by 0.36 m; the
+  // tracking law stays within 0.1 m.
+  EXPECT_LT(worst, 0.2) << "max distance of the ego centre from the path";
+}
+
+TEST(EpisodeCore, ExpertYieldsToAVehicleOnAConflictingInternalLane) {
+  SimOptions o;
+  RouteInfo route;
+  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
+  route.speed_limits = {{0.0, 13.9}};
+  route.junctions.push_back({40.0, 55.0, {":J_2_0", ":J_3_0"}});
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(17.75, 0), 0.0};  // front at s = 20: 20 m before the junction
+  ego.speed = 8.0;
+  auto accel_with = [&](const AgentState* a, const EgoKinematics& e) {
+    WorldState w;
+    if (a) w.agents.push_back(*a);
+    EpisodeCore core(o);
+    core.Begin(nullptr, route, e, w, 100, 0.0);
+    return core.Expert(w).accel;
+  };
+  const double free_accel = accel_with(nullptr, ego);
+  EXPECT_GT(free_accel, 0.0);
+  AgentState foe;  // crossing the junction from the north, far off the ego's corridor
+  foe.key = "foe";
+  foe.centre = Pose{Vec2(47.0, 12.0), -M_PI / 2};
+  foe.speed = 6.0;
+  foe.lane = ":J_3_0";
+  EXPECT_LT(accel_with(&foe, ego), -0.5) << "a moving vehicle inside a conflicting internal lane";
+  foe.speed = 0.2;
+  EXPECT_DOUBLE_EQ(accel_with(&foe, ego), free_accel) << "a standing one is a leader only if it is in the corridor";
+  foe.speed = 6.0;
+  foe.lane = ":J_9_0";
+  EXPECT_DOUBLE_EQ(accel_with(&foe, ego), free_accel) << "not a foe lane";
+  foe.lane = "north_0";  // about to enter a foe lane: within 2.5 s, or not
+  foe.next_internal = ":J_2_0";
+  foe.to_lane_end_m = 9.0;
+  EXPECT_LT(accel_with(&foe, ego), -0.5);
+  foe.to_lane_end_m = 30.0;
+  EXPECT_DOUBLE_EQ(accel_with(&foe, ego), free_accel);
+  foe.to_lane_end_m = 9.0;
+  EgoKinematics late = ego;  // 3 m before the junction at 12 m/s: committed, no stop possible
+  late.centre = Pose{Vec2(34.75, 0), 0.0};
+  late.speed = 12.0;
+  EXPECT_DOUBLE_EQ(accel_with(&foe, late), accel_with(nullptr, late));
+  o.expert.yield_horizon_s = 0;  // disabled
+  foe.lane = ":J_3_0";
+  EXPECT_DOUBLE_EQ(accel_with(&foe, ego), free_accel);
+}
 }  // namespace
 }  // namespace rdar::sim

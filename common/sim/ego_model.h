@@ -4,6 +4,9 @@
 // action that reproduces an observed motion (expert actions of log episodes). Plain values.
 #pragma once
 
+#include <algorithm>
+#include <string>
+
 #include "common/core/config.h"
 #include "common/core/status.h"
 #include "common/sim/geometry.h"
@@ -50,6 +53,31 @@ EgoKinematics StepEgo(const EgoKinematics& s, const Action& a, double dt, const 
 // (exact in heading; the position then matches to the extent the motion was an arc). d < 1 mm →
 // κ = 0.
 Action InverseEgo(const EgoKinematics& from, const EgoKinematics& to, double dt);
+
+// Lateral control law shared by the expert (sim.expert.tracking) and π^D's reference curvature
+// (model.actions.tracking): the box centre follows a path with the path's own curvature just ahead
+// as feedforward plus critically damped feedback on the centre's lateral offset y and heading
+// error φ, in arc length: y'' + (2/λ) y' + y/λ² = 0, λ = max(lambda_min_m, lambda_time_s · v).
+// Unlike pure pursuit towards a point ahead it does not cut corners: pure pursuit with a 6 m
+// lookahead cuts an R = 8 m quarter turn by 0.36 m (this law: < 0.1 m, core_test), and on the
+// tighter turns of the eval towns the ego stood on the inside of right turns, where bicycles hit it.
+// λ ≥ 2 steps of travel keeps the 0.2 s discrete loop well damped. Units: m, s.
+struct PathTracking {
+  double lambda_min_m = 4.0;
+  double lambda_time_s = 0.4;
+  double preview_min_m = 2.0;   // feedforward: the path's mean curvature over the next
+  double preview_time_s = 0.2;  // max(preview_min_m, preview_time_s · v) metres
+  double Lambda(double speed) const { return std::max(lambda_min_m, lambda_time_s * speed); }
+  double Preview(double speed) const { return std::max(preview_min_m, preview_time_s * speed); }
+  // Reads the four keys from `s` (a section that may hold other keys); `prefix` names it in errors.
+  Status LoadFrom(ConfigSection& s);
+  Status Validate(const std::string& prefix) const;
+};
+
+// The curvature command (1/m, unclipped): `offset_m` = the centre's signed lateral offset from the
+// path (left +), `heading_err` = ego heading − path heading (rad), `path_curvature` = the path's
+// mean curvature over the preview (1/m, left +).
+double TrackingCurvature(double offset_m, double heading_err, double path_curvature, double speed, const PathTracking& t);
 
 // Front-bumper centre of a box pose (SUMO's vehicle position convention).
 inline Vec2 FrontOf(const Pose& centre, double length) {

@@ -370,6 +370,7 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
   out->ego.kin = ego_;
   out->ego.front = FrontOf(ego_.centre, opt_.ego.length_m);
   out->ego.route_s = s_front_;
+  out->ego.route_lat = route_.line.Project(out->ego.front, s_front_ - 2.0, s_front_ + 2.0).lateral;
   out->expert_action = Expert(world);
 }
 
@@ -406,6 +407,32 @@ Action EpisodeCore::Expert(const WorldState& world) const {
       s0 = 0.5;
     }
   }
+  // Right of way: the next junction the front has not entered yet.
+  if (e.yield_horizon_s > 0) {
+    for (const JunctionPass& j : route_.junctions) {
+      if (j.s_begin < s_front_ - 0.2) continue;
+      const double g = j.s_begin - s_front_;
+      if (g > 40.0) break;
+      if (v * v / (2 * 1.5 * e.comfort_decel_mps2) > g + 0.5) break;  // committed: cannot stop before it
+      bool foe = false;
+      for (const AgentState& a : world.agents) {
+        if (a.lane.empty() || a.speed < e.yield_min_speed_mps) continue;
+        const bool in = std::binary_search(j.foe_lanes.begin(), j.foe_lanes.end(), a.lane);
+        const bool coming = !a.next_internal.empty() && a.to_lane_end_m < a.speed * e.yield_horizon_s &&
+                            std::binary_search(j.foe_lanes.begin(), j.foe_lanes.end(), a.next_internal);
+        if (in || coming) {
+          foe = true;
+          break;
+        }
+      }
+      if (foe && g < gap) {
+        gap = g;
+        v_lead = 0;
+        s0 = 0.5;
+      }
+      break;
+    }
+  }
   double acc = e.max_accel_mps2 * (1.0 - std::pow(v / v0, 4));
   if (gap < 1e8) {
     const double s_star = s0 + std::max(0.0, v * e.time_headway_s + v * (v - v_lead) / (2 * std::sqrt(e.max_accel_mps2 * e.comfort_decel_mps2)));
@@ -414,11 +441,20 @@ Action EpisodeCore::Expert(const WorldState& world) const {
   Action a;
   a.accel = std::clamp(acc, std::max(-e.max_decel_mps2, opt_.ego.accel_min_mps2), std::min(e.max_accel_mps2, opt_.ego.accel_max_mps2));
   if (v < 0.05 && a.accel < 0) a.accel = 0;
-  // Pure pursuit from the box centre to a route point one lookahead ahead.
-  const double ld = std::max(e.lookahead_min_m, e.lookahead_time_s * v);
-  const Vec2 target = Frame{ego_.centre}.ToLocal(route_.line.PointAt(s_front_ - opt_.ego.length_m / 2 + ld));
-  const double d2 = std::max(target.dot(target), 1e-6);
-  a.curvature = std::clamp(2.0 * target.y / d2, -0.9 * opt_.ego.max_abs_curvature, 0.9 * opt_.ego.max_abs_curvature);
+  // Path tracking of the box centre on the route centreline (the route line is the front's path;
+  // the centre's projection lies ~length/2 behind on it).
+  const double s_c = std::max(0.0, s_front_ - opt_.ego.length_m / 2);
+  const auto pc = route_.line.Project(ego_.centre.p, s_c - 3.0, s_c + 3.0);
+  // Headings of 2 m chords: continuous in s (a polyline's segment heading jumps at its vertices).
+  auto heading = [&](double s) {
+    const Vec2 d = route_.line.PointAt(s + 1.0) - route_.line.PointAt(s - 1.0);
+    return std::atan2(d.y, d.x);
+  };
+  const double pv = e.tracking.Preview(v);
+  const double h0 = heading(pc.s);
+  const double kp = WrapAngle(heading(pc.s + pv) - h0) / pv;
+  const double k = TrackingCurvature(pc.lateral, WrapAngle(ego_.centre.yaw - h0), kp, v, e.tracking);
+  a.curvature = std::clamp(k, -0.9 * opt_.ego.max_abs_curvature, 0.9 * opt_.ego.max_abs_curvature);
   return a;
 }
 

@@ -59,9 +59,17 @@ struct StopLine {
   Vec2 point;        // centre of the line
 };
 
+// The ego's passage through one junction: the arc-length span of its internal lanes and the
+// simulator's lane ids whose paths cross or merge with them (SUMO Lane::getInternalFoes).
+struct JunctionPass {
+  double s_begin = 0, s_end = 0;
+  std::vector<std::string> foe_lanes;  // sorted
+};
+
 struct RouteInfo {
   Polyline line;                      // centreline of the lanes the ego follows
   std::vector<StopLine> stops;        // sorted by s
+  std::vector<JunctionPass> junctions;  // sorted by s_begin (empty: no right-of-way data, e.g. the fake simulator)
   std::vector<std::pair<double, double>> speed_limits;  // (s_begin, m/s), sorted
   std::vector<std::string> edges;
   double SpeedLimitAt(double s) const;
@@ -74,6 +82,11 @@ struct AgentState {
   Pose centre;
   double speed = 0;
   double length = 4.5, width = 1.8;
+  // Vehicles in a lane-based simulator (empty otherwise): the lane it is on and, when it is near
+  // the end of a normal lane, the junction-internal lane it enters next with its distance to the
+  // lane end (m). The expert's right-of-way check reads them.
+  std::string lane, next_internal;
+  double to_lane_end_m = 1e9;
 };
 
 struct WorldState {

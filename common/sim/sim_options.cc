@@ -70,8 +70,9 @@ Status ExpertOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("max_decel_mps2", &max_decel_mps2));
   RDAR_RETURN_IF_ERROR(s.Read("corridor_half_width_m", &corridor_half_width_m));
   RDAR_RETURN_IF_ERROR(s.Read("pedestrian_corridor_half_width_m", &pedestrian_corridor_half_width_m));
-  RDAR_RETURN_IF_ERROR(s.Read("lookahead_min_m", &lookahead_min_m));
-  RDAR_RETURN_IF_ERROR(s.Read("lookahead_time_s", &lookahead_time_s));
+  RDAR_RETURN_IF_ERROR(s.Read("yield_horizon_s", &yield_horizon_s));
+  RDAR_RETURN_IF_ERROR(s.Read("yield_min_speed_mps", &yield_min_speed_mps));
+  RDAR_RETURN_IF_ERROR(tracking.LoadFrom(s));
   return s.Finish();
 }
 Status ExpertOptions::Validate() const {
@@ -82,8 +83,9 @@ Status ExpertOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.max_decel_mps2", max_decel_mps2, 0.1, 15));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.corridor_half_width_m", corridor_half_width_m, 0.2, 5));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.pedestrian_corridor_half_width_m", pedestrian_corridor_half_width_m, 0.2, 5));
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.lookahead_min_m", lookahead_min_m, 0.5, 50));
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.lookahead_time_s", lookahead_time_s, 0, 10));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.yield_horizon_s", yield_horizon_s, 0, 20));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.yield_min_speed_mps", yield_min_speed_mps, 0, 20));
+  RDAR_RETURN_IF_ERROR(tracking.Validate("sim.expert."));
   return Status::Ok();
 }
 

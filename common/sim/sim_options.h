@@ -53,7 +53,7 @@ struct RewardOptions {
 
 // Expert controller (documented approximation of SUMO's driver, usable at any state): IDM
 // longitudinally (towards the speed limit, a leader in the route corridor, and a virtual obstacle at
-// a red/yellow light or an un-served stop line), pure pursuit laterally on the route centreline.
+// a red/yellow light or an un-served stop line), PathTracking laterally on the route centreline.
 struct ExpertOptions {
   double time_headway_s = 1.2;
   double min_gap_m = 2.5;
@@ -65,8 +65,13 @@ struct ExpertOptions {
   // ego's half width plus a margin. The wide car corridor made a pedestrian waiting at a corner of
   // a tight turn a "leader" (SUMO's driver passes it), and the ego then deadlocked there.
   double pedestrian_corridor_half_width_m = 1.1;
-  double lookahead_min_m = 6.0;
-  double lookahead_time_s = 0.8;
+  // Right of way at junctions (routes with JunctionPass data): before entering a junction the
+  // ego yields (stops at its entry) while a vehicle moving faster than yield_min_speed_mps is on
+  // an internal lane that crosses or merges with its own, or will enter one within
+  // yield_horizon_s; only while it can still stop at comfort_decel_mps2 × 1.5. 0 disables.
+  double yield_horizon_s = 2.5;
+  double yield_min_speed_mps = 1.0;
+  PathTracking tracking;  // lateral law (ego_model.h); keys lambda_min_m … preview_time_s in this section
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };

@@ -47,6 +47,7 @@ struct EgoState {
   EgoKinematics kin;   // centre pose, speed, accel, yaw rate
   Vec2 front;          // front-bumper centre
   double route_s = 0;  // arc length of the front along the route
+  double route_lat = 0;  // signed lateral offset of the front from the route centreline, m (left +)
 };
 
 struct StepResult {

@@ -331,6 +331,11 @@ Status SumoSimulator::BuildMap() {
       if (auto it = signal_of_.find({id, c.approachedLane}); it != signal_of_.end()) li.signal = it->second;
       v.push_back(li);
     }
+    if (id[0] == ':') {
+      auto foes = libsumo::Lane::getInternalFoes(id);
+      std::sort(foes.begin(), foes.end());
+      internal_foes_[id] = std::move(foes);
+    }
   }
   for (const std::string& id : lanes) {
     const bool internal = id[0] == ':';
@@ -429,15 +434,23 @@ Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edge
     }
     // Internal lanes through the junction.
     std::string via = link->via;
+    JunctionPass jp;
+    jp.s_begin = r.line.length();
     for (int guard = 0; !via.empty() && via[0] == ':' && guard < 8; ++guard) {
       if (auto it = lane_shape_.find(via); it != lane_shape_.end())
         for (const Vec2& p : it->second) r.line.Append(p);
+      if (auto f = internal_foes_.find(via); f != internal_foes_.end())
+        jp.foe_lanes.insert(jp.foe_lanes.end(), f->second.begin(), f->second.end());
       auto lit = links_.find(via);
       if (lit == links_.end() || lit->second.empty()) break;
       const LinkInfo& nx = lit->second[0];
       via = nx.to == link->to ? std::string() : (nx.via.empty() ? nx.to : nx.via);
       if (via == link->to) break;
     }
+    jp.s_end = r.line.length();
+    std::sort(jp.foe_lanes.begin(), jp.foe_lanes.end());
+    jp.foe_lanes.erase(std::unique(jp.foe_lanes.begin(), jp.foe_lanes.end()), jp.foe_lanes.end());
+    if (!jp.foe_lanes.empty()) r.junctions.push_back(std::move(jp));
     lane = link->to;
   }
   return r;
@@ -725,6 +738,27 @@ void SumoSimulator::ReadWorld(WorldState* w) {
     a.centre.yaw = SumoAngleToYaw(libsumo::Vehicle::getAngle(id));
     a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
     a.speed = libsumo::Vehicle::getSpeed(id);
+    a.lane = libsumo::Vehicle::getLaneID(id);
+    if (!a.lane.empty() && a.lane[0] != ':') {
+      const auto len = lane_length_.find(a.lane);
+      const auto lk = links_.find(a.lane);
+      if (len != lane_length_.end() && lk != links_.end()) {
+        a.to_lane_end_m = len->second - libsumo::Vehicle::getLanePosition(id);
+        if (a.to_lane_end_m < 40.0) {
+          // The link it takes: towards the next edge of its route.
+          const auto route = libsumo::Vehicle::getRoute(id);
+          const int ri = libsumo::Vehicle::getRouteIndex(id);
+          if (ri >= 0 && ri + 1 < static_cast<int>(route.size())) {
+            const std::string& next = route[static_cast<size_t>(ri) + 1];
+            for (const LinkInfo& l : lk->second)
+              if (l.to.compare(0, l.to.rfind('_'), next) == 0 && l.to.rfind('_') == next.size()) {
+                a.next_internal = l.via;
+                break;
+              }
+          }
+        }
+      }
+    }
     w->agents.push_back(std::move(a));
   }
   for (const std::string& id : libsumo::Person::getIDList()) {

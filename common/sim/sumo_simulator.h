@@ -121,6 +121,9 @@ class SumoSimulator final : public Simulator {
   std::string loaded_key_;  // scenario whose map is built
   std::unique_ptr<StaticMap> map_;
   std::unordered_map<std::string, std::vector<LinkInfo>> links_;
+  // Internal lane → the internal lanes that cross or merge with it (Lane::getInternalFoes, read
+  // at load time), sorted; the expert's right-of-way data (JunctionPass).
+  std::unordered_map<std::string, std::vector<std::string>> internal_foes_;
   std::unordered_map<std::string, double> lane_length_, lane_speed_, lane_width_;
   std::unordered_map<std::string, std::vector<Vec2>> lane_shape_;
   std::unordered_map<std::string, std::vector<std::string>> edge_car_lanes_;  // rightmost first

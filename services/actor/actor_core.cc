@@ -223,7 +223,7 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     u.done.push_back(0);
     u.episode_id.push_back(s->episode);
     const int a = driving::Choose(probs[i], choice, &rng_);
-    Status sent = s->ep->SendStep(driver_->ActionOf(visible[i], a));
+    Status sent = s->ep->SendStep(driver_->Decode(visible[i], probs[i], a));
     s->has_scene = false;
     s->awaiting = true;
     if (!sent.ok()) log::Warn("step to '{}' not sent: {}", s->ep->id(), sent.ToString());

@@ -130,9 +130,10 @@ int main(int argc, char** argv) {
   int max_episodes = -1;
   std::vector<int> skip_evals, only_evals;
   std::string trace_path;
+  bool expert_drives = false;
   app.add_option("--config", config, "YAML config (sections sim, sumo, report; others allowed)");
   app.add_option("--sets", sets_path, "scenario-set file (sets.yaml)")->required();
-  app.add_option("--model", model_path, "pi^D model file")->required();
+  app.add_option("--model", model_path, "pi^D model file (required unless --expert)");
   app.add_option("--out", out, "output directory (report.md, episodes.csv)");
   app.add_option("--max-episodes", max_episodes, "overrides report.max_episodes");
   app.add_option("--skip-evals", skip_evals,
@@ -140,6 +141,9 @@ int main(int argc, char** argv) {
   app.add_option("--only-evals", only_evals, "indices (0-based) of the only eval pairs run (diagnosis)");
   app.add_option("--trace", trace_path,
                  "per-step CSV of every episode (ego speed, action, stop line, leader/crossing features, nearest agent) for diagnosis");
+  app.add_flag("--expert", expert_drives,
+               "diagnosis: the 'all visible' and 'random k' conditions are driven by the expert controller (pi^D's teacher, "
+               "noise-free) instead of pi^D, which shows what the clone could reach at best");
   CLI11_PARSE(app, argc, argv);
   log::InitLogging("rdar_drive_report");
   sim::SimOptions so;
@@ -156,11 +160,17 @@ int main(int argc, char** argv) {
   tools::DieIf(ro.Validate(), "options");
   auto sets = sim::ReadScenarioSets(sets_path);
   tools::DieIf(sets.status(), "scenario sets");
-  auto pol = LoadNeuralDrivingPolicy(model_path, so.scene);
-  tools::DieIf(pol.status(), "model");
+  if (model_path.empty() && !expert_drives)
+    tools::DieIf(Status::InvalidArgument("--model is required (or --expert to evaluate the expert controller)"), "options");
+  std::shared_ptr<const NeuralDrivingPolicy> policy;
+  if (!model_path.empty()) {
+    auto pol = LoadNeuralDrivingPolicy(model_path, so.scene);
+    tools::DieIf(pol.status(), "model");
+    policy = *pol;
+  }
   tools::DieIf(sim::SumoSimulator::Create(so, sumo).status(), "simulator");  // options check; each eval pair runs its own
   std::filesystem::create_directories(out);
-  const ActionChoice choice = ro.choice.empty() ? (*pol)->choice() : ro.choice == "sample" ? ActionChoice::kSample : ActionChoice::kMode;
+  const ActionChoice choice = ro.choice.empty() ? (policy ? policy->choice() : ActionChoice::kMode) : ro.choice == "sample" ? ActionChoice::kSample : ActionChoice::kMode;
 
   std::vector<std::pair<std::string, uint64_t>> evals = sets->eval;
   if (ro.max_episodes > 0 && static_cast<int>(evals.size()) > ro.max_episodes) evals.resize(ro.max_episodes);
@@ -175,7 +185,7 @@ int main(int argc, char** argv) {
   if (!trace_path.empty()) {
     trace = std::fopen(trace_path.c_str(), "w");
     if (!trace) tools::DieIf(Status::IoError("cannot write " + trace_path), "output");
-    std::fprintf(trace, "eval,condition,step,route_s,speed,accel,curvature,expert_accel,stop_dist,control,has_stopped,lead,lead_gap_m,lead_v,idm,cross,cross_s_m,"
+    std::fprintf(trace, "eval,condition,step,route_s,lat,speed,accel,curvature,expert_accel,stop_dist,control,has_stopped,lead,lead_gap_m,lead_v,idm,cross,cross_s_m,"
                         "lead_lat,lead_x,lead_y,lead_type,near_x,near_y,near_type,near_vx,near_vy,visible,event\n");
   }
   const auto t0 = std::chrono::steady_clock::now();
@@ -205,7 +215,8 @@ int main(int argc, char** argv) {
       }
       for (int c = 0; c < 3; ++c) {
         RolloutOptions opt;
-        opt.driver = c == 0 ? Driver::kLog : Driver::kPolicy;
+        opt.driver = c == 0 ? Driver::kLog : expert_drives ? Driver::kExpert : Driver::kPolicy;
+        if (expert_drives) opt.noise_prob = 0.0;
         opt.choice = choice;
         opt.visible_k = c == 2 ? ro.visible_k : -1;
         opt.seed = req.seed;
@@ -242,15 +253,15 @@ int main(int argc, char** argv) {
                 if (lf[scene::kAgType0 + k] > 0.5f) lt = k;
             const auto& e = after.events;
             std::string ev = e.collision ? "collision:" + e.collided_with : e.red_light ? "red_light" : e.stop_line ? "stop_line" : e.off_road ? "off_road" : "";
-            fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
-                       i, c == 0 ? "log" : c == 1 ? "all" : "random_k", b.step, b.ego.route_s, b.ego.kin.speed, a.accel, a.curvature,
+            fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
+                       i, c == 0 ? "log" : c == 1 ? "all" : "random_k", b.step, b.ego.route_s, b.ego.route_lat, b.ego.kin.speed, a.accel, a.curvature,
                        b.expert_action.accel, sc.ego[scene::kEgoStopLineDist], ctrl, sc.ego[scene::kEgoHasStopped], in.v[0], in.v[1] * 20.0,
                        in.v[2] * 10.0, in.v[5] * 3.0, in.v[7], in.v[8] * 20.0, in.leader_lat, lf ? lf[scene::kAgX] : 0.f, lf ? lf[scene::kAgY] : 0.f,
                        lt, nf ? nf[scene::kAgX] : 0.f, nf ? nf[scene::kAgY] : 0.f, nt, nf ? nf[scene::kAgVx] : 0.f, nf ? nf[scene::kAgVy] : 0.f, visible, ev);
             return Status::Ok();
           };
         }
-        auto r = RunEpisode(simr->get(), req, pol->get(), opt, cb);
+        auto r = RunEpisode(simr->get(), req, policy.get(), opt, cb);
         if (!r.ok()) {
           log::Warn("eval {} ({}, seed {}) {} skipped: {}", i, req.scenario, req.seed, names[c], r.status().ToString());
           return 1;
@@ -299,7 +310,7 @@ int main(int argc, char** argv) {
   std::string md = fmt::format("# pi^D closed-loop quality report\n\nmodel `{}`, sets `{}`, {} eval episodes ({} excluded: {} invalid starts where the log collided/left the road within {} steps, {} simulator errors), "
                                "episode {} steps × {} s, choice {}, masked condition: random {} agents visible per step; "
                                "dense = log saw ≥ {} agents per step. Rates in % with Wilson 95 % CI and counts; means with normal 95 % CI.\n",
-                               model_path, sets_path, all[0].size(), skipped, invalid, ro.invalid_start_steps, skipped - invalid, ro.episode_steps > 0 ? ro.episode_steps : so.episode_steps,
+                               expert_drives ? "expert controller (--expert)" : model_path, sets_path, all[0].size(), skipped, invalid, ro.invalid_start_steps, skipped - invalid, ro.episode_steps > 0 ? ro.episode_steps : so.episode_steps,
                                so.step_s, choice == ActionChoice::kMode ? "mode" : "sample", ro.visible_k, ro.dense_agents);
   ConditionMetrics m[2][3];
   for (int subset = 0; subset < 2; ++subset) {
