@@ -190,9 +190,32 @@ TEST(DrivingModel, ReferenceCurvatureFollowsARightBend) {
     s.route[2 * k + 1] = static_cast<float>(-R * (1 - std::cos(th)));
     s.route_mask[k] = 1;
   }
+  // The bend begins at the front bumper, the centre is still on the straight: the tracking law
+  // turns into it, at most with its curvature (pure pursuit anticipated: -0.5/R … -2/R).
   const double k = ReferenceCurvature(s, ActionSpaceOptions{});
-  EXPECT_LT(k, -0.5 / R);
-  EXPECT_GT(k, -2.0 / R);
+  EXPECT_LT(k, 0.0);
+  EXPECT_GT(k, -1.5 / R);
+}
+
+TEST(DrivingModel, ReferenceCurvatureIsTheTurnItselfWhenTheEgoIsOnThePath) {
+  // The centre on a circle of radius R, heading along it: the tracking law's answer is -1/R (no
+  // correction). The scene's route starts at the front bumper's projection, so the reference has
+  // to reconstruct the path behind it.
+  scene::SceneSpec spec;
+  for (const double R : {8.0, 12.0, 30.0}) {
+    scene::Scene s = scene::Scene::Empty(spec);
+    s.ego[scene::kEgoLength] = 4.5f;
+    s.ego[scene::kEgoSpeed] = 6.f;
+    const double th0 = std::atan2(2.25, R);  // the front's projection on the circle
+    for (int k = 0; k < spec.route_points; ++k) {
+      const double th = th0 + 100.0 * k / (spec.route_points - 1) / R;
+      if (th > M_PI) break;
+      s.route[2 * k] = static_cast<float>(R * std::sin(th));
+      s.route[2 * k + 1] = static_cast<float>(-R * (1 - std::cos(th)));
+      s.route_mask[k] = 1;
+    }
+    EXPECT_NEAR(ReferenceCurvature(s, ActionSpaceOptions{}), -1.0 / R, 0.1 / R) << "R = " << R;
+  }
 }
 
 // An empty scene with an ego of 4.5 m at `speed` (limit 13.9 m/s); `straight` adds a straight

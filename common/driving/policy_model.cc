@@ -134,7 +134,9 @@ struct RouteProj {
 // Catmull-Rom densification (kRouteSub points per segment) that passes through every route point.
 constexpr int kRouteSub = 4;
 
-std::vector<double> DenseRoute(const scene::Scene& sc, int n) {
+// `before` (optional): a point one segment before route point 0 on the path behind it; without
+// it the first segment starts along its own chord (reflected end point).
+std::vector<double> DenseRoute(const scene::Scene& sc, int n, const sim::Vec2* before = nullptr) {
   std::vector<double> d;
   if (n < 2) {
     for (int k = 0; k < n; ++k) d.insert(d.end(), {sc.route[2 * k], sc.route[2 * k + 1]});
@@ -142,7 +144,7 @@ std::vector<double> DenseRoute(const scene::Scene& sc, int n) {
   }
   d.reserve(static_cast<size_t>(2 * ((n - 1) * kRouteSub + 1)));
   auto P = [&](int k, int c) -> double {
-    if (k < 0) return 2 * sc.route[c] - sc.route[2 + c];  // reflected end points
+    if (k < 0) return before ? (c == 0 ? before->x : before->y) : 2 * sc.route[c] - sc.route[2 + c];  // reflected end points
     if (k >= n) return 2 * sc.route[2 * (n - 1) + c] - sc.route[2 * (n - 2) + c];
     return sc.route[2 * k + c];
   };
@@ -303,15 +305,42 @@ double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a
   if (n < 2) return 0.0;
   // The route (ego frame: box centre at the origin, heading +x) starts at the front bumper's
   // projection; the centre's projection lies behind it, so the densified route is extended
-  // backwards along its first tangent by half a length + 3 m.
-  const std::vector<double> d = DenseRoute(scene, n);
+  // backwards by half a length + 3 m on an arc of the route's initial curvature (a straight
+  // extension in a turn puts the centre off the path by ~d²/2R and its heading off by d/R).
+  // Initial heading and curvature from the first route points (chord headings are the tangent
+  // at the chord midpoints on a circle); the densified curve's ends are straight by construction.
+  const sim::Vec2 r0(scene.route[0], scene.route[1]), r1(scene.route[2], scene.route[3]);
+  const sim::Vec2 e1 = r1 - r0;
+  const double h1 = std::atan2(e1.y, e1.x), l1 = std::max(1e-3, e1.norm());
+  double k0 = 0.0;
+  if (n >= 3) {
+    const sim::Vec2 e2 = sim::Vec2(scene.route[4], scene.route[5]) - r1;
+    k0 = sim::WrapAngle(std::atan2(e2.y, e2.x) - h1) / std::max(1e-3, 0.5 * (l1 + e2.norm()));
+  }
+  double th = h1 - k0 * l1 / 2;  // heading at route point 0
+  const double back = scene.ego[scene::kEgoLength] / 2.0 + 3.0, ds = 0.5;
+  // The path one segment behind route point 0 on that arc: the densified curve then starts with
+  // the right tangent (not its own chord), so the reference has no kink at the front bumper.
+  const double ch = 2.0 * std::sin(k0 * l1 / 2) / (std::abs(k0) > 1e-9 ? k0 : 1.0);  // chord of an arc of length l1
+  const double chord = std::abs(k0) > 1e-9 ? ch : l1;
+  const double hb = th - k0 * l1 / 2;  // chord heading of the arc [-l1, 0]
+  const sim::Vec2 before = r0 - sim::Vec2(std::cos(hb), std::sin(hb)) * chord;
+  const std::vector<double> d = DenseRoute(scene, n, &before);
+  const sim::Polyline ahead([&] {
+    std::vector<sim::Vec2> p;
+    for (size_t k = 0; k + 1 < d.size(); k += 2) p.emplace_back(d[k], d[k + 1]);
+    return p;
+  }());
   std::vector<sim::Vec2> pts;
-  pts.reserve(d.size() / 2 + 1);
-  const sim::Vec2 p0(d[0], d[1]), p1(d[2], d[3]);
-  const sim::Vec2 t = p0 - p1;
-  const double back = scene.ego[scene::kEgoLength] / 2.0 + 3.0;
-  pts.push_back(p0 + t * (back / std::max(1e-6, t.norm())));
-  for (size_t k = 0; k + 1 < d.size(); k += 2) pts.emplace_back(d[k], d[k + 1]);
+  sim::Vec2 q = r0;
+  for (double b = 0; b < back; b += ds) {
+    th -= k0 * ds / 2;
+    q = q - sim::Vec2(std::cos(th), std::sin(th)) * ds;
+    th -= k0 * ds / 2;
+    pts.push_back(q);
+  }
+  std::reverse(pts.begin(), pts.end());
+  pts.insert(pts.end(), ahead.points().begin(), ahead.points().end());
   const sim::Polyline line(std::move(pts));
   const auto pc = line.Project(sim::Vec2(0, 0));
   auto heading = [&](double s) {
