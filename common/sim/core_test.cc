@@ -198,5 +198,33 @@ TEST(EpisodeCore, ExpertYieldsToAVehicleOnAConflictingInternalLane) {
   foe.lane = ":J_3_0";
   EXPECT_DOUBLE_EQ(accel_with(&foe, ego), free_accel);
 }
+TEST(EpisodeCore, ExpertBrakesToAStandstillInsteadOfCreeping) {
+  SimOptions o;
+  RouteInfo route;
+  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
+  route.speed_limits = {{0.0, 13.9}};
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(2.75, 0), 0.0};
+  WorldState world;
+  AgentState car;  // standing 1 m ahead of the front bumper
+  car.key = "car";
+  car.centre = Pose{Vec2(5.0 + 1.0 + 2.25, 0), 0.0};
+  world.agents.push_back(car);
+  for (const double v : {0.04, 0.3, 2.0}) {
+    ego.speed = v;
+    EpisodeCore core(o);
+    core.Begin(nullptr, route, ego, world, 100, 0.0);
+    const Action a = core.Expert(world);
+    EXPECT_LT(a.accel, 0.0) << "v = " << v;
+    if (v < 0.5) {
+      EXPECT_DOUBLE_EQ(StepEgo(ego, a, o.step_s, o.ego).speed, 0.0) << "v = " << v << ": stops in one step, no creeping";
+    }
+  }
+  ego.speed = 0.0;
+  EpisodeCore core(o);
+  core.Begin(nullptr, route, ego, world, 100, 0.0);
+  EXPECT_EQ(core.Expert(world).accel, 0.0) << "standing: the label is 0, not a brake";
+}
+
 }  // namespace
 }  // namespace rdar::sim

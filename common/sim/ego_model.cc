@@ -41,7 +41,8 @@ Status EgoOptions::CheckAction(const Action& a) const {
 
 EgoKinematics StepEgo(const EgoKinematics& s, const Action& a, double dt, const EgoOptions& o) {
   EgoKinematics n;
-  const double v1 = std::clamp(s.speed + a.accel * dt, 0.0, o.max_speed_mps);
+  double v1 = std::clamp(s.speed + a.accel * dt, 0.0, o.max_speed_mps);
+  if (v1 < 1e-9) v1 = 0.0;  // rounding residue of an exact stop (accel = -v/dt)
   const double d = 0.5 * (s.speed + v1) * dt;
   const double dyaw = a.curvature * d;
   Vec2 delta;

@@ -440,7 +440,9 @@ Action EpisodeCore::Expert(const WorldState& world) const {
   }
   Action a;
   a.accel = std::clamp(acc, std::max(-e.max_decel_mps2, opt_.ego.accel_min_mps2), std::min(e.max_accel_mps2, opt_.ego.accel_max_mps2));
-  if (v < 0.05 && a.accel < 0) a.accel = 0;
+  // Near standstill brake exactly to 0 (a label of 0 there let the ego creep on at a few cm/s,
+  // e.g. 0.5 m past a red light's line in 12 s, or into the car ahead).
+  if (v < 0.5 && a.accel < 0) a.accel = std::max(a.accel, -v / opt_.step_s);
   // Path tracking of the box centre on the route centreline (the route line is the front's path;
   // the centre's projection lies ~length/2 behind on it).
   const double s_c = std::max(0.0, s_front_ - opt_.ego.length_m / 2);
