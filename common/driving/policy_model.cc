@@ -33,7 +33,7 @@ Status CheckIncreasing(const std::string& key, const std::vector<double>& v, siz
 Status ActionSpaceOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("accel_bins", &accel_bins));
   RDAR_RETURN_IF_ERROR(s.Read("curvature_offsets", &curvature_offsets));
-  RDAR_RETURN_IF_ERROR(tracking.LoadFrom(s));
+  RDAR_RETURN_IF_ERROR(pursuit.LoadFrom(s));
   RDAR_RETURN_IF_ERROR(s.Read("max_abs_curvature", &max_abs_curvature));
   return Status::Ok();
 }
@@ -43,7 +43,7 @@ Status ActionSpaceOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckIncreasing("curvature_offsets", curvature_offsets, 1));
   if (accel_bins.front() < -10.0 || accel_bins.back() > 6.0)
     return Status::OutOfRange("key 'accel_bins': values must lie in the ego's range -10..6 m/s²");
-  RDAR_RETURN_IF_ERROR(tracking.Validate(""));
+  RDAR_RETURN_IF_ERROR(pursuit.Validate(""));
   RDAR_RETURN_IF_ERROR(CheckRange("max_abs_curvature", max_abs_curvature, 0.01, 0.5));
   return Status::Ok();
 }
@@ -93,10 +93,8 @@ std::string DrivingModelOptions::ToYaml() const {
   e << YAML::Key << "actions" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "accel_bins" << YAML::Value << YAML::Flow << actions.accel_bins;
   e << YAML::Key << "curvature_offsets" << YAML::Value << YAML::Flow << actions.curvature_offsets;
-  e << YAML::Key << "lambda_min_m" << YAML::Value << actions.tracking.lambda_min_m;
-  e << YAML::Key << "lambda_time_s" << YAML::Value << actions.tracking.lambda_time_s;
-  e << YAML::Key << "preview_min_m" << YAML::Value << actions.tracking.preview_min_m;
-  e << YAML::Key << "preview_time_s" << YAML::Value << actions.tracking.preview_time_s;
+  e << YAML::Key << "lookahead_min_m" << YAML::Value << actions.pursuit.lookahead_min_m;
+  e << YAML::Key << "lookahead_time_s" << YAML::Value << actions.pursuit.lookahead_time_s;
   e << YAML::Key << "max_abs_curvature" << YAML::Value << actions.max_abs_curvature;
   e << YAML::EndMap << YAML::EndMap;
   return e.c_str();
@@ -134,9 +132,7 @@ struct RouteProj {
 // Catmull-Rom densification (kRouteSub points per segment) that passes through every route point.
 constexpr int kRouteSub = 4;
 
-// `before` (optional): a point one segment before route point 0 on the path behind it; without
-// it the first segment starts along its own chord (reflected end point).
-std::vector<double> DenseRoute(const scene::Scene& sc, int n, const sim::Vec2* before = nullptr) {
+std::vector<double> DenseRoute(const scene::Scene& sc, int n) {
   std::vector<double> d;
   if (n < 2) {
     for (int k = 0; k < n; ++k) d.insert(d.end(), {sc.route[2 * k], sc.route[2 * k + 1]});
@@ -144,8 +140,13 @@ std::vector<double> DenseRoute(const scene::Scene& sc, int n, const sim::Vec2* b
   }
   d.reserve(static_cast<size_t>(2 * ((n - 1) * kRouteSub + 1)));
   auto P = [&](int k, int c) -> double {
-    if (k < 0) return before ? (c == 0 ? before->x : before->y) : 2 * sc.route[c] - sc.route[2 + c];  // reflected end points
-    if (k >= n) return 2 * sc.route[2 * (n - 1) + c] - sc.route[2 * (n - 2) + c];
+    // End points extrapolated on the parabola through the last three route points (a reflected
+    // end point starts the curve along its chord, ~half a chord angle inside a bend: the reference
+    // curvature then turned 30 % too tight on an R = 8 m circle).
+    if (k < 0) return n >= 3 ? 3 * sc.route[c] - 3 * sc.route[2 + c] + sc.route[4 + c] : 2 * sc.route[c] - sc.route[2 + c];
+    if (k >= n)
+      return n >= 3 ? 3 * sc.route[2 * (n - 1) + c] - 3 * sc.route[2 * (n - 2) + c] + sc.route[2 * (n - 3) + c]
+                    : 2 * sc.route[2 * (n - 1) + c] - sc.route[2 * (n - 2) + c];
     return sc.route[2 * k + c];
   };
   for (int k = 0; k + 1 < n; ++k) {
@@ -302,57 +303,25 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vect
 
 double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a) {
   const int n = RouteLength(scene);
-  if (n < 2) return 0.0;
-  // The route (ego frame: box centre at the origin, heading +x) starts at the front bumper's
-  // projection; the centre's projection lies behind it, so the densified route is extended
-  // backwards by half a length + 3 m on an arc of the route's initial curvature (a straight
-  // extension in a turn puts the centre off the path by ~d²/2R and its heading off by d/R).
-  // Initial heading and curvature from the first route points (chord headings are the tangent
-  // at the chord midpoints on a circle); the densified curve's ends are straight by construction.
-  const sim::Vec2 r0(scene.route[0], scene.route[1]), r1(scene.route[2], scene.route[3]);
-  const sim::Vec2 e1 = r1 - r0;
-  const double h1 = std::atan2(e1.y, e1.x), l1 = std::max(1e-3, e1.norm());
-  double k0 = 0.0;
-  if (n >= 3) {
-    const sim::Vec2 e2 = sim::Vec2(scene.route[4], scene.route[5]) - r1;
-    k0 = sim::WrapAngle(std::atan2(e2.y, e2.x) - h1) / std::max(1e-3, 0.5 * (l1 + e2.norm()));
-  }
-  double th = h1 - k0 * l1 / 2;  // heading at route point 0
-  const double back = scene.ego[scene::kEgoLength] / 2.0 + 3.0, ds = 0.5;
-  // The path one segment behind route point 0 on that arc: the densified curve then starts with
-  // the right tangent (not its own chord), so the reference has no kink at the front bumper.
-  const double ch = 2.0 * std::sin(k0 * l1 / 2) / (std::abs(k0) > 1e-9 ? k0 : 1.0);  // chord of an arc of length l1
-  const double chord = std::abs(k0) > 1e-9 ? ch : l1;
-  const double hb = th - k0 * l1 / 2;  // chord heading of the arc [-l1, 0]
-  const sim::Vec2 before = r0 - sim::Vec2(std::cos(hb), std::sin(hb)) * chord;
-  const std::vector<double> d = DenseRoute(scene, n, &before);
-  const sim::Polyline ahead([&] {
-    std::vector<sim::Vec2> p;
-    for (size_t k = 0; k + 1 < d.size(); k += 2) p.emplace_back(d[k], d[k + 1]);
-    return p;
-  }());
-  std::vector<sim::Vec2> pts;
-  sim::Vec2 q = r0;
-  for (double b = 0; b < back; b += ds) {
-    th -= k0 * ds / 2;
-    q = q - sim::Vec2(std::cos(th), std::sin(th)) * ds;
-    th -= k0 * ds / 2;
-    pts.push_back(q);
-  }
-  std::reverse(pts.begin(), pts.end());
-  pts.insert(pts.end(), ahead.points().begin(), ahead.points().end());
-  const sim::Polyline line(std::move(pts));
-  const auto pc = line.Project(sim::Vec2(0, 0));
-  auto heading = [&](double s) {
-    const sim::Vec2 q = line.PointAt(s + 1.0) - line.PointAt(s - 1.0);
-    return std::atan2(q.y, q.x);
-  };
+  if (n == 0) return 0.0;
   const double v = std::max(0.0, static_cast<double>(scene.ego[scene::kEgoSpeed]));
-  const double pv = a.tracking.Preview(v);
-  const double h0 = heading(pc.s);
-  const double kp = sim::WrapAngle(heading(pc.s + pv) - h0) / pv;
-  const double k = sim::TrackingCurvature(pc.lateral, sim::WrapAngle(0.0 - h0), kp, v, a.tracking);
-  return std::clamp(k, -a.max_abs_curvature, a.max_abs_curvature);
+  // Route point 0 is at the front bumper, ~half a length ahead of the centre along the route.
+  const double along = std::max(0.0, a.pursuit.Lookahead(v) - scene.ego[scene::kEgoLength] / 2.0);
+  sim::Vec2 target(scene.route[0], scene.route[1]);
+  if (n >= 2) {
+    const std::vector<double> d = DenseRoute(scene, n);
+    std::vector<sim::Vec2> pts;
+    pts.reserve(d.size() / 2);
+    for (size_t k = 0; k + 1 < d.size(); k += 2) pts.emplace_back(d[k], d[k + 1]);
+    const sim::Polyline line(std::move(pts));
+    target = line.PointAt(along);
+    if (along > line.length()) {  // beyond the route's end: straight on along its last direction
+      const auto& p = line.points();
+      const sim::Vec2 e = p.back() - p[p.size() - 2];
+      target = p.back() + e * ((along - line.length()) / std::max(1e-6, e.norm()));
+    }
+  }
+  return std::clamp(sim::PursuitCurvature(target), -a.max_abs_curvature, a.max_abs_curvature);
 }
 
 InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) { return InteractionFeaturesOn(s, DenseRoute(s, RouteLength(s))); }

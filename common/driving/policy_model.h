@@ -1,6 +1,6 @@
 // The learned frozen driving policy π^D (issue 5): a token transformer over ego, agent, road and
 // route tokens that outputs a categorical distribution over (acceleration bin × curvature-offset
-// bin) actions. The curvature of an action is relative to a path-tracking reference curvature
+// bin) actions. The curvature of an action is relative to a pure-pursuit reference curvature
 // computed from the scene's route ahead (ReferenceCurvature), so "follow the lane" is one action.
 //
 // Masking: absent agent slots (agent_mask == 0) are dropped while packing (PackDrivingBatch keeps
@@ -30,16 +30,16 @@ struct ActionSpaceOptions {
   std::vector<double> accel_bins = {-7.0, -4.5, -3.0, -2.0, -1.2, -0.6, 0.0, 0.4, 0.8, 1.3, 1.9, 2.6};  // m/s², increasing
   std::vector<double> curvature_offsets = {-0.1, -0.04, -0.015, 0.0, 0.015, 0.04, 0.1};  // 1/m added to κ_ref, increasing
   // The reference curvature's lateral law (common/sim/ego_model.h): the same as the expert's, so
-  // "follow the lane" is the zero offset. Keys lambda_min_m … preview_time_s in this section.
-  sim::PathTracking tracking;
+  // "follow the lane" is the zero offset. Keys lookahead_min_m, lookahead_time_s in this section.
+  sim::PurePursuit pursuit;
   double max_abs_curvature = 0.45;   // |κ| of an action is clipped to this (1/m; ego limit is 0.5)
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };
 
-// Path-tracking curvature (1/m, sim::TrackingCurvature) of the box centre on the scene's route
-// polyline (ego frame; route point 0 is at the front bumper), clipped to max_abs_curvature; 0
-// without route.
+// Pure-pursuit curvature (1/m, sim::PurePursuit) from the box centre to the point one lookahead
+// ahead of the centre on the scene's route (ego frame; route point 0 is at the front bumper, the
+// route is Catmull-Rom densified), clipped to max_abs_curvature; 0 without route.
 double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a);
 
 // Architecture and behaviour options of the network.

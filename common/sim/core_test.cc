@@ -149,8 +149,8 @@ TEST(EpisodeCore, ExpertTracksATightTurnWithoutCuttingTheCorner) {
     turned = ego.centre.yaw;
   }
   EXPECT_NEAR(turned, -M_PI / 2, 0.05);
-  // Pure pursuit with its 6 m lookahead (the expert's old law) cuts this corner by 0.36 m; the
-  // tracking law stays within 0.1 m.
+  // Pure pursuit with a 6 m lookahead (the expert's old default) cuts this corner by 0.36 m; the
+  // 3 m default by < 0.1 m.
   EXPECT_LT(worst, 0.2) << "max distance of the ego centre from the path";
 }
 

@@ -69,25 +69,21 @@ Action InverseEgo(const EgoKinematics& from, const EgoKinematics& to, double dt)
   return a;
 }
 
-Status PathTracking::LoadFrom(ConfigSection& s) {
-  RDAR_RETURN_IF_ERROR(s.Read("lambda_min_m", &lambda_min_m));
-  RDAR_RETURN_IF_ERROR(s.Read("lambda_time_s", &lambda_time_s));
-  RDAR_RETURN_IF_ERROR(s.Read("preview_min_m", &preview_min_m));
-  RDAR_RETURN_IF_ERROR(s.Read("preview_time_s", &preview_time_s));
+Status PurePursuit::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("lookahead_min_m", &lookahead_min_m));
+  RDAR_RETURN_IF_ERROR(s.Read("lookahead_time_s", &lookahead_time_s));
   return Status::Ok();
 }
 
-Status PathTracking::Validate(const std::string& prefix) const {
-  RDAR_RETURN_IF_ERROR(CheckRange(prefix + "lambda_min_m", lambda_min_m, 0.5, 50));
-  RDAR_RETURN_IF_ERROR(CheckRange(prefix + "lambda_time_s", lambda_time_s, 0, 10));
-  RDAR_RETURN_IF_ERROR(CheckRange(prefix + "preview_min_m", preview_min_m, 0.1, 20));
-  RDAR_RETURN_IF_ERROR(CheckRange(prefix + "preview_time_s", preview_time_s, 0, 5));
+Status PurePursuit::Validate(const std::string& prefix) const {
+  RDAR_RETURN_IF_ERROR(CheckRange(prefix + "lookahead_min_m", lookahead_min_m, 0.5, 50));
+  RDAR_RETURN_IF_ERROR(CheckRange(prefix + "lookahead_time_s", lookahead_time_s, 0, 10));
   return Status::Ok();
 }
 
-double TrackingCurvature(double offset_m, double heading_err, double path_curvature, double speed, const PathTracking& t) {
-  const double l = t.Lambda(speed);
-  return path_curvature - 2.0 / l * std::sin(heading_err) - offset_m / (l * l);
+double PursuitCurvature(const Vec2& target) {
+  const double d2 = target.dot(target);
+  return d2 > 1e-9 ? 2.0 * target.y / d2 : 0.0;
 }
 
 }  // namespace rdar::sim

@@ -54,30 +54,29 @@ EgoKinematics StepEgo(const EgoKinematics& s, const Action& a, double dt, const 
 // κ = 0.
 Action InverseEgo(const EgoKinematics& from, const EgoKinematics& to, double dt);
 
-// Lateral control law shared by the expert (sim.expert.tracking) and π^D's reference curvature
-// (model.actions.tracking): the box centre follows a path with the path's own curvature just ahead
-// as feedforward plus critically damped feedback on the centre's lateral offset y and heading
-// error φ, in arc length: y'' + (2/λ) y' + y/λ² = 0, λ = max(lambda_min_m, lambda_time_s · v).
-// Unlike pure pursuit towards a point ahead it does not cut corners: pure pursuit with a 6 m
-// lookahead cuts an R = 8 m quarter turn by 0.36 m (this law: < 0.1 m, core_test), and on the
-// tighter turns of the eval towns the ego stood on the inside of right turns, where bicycles hit it.
-// λ ≥ 2 steps of travel keeps the 0.2 s discrete loop well damped. Units: m, s.
-struct PathTracking {
-  double lambda_min_m = 4.0;
-  double lambda_time_s = 0.4;
-  double preview_min_m = 2.0;   // feedforward: the path's mean curvature over the next
-  double preview_time_s = 0.2;  // max(preview_min_m, preview_time_s · v) metres
-  double Lambda(double speed) const { return std::max(lambda_min_m, lambda_time_s * speed); }
-  double Preview(double speed) const { return std::max(preview_min_m, preview_time_s * speed); }
-  // Reads the four keys from `s` (a section that may hold other keys); `prefix` names it in errors.
+// Lateral control law shared by the expert (sim.expert) and π^D's reference curvature
+// (model.actions): pure pursuit from the box centre towards the route point one lookahead
+// ahead, lookahead = max(lookahead_min_m, lookahead_time_s · v) measured along the route from the
+// centre's arc length. The lookahead sets the corner cutting (≈ its square / 2R at the turn
+// entry): 6 m cut an R = 8 m quarter turn by 0.36 m and on the eval towns' right turns the ego
+// waited inside its lane where bicycles hit it; 3 m cuts 0.09 m (test
+// EpisodeCore.ExpertTracksATightTurnWithoutCuttingTheCorner) and stays damped at 14 m/s with
+// 0.2 s steps. A law with curvature feedforward (path heading and curvature) tracked even closer,
+// but π^D's reference must be computed from the scene's route points 5 m apart, whose derivatives
+// are too coarse in tight turns (reference − expert curvature: sd 0.06 1/m, max 0.29); a target
+// point is not. Units: m, s.
+struct PurePursuit {
+  double lookahead_min_m = 3.0;
+  double lookahead_time_s = 0.5;
+  double Lookahead(double speed) const { return std::max(lookahead_min_m, lookahead_time_s * speed); }
+  // Reads the two keys from `s` (a section that may hold other keys); `prefix` names it in errors.
   Status LoadFrom(ConfigSection& s);
   Status Validate(const std::string& prefix) const;
 };
 
-// The curvature command (1/m, unclipped): `offset_m` = the centre's signed lateral offset from the
-// path (left +), `heading_err` = ego heading − path heading (rad), `path_curvature` = the path's
-// mean curvature over the preview (1/m, left +).
-double TrackingCurvature(double offset_m, double heading_err, double path_curvature, double speed, const PathTracking& t);
+// Curvature (1/m, unclipped) of the arc from the box centre (origin, heading +x) through
+// `target` (ego frame); 0 for a target at the origin.
+double PursuitCurvature(const Vec2& target);
 
 // Front-bumper centre of a box pose (SUMO's vehicle position convention).
 inline Vec2 FrontOf(const Pose& centre, double length) {

@@ -443,19 +443,10 @@ Action EpisodeCore::Expert(const WorldState& world) const {
   // Near standstill brake exactly to 0 (a label of 0 there let the ego creep on at a few cm/s,
   // e.g. 0.5 m past a red light's line in 12 s, or into the car ahead).
   if (v < 0.5 && a.accel < 0) a.accel = std::max(a.accel, -v / opt_.step_s);
-  // Path tracking of the box centre on the route centreline (the route line is the front's path;
-  // the centre's projection lies ~length/2 behind on it).
-  const double s_c = std::max(0.0, s_front_ - opt_.ego.length_m / 2);
-  const auto pc = route_.line.Project(ego_.centre.p, s_c - 3.0, s_c + 3.0);
-  // Headings of 2 m chords: continuous in s (a polyline's segment heading jumps at its vertices).
-  auto heading = [&](double s) {
-    const Vec2 d = route_.line.PointAt(s + 1.0) - route_.line.PointAt(s - 1.0);
-    return std::atan2(d.y, d.x);
-  };
-  const double pv = e.tracking.Preview(v);
-  const double h0 = heading(pc.s);
-  const double kp = WrapAngle(heading(pc.s + pv) - h0) / pv;
-  const double k = TrackingCurvature(pc.lateral, WrapAngle(ego_.centre.yaw - h0), kp, v, e.tracking);
+  // Pure pursuit from the box centre to the route point one lookahead ahead (ego_model.h).
+  const double ld = e.pursuit.Lookahead(v);
+  const Vec2 target = Frame{ego_.centre}.ToLocal(route_.line.PointAt(s_front_ - opt_.ego.length_m / 2 + ld));
+  const double k = PursuitCurvature(target);
   a.curvature = std::clamp(k, -0.9 * opt_.ego.max_abs_curvature, 0.9 * opt_.ego.max_abs_curvature);
   return a;
 }

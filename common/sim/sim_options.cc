@@ -72,7 +72,7 @@ Status ExpertOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("pedestrian_corridor_half_width_m", &pedestrian_corridor_half_width_m));
   RDAR_RETURN_IF_ERROR(s.Read("yield_horizon_s", &yield_horizon_s));
   RDAR_RETURN_IF_ERROR(s.Read("yield_min_speed_mps", &yield_min_speed_mps));
-  RDAR_RETURN_IF_ERROR(tracking.LoadFrom(s));
+  RDAR_RETURN_IF_ERROR(pursuit.LoadFrom(s));
   return s.Finish();
 }
 Status ExpertOptions::Validate() const {
@@ -85,7 +85,7 @@ Status ExpertOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.pedestrian_corridor_half_width_m", pedestrian_corridor_half_width_m, 0.2, 5));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.yield_horizon_s", yield_horizon_s, 0, 20));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.yield_min_speed_mps", yield_min_speed_mps, 0, 20));
-  RDAR_RETURN_IF_ERROR(tracking.Validate("sim.expert."));
+  RDAR_RETURN_IF_ERROR(pursuit.Validate("sim.expert."));
   return Status::Ok();
 }
 

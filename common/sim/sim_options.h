@@ -53,7 +53,7 @@ struct RewardOptions {
 
 // Expert controller (documented approximation of SUMO's driver, usable at any state): IDM
 // longitudinally (towards the speed limit, a leader in the route corridor, and a virtual obstacle at
-// a red/yellow light or an un-served stop line), PathTracking laterally on the route centreline.
+// a red/yellow light or an un-served stop line), pure pursuit (PurePursuit) laterally on the route centreline.
 struct ExpertOptions {
   double time_headway_s = 1.2;
   double min_gap_m = 2.5;
@@ -71,7 +71,7 @@ struct ExpertOptions {
   // yield_horizon_s; only while it can still stop at comfort_decel_mps2 × 1.5. 0 disables.
   double yield_horizon_s = 2.5;
   double yield_min_speed_mps = 1.0;
-  PathTracking tracking;  // lateral law (ego_model.h); keys lambda_min_m … preview_time_s in this section
+  PurePursuit pursuit;  // lateral law (ego_model.h); keys lookahead_min_m, lookahead_time_s in this section
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };

@@ -185,7 +185,7 @@ int main(int argc, char** argv) {
   if (!trace_path.empty()) {
     trace = std::fopen(trace_path.c_str(), "w");
     if (!trace) tools::DieIf(Status::IoError("cannot write " + trace_path), "output");
-    std::fprintf(trace, "eval,condition,step,route_s,lat,speed,accel,curvature,expert_accel,stop_dist,control,has_stopped,lead,lead_gap_m,lead_v,idm,cross,cross_s_m,"
+    std::fprintf(trace, "eval,condition,step,route_s,lat,speed,accel,curvature,expert_accel,expert_curvature,ref_curvature,stop_dist,control,has_stopped,lead,lead_gap_m,lead_v,idm,cross,cross_s_m,"
                         "lead_lat,lead_x,lead_y,lead_type,near_x,near_y,near_type,near_vx,near_vy,visible,event\n");
   }
   const auto t0 = std::chrono::steady_clock::now();
@@ -253,9 +253,9 @@ int main(int argc, char** argv) {
                 if (lf[scene::kAgType0 + k] > 0.5f) lt = k;
             const auto& e = after.events;
             std::string ev = e.collision ? "collision:" + e.collided_with : e.red_light ? "red_light" : e.stop_line ? "stop_line" : e.off_road ? "off_road" : "";
-            fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
+            fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.3f},{:.3f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
                        i, c == 0 ? "log" : c == 1 ? "all" : "random_k", b.step, b.ego.route_s, b.ego.route_lat, b.ego.kin.speed, a.accel, a.curvature,
-                       b.expert_action.accel, sc.ego[scene::kEgoStopLineDist], ctrl, sc.ego[scene::kEgoHasStopped], in.v[0], in.v[1] * 20.0,
+                       b.expert_action.accel, b.expert_action.curvature, ReferenceCurvature(sc, policy ? policy->model().options().actions : ActionSpaceOptions{}), sc.ego[scene::kEgoStopLineDist], ctrl, sc.ego[scene::kEgoHasStopped], in.v[0], in.v[1] * 20.0,
                        in.v[2] * 10.0, in.v[5] * 3.0, in.v[7], in.v[8] * 20.0, in.leader_lat, lf ? lf[scene::kAgX] : 0.f, lf ? lf[scene::kAgY] : 0.f,
                        lt, nf ? nf[scene::kAgX] : 0.f, nf ? nf[scene::kAgY] : 0.f, nt, nf ? nf[scene::kAgVx] : 0.f, nf ? nf[scene::kAgVy] : 0.f, visible, ev);
             return Status::Ok();
