@@ -297,6 +297,20 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vect
     out.v[11] = static_cast<float>(std::min(2.0, v * v / (2 * d) / 5.0));
     out.v[12] = static_cast<float>(std::clamp(idm_line, -8.0, 2.0) / 3.0);
   }
+  // Right of way (the expert's yield, sim/episode_core.cc): a *visible* agent in conflict with
+  // the ego's passage through the next junction, and the braking that holding at its entry needs.
+  bool conflict = false;
+  for (size_t i = 0; i < s.agent_mask.size() && !conflict; ++i)
+    conflict = s.agent_mask[i] && s.agent(static_cast<int>(i), scene::kAgentDim)[scene::kAgConflict] > 0.5f;
+  const double jd = s.ego[scene::kEgoJunctionDist];
+  if (conflict && jd <= 40.0) {
+    const double d = std::max(0.1, jd);
+    const double s_star = 0.5 + v * kHeadway + v * v / (2 * std::sqrt(kAMax * kBComf));
+    const double idm_j = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4)) - kAMax * std::pow(s_star / d, 2);
+    out.v[13] = 1.f;
+    out.v[14] = static_cast<float>(std::min(2.0, v * v / (2 * d) / 5.0));
+    out.v[15] = static_cast<float>(std::clamp(idm_j, -8.0, 2.0) / 3.0);
+  }
   return out;
 }
 }  // namespace
@@ -385,7 +399,7 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
   static const float kEgoScale[] = {0.1f, 1.f / 3, 2.f, 0.2f, 0.5f, 0.1f, 0.05f};
   for (int b = 0; b < B; ++b) {
     const scene::Scene& s = *scenes[b];
-    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f] * (f < 7 ? kEgoScale[f] : 1.f));
+    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f] * (f < 7 ? kEgoScale[f] : f == scene::kEgoJunctionDist ? 0.05f : 1.f));
     out.ego(b, ed) = static_cast<T>(10.0 * ReferenceCurvature(s, opt_.actions));
     const double k_near = RouteCurvatureAhead(s, 0, 20), k_far = RouteCurvatureAhead(s, 20, 50);
     const double v = s.ego[scene::kEgoSpeed];
@@ -415,6 +429,7 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
       o[scene::kAgLength] = static_cast<T>(f[scene::kAgLength] / 5.f);
       o[scene::kAgWidth] = static_cast<T>(f[scene::kAgWidth] / 2.f);
       for (int t = 0; t < scene::kNumAgentTypes; ++t) o[scene::kAgType0 + t] = static_cast<T>(f[scene::kAgType0 + t]);
+      o[scene::kAgConflict] = static_cast<T>(f[scene::kAgConflict]);
       const RouteProj pr = ProjectOnRoute(dense_route, f[scene::kAgX], f[scene::kAgY]);
       const double v_along = f[scene::kAgVx] * pr.dx + f[scene::kAgVy] * pr.dy;
       const bool corridor = std::abs(pr.lat) < CorridorHalfWidth(f) && pr.s > -3.0;

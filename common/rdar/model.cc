@@ -62,6 +62,7 @@ SceneBatch<T> PackScenes(const scene::SceneSpec& spec, const std::vector<const s
     s[scene::kEgoWidth] = kSize;
     s[scene::kEgoSpeedLimit] = kVel;
     s[scene::kEgoStopLineDist] = kPos;
+    s[scene::kEgoJunctionDist] = kPos;
     return s;
   }();
   static const std::vector<T> agent_scale = [] {

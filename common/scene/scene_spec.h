@@ -33,6 +33,7 @@ enum EgoFeature : int {
   kEgoStopLineDist,      // m along the route to the next stop line (capped at the road radius)
   kEgoControl0,          // kNumControls one-hot: control at that stop line
   kEgoHasStopped = kEgoControl0 + kNumControls,  // 1 if the ego already stopped (< 0.5 m/s) for it
+  kEgoJunctionDist,      // m along the route to the entry of the next junction it has not entered (capped at the road radius)
   kEgoDim
 };
 
@@ -40,7 +41,11 @@ enum EgoFeature : int {
 enum AgentFeature : int {
   kAgX = 0, kAgY, kAgCosH, kAgSinH, kAgVx, kAgVy, kAgLength, kAgWidth,
   kAgType0,  // kNumAgentTypes one-hot
-  kAgentDim = kAgType0 + kNumAgentTypes
+  // 1 if the agent is a vehicle moving through (or about to enter, within the expert's yield
+  // horizon) a junction-internal lane that crosses or merges with the ego's path through the next
+  // junction (map + lane association; sim/README.md "Right of way"). Hidden with the agent.
+  kAgConflict = kAgType0 + kNumAgentTypes,
+  kAgentDim
 };
 
 struct SceneSpec {

@@ -273,6 +273,9 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
   sc.ego[scene::kEgoStopLineDist] = static_cast<float>(dist);
   sc.ego[scene::kEgoControl0 + next_ctrl] = 1.f;
   sc.ego[scene::kEgoHasStopped] = stopped ? 1.f : 0.f;
+  const int jn = NextJunctionIndex();
+  const JunctionPass* junction = jn >= 0 && route_.junctions[jn].s_begin - s_front_ <= spec.road_radius_m ? &route_.junctions[jn] : nullptr;
+  sc.ego[scene::kEgoJunctionDist] = static_cast<float>(junction ? std::max(0.0, junction->s_begin - s_front_) : spec.road_radius_m);
 
   // Agents within the radius, nearest to the ego's path first: the key is the smaller of the
   // distance to the ego and the distance to the route ahead (front bumper … + radius). When more
@@ -320,6 +323,7 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
     f[scene::kAgLength] = static_cast<float>(a.length);
     f[scene::kAgWidth] = static_cast<float>(a.width);
     f[scene::kAgType0 + a.type] = 1.f;
+    f[scene::kAgConflict] = junction && Conflicts(*junction, a) ? 1.f : 0.f;
     sc.agent_mask[slot] = 1;
     sc.agent_ids[slot] = slots_.IdOf(a.key);
   }
@@ -374,6 +378,20 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
   out->expert_action = Expert(world);
 }
 
+int EpisodeCore::NextJunctionIndex() const {
+  for (size_t i = 0; i < route_.junctions.size(); ++i)
+    if (route_.junctions[i].s_begin >= s_front_ - 0.2) return static_cast<int>(i);
+  return -1;
+}
+
+bool EpisodeCore::Conflicts(const JunctionPass& j, const AgentState& a) const {
+  const ExpertOptions& e = opt_.expert;
+  if (a.lane.empty() || e.yield_horizon_s <= 0 || a.speed < e.yield_min_speed_mps) return false;
+  if (std::binary_search(j.foe_lanes.begin(), j.foe_lanes.end(), a.lane)) return true;
+  return !a.next_internal.empty() && a.to_lane_end_m < a.speed * e.yield_horizon_s &&
+         std::binary_search(j.foe_lanes.begin(), j.foe_lanes.end(), a.next_internal);
+}
+
 Action EpisodeCore::Expert(const WorldState& world) const {
   const ExpertOptions& e = opt_.expert;
   const double v = ego_.speed;
@@ -408,29 +426,15 @@ Action EpisodeCore::Expert(const WorldState& world) const {
     }
   }
   // Right of way: the next junction the front has not entered yet.
-  if (e.yield_horizon_s > 0) {
-    for (const JunctionPass& j : route_.junctions) {
-      if (j.s_begin < s_front_ - 0.2) continue;
-      const double g = j.s_begin - s_front_;
-      if (g > 40.0) break;
-      if (v * v / (2 * 1.5 * e.comfort_decel_mps2) > g + 0.5) break;  // committed: cannot stop before it
-      bool foe = false;
-      for (const AgentState& a : world.agents) {
-        if (a.lane.empty() || a.speed < e.yield_min_speed_mps) continue;
-        const bool in = std::binary_search(j.foe_lanes.begin(), j.foe_lanes.end(), a.lane);
-        const bool coming = !a.next_internal.empty() && a.to_lane_end_m < a.speed * e.yield_horizon_s &&
-                            std::binary_search(j.foe_lanes.begin(), j.foe_lanes.end(), a.next_internal);
-        if (in || coming) {
-          foe = true;
-          break;
-        }
-      }
-      if (foe && g < gap) {
-        gap = g;
-        v_lead = 0;
-        s0 = 0.5;
-      }
-      break;
+  if (const int jn = NextJunctionIndex(); jn >= 0 && e.yield_horizon_s > 0) {
+    const JunctionPass& j = route_.junctions[jn];
+    const double g = j.s_begin - s_front_;
+    const bool can_stop = v * v / (2 * 1.5 * e.comfort_decel_mps2) <= g + 0.5;
+    if (g <= 40.0 && can_stop && g < gap &&
+        std::any_of(world.agents.begin(), world.agents.end(), [&](const AgentState& a) { return Conflicts(j, a); })) {
+      gap = g;
+      v_lead = 0;
+      s0 = 0.5;
     }
   }
   double acc = e.max_accel_mps2 * (1.0 - std::pow(v / v0, 4));

@@ -132,6 +132,10 @@ class EpisodeCore {
   // Fills out->scene/ego/expert_action for the current state (used by Begin/Advance).
   void Observe(const WorldState& world, StepResult* out);
   Action Expert(const WorldState& world) const;
+  // The next junction on the route the front has not entered (index into route.junctions, -1:
+  // none), and whether `a` conflicts with the ego's passage through it (expert right of way).
+  int NextJunctionIndex() const;
+  bool Conflicts(const JunctionPass& j, const AgentState& a) const;
   // Ends the episode early with a reason (sim error).
   void Fail(const std::string& reason, StepResult* out);
 

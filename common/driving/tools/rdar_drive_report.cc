@@ -131,6 +131,7 @@ int main(int argc, char** argv) {
   std::vector<int> skip_evals, only_evals;
   std::string trace_path;
   bool expert_drives = false;
+  std::string decode;
   app.add_option("--config", config, "YAML config (sections sim, sumo, report; others allowed)");
   app.add_option("--sets", sets_path, "scenario-set file (sets.yaml)")->required();
   app.add_option("--model", model_path, "pi^D model file (required unless --expert)");
@@ -144,6 +145,8 @@ int main(int argc, char** argv) {
   app.add_flag("--expert", expert_drives,
                "diagnosis: the 'all visible' and 'random k' conditions are driven by the expert controller (pi^D's teacher, "
                "noise-free) instead of pi^D, which shows what the clone could reach at best");
+  app.add_option("--decode", decode, "overrides the model's action decoding (bin | local_mean), e.g. to compare them")
+      ->check(CLI::IsMember({"bin", "local_mean"}));
   CLI11_PARSE(app, argc, argv);
   log::InitLogging("rdar_drive_report");
   sim::SimOptions so;
@@ -167,6 +170,15 @@ int main(int argc, char** argv) {
     auto pol = LoadNeuralDrivingPolicy(model_path, so.scene);
     tools::DieIf(pol.status(), "model");
     policy = *pol;
+    if (!decode.empty() && decode != policy->model().options().decode) {
+      DrivingModelOptions mo = policy->model().options();
+      mo.decode = decode;
+      auto m = DrivingModel::Create(mo, so.scene);
+      tools::DieIf(m.status(), "model");
+      auto p = NeuralDrivingPolicy::Create(*m, policy->params());
+      tools::DieIf(p.status(), "model");
+      policy = *p;
+    }
   }
   tools::DieIf(sim::SumoSimulator::Create(so, sumo).status(), "simulator");  // options check; each eval pair runs its own
   std::filesystem::create_directories(out);
@@ -310,7 +322,7 @@ int main(int argc, char** argv) {
   std::string md = fmt::format("# pi^D closed-loop quality report\n\nmodel `{}`, sets `{}`, {} eval episodes ({} excluded: {} invalid starts where the log collided/left the road within {} steps, {} simulator errors), "
                                "episode {} steps × {} s, choice {}, masked condition: random {} agents visible per step; "
                                "dense = log saw ≥ {} agents per step. Rates in % with Wilson 95 % CI and counts; means with normal 95 % CI.\n",
-                               expert_drives ? "expert controller (--expert)" : model_path, sets_path, all[0].size(), skipped, invalid, ro.invalid_start_steps, skipped - invalid, ro.episode_steps > 0 ? ro.episode_steps : so.episode_steps,
+                               expert_drives ? "expert controller (--expert)" : model_path + (decode.empty() ? "" : " (decode " + decode + ")"), sets_path, all[0].size(), skipped, invalid, ro.invalid_start_steps, skipped - invalid, ro.episode_steps > 0 ? ro.episode_steps : so.episode_steps,
                                so.step_s, choice == ActionChoice::kMode ? "mode" : "sample", ro.visible_k, ro.dense_agents);
   ConditionMetrics m[2][3];
   for (int subset = 0; subset < 2; ++subset) {
