@@ -357,6 +357,34 @@ TEST(DrivingModel, InteractionFeaturesPedestrianCorridorOnATightTurn) {
 
 // The stop-line features: present for a red light (deceleration v²/2d to stop 0.5 m before it)
 // and for a stop sign not yet served, absent at green and once the ego has stopped.
+TEST(DrivingModel, InteractionFeaturesRightOfWayOnlyFromVisibleConflictingAgents) {
+  scene::SceneSpec spec;
+  scene::Scene s = EgoScene(spec, 8.f, true);
+  s.ego[scene::kEgoJunctionDist] = 20.f;
+  float* f = s.agent(3, spec.agent_dim());
+  f[scene::kAgX] = 29.f;
+  f[scene::kAgY] = 12.f;
+  f[scene::kAgCosH] = 0.f;
+  f[scene::kAgSinH] = -1.f;
+  f[scene::kAgVy] = -6.f;
+  f[scene::kAgLength] = 4.5f;
+  f[scene::kAgWidth] = 1.8f;
+  f[scene::kAgType0 + scene::kTypeCar] = 1.f;
+  s.agent_mask[3] = 1;
+  s.agent_ids[3] = 3;
+  InteractionFeatures in = ComputeInteractionFeatures(s);
+  EXPECT_EQ(in.v[13], 0.f) << "not flagged: no right-of-way hold";
+  f[scene::kAgConflict] = 1.f;
+  in = ComputeInteractionFeatures(s);
+  EXPECT_EQ(in.v[13], 1.f);
+  EXPECT_LT(in.v[15], 0.f) << "IDM towards the junction entry 20 m ahead at 8 m/s brakes";
+  EXPECT_NEAR(in.v[14], 64.0 / 40.0 / 5.0, 1e-5);
+  const scene::Scene hidden = ApplyVisibility(s, {});
+  EXPECT_EQ(ComputeInteractionFeatures(hidden).v[13], 0.f) << "the hold disappears with the agent";
+  s.ego[scene::kEgoJunctionDist] = 45.f;
+  EXPECT_EQ(ComputeInteractionFeatures(s).v[13], 0.f) << "entry beyond 40 m";
+}
+
 TEST(DrivingModel, InteractionFeaturesStopLine) {
   scene::SceneSpec spec;
   scene::Scene s = EgoScene(spec, 12.f, true);

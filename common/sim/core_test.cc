@@ -198,6 +198,52 @@ TEST(EpisodeCore, ExpertYieldsToAVehicleOnAConflictingInternalLane) {
   foe.lane = ":J_3_0";
   EXPECT_DOUBLE_EQ(accel_with(&foe, ego), free_accel);
 }
+
+TEST(EpisodeCore, ObservationFlagsTheAgentsTheExpertYieldsTo) {
+  SimOptions o;
+  RouteInfo route;
+  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
+  route.speed_limits = {{0.0, 13.9}};
+  route.junctions.push_back({40.0, 55.0, {":J_3_0"}});
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(17.75, 0), 0.0};  // front at s = 20
+  ego.speed = 8.0;
+  WorldState world;
+  AgentState foe, other;
+  foe.key = "foe";
+  foe.centre = Pose{Vec2(47.0, 12.0), -M_PI / 2};
+  foe.speed = 6.0;
+  foe.lane = ":J_3_0";
+  other = foe;
+  other.key = "other";
+  other.centre.p = Vec2(30.0, 15.0);
+  other.lane = ":J_9_0";
+  world.agents = {foe, other};
+  EpisodeCore core(o);
+  core.Begin(nullptr, route, ego, world, 100, 0.0);
+  StepResult r;
+  core.Observe(world, &r);
+  EXPECT_NEAR(r.scene.ego[scene::kEgoJunctionDist], 20.0, 1e-4);
+  int flagged = 0, seen = 0;
+  for (int k = 0; k < o.scene.max_agents; ++k) {
+    if (!r.scene.agent_mask[k]) continue;
+    ++seen;
+    const float* f = r.scene.agent(k, o.scene.agent_dim());
+    const bool is_foe = std::abs(f[scene::kAgX] - (47.0 - 17.75)) < 1e-3;
+    EXPECT_EQ(f[scene::kAgConflict], is_foe ? 1.f : 0.f);
+    flagged += f[scene::kAgConflict] > 0.5f;
+  }
+  EXPECT_EQ(seen, 2);
+  EXPECT_EQ(flagged, 1);
+  // Past the junction entry: no next junction, nothing flagged.
+  ego.centre = Pose{Vec2(45.0, 0), 0.0};
+  EpisodeCore after(o);
+  after.Begin(nullptr, route, ego, world, 100, 0.0);
+  after.Observe(world, &r);
+  EXPECT_EQ(r.scene.ego[scene::kEgoJunctionDist], static_cast<float>(o.scene.road_radius_m));
+  for (int k = 0; k < o.scene.max_agents; ++k)
+    if (r.scene.agent_mask[k]) EXPECT_EQ(r.scene.agent(k, o.scene.agent_dim())[scene::kAgConflict], 0.f);
+}
 TEST(EpisodeCore, ExpertBrakesToAStandstillInsteadOfCreeping) {
   SimOptions o;
   RouteInfo route;
