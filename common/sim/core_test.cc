@@ -241,8 +241,11 @@ TEST(EpisodeCore, ObservationFlagsTheAgentsTheExpertYieldsTo) {
   after.Begin(nullptr, route, ego, world, 100, 0.0);
   after.Observe(world, &r);
   EXPECT_EQ(r.scene.ego[scene::kEgoJunctionDist], static_cast<float>(o.scene.road_radius_m));
-  for (int k = 0; k < o.scene.max_agents; ++k)
-    if (r.scene.agent_mask[k]) EXPECT_EQ(r.scene.agent(k, o.scene.agent_dim())[scene::kAgConflict], 0.f);
+  for (int k = 0; k < o.scene.max_agents; ++k) {
+    if (r.scene.agent_mask[k]) {
+      EXPECT_EQ(r.scene.agent(k, o.scene.agent_dim())[scene::kAgConflict], 0.f);
+    }
+  }
 }
 TEST(EpisodeCore, ExpertBrakesToAStandstillInsteadOfCreeping) {
   SimOptions o;
