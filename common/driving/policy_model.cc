@@ -289,28 +289,24 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vect
   // rule the model braked for red lights by the distance alone, too late at speed.
   const bool red = s.ego[scene::kEgoControl0 + scene::kCtrlRed] > 0.5f, yellow = s.ego[scene::kEgoControl0 + scene::kCtrlYellow] > 0.5f;
   const bool stop_sign = s.ego[scene::kEgoControl0 + scene::kCtrlStopSign] > 0.5f || s.ego[scene::kEgoControl0 + scene::kCtrlAllWayStop] > 0.5f;
-  if (red || yellow || (stop_sign && s.ego[scene::kEgoHasStopped] < 0.5f)) {
-    const double d = std::max(0.1, static_cast<double>(s.ego[scene::kEgoStopLineDist]) - 0.5);
+  // A hold at distance d (a standing obstacle for the IDM, s0 0.5 m): flag, deceleration needed to
+  // stop there /5 (≤ 2), IDM acceleration towards it /3, into out.v[i0 … i0 + 2].
+  auto hold_at = [&](double d, int i0) {
     const double s_star = 0.5 + v * kHeadway + v * v / (2 * std::sqrt(kAMax * kBComf));
-    const double idm_line = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4)) - kAMax * std::pow(s_star / d, 2);
-    out.v[10] = 1.f;
-    out.v[11] = static_cast<float>(std::min(2.0, v * v / (2 * d) / 5.0));
-    out.v[12] = static_cast<float>(std::clamp(idm_line, -8.0, 2.0) / 3.0);
-  }
+    const double idm_hold = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4)) - kAMax * std::pow(s_star / d, 2);
+    out.v[i0] = 1.f;
+    out.v[i0 + 1] = static_cast<float>(std::min(2.0, v * v / (2 * d) / 5.0));
+    out.v[i0 + 2] = static_cast<float>(std::clamp(idm_hold, -8.0, 2.0) / 3.0);
+  };
+  if (red || yellow || (stop_sign && s.ego[scene::kEgoHasStopped] < 0.5f))
+    hold_at(std::max(0.1, static_cast<double>(s.ego[scene::kEgoStopLineDist]) - 0.5), 10);
   // Right of way (the expert's yield, sim/episode_core.cc): a *visible* agent in conflict with
   // the ego's passage through the next junction, and the braking that holding at its entry needs.
   bool conflict = false;
   for (size_t i = 0; i < s.agent_mask.size() && !conflict; ++i)
     conflict = s.agent_mask[i] && s.agent(static_cast<int>(i), scene::kAgentDim)[scene::kAgConflict] > 0.5f;
   const double jd = s.ego[scene::kEgoJunctionDist];
-  if (conflict && jd <= 40.0) {
-    const double d = std::max(0.1, jd);
-    const double s_star = 0.5 + v * kHeadway + v * v / (2 * std::sqrt(kAMax * kBComf));
-    const double idm_j = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4)) - kAMax * std::pow(s_star / d, 2);
-    out.v[13] = 1.f;
-    out.v[14] = static_cast<float>(std::min(2.0, v * v / (2 * d) / 5.0));
-    out.v[15] = static_cast<float>(std::clamp(idm_j, -8.0, 2.0) / 3.0);
-  }
+  if (conflict && jd <= 40.0) hold_at(std::max(0.1, jd), 13);
   return out;
 }
 }  // namespace

@@ -751,7 +751,7 @@ void SumoSimulator::ReadWorld(WorldState* w) {
           if (ri >= 0 && ri + 1 < static_cast<int>(route.size())) {
             const std::string& next = route[static_cast<size_t>(ri) + 1];
             for (const LinkInfo& l : lk->second)
-              if (l.to.compare(0, l.to.rfind('_'), next) == 0 && l.to.rfind('_') == next.size()) {
+              if (EdgeOfLane(l.to) == next) {
                 a.next_internal = l.via;
                 break;
               }
