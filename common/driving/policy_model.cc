@@ -11,6 +11,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "common/core/checksum.h"
+#include "common/sim/episode_core.h"
 
 namespace rdar::driving {
 
@@ -306,7 +307,7 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vect
   for (size_t i = 0; i < s.agent_mask.size() && !conflict; ++i)
     conflict = s.agent_mask[i] && s.agent(static_cast<int>(i), scene::kAgentDim)[scene::kAgConflict] > 0.5f;
   const double jd = s.ego[scene::kEgoJunctionDist];
-  if (conflict && jd <= 40.0) hold_at(std::max(0.1, jd), 13);
+  if (conflict && jd <= sim::kYieldRangeM) hold_at(std::max(0.1, jd), 13);
   return out;
 }
 }  // namespace

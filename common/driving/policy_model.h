@@ -85,8 +85,8 @@ constexpr int kAgentExtra = 4;
 //  stop line = the next line the expert would hold at (red, yellow, or a stop sign the ego has
 //  not yet stopped for; from the ego features, not agents): flag, deceleration needed to stop
 //  0.5 m before it /5 (≤ 2), the IDM acceleration towards it as a standing obstacle /3;
-//  right of way = a visible agent flagged kAgConflict while the next junction's entry is ≤ 40 m
-//  ahead: flag, deceleration needed to stop at the entry /5 (≤ 2), IDM towards the entry /3.
+//  right of way = a visible agent flagged kAgConflict while the next junction's entry is within
+//  sim::kYieldRangeM (40 m) ahead: flag, deceleration needed to stop at the entry /5 (≤ 2), IDM towards the entry /3.
 constexpr int kEgoInteraction = 16;
 struct InteractionFeatures {
   float v[kEgoInteraction] = {};

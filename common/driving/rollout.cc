@@ -77,9 +77,7 @@ Result<EpisodeOutcome> RunEpisode(sim::Simulator* sim, sim::EpisodeRequest reque
           best = d;
           out.hit_x = f[scene::kAgX];
           out.hit_y = f[scene::kAgY];
-          out.hit_type = 0;
-          for (int t = 0; t < scene::kNumAgentTypes; ++t)
-            if (f[scene::kAgType0 + t] > 0.5f) out.hit_type = t;
+          out.hit_type = scene::AgentTypeOf(f);
         }
       }
       out.hit_ego_speed = cur.scene.ego[scene::kEgoSpeed];

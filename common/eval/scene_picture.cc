@@ -18,13 +18,6 @@ void TypeColour(int type, double* r, double* g, double* b) {
   }
 }
 
-int TypeOf(const float* a) {
-  int best = 0;
-  for (int t = 1; t < scene::kNumAgentTypes; ++t)
-    if (a[scene::kAgType0 + t] > a[scene::kAgType0 + best]) best = t;
-  return best;
-}
-
 void Box(cairo_t* cr, double x, double y, double c, double s, double len, double wid) {
   const double hl = len / 2, hw = wid / 2;
   const double px[4] = {hl, hl, -hl, -hl}, py[4] = {hw, -hw, -hw, hw};
@@ -121,7 +114,7 @@ Status WriteScenePng(const scene::SceneSpec& spec, const scene::Scene& sc, const
     if (!sc.agent_mask[i]) continue;
     const float* a = sc.agent(i, ad);
     double r, g, b;
-    TypeColour(TypeOf(a), &r, &g, &b);
+    TypeColour(scene::AgentTypeOf(a), &r, &g, &b);
     Box(cr, a[scene::kAgX], a[scene::kAgY], a[scene::kAgCosH], a[scene::kAgSinH], std::max(0.5f, a[scene::kAgLength]),
         std::max(0.5f, a[scene::kAgWidth]));
     cairo_set_source_rgb(cr, r, g, b);

@@ -48,6 +48,14 @@ enum AgentFeature : int {
   kAgentDim
 };
 
+// The type of an agent's feature row: the largest entry of its one-hot (kTypeCar when all are 0).
+inline int AgentTypeOf(const float* agent) {
+  int best = 0;
+  for (int t = 1; t < kNumAgentTypes; ++t)
+    if (agent[kAgType0 + t] > agent[kAgType0 + best]) best = t;
+  return best;
+}
+
 struct SceneSpec {
   int max_agents = 128;         // N_max agent slots
   float agent_radius_m = 60.f;  // agents within this distance of the ego are observed

@@ -76,13 +76,19 @@ TEST(SimOptions, LoadFromYamlRejectsUnknownKey) {
 // More agents in range than slots: the ones nearest to the ego's path are observed. A car stopped
 // 35 m ahead on the route is seen although 20 pedestrians beside and behind the ego are nearer to
 // it (first-come slots hid such a car until 15 m); the farthest pedestrians are left out.
+// 300 m straight east from the origin, speed limit 13.9 m/s.
+RouteInfo StraightRoute() {
+  RouteInfo route;
+  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
+  route.speed_limits = {{0.0, 13.9}};
+  return route;
+}
+
 TEST(EpisodeCore, FullSceneKeepsTheAgentsNearestToThePath) {
   SimOptions o;
   o.scene.max_agents = 8;
   EpisodeCore core(o);
-  RouteInfo route;
-  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
-  route.speed_limits = {{0.0, 13.9}};
+  RouteInfo route = StraightRoute();
   EgoKinematics ego;
   ego.centre = Pose{Vec2(2.75, 0), 0.0};  // front bumper at s = 5
   ego.speed = 10;
@@ -156,10 +162,8 @@ TEST(EpisodeCore, ExpertTracksATightTurnWithoutCuttingTheCorner) {
 
 TEST(EpisodeCore, ExpertYieldsToAVehicleOnAConflictingInternalLane) {
   SimOptions o;
-  RouteInfo route;
-  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
-  route.speed_limits = {{0.0, 13.9}};
-  route.junctions.push_back({40.0, 55.0, {":J_2_0", ":J_3_0"}});
+  RouteInfo route = StraightRoute();
+  route.junctions.push_back({40.0, {":J_2_0", ":J_3_0"}});
   EgoKinematics ego;
   ego.centre = Pose{Vec2(17.75, 0), 0.0};  // front at s = 20: 20 m before the junction
   ego.speed = 8.0;
@@ -201,10 +205,8 @@ TEST(EpisodeCore, ExpertYieldsToAVehicleOnAConflictingInternalLane) {
 
 TEST(EpisodeCore, ObservationFlagsTheAgentsTheExpertYieldsTo) {
   SimOptions o;
-  RouteInfo route;
-  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
-  route.speed_limits = {{0.0, 13.9}};
-  route.junctions.push_back({40.0, 55.0, {":J_3_0"}});
+  RouteInfo route = StraightRoute();
+  route.junctions.push_back({40.0, {":J_3_0"}});
   EgoKinematics ego;
   ego.centre = Pose{Vec2(17.75, 0), 0.0};  // front at s = 20
   ego.speed = 8.0;
@@ -249,9 +251,7 @@ TEST(EpisodeCore, ObservationFlagsTheAgentsTheExpertYieldsTo) {
 }
 TEST(EpisodeCore, ExpertBrakesToAStandstillInsteadOfCreeping) {
   SimOptions o;
-  RouteInfo route;
-  route.line = Polyline({Vec2(0, 0), Vec2(300, 0)});
-  route.speed_limits = {{0.0, 13.9}};
+  RouteInfo route = StraightRoute();
   EgoKinematics ego;
   ego.centre = Pose{Vec2(2.75, 0), 0.0};
   WorldState world;

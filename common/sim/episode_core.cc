@@ -430,7 +430,7 @@ Action EpisodeCore::Expert(const WorldState& world) const {
     const JunctionPass& j = route_.junctions[jn];
     const double g = j.s_begin - s_front_;
     const bool can_stop = v * v / (2 * 1.5 * e.comfort_decel_mps2) <= g + 0.5;
-    if (g <= 40.0 && can_stop && g < gap &&
+    if (g <= kYieldRangeM && can_stop && g < gap &&
         std::any_of(world.agents.begin(), world.agents.end(), [&](const AgentState& a) { return Conflicts(j, a); })) {
       gap = g;
       v_lead = 0;

@@ -59,12 +59,15 @@ struct StopLine {
   Vec2 point;        // centre of the line
 };
 
-// The ego's passage through one junction: the arc-length span of its internal lanes and the
+// The ego's passage through one junction: the arc length where its internal lanes begin and the
 // simulator's lane ids whose paths cross or merge with them (SUMO Lane::getInternalFoes).
 struct JunctionPass {
-  double s_begin = 0, s_end = 0;
+  double s_begin = 0;
   std::vector<std::string> foe_lanes;  // sorted
 };
+// The expert yields for the next junction only when its entry is this close (m); π^D's
+// right-of-way interaction features use the same range.
+inline constexpr double kYieldRangeM = 40.0;
 
 struct RouteInfo {
   Polyline line;                      // centreline of the lanes the ego follows

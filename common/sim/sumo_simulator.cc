@@ -447,7 +447,6 @@ Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edge
       via = nx.to == link->to ? std::string() : (nx.via.empty() ? nx.to : nx.via);
       if (via == link->to) break;
     }
-    jp.s_end = r.line.length();
     std::sort(jp.foe_lanes.begin(), jp.foe_lanes.end());
     jp.foe_lanes.erase(std::unique(jp.foe_lanes.begin(), jp.foe_lanes.end()), jp.foe_lanes.end());
     if (!jp.foe_lanes.empty()) r.junctions.push_back(std::move(jp));
@@ -744,8 +743,9 @@ void SumoSimulator::ReadWorld(WorldState* w) {
       const auto lk = links_.find(a.lane);
       if (len != lane_length_.end() && lk != links_.end()) {
         a.to_lane_end_m = len->second - libsumo::Vehicle::getLanePosition(id);
-        if (a.to_lane_end_m < 40.0) {
-          // The link it takes: towards the next edge of its route.
+        if (a.to_lane_end_m < a.speed * opt_.expert.yield_horizon_s) {
+          // The link it takes towards the next edge of its route (read only when it is within the
+          // expert's yield horizon of the lane end: EpisodeCore::Conflicts ignores it otherwise).
           const auto route = libsumo::Vehicle::getRoute(id);
           const int ri = libsumo::Vehicle::getRouteIndex(id);
           if (ri >= 0 && ri + 1 < static_cast<int>(route.size())) {

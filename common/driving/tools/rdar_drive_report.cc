@@ -202,11 +202,13 @@ int main(int argc, char** argv) {
   }
   const auto t0 = std::chrono::steady_clock::now();
   int skipped = 0, invalid = 0;
-  size_t todo = 0, done = 0;  // pairs selected by --only-evals (all by default) / finished
-  for (size_t i = 0; i < evals.size(); ++i)
-    todo += only_evals.empty() || std::find(only_evals.begin(), only_evals.end(), static_cast<int>(i)) != only_evals.end();
+  auto selected = [&](size_t i) {  // by --only-evals (all by default)
+    return only_evals.empty() || std::find(only_evals.begin(), only_evals.end(), static_cast<int>(i)) != only_evals.end();
+  };
+  size_t todo = 0, done = 0;  // selected pairs / finished
+  for (size_t i = 0; i < evals.size(); ++i) todo += selected(i);
   for (size_t i = 0; i < evals.size(); ++i) {
-    if (!only_evals.empty() && std::find(only_evals.begin(), only_evals.end(), static_cast<int>(i)) == only_evals.end()) continue;
+    if (!selected(i)) continue;
     ++done;  // skipped and failed pairs count too (progress and ETA over the selected pairs)
     if (std::find(skip_evals.begin(), skip_evals.end(), static_cast<int>(i)) != skip_evals.end()) {
       log::Warn("eval {} ({}, seed {}) skipped: --skip-evals", i, evals[i].first, evals[i].second);
@@ -226,6 +228,10 @@ int main(int argc, char** argv) {
         return 1;
       }
       for (int c = 0; c < 3; ++c) {
+        if (c == 2 && expert_drives) {  // the expert sees the world, not the visible agents: same episode
+          oc[2] = oc[1];
+          break;
+        }
         RolloutOptions opt;
         opt.driver = c == 0 ? Driver::kLog : expert_drives ? Driver::kExpert : Driver::kPolicy;
         if (expert_drives) opt.noise_prob = 0.0;
@@ -254,15 +260,9 @@ int main(int argc, char** argv) {
               if (d < best) best = d, near = static_cast<int>(j);
             }
             const float* nf = near >= 0 ? sc.agent(near, scene::kAgentDim) : nullptr;
-            int nt = -1;
-            if (nf)
-              for (int k = 0; k < scene::kNumAgentTypes; ++k)
-                if (nf[scene::kAgType0 + k] > 0.5f) nt = k;
+            const int nt = nf ? scene::AgentTypeOf(nf) : -1;
             const float* lf = in.leader_slot >= 0 ? sc.agent(in.leader_slot, scene::kAgentDim) : nullptr;
-            int lt = -1;
-            if (lf)
-              for (int k = 0; k < scene::kNumAgentTypes; ++k)
-                if (lf[scene::kAgType0 + k] > 0.5f) lt = k;
+            const int lt = lf ? scene::AgentTypeOf(lf) : -1;
             const auto& e = after.events;
             std::string ev = e.collision ? "collision:" + e.collided_with : e.red_light ? "red_light" : e.stop_line ? "stop_line" : e.off_road ? "off_road" : "";
             fmt::print(trace, "{},{},{},{:.2f},{:.2f},{:.2f},{:.2f},{:.3f},{:.2f},{:.3f},{:.3f},{:.1f},{},{:.0f},{:.0f},{:.1f},{:.1f},{:.2f},{:.0f},{:.1f},{:.2f},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{:.1f},{:.1f},{},{}\n",
