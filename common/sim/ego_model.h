@@ -63,8 +63,8 @@ Action InverseEgo(const EgoKinematics& from, const EgoKinematics& to, double dt)
 // EpisodeCore.ExpertTracksATightTurnWithoutCuttingTheCorner) and stays damped at 14 m/s with
 // 0.2 s steps. A law with curvature feedforward (path heading and curvature) tracked even closer,
 // but π^D's reference must be computed from the scene's route points 5 m apart, whose derivatives
-// are too coarse in tight turns (reference − expert curvature: sd 0.06 1/m, max 0.29); a target
-// point is not. Units: m, s.
+// are too coarse in tight turns (reference − expert curvature: sd 0.06 1/m, max 0.29 on two eval
+// pairs; pure pursuit: sd 0.026 — sim/README.md); a target point is not. Units: m, s.
 struct PurePursuit {
   double lookahead_min_m = 3.0;
   double lookahead_time_s = 0.5;
