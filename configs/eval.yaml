@@ -14,8 +14,10 @@ eval:
   episode_steps: -1             # override of sim.episode_steps (-1: keep; 50 steps = 10 s)
   ks: [1, 2, 4, 6, 8, 10, 15, 20]   # agents shown to π^D (no_filter runs once, k = all)
   table_k: 10                   # k of Table 1
+  curve_episodes: -1            # other ks only on the first n scenario seeds (-1: all); Fig. 4 uses those n
   action: mode                  # π^D action: mode (greedy) | sample
   retries: 1                    # re-runs of a job whose worker process died (SUMO aborts)
+  state_cache: true             # SUMO warm-start states in <out_dir>/state_cache (sumo.state_cache_dir overrides)
   complexity_ns: [8, 16, 32, 64, 96, 128]   # N of the complexity plot (synthetic scenes)
   complexity_reps: 5            # timed repetitions per (method, N); the median is kept
   pictures:                     # one episode drawn frame by frame into report/pictures/
@@ -39,6 +41,10 @@ methods:                        # one entry per method; `name` defaults to rdar_
 sim:
   step_s: 0.2
   episode_steps: 50
+  warmup_s: 120                 # the first start time of a scenario's traffic…
+  start_jitter_s: 300           # …plus a seed's offset in [0, 300 s): seeds differ by start time and ego route
 sumo:
   time_to_teleport_s: 120
   quiet: true
+  warmup_checkpoint_s: 10       # one shared warm-up per scenario (common/sim/sumo_simulator.h): a seed's
+  warmup_chains: 1              # warm-up costs ≤ 10 s of simulation instead of 120–420 s

@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -583,6 +584,42 @@ TEST(TinyEvaluation, FakeSimulatorGivesAWellFormedReport) {
   EXPECT_GT(CountPixels(f0, [](int r, int g, int b) { return r == 0 && g == 0 && b == 0; }), 100);  // the ego
   EXPECT_TRUE(fs::exists(dir + "/pictures/frame_002.png"));
   EXPECT_FALSE(fs::exists(dir + "/pictures/frame_003.png"));
+  fs::remove_all(dir);
+}
+
+// curve_episodes: Table 1's k on every scenario seed, the other ks (the curves) on the first n;
+// the curve subset is what Fig. 4 aggregates, for every k alike.
+TEST(TinyEvaluation, CurvesOnASubsetTableOnAll) {
+  const std::string dir = TmpDir("curve");
+  auto o = EvalOptions::LoadFile(WriteFakeConfig(dir, 3, 20));
+  ASSERT_TRUE(o.ok()) << o.status();
+  o->curve_episodes = 1;
+  ASSERT_TRUE(o->Validate().ok());
+  auto jobs = BuildJobs(o.value());
+  ASSERT_TRUE(jobs.ok());
+  // 3 seeds × (log + 4 methods at k = 10 + no filter) + 1 seed × 4 methods × the 2 other ks.
+  EXPECT_EQ(jobs->size(), 3u * (1 + 4 + 1) + 4u * 2);
+  std::map<uint64_t, std::set<int>> ks_of_seed;
+  for (const Job& j : jobs.value())
+    if (j.kind == Job::kPolicy) ks_of_seed[j.seed].insert(j.k);
+  ASSERT_EQ(ks_of_seed.size(), 3u);
+  EXPECT_EQ(ks_of_seed.begin()->second, (std::set<int>{1, 4, 10, kAllAgents}));
+  EXPECT_EQ(ks_of_seed.rbegin()->second, (std::set<int>{10, kAllAgents}));
+  std::vector<EpisodeRecord> recs;
+  for (const Job& j : jobs.value()) {
+    EpisodeRecord r;
+    r.method = j.kind == Job::kLog ? kLogMethod : o->methods[j.method].kind;
+    r.k = j.k;
+    r.scenario = j.scenario;
+    r.seed = j.seed;
+    recs.push_back(r);
+  }
+  auto subset = CurveRecords(o.value(), recs);
+  ASSERT_TRUE(subset.ok()) << subset.status();
+  EXPECT_EQ(subset->size(), 1u + 4 * 3 + 1);
+  for (const EpisodeRecord& r : subset.value()) EXPECT_EQ(r.seed, ks_of_seed.begin()->first);
+  o->curve_episodes = -2;
+  EXPECT_FALSE(o->Validate().ok());
   fs::remove_all(dir);
 }
 

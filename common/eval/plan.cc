@@ -41,11 +41,13 @@ Result<EvalOptions> EvalOptions::LoadFile(const std::string& path) {
     RDAR_RETURN_IF_ERROR(e.Read("seeds_per_scenario", &o.seeds_per_scenario));
     RDAR_RETURN_IF_ERROR(e.Read("seed_base", &o.seed_base));
     RDAR_RETURN_IF_ERROR(e.Read("max_episodes", &o.max_episodes));
+    RDAR_RETURN_IF_ERROR(e.Read("curve_episodes", &o.curve_episodes));
     RDAR_RETURN_IF_ERROR(e.Read("episode_steps", &o.episode_steps));
     RDAR_RETURN_IF_ERROR(e.Read("action", &o.action));
     RDAR_RETURN_IF_ERROR(e.Read("complexity_ns", &o.complexity_ns));
     RDAR_RETURN_IF_ERROR(e.Read("complexity_reps", &o.complexity_reps));
     RDAR_RETURN_IF_ERROR(e.Read("retries", &o.retries));
+    RDAR_RETURN_IF_ERROR(e.Read("state_cache", &o.state_cache));
     RDAR_ASSIGN_OR_RETURN(ConfigSection pics, e.Section("pictures"));
     RDAR_RETURN_IF_ERROR(o.pictures.LoadFrom(pics));
     RDAR_RETURN_IF_ERROR(finish(pics));
@@ -112,6 +114,7 @@ Status EvalOptions::Validate() const {
     RDAR_RETURN_IF_ERROR(CheckRange(fmt::format("eval.complexity_ns[{}]", i), complexity_ns[i], 0, sim.scene.max_agents));
   RDAR_RETURN_IF_ERROR(CheckRange("eval.complexity_reps", complexity_reps, 1, 10000));
   RDAR_RETURN_IF_ERROR(CheckRange("eval.retries", retries, 0, 100));
+  if (curve_episodes != -1) RDAR_RETURN_IF_ERROR(CheckRange("eval.curve_episodes", curve_episodes, 0, 1e9));
   RDAR_RETURN_IF_ERROR(CheckRange("eval.pictures.k", pictures.k, 1, sim.scene.max_agents));
   RDAR_RETURN_IF_ERROR(CheckRange("eval.pictures.frames", pictures.frames, 0, 100000));
   RDAR_RETURN_IF_ERROR(CheckRange("eval.pictures.every", pictures.every, 1, 100000));
@@ -151,10 +154,23 @@ Result<std::vector<std::pair<std::string, uint64_t>>> EvalEpisodes(const EvalOpt
   return eps;
 }
 
+Result<std::vector<EpisodeRecord>> CurveRecords(const EvalOptions& o, const std::vector<EpisodeRecord>& records) {
+  if (o.curve_episodes < 0) return records;
+  RDAR_ASSIGN_OR_RETURN(auto eps, EvalEpisodes(o));
+  if (eps.size() > static_cast<size_t>(o.curve_episodes)) eps.resize(static_cast<size_t>(o.curve_episodes));
+  const std::set<std::pair<std::string, uint64_t>> keep(eps.begin(), eps.end());
+  std::vector<EpisodeRecord> out;
+  for (const EpisodeRecord& r : records)
+    if (keep.count({r.scenario, r.seed})) out.push_back(r);
+  return out;
+}
+
 Result<std::vector<Job>> BuildJobs(const EvalOptions& o) {
   RDAR_ASSIGN_OR_RETURN(auto eps, EvalEpisodes(o));
   std::vector<Job> jobs;
-  for (const auto& [sc, seed] : eps) {
+  for (size_t e = 0; e < eps.size(); ++e) {
+    const auto& [sc, seed] = eps[e];
+    const bool curve = o.curve_episodes < 0 || e < static_cast<size_t>(o.curve_episodes);
     Job log;
     log.kind = Job::kLog;
     log.scenario = sc;
@@ -170,6 +186,7 @@ Result<std::vector<Job>> BuildJobs(const EvalOptions& o) {
         continue;
       }
       for (int k : o.ks) {
+        if (!curve && k != o.table_k) continue;
         j.k = k;
         jobs.push_back(j);
       }

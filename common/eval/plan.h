@@ -47,11 +47,17 @@ struct EvalOptions {
   int seeds_per_scenario = 5;                  // …with this many episode seeds each…
   long long seed_base = 1000;                  // …seed_base, seed_base+1, …
   int max_episodes = -1;                       // use only the first n scenario seeds (-1: all)
+  // The ks other than table_k run on the first curve_episodes scenario seeds only (-1: on all):
+  // Table 1 on many episodes, the curves against k on a subset; Fig. 4 uses that subset for every k.
+  int curve_episodes = -1;
   int episode_steps = -1;                      // override of sim.episode_steps (-1: keep)
   std::string action = "mode";                 // π^D action: "mode" | "sample"
   std::vector<int> complexity_ns = {8, 16, 32, 64, 96, 128};  // N of the complexity plot
   int complexity_reps = 5;                     // timed repetitions per point
   int retries = 1;                             // re-runs of a job whose worker died
+  // SUMO warm-start states (SumoOptions::state_cache_dir) in <out_dir>/state_cache unless the
+  // `sumo:` section names a folder: the warm-up of a scenario seed runs once for all methods and k.
+  bool state_cache = true;
   PictureJobOptions pictures;
   std::vector<MethodOptions> methods;          // `methods:` list; default closest, random, attribution, no_filter
   DrivingOptions driving;                      // `driving:` section
@@ -75,6 +81,8 @@ struct Job {
 
 // The scenario seeds of the options (sets file or explicit list), truncated to max_episodes.
 Result<std::vector<std::pair<std::string, uint64_t>>> EvalEpisodes(const EvalOptions& o);
+// The records of the curve subset (the first curve_episodes scenario seeds; all if -1).
+Result<std::vector<EpisodeRecord>> CurveRecords(const EvalOptions& o, const std::vector<EpisodeRecord>& records);
 // Every job, deterministic for given options.
 Result<std::vector<Job>> BuildJobs(const EvalOptions& o);
 

@@ -171,11 +171,13 @@ Status WriteTable1Csv(const ReportInputs& in, const std::string& path) {
   return Status::Ok();
 }
 
+static const std::vector<MethodStats>& CurveStats(const ReportInputs& in) { return in.curve_stats.empty() ? in.stats : in.curve_stats; }
+
 Status WriteAllStatsCsv(const ReportInputs& in, const std::string& path) {
   std::ofstream f;
   RDAR_RETURN_IF_ERROR(OpenOut(path, &f));
   f << "method,k,episodes,failed,collision_pct,collision_lo,collision_hi,off_road_pct,traffic_light_pct,stop_line_pct,comfort,progress_ratio,progress_n\n";
-  for (const MethodStats& m : in.stats)
+  for (const MethodStats& m : CurveStats(in))
     f << fmt::format("{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.5f},{:.5f},{}\n", m.method, KName(m.k), m.episodes, m.failed,
                      100 * m.collision.rate.value, 100 * m.collision.rate.low, 100 * m.collision.rate.high,
                      100 * m.off_road.rate.value, 100 * m.red_light.rate.value, 100 * m.stop_line.rate.value, m.comfort.value,
@@ -201,7 +203,7 @@ Status WriteMetricsVsK(const ReportInputs& in, const std::string& path) {
   };
   int kmin = 1 << 30, kmax = -1;
   std::vector<std::string> methods;
-  for (const MethodStats& m : in.stats) {
+  for (const MethodStats& m : CurveStats(in)) {
     if (m.k != kAllAgents) {
       kmin = std::min(kmin, m.k);
       kmax = std::max(kmax, m.k);
@@ -224,7 +226,7 @@ Status WriteMetricsVsK(const ReportInputs& in, const std::string& path) {
       s.name = name;
       std::vector<const MethodStats*> rows;
       const MethodStats* all = nullptr;
-      for (const MethodStats& m : in.stats)
+      for (const MethodStats& m : CurveStats(in))
         if (m.method == name) {
           if (m.k == kAllAgents) all = &m;
           else rows.push_back(&m);

@@ -28,7 +28,8 @@ Result<std::vector<ComplexityPoint>> MeasureComplexity(const std::vector<Relevan
                                                        const std::vector<int>& ns, int reps, uint64_t seed = 1);
 
 struct ReportInputs {
-  std::vector<MethodStats> stats;            // Aggregate() output
+  std::vector<MethodStats> stats;            // Aggregate() output (Table 1)
+  std::vector<MethodStats> curve_stats;      // Fig. 4 and its CSV, if the curves use a subset; empty: stats
   std::vector<ComplexityPoint> complexity;   // may be empty
   int table_k = 10;                          // Table 1's k
   std::string title = "RDAR closed-loop evaluation";

@@ -9,6 +9,9 @@
 #include <regex>
 #include <sstream>
 
+#include <cerrno>
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <fmt/format.h>
@@ -118,6 +121,29 @@ Status ScenarioArgs(const std::string& scenario, std::vector<std::string>* args)
   }
   return Status::Ok();
 }
+// An exclusive flock on `path` (created if missing) for the lifetime of the object; closing the
+// descriptor (also by process death) releases it. Serialises cache writers across processes.
+class FileLock {
+ public:
+  static Result<std::unique_ptr<FileLock>> Acquire(const std::string& path) {
+    std::error_code ec;
+    fs::create_directories(fs::path(path).parent_path(), ec);
+    const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd < 0) return Status::IoError(fmt::format("state cache: cannot open lock file '{}'", path));
+    auto lock = std::unique_ptr<FileLock>(new FileLock(fd));
+    while (::flock(fd, LOCK_EX) != 0)
+      if (errno != EINTR) return Status::IoError(fmt::format("state cache: cannot lock '{}'", path));
+    return lock;
+  }
+  ~FileLock() { ::close(fd_); }
+  FileLock(const FileLock&) = delete;
+  FileLock& operator=(const FileLock&) = delete;
+
+ private:
+  explicit FileLock(int fd) : fd_(fd) {}
+  int fd_;
+};
+
 }  // namespace
 
 Status SumoOptions::LoadFrom(ConfigSection& s) {
@@ -125,6 +151,8 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("extra_args", &extra_args));
   RDAR_RETURN_IF_ERROR(s.Read("quiet", &quiet));
   RDAR_RETURN_IF_ERROR(s.Read("state_cache_dir", &state_cache_dir));
+  RDAR_RETURN_IF_ERROR(s.Read("warmup_checkpoint_s", &warmup_checkpoint_s));
+  RDAR_RETURN_IF_ERROR(s.Read("warmup_chains", &warmup_chains));
   RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
@@ -133,6 +161,8 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
 }
 Status SumoOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6));
+  RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_checkpoint_s", warmup_checkpoint_s, 0, 86400));
+  RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_chains", warmup_chains, 1, 1000000));
   for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s}})
     if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.05, 1e5));
   return CheckRange("sumo.extra_demand_duration_s", extra_demand_duration_s, 1, 7 * 86400);
@@ -600,7 +630,14 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     const uint64_t mix = req.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E5ull;
     const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
     last_reset_from_cache_ = false;
-    const std::string state = StatePath(req, warm);
+    const std::string state = StatePath(req.scenario, "s", req.seed, warm);
+    // A missing state is computed by one process at a time (the others wait, then load it): every
+    // episode of this seed, in any process, starts from the same file. (SUMO's warm-up from a fresh
+    // load is not reproducible across a process's history; continuing from a state file is.)
+    std::unique_ptr<FileLock> lock;
+    if (!state.empty() && !fs::exists(state)) {
+      RDAR_ASSIGN_OR_RETURN(lock, FileLock::Acquire(state + ".lock"));
+    }
     bool cached = !state.empty() && fs::exists(state);
     if (cached) {
       try {
@@ -617,8 +654,12 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
       }
     }
     if (!cached) {
-      DefineEgoType();
-      for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
+      if (!state.empty() && sumo_.warmup_checkpoint_s > 0) {
+        RDAR_RETURN_IF_ERROR(WarmFromCheckpoints(req, static_cast<int>(opt_.warmup_s / opt_.step_s), warm));
+      } else {
+        DefineEgoType();
+        for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
+      }
       if (!state.empty()) {
         // Save, then start from the file like every later episode will (a continuation after
         // saveState is not bit-identical to a loadState of it).
@@ -657,10 +698,56 @@ void SumoSimulator::DefineEgoType() {
   libsumo::VehicleType::setSpeedDeviation(kEgoType, 0.0);
 }
 
-std::string SumoSimulator::StatePath(const EpisodeRequest& r, int warm_steps) const {
+Status SumoSimulator::WarmFromCheckpoints(const EpisodeRequest& req, int base_steps, int warm) {
+  const int every = std::max(1, static_cast<int>(std::lround(sumo_.warmup_checkpoint_s / opt_.step_s)));
+  const uint64_t chain = req.seed % static_cast<uint64_t>(sumo_.warmup_chains);
+  const int target = std::max(0, warm - base_steps) / every;  // newest checkpoint at or before `warm`
+  auto path = [&](int c) { return StatePath(req.scenario, "c", chain, base_steps + c * every); };
+  EpisodeRequest chain_req = req;  // the chain's SUMO --seed (RNG states come with every loadState)
+  chain_req.seed = chain;
+  auto save = [](const std::string& file) -> Status {
+    const std::string tmp = fmt::format("{}.tmp-{}", file, static_cast<long>(::getpid()));
+    libsumo::Simulation::saveState(tmp);
+    std::error_code ec;
+    fs::rename(tmp, file, ec);
+    if (ec) return Status::IoError(fmt::format("state cache: rename '{}' → '{}': {}", tmp, file, ec.message()));
+    return Status::Ok();
+  };
+  // Start from a fresh load + loadState of a file, like every later user of that file.
+  auto start_from = [&](int c) -> Status {
+    RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
+    libsumo::Simulation::loadState(path(c));
+    DefineEgoType();
+    return Status::Ok();
+  };
+  if (!fs::exists(path(target))) {
+    // One process extends a chain at a time; the others wait and then find the files.
+    RDAR_ASSIGN_OR_RETURN(auto lock, FileLock::Acquire(StatePath(req.scenario, "lock", chain, base_steps) + ".lock"));
+    int have = target;
+    while (have >= 0 && !fs::exists(path(have))) --have;
+    if (have < 0) {
+      log::Debug("sim: warm-up chain {} of '{}': first checkpoint ({} steps)", chain, req.scenario, base_steps);
+      RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
+      DefineEgoType();
+      for (int i = 0; i < base_steps; ++i) libsumo::Simulation::step();
+      RDAR_RETURN_IF_ERROR(save(path(0)));
+      have = 0;
+    }
+    for (int c = have + 1; c <= target; ++c) {
+      RDAR_RETURN_IF_ERROR(start_from(c - 1));
+      for (int i = 0; i < every; ++i) libsumo::Simulation::step();
+      RDAR_RETURN_IF_ERROR(save(path(c)));
+    }
+  }
+  RDAR_RETURN_IF_ERROR(start_from(target));
+  for (int i = base_steps + target * every; i < warm; ++i) libsumo::Simulation::step();
+  return Status::Ok();
+}
+
+std::string SumoSimulator::StatePath(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps) const {
   if (sumo_.state_cache_dir.empty()) return "";
   std::error_code ec;
-  const fs::path sc = fs::absolute(r.scenario, ec);
+  const fs::path sc = fs::absolute(scenario, ec);
   // Invalidation: the newest mtime of the scenario's files (a scenario folder's own mtime does not
   // change when a file inside is rewritten in place); "net,routes" lists are checked part by part.
   long long mtime = 0;
@@ -673,20 +760,24 @@ std::string SumoSimulator::StatePath(const EpisodeRequest& r, int warm_steps) co
     for (const auto& entry : fs::directory_iterator(sc, ec))
       if (entry.is_regular_file(ec)) note(entry.path());
   } else {
-    std::stringstream parts(r.scenario);
+    std::stringstream parts(scenario);
     for (std::string part; std::getline(parts, part, ',');)
       if (!part.empty()) note(part);
   }
   // "v2": states written with persons (--save-state.transportables); older files lack them.
-  std::string key = fmt::format("v2|{}|{}|{}|{}|{}|{}|{}", sc.string(), mtime, r.seed, opt_.step_s, warm_steps,
+  std::string key = fmt::format("v2|{}|{}|{}|{}|{}|{}|{}", sc.string(), mtime, seed, opt_.step_s, warm_steps,
                                 sumo_.time_to_teleport_s, sumo_.quiet);
+  // Episode states from checkpoint chains are other states than full warm-ups of the same seed.
+  if (sumo_.warmup_checkpoint_s > 0)
+    key += fmt::format("|ck{}|{}|{}", std::lround(sumo_.warmup_checkpoint_s / opt_.step_s), sumo_.warmup_chains,
+                       static_cast<int>(opt_.warmup_s / opt_.step_s));
   for (const auto& a : sumo_.extra_args) key += "|" + a;
   if (sumo_.extra_bike_period_s > 0 || sumo_.extra_ped_period_s > 0)
     key += fmt::format("|xd{}|{}|{}", sumo_.extra_bike_period_s, sumo_.extra_ped_period_s, sumo_.extra_demand_duration_s);
   // FNV-1a 64: stable across processes and builds (std::hash is not guaranteed to be).
   uint64_t h = 1469598103934665603ull;
   for (unsigned char c : key) h = (h ^ c) * 1099511628211ull;
-  return (fs::path(sumo_.state_cache_dir) / fmt::format("{}_s{}_{:016x}.xml", sc.filename().string(), r.seed, h)).string();
+  return (fs::path(sumo_.state_cache_dir) / fmt::format("{}_{}{}_{:016x}.xml", sc.filename().string(), tag, seed, h)).string();
 }
 
 EgoKinematics SumoSimulator::ReadSumoEgo(const EgoKinematics* prev) const {

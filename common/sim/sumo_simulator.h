@@ -27,6 +27,17 @@ struct SumoOptions {
   // and renamed, so several processes may share the folder) and every episode — the first one
   // included — starts from load + loadState of it: reproducible and ~50 ms instead of the warm-up.
   std::string state_cache_dir;
+  // Warm-up checkpoints (only with state_cache_dir): > 0 makes the warm-ups of one scenario share
+  // their work. The traffic an episode starts in then depends on (scenario, seed % warmup_chains)
+  // and the start time, not on the whole episode seed: per chain, a saved state every
+  // warmup_checkpoint_s of simulated time from sim.warmup_s on, each computed from the previous
+  // one (load + loadState + steps, under a file lock, so processes sharing the folder compute each
+  // checkpoint once and every process gets the same files). An episode's warm-up then costs at
+  // most one interval of steps instead of warmup_s + jitter. Episodes of one chain differ by their
+  // start time (warmup_s + the seed's jitter in [0, sim.start_jitter_s)) and the ego's random
+  // route. 0 = off: a full warm-up per (scenario, seed), with SUMO --seed = the episode seed.
+  double warmup_checkpoint_s = 0;
+  int warmup_chains = 1;                 // traffic realisations per scenario (≥ 1)
   // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
   // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,
   // randomTrips.py adds one departure every extra_bike_period_s (bicycles, vClass bicycle, on any
@@ -80,6 +91,11 @@ class SumoSimulator final : public Simulator {
   double last_sumo_step_s() const { return last_sumo_step_s_; }
   // Changes the warm-start cache folder for the following Resets ("" disables it).
   void SetStateCacheDir(std::string dir) { sumo_.state_cache_dir = std::move(dir); }
+  // Changes SumoOptions::warmup_checkpoint_s / warmup_chains for the following Resets.
+  void SetWarmupCheckpoints(double interval_s, int chains) {
+    sumo_.warmup_checkpoint_s = interval_s;
+    sumo_.warmup_chains = chains;
+  }
   // Changes the extra cyclist/pedestrian demand (SumoOptions::extra_*) for the following Resets.
   void SetExtraDemand(double bike_period_s, double ped_period_s, double duration_s = 3600) {
     sumo_.extra_bike_period_s = bike_period_s;
@@ -105,7 +121,12 @@ class SumoSimulator final : public Simulator {
   // Adds the extra bicycle/pedestrian route files (generated on first use) to the SUMO args.
   Status AddExtraDemand(const EpisodeRequest& r, std::vector<std::string>* args);
   void DefineEgoType();
-  std::string StatePath(const EpisodeRequest& r, int warm_steps) const;
+  // Cache file of the state after `warm_steps` of warm-up; `tag` tells episode states ("s", per
+  // seed) from checkpoints ("c", per chain).
+  std::string StatePath(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps) const;
+  // Leaves the simulation `warm` steps into chain `seed % warmup_chains`, loaded from the newest
+  // checkpoint at or before it (computing missing checkpoints first) plus the remaining steps.
+  Status WarmFromCheckpoints(const EpisodeRequest& req, int base_steps, int warm);
   Status BuildMap();
   Result<RouteInfo> BuildRoute(const std::vector<std::string>& edges, int* depart_lane) const;
   Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng, int insert_attempt) const;

@@ -3,9 +3,11 @@
 // One SumoSimulator per process (libsumo), shared by all tests of this binary.
 #include "common/sim/sumo_simulator.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <chrono>
 #include <fstream>
+#include <map>
 
 #include <unistd.h>
 
@@ -180,6 +182,68 @@ TEST(SumoSimulator, StateCacheGivesFastReproducibleResets) {
   std::printf("reset with warm-up + save: %.0f ms, from the cache: %.0f ms\n", first_s * 1e3, cached_s * 1e3);
   Sim()->SetStateCacheDir("");
   fs::remove_all(cache);
+}
+
+// Warm-up checkpoints: the episodes of one chain share one warm-up, and the states derived from a
+// chain's first checkpoint do not depend on the order the episodes are first run in (each
+// checkpoint is computed from the previous file, each episode state from its checkpoint file).
+// SUMO's warm-up from a fresh load itself is not reproducible across a process's history, so
+// the second folder starts from a copy of the first checkpoint only.
+TEST(SumoSimulator, WarmupCheckpointsAreSharedAndOrderIndependent) {
+  const std::string town = Town(11, "grid");
+  const std::string base = std::string(RDAR_BINARY_DIR) + "/test_ckpt_cache_" + std::to_string(::getpid());
+  // Start times 40 s + jitter in [0, 20 s): with 2 s checkpoints these fall in several intervals.
+  const std::vector<uint64_t> seeds = {3, 4, 5, 6};
+  auto episode = [&](uint64_t seed, std::vector<std::vector<float>>* out, double* reset_s) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = Sim()->Reset({town, seed});
+    if (reset_s) *reset_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    ASSERT_TRUE(r.ok()) << r.status();
+    out->push_back(r->scene.agents);
+    out->push_back(std::vector<float>{static_cast<float>(r->sim_time), static_cast<float>(r->ego.front.x), static_cast<float>(r->ego.front.y)});
+    for (int i = 0; i < 5; ++i) {
+      auto s = Sim()->Step(Follow(*r, 0.5));
+      ASSERT_TRUE(s.ok()) << s.status();
+      out->push_back(s->scene.agents);
+    }
+  };
+  auto files = [](const std::string& dir, const std::string& tag) {
+    std::vector<fs::path> out;
+    for (const auto& e : fs::directory_iterator(dir))
+      if (e.path().extension() == ".xml" && e.path().filename().string().find("_" + tag) != std::string::npos) out.push_back(e.path());
+    std::sort(out.begin(), out.end(), [](const fs::path& a, const fs::path& b) { return fs::last_write_time(a) < fs::last_write_time(b); });
+    return out;
+  };
+  std::map<uint64_t, std::vector<std::vector<float>>> forward, backward;
+  double first_s = 0, later_s = 0;
+  fs::remove_all(base + "_a");
+  fs::remove_all(base + "_b");
+  Sim()->SetWarmupCheckpoints(2.0, 1);
+  Sim()->SetStateCacheDir(base + "_a");
+  for (size_t i = 0; i < seeds.size(); ++i) episode(seeds[i], &forward[seeds[i]], i == 0 ? &first_s : nullptr);
+  const auto checkpoints = files(base + "_a", "c");
+  EXPECT_GE(checkpoints.size(), 2u);  // one chain for all four seeds: files per checkpoint, not per seed
+  EXPECT_LE(checkpoints.size(), 11u);
+  EXPECT_EQ(files(base + "_a", "s").size(), seeds.size());
+  // Same chain start, the seeds in reverse order: the later checkpoints are computed in another
+  // order (the last seed's first), the episodes are the same.
+  fs::create_directories(base + "_b");
+  fs::copy_file(checkpoints.front(), fs::path(base + "_b") / checkpoints.front().filename());
+  Sim()->SetStateCacheDir(base + "_b");
+  for (size_t i = seeds.size(); i-- > 0;) episode(seeds[i], &backward[seeds[i]], i == 0 ? &later_s : nullptr);
+  for (uint64_t s : seeds) EXPECT_EQ(forward[s], backward[s]) << "seed " << s;
+  EXPECT_EQ(files(base + "_b", "c").size(), checkpoints.size());
+  // Different seeds of one chain: different start times or egos, so different episodes.
+  EXPECT_NE(forward[3], forward[4]);
+  // The first reset ran the whole chain from a fresh load; seed 3, last in the second folder,
+  // found its checkpoint there and paid only the remaining steps.
+  EXPECT_LT(later_s, first_s);
+  std::printf("first reset (chain from scratch): %.0f ms; seed 3 last in the reversed order: %.0f ms; %zu checkpoints\n", first_s * 1e3,
+              later_s * 1e3, checkpoints.size());
+  Sim()->SetWarmupCheckpoints(0, 1);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(base + "_a");
+  fs::remove_all(base + "_b");
 }
 
 TEST(SumoSimulator, RunningARedLightIsDetectedAtTheCrossingStep) {

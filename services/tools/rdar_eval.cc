@@ -79,6 +79,7 @@ Result<std::unique_ptr<sim::Simulator>> MakeSimulator(const EvalOptions& o) {
     ConfigSection s(o.sumo_node, "config", "sumo");
     RDAR_RETURN_IF_ERROR(LoadAndValidate(s, &so));
   }
+  if (o.state_cache && so.state_cache_dir.empty()) so.state_cache_dir = (fs::absolute(o.out_dir) / "state_cache").string();
   RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(o.sim, so));
   return std::unique_ptr<sim::Simulator>(std::move(s));
 }
@@ -216,6 +217,10 @@ Status WriteReport(const EvalOptions& o, const std::vector<EpisodeRecord>& recor
   ReportInputs in;
   in.stats = Aggregate(records);
   in.table_k = o.table_k;
+  if (o.curve_episodes >= 0) {
+    RDAR_ASSIGN_OR_RETURN(auto subset, CurveRecords(o, records));
+    in.curve_stats = Aggregate(subset);
+  }
   if (measure_complexity && !o.complexity_ns.empty()) {
     double flops = -1;
     RDAR_ASSIGN_OR_RETURN(auto policy, MakeDrivingPolicy(o.driving, o.sim.scene, &flops));
