@@ -30,6 +30,7 @@ actor:
 sim_worker:
   backend: sumo
   scenarios: runs/quick/scenarios/sets.yaml
+  sumo: {warmup_checkpoint_s: 10}   # one shared warm-up per town (common/sim/sumo_simulator.h)
 
 sim:
   episode_steps: 50          # 10 s at 5 Hz
@@ -39,6 +40,8 @@ sim:
 driving:
   kind: model                # the frozen π^D (issue 5); `kind: scripted` = the rule-based stand-in
   model_file: models/pi_d.bin  # relative to this file; reproduced by deploy/train_driving.sh (common/driving/README.md)
+
+sumo: {warmup_checkpoint_s: 10}     # the evaluator's SUMO
 
 evaluator:
   backend: sumo
