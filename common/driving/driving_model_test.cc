@@ -91,6 +91,21 @@ TEST(DrivingModel, MaskedAgentHasNoEffectBitIdentical) {
   EXPECT_NE(0, std::memcmp(ref.data(), full.data(), ref.size() * sizeof(float)));
 }
 
+// The FLOP count behind attribution's complexity figure: every weight is used at least once per
+// scene (≥ 2 FLOPs per parameter, up to the biases and norms), the token-wise parts grow linearly
+// with the agents and attention quadratically.
+TEST(DrivingModel, ForwardFlopsCountTheArchitecture) {
+  auto m = SmallModel(2);
+  const double params = static_cast<double>(m->layout()->size());
+  EXPECT_GT(m->ForwardFlops(1, 1), 1.5 * params);
+  EXPECT_LT(m->ForwardFlops(1, 1), 2.0 * params * 4);  // 4 tokens at most touch each weight
+  const double d1 = m->ForwardFlops(33, 16) - m->ForwardFlops(32, 16), d2 = m->ForwardFlops(65, 16) - m->ForwardFlops(64, 16);
+  EXPECT_GT(d1, 0);
+  EXPECT_GT(d2, d1);  // the T² attention term
+  // Exactly: d2 − d1 = blocks · 4 · d · (2 T₆₄ − 2 T₃₂) with T = 2 + agents + roads = 2 · 4 · 16 · 64.
+  EXPECT_NEAR(d2 - d1, 2 * 4 * 16 * (2.0 * 32), 1e-6);
+}
+
 TEST(DrivingModel, GradientMatchesFiniteDifferences) {
   auto model = SmallModel(1);
   nn::Params<double> p = model->InitParams().Cast<double>();

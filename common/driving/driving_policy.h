@@ -44,6 +44,12 @@ class DrivingPolicy {
     (void)probs;
     return ActionOf(scene, index);
   }
+  // Arithmetic cost (FLOPs, a multiply-add = 2) of one scene with `agents` present agents, for
+  // complexity reports (attribution's cost is N + 1 of these); -1 when not known.
+  virtual double FlopsPerScene(int agents) const {
+    (void)agents;
+    return -1;
+  }
 };
 
 // Picks an action index from a distribution: the mode (ties → lowest index) or a sample.

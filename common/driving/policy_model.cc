@@ -364,6 +364,17 @@ Result<std::shared_ptr<const DrivingModel>> DrivingModel::Create(const DrivingMo
   }
 }
 
+double DrivingModel::ForwardFlops(int agents, int roads) const {
+  const double d = opt_.d_model, h = opt_.mlp_hidden, hh = opt_.head_hidden;
+  const double na = agents, nr = roads, T = 2 + na + nr;
+  auto mlp2 = [&](double rows, double in, double mid, double out) { return 2 * rows * (in * mid + mid * out); };
+  // Per block: Q, K, V, O projections, scores and weighted sum over T tokens, the MLP.
+  const double self_block = 8 * T * d * d + 4 * T * T * d + 4 * T * d * h;
+  const double query = 4 * d * d + 4 * T * d * d + 4 * T * d + 4 * d * h;  // one query token over T
+  return mlp2(1, ego_in(), d, d) + mlp2(na, agent_in(), d, d) + mlp2(nr, spec_.road_dim(), d, d) + mlp2(1, route_in(), d, d) +
+         opt_.self_blocks * self_block + query + mlp2(1, d, hh, num_actions());
+}
+
 nn::Params<float> DrivingModel::InitParams() const {
   nn::Params<float> p(layout_);
   p.InitFromSeed(opt_.init_seed);

@@ -139,6 +139,9 @@ class DrivingModel {
   int ego_in() const { return spec_.ego_dim() + 4 + kEgoInteraction; }
   int agent_in() const { return spec_.agent_dim() + kAgentExtra; }
   int route_in() const { return spec_.route_points * 3; }
+  // FLOPs (multiply-add = 2) of Forward for one scene with `agents` agent and `roads` road tokens
+  // (Pack pads a batch to its largest scene, so a batch costs B times its largest scene's count).
+  double ForwardFlops(int agents, int roads) const;
 
   // Soft (two-hot × two-hot) target distribution of a continuous action in `scene`:
   // accel and curvature − κ_ref are split linearly between their neighbouring bins.
@@ -182,6 +185,8 @@ class NeuralDrivingPolicy final : public DrivingPolicy {
   sim::Action Decode(const scene::Scene& scene, const ActionProbs& probs, int index) const override {
     return model_->Decode(scene, probs, index);
   }
+  // ForwardFlops with the spec's full road (roads are not filtered).
+  double FlopsPerScene(int agents) const override { return model_->ForwardFlops(std::max(agents, 1), spec().max_road); }
   // The configured choice (options().choice).
   ActionChoice choice() const { return model_->options().choice == "sample" ? ActionChoice::kSample : ActionChoice::kMode; }
   const DrivingModel& model() const { return *model_; }

@@ -41,7 +41,7 @@ Result<std::shared_ptr<const driving::DrivingPolicy>> MakeDrivingPolicy(const Dr
     return p.value();
   }
   auto p = std::make_shared<ScriptedDrivingPolicy>(spec, o.scripted);
-  if (flops_per_scene) *flops_per_scene = o.flops_per_scene > 0 ? o.flops_per_scene : p->FlopsPerScene(spec.max_agents / 2);
+  if (flops_per_scene) *flops_per_scene = o.flops_per_scene;
   return std::shared_ptr<const driving::DrivingPolicy>(p);
 }
 

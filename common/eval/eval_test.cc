@@ -574,7 +574,9 @@ TEST(TinyEvaluation, FakeSimulatorGivesAWellFormedReport) {
     if (c.method == "attribution" && c.n == 4) a4 = c.flops;
     if (c.method == "attribution" && c.n == 32) a32 = c.flops;
   }
-  EXPECT_NEAR(a32 / a4, 33.0 / 5.0, 1e-9);
+  // (N + 1) passes of π^D over N agents each.
+  EXPECT_NEAR(a32 / a4, policy.value()->FlopsPerScene(32) * 33.0 / (policy.value()->FlopsPerScene(4) * 5.0), 1e-6 * a32 / a4);
+  EXPECT_GT(a32 / a4, 33.0 / 5.0);
   // Pictures of one episode.
   auto frames = exec.RunPictures(dir + "/pictures");
   ASSERT_TRUE(frames.ok()) << frames.status();

@@ -100,13 +100,15 @@ class NoFilterScorer final : public RelevanceScorer {
 // `max_batch` scenes; score_i = JS(π^D(full), π^D(without i)). The policy must outlive the scorer.
 class AttributionScorer final : public RelevanceScorer {
  public:
-  // driving_flops_per_scene: π^D's cost of one scene if known (else -1), for FlopsPerScene.
+  // driving_flops_per_scene: π^D's cost of one scene if configured (> 0); else the policy's own
+  // FlopsPerScene(N) is asked (Pack pads the N + 1 scenes of a step to N agents).
   AttributionScorer(std::shared_ptr<const driving::DrivingPolicy> policy, int max_batch = 256,
                     double driving_flops_per_scene = -1);
   std::string name() const override { return "attribution"; }
   Status Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) override;
   double FlopsPerScene(int present) const override {
-    return flops_ < 0 ? -1 : flops_ * (present + 1);
+    const double pass = flops_ > 0 ? flops_ : policy_ ? policy_->FlopsPerScene(present) : -1;
+    return pass < 0 ? -1 : pass * (present + 1);
   }
   std::string complexity_class() const override { return "O(N)"; }
   // π^D passes made by the last Score call (N+1 per scene), for tests and benchmarks.

@@ -44,7 +44,7 @@ class ScriptedDrivingPolicy final : public driving::DrivingPolicy {
   // The IDM acceleration the distribution is centred on (m/s²), for tests.
   double TargetAccel(const scene::Scene& scene) const;
   // Rough arithmetic cost of one scene with `present` agents (for complexity reports).
-  double FlopsPerScene(int present) const { return 60.0 * present * spec_.route_points + 200.0; }
+  double FlopsPerScene(int present) const override { return 60.0 * present * spec_.route_points + 200.0; }
 
  private:
   scene::SceneSpec spec_;
