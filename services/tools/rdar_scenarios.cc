@@ -37,6 +37,7 @@ int main(int argc, char** argv) {
   }
   if (rdar::Status s = opts.Validate(); !s.ok()) { fmt::print(stderr, "error: {}\n", s.ToString()); return 1; }
   rdar::sim::ScenarioSets sets;
+  std::vector<std::pair<std::string, uint64_t>> eval_towns;  // (dir, town seed)
   const uint64_t base = static_cast<uint64_t>(seed) << 20;
   for (int set = 0; set < 2; ++set) {
     const int n = set == 0 ? n_train : n_eval;
@@ -48,10 +49,14 @@ int main(int argc, char** argv) {
       rdar::log::Info("{} town {}: {} ({} junctions, {} lights, {} all-way stops)", set == 0 ? "train" : "eval", ts, info->shape,
                       info->junctions, info->traffic_lights, info->allway_stops);
       if (set == 0) sets.train.push_back(info->dir);
-      else
-        for (int k = 0; k < eval_seeds; ++k) sets.eval.emplace_back(info->dir, ts * 1000 + k);
+      else eval_towns.emplace_back(info->dir, ts);
     }
   }
+  // Seed-major (every town's first seed, then every town's second, …): the first n pairs — what
+  // eval.max_episodes, eval.curve_episodes and the evaluator service's `episodes` take — cover
+  // all towns instead of the first few.
+  for (int k = 0; k < eval_seeds; ++k)
+    for (const auto& [dir, ts] : eval_towns) sets.eval.emplace_back(dir, ts * 1000 + k);
   const std::string path = out + "/sets.yaml";
   if (rdar::Status s = rdar::sim::WriteScenarioSets(sets, path); !s.ok()) { fmt::print(stderr, "error: {}\n", s.ToString()); return 1; }
   fmt::print("wrote {} train and {} eval towns, sets in {}\n", sets.train.size(), n_eval, path);
