@@ -316,6 +316,32 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
   EXPECT_NE(bad.status().ToString().find("params.bin"), std::string::npos) << bad.status();
   m.weights = dir + "/missing.bin";
   EXPECT_FALSE(MakeScorer(m, spec, nullptr).ok());
+  // A run's weights folder: the newest snapshot (highest zero-padded version) is taken.
+  m.model.arch = "full_scene";
+  fs::create_directories(dir + "/run_weights");
+  snap.version = 12;
+  snap.Seal();
+  ASSERT_TRUE(WriteSnapshotFile(dir + "/run_weights/rdar_full_scene-v000000000012.rdarw", snap).ok());
+  nn::Params<float> q = model.value()->InitParams();
+  q.InitFromSeed(5);
+  const nn::FlatParams flat2 = nn::ExportFlat(q);
+  WeightSnapshotData older = snap;
+  older.version = 9;
+  older.params = flat2.params;
+  older.Seal();
+  ASSERT_TRUE(WriteSnapshotFile(dir + "/run_weights/rdar_full_scene-v000000000009.rdarw", older).ok());
+  EXPECT_EQ(ResolveWeightsFile(dir + "/run_weights").value(), dir + "/run_weights/rdar_full_scene-v000000000012.rdarw");
+  m.weights = dir + "/run_weights";
+  auto r3 = MakeScorer(m, spec, nullptr);
+  ASSERT_TRUE(r3.ok()) << r3.status();
+  std::vector<SlotScores> d;
+  ASSERT_TRUE(r3.value()->Score({&sc}, &d).ok());
+  for (int i = 0; i < spec.max_agents; ++i)
+    if (sc.agent_mask[i]) EXPECT_FLOAT_EQ(static_cast<float>(b[0][i]), static_cast<float>(d[0][i]));
+  fs::create_directories(dir + "/empty");
+  auto none = ResolveWeightsFile(dir + "/empty");
+  ASSERT_FALSE(none.ok());
+  EXPECT_NE(none.status().ToString().find("no .rdarw"), std::string::npos) << none.status();
   fs::remove_all(dir);
 }
 

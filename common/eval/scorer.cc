@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <numeric>
 
@@ -214,6 +215,18 @@ Status RdarScorer::LoadWeightsFile(const std::string& path) {
 
 // ---- Options / factory --------------------------------------------------------------------------
 
+Result<std::string> ResolveWeightsFile(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_directory(path, ec)) return path;
+  // The parameter server's snapshots are <model>-v<zero-padded version>.rdarw: the newest sorts last.
+  std::vector<std::string> files;
+  for (const auto& e : std::filesystem::directory_iterator(path, ec))
+    if (e.is_regular_file(ec) && e.path().extension() == ".rdarw") files.push_back(e.path().string());
+  if (files.empty()) return Status::NotFound(fmt::format("weights folder '{}' has no .rdarw snapshot", path));
+  std::sort(files.begin(), files.end());
+  return files.back();
+}
+
 Status MethodOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("name", &name));
   RDAR_RETURN_IF_ERROR(s.Read("kind", &kind));
@@ -266,7 +279,9 @@ Result<std::unique_ptr<RelevanceScorer>> MakeScorer(const MethodOptions& m, cons
     RDAR_ASSIGN_OR_RETURN(std::shared_ptr<const rl::RdarModel> model, rl::RdarModel::Create(m.model, spec));
     auto r = std::make_unique<RdarScorer>(model, m.Label());
     if (!m.weights.empty()) {
-      Status s = r->LoadWeightsFile(m.weights);
+      auto file = ResolveWeightsFile(m.weights);
+      if (!file.ok()) return file.status().WithContext(fmt::format("method '{}'", m.Label()));
+      Status s = r->LoadWeightsFile(file.value());
       if (!s.ok()) return s.WithContext(fmt::format("method '{}'", m.Label()));
     }
     out = std::move(r);

@@ -152,7 +152,8 @@ class RdarScorer final : public RelevanceScorer {
 struct MethodOptions {
   std::string name;          // label in results and reports (unique); default: from kind/arch
   std::string kind;          // "rdar" | "closest" | "random" | "attribution" | "no_filter"
-  std::string weights;       // rdar: weight file (snapshot checkpoint or params file); "" = untrained init
+  std::string weights;       // rdar: weight file (snapshot or params file), or a folder of snapshots
+                             // (a run's <run_dir>/weights: the newest); "" = untrained init
   rl::ModelOptions model;    // rdar: architecture (model.arch, d_model, …) matching the weights
   uint64_t seed = 7;         // random: base seed
   int attribution_batch = 256;  // attribution: scenes per π^D call
@@ -163,6 +164,8 @@ struct MethodOptions {
 };
 
 // Builds a scorer. `policy` is needed by attribution (may be null otherwise).
+// `path` itself, or for a folder its newest .rdarw snapshot (NotFound when it has none).
+Result<std::string> ResolveWeightsFile(const std::string& path);
 Result<std::unique_ptr<RelevanceScorer>> MakeScorer(const MethodOptions& m, const scene::SceneSpec& spec,
                                                     std::shared_ptr<const driving::DrivingPolicy> policy,
                                                     double driving_flops_per_scene = -1);
