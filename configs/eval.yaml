@@ -6,7 +6,7 @@ eval:
   out_dir: runs/eval            # run folder: episodes.jsonl (one JSON line per episode) and report/
   workers: 2                    # worker processes, one SUMO each (libsumo: one simulation per process)
   simulator: sumo               # sumo | fake
-  scenario_sets: runs/scen/sets.yaml   # rdar_scenarios output (its `eval` (town, seed) list; paths relative to the working directory)…
+  scenario_sets: runs/train/scenarios/sets.yaml  # rdar_scenarios output (deploy/train_rdar.sh): its `eval` list; paths relative to the working directory…
   # scenarios: [../shared/scenarios/ingolstadt7/ingolstadt7.sumocfg]  # …or explicit scenarios
   # seeds_per_scenario: 5       #    with episode seeds seed_base, seed_base + 1, …
   # seed_base: 1000
@@ -14,7 +14,7 @@ eval:
   episode_steps: -1             # override of sim.episode_steps (-1: keep; 50 steps = 10 s)
   ks: [1, 2, 4, 6, 8, 10, 15, 20]   # agents shown to π^D (no_filter runs once, k = all)
   table_k: 10                   # k of Table 1
-  curve_episodes: -1            # other ks only on the first n scenario seeds (-1: all); Fig. 4 uses those n
+  curve_episodes: 200           # other ks only on the first n scenario seeds (-1: all); Fig. 4 uses those n
   action: mode                  # π^D action: mode (greedy) | sample
   retries: 1                    # re-runs of a job whose worker process died (SUMO aborts)
   state_cache: true             # SUMO warm-start states in <out_dir>/state_cache (sumo.state_cache_dir overrides)
@@ -32,9 +32,9 @@ driving:                        # π^D
   flops_per_scene: -1           # π^D FLOPs per scene for attribution's FLOP count (-1: policy estimate)
   scripted: {sigma_mps2: 0.6, time_headway_s: 1.2, corridor_half_width_m: 1.6, horizon_m: 60}
 methods:                        # one entry per method; `name` defaults to rdar_<arch> or the kind
-  # RDAR: the architecture of the trained weights (here configs/quick.yaml's rdar.model) and a weight
+  # RDAR: the architecture of the trained weights (configs/train.yaml's and quick.yaml's rdar.model) and a weight
   # file (snapshot or params file) or a run's weights folder (its newest snapshot is taken).
-  - {kind: rdar, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/quick/weights}
+  - {kind: rdar, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/train/weights}
   - {kind: closest}
   - {kind: random, seed: 7}
   - {kind: attribution, attribution_batch: 256}

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The main job: a short local training run of RDAR on generated towns with the monitor visible.
 # Env: RDAR_CONFIG (default configs/quick.yaml), RDAR_RUN_SECONDS (default 240), BUILD_DIR (build),
-#      JOBS (nproc). A second run continues training from the learner's checkpoint in the run dir.
+#      JOBS (nproc), RDAR_TOWNS (rdar_scenarios arguments for the run's towns, generated once into
+#      <run_dir>/scenarios; default "--train 3 --eval 2 --eval-seeds 2").
+#      A second run continues training from the learner's checkpoint in the run dir.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 deploy/setup.sh
@@ -19,7 +21,8 @@ cmake --build "${BUILD_DIR}" -j "${JOBS}" --target param_server learner actor si
 
 if [ ! -f "${RUN}/scenarios/sets.yaml" ]; then
   echo "run: generating towns into ${RUN}/scenarios (once)"
-  "${BUILD_DIR}/bin/rdar_scenarios" --out "${RUN}/scenarios" --train 3 --eval 2 --eval-seeds 2 --config configs/sim.yaml
+  # shellcheck disable=SC2086
+  "${BUILD_DIR}/bin/rdar_scenarios" --out "${RUN}/scenarios" ${RDAR_TOWNS:---train 3 --eval 2 --eval-seeds 2} --config configs/sim.yaml
 fi
 
 mkdir -p "${RUN}/results"

@@ -856,3 +856,37 @@ TEST(DefaultDrivingPolicy, MainJobConfigLoadsTheCommittedModelAndItDrives) {
     EXPECT_GT(ep->summary.progress_m, 30.0) << "visible " << k << ": " << ep->summary.done_reason;
   }
 }
+
+// The committed evaluation config loads, and its RDAR method has the architecture the training
+// configs produce: weights from deploy/train_rdar.sh (configs/train.yaml) and from the main job
+// (configs/quick.yaml) fit it (the same architecture hash), so deploy/evaluate.sh can load them.
+TEST(CommittedConfigs, EvalConfigFitsTheTrainedModels) {
+  const std::string src = RDAR_SOURCE_DIR;
+  auto o = EvalOptions::LoadFile(src + "/configs/eval.yaml");
+  ASSERT_TRUE(o.ok()) << o.status();
+  const MethodOptions* rdar = nullptr;
+  for (const MethodOptions& m : o->methods)
+    if (m.kind == "rdar") rdar = &m;
+  ASSERT_NE(rdar, nullptr);
+  auto eval_model = rl::RdarModel::Create(rdar->model, o->sim.scene);
+  ASSERT_TRUE(eval_model.ok()) << eval_model.status();
+  for (const char* name : {"train.yaml", "quick.yaml"}) {
+    const std::string cfg = src + "/configs/" + name;
+    auto root = LoadYamlFile(cfg);
+    ASSERT_TRUE(root.ok()) << root.status();
+    ConfigSection top(*root, cfg);
+    auto rs = top.Section("rdar");
+    ASSERT_TRUE(rs.ok()) << rs.status();
+    auto ms = rs->Section("model");
+    ASSERT_TRUE(ms.ok()) << ms.status();
+    rl::ModelOptions mo;
+    ASSERT_TRUE(mo.LoadFrom(*ms).ok());
+    scene::SceneSpec spec;
+    auto ss = top.Section("scene");
+    ASSERT_TRUE(ss.ok());
+    ASSERT_TRUE(LoadAndValidate(*ss, &spec).ok());
+    auto trained = rl::RdarModel::Create(mo, spec);
+    ASSERT_TRUE(trained.ok()) << trained.status();
+    EXPECT_EQ(trained.value()->InitParams().layout().ArchHash(), eval_model.value()->InitParams().layout().ArchHash()) << name;
+  }
+}

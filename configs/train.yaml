@@ -1,0 +1,45 @@
+# A longer RDAR training run (issue 8's model): quick.yaml's learner and model on 8 generated
+# training towns, with the evaluation's warm-up (120 s + [0, 300 s) of traffic before the ego
+# starts) and warm-up checkpoints. No evaluator process: both cores go to the actors and the
+# learner; evaluate afterwards with deploy/evaluate.sh (rdar_eval, configs/eval.yaml).
+#   deploy/train_rdar.sh 3600        # = RDAR_CONFIG=configs/train.yaml deploy/run.sh for 3600 s
+experiment:
+  domain_id: 62
+  topic_prefix: train
+  run_dir: runs/train        # weights/ (the param server's snapshots), learner/ checkpoints, logs, results
+scene:
+  max_agents: 128
+  agent_radius_m: 60
+rdar:
+  unroll_length: 16
+  sampling: {k_min: 2, k_max: 12}
+  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32, init_seed: 1}
+learner:
+  batch_size: 8
+  learning_rate: 3.0e-4
+  threads: 1
+  publish_every: 2
+  checkpoint_every: 20
+  loss: {critic_weight: 0.1, entropy_weight: 0.2, smooth_weight: 0.05, discount: 0.99}
+actor:
+  scenario_set: train
+  max_workers: 2
+  driving_action: mode
+sim_worker:
+  backend: sumo
+  scenarios: runs/train/scenarios/sets.yaml
+  sumo: {warmup_checkpoint_s: 10}
+sim:
+  episode_steps: 50          # 10 s at 5 Hz
+  warmup_s: 120
+  start_jitter_s: 300
+driving:
+  kind: model
+  model_file: models/pi_d.bin
+monitor:
+  refresh_s: 10
+  stale_after_s: 30
+deploy:
+  actors: 1
+  workers_per_actor: 2
+  evaluators: 0
