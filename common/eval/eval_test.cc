@@ -302,13 +302,17 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
   MethodOptions m;
   m.kind = "rdar";
   m.model = mo;
+  // A scorer made from the method options scores like the snapshot-loaded one (`b`).
+  auto expect_scores_like_b = [&](const MethodOptions& mo2) {
+    auto r2 = MakeScorer(mo2, spec, nullptr);
+    ASSERT_TRUE(r2.ok()) << r2.status();
+    std::vector<SlotScores> c;
+    ASSERT_TRUE(r2.value()->Score({&sc}, &c).ok());
+    for (int i = 0; i < spec.max_agents; ++i)
+      if (sc.agent_mask[i]) EXPECT_FLOAT_EQ(static_cast<float>(b[0][i]), static_cast<float>(c[0][i])) << mo2.weights;
+  };
   m.weights = dir + "/params.bin";
-  auto r2 = MakeScorer(m, spec, nullptr);
-  ASSERT_TRUE(r2.ok()) << r2.status();
-  std::vector<SlotScores> c;
-  ASSERT_TRUE(r2.value()->Score({&sc}, &c).ok());
-  for (int i = 0; i < spec.max_agents; ++i)
-    if (sc.agent_mask[i]) EXPECT_FLOAT_EQ(static_cast<float>(b[0][i]), static_cast<float>(c[0][i]));
+  expect_scores_like_b(m);
   // Weights of another architecture are refused with a message naming the file.
   m.model.arch = "agent_features";
   auto bad = MakeScorer(m, spec, nullptr);
@@ -332,12 +336,7 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
   ASSERT_TRUE(WriteSnapshotFile(dir + "/run_weights/rdar_full_scene-v000000000009.rdarw", older).ok());
   EXPECT_EQ(ResolveWeightsFile(dir + "/run_weights").value(), dir + "/run_weights/rdar_full_scene-v000000000012.rdarw");
   m.weights = dir + "/run_weights";
-  auto r3 = MakeScorer(m, spec, nullptr);
-  ASSERT_TRUE(r3.ok()) << r3.status();
-  std::vector<SlotScores> d;
-  ASSERT_TRUE(r3.value()->Score({&sc}, &d).ok());
-  for (int i = 0; i < spec.max_agents; ++i)
-    if (sc.agent_mask[i]) EXPECT_FLOAT_EQ(static_cast<float>(b[0][i]), static_cast<float>(d[0][i]));
+  expect_scores_like_b(m);
   fs::create_directories(dir + "/empty");
   auto none = ResolveWeightsFile(dir + "/empty");
   ASSERT_FALSE(none.ok());
