@@ -144,7 +144,22 @@ class FileLock {
   int fd_;
 };
 
+// saveState into `file` atomically: a temporary name, then rename (readers never see a partial file).
+Status SaveStateFile(const std::string& file) {
+  std::error_code ec;
+  fs::create_directories(fs::path(file).parent_path(), ec);
+  const std::string tmp = fmt::format("{}.tmp-{}", file, static_cast<long>(::getpid()));
+  libsumo::Simulation::saveState(tmp);
+  fs::rename(tmp, file, ec);
+  if (ec) return Status::IoError(fmt::format("state cache: rename '{}' → '{}': {}", tmp, file, ec.message()));
+  return Status::Ok();
+}
+
 }  // namespace
+
+void SumoOptions::DefaultStateCacheDir(const std::string& folder) {
+  if (state_cache_dir.empty()) state_cache_dir = (fs::absolute(folder) / "state_cache").string();
+}
 
 Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("time_to_teleport_s", &time_to_teleport_s));
@@ -663,12 +678,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
       if (!state.empty()) {
         // Save, then start from the file like every later episode will (a continuation after
         // saveState is not bit-identical to a loadState of it).
-        std::error_code ec;
-        fs::create_directories(fs::path(state).parent_path(), ec);
-        const std::string tmp = fmt::format("{}.tmp-{}", state, static_cast<long>(::getpid()));
-        libsumo::Simulation::saveState(tmp);
-        fs::rename(tmp, state, ec);
-        if (ec) return Status::IoError(fmt::format("state cache: rename '{}' → '{}': {}", tmp, state, ec.message()));
+        RDAR_RETURN_IF_ERROR(SaveStateFile(state));
         RDAR_RETURN_IF_ERROR(LoadScenario(req));
         libsumo::Simulation::loadState(state);
       }
@@ -705,14 +715,6 @@ Status SumoSimulator::WarmFromCheckpoints(const EpisodeRequest& req, int base_st
   auto path = [&](int c) { return StatePath(req.scenario, "c", chain, base_steps + c * every); };
   EpisodeRequest chain_req = req;  // the chain's SUMO --seed (RNG states come with every loadState)
   chain_req.seed = chain;
-  auto save = [](const std::string& file) -> Status {
-    const std::string tmp = fmt::format("{}.tmp-{}", file, static_cast<long>(::getpid()));
-    libsumo::Simulation::saveState(tmp);
-    std::error_code ec;
-    fs::rename(tmp, file, ec);
-    if (ec) return Status::IoError(fmt::format("state cache: rename '{}' → '{}': {}", tmp, file, ec.message()));
-    return Status::Ok();
-  };
   // Start from a fresh load + loadState of a file, like every later user of that file.
   auto start_from = [&](int c) -> Status {
     RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
@@ -730,13 +732,13 @@ Status SumoSimulator::WarmFromCheckpoints(const EpisodeRequest& req, int base_st
       RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
       DefineEgoType();
       for (int i = 0; i < base_steps; ++i) libsumo::Simulation::step();
-      RDAR_RETURN_IF_ERROR(save(path(0)));
+      RDAR_RETURN_IF_ERROR(SaveStateFile(path(0)));
       have = 0;
     }
     for (int c = have + 1; c <= target; ++c) {
       RDAR_RETURN_IF_ERROR(start_from(c - 1));
       for (int i = 0; i < every; ++i) libsumo::Simulation::step();
-      RDAR_RETURN_IF_ERROR(save(path(c)));
+      RDAR_RETURN_IF_ERROR(SaveStateFile(path(c)));
     }
   }
   RDAR_RETURN_IF_ERROR(start_from(target));

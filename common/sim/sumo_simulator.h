@@ -52,6 +52,8 @@ struct SumoOptions {
   double extra_demand_duration_s = 3600;  // s of extra departures from the scenario begin
   // "" → <state_cache_dir>/extra_demand when the state cache is on, else <tmp>/rdar_extra_demand.
   std::string extra_demand_dir;
+  // Sets state_cache_dir to <folder>/state_cache (absolute) unless one is configured.
+  void DefaultStateCacheDir(const std::string& folder);
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };

@@ -105,7 +105,7 @@ class EvaluatorService final : public service::Service {
       RDAR_RETURN_IF_ERROR(LoadAndValidate(sumosec, &sumo));
       // Every version is evaluated on the same pairs: their warm-ups run once (shared with the
       // sim_workers' cache folder unless `sumo.state_cache_dir` names another).
-      if (sumo.state_cache_dir.empty()) sumo.state_cache_dir = (fs::absolute(run) / "state_cache").string();
+      sumo.DefaultStateCacheDir(run.string());
       RDAR_ASSIGN_OR_RETURN(svc->sim_, sim::SumoSimulator::Create(so, sumo));
       if (!o.scenarios.empty()) {
         for (int i = 0; i < o.episodes; ++i) svc->pairs_.emplace_back(o.scenarios[i % o.scenarios.size()], i);

@@ -48,8 +48,7 @@ class SimWorkerService final : public service::Service {
     if (opt.backend == "sumo") {
       sim::SumoOptions so = opt.sumo;
       if (!opt.state_cache) so.state_cache_dir.clear();
-      else if (so.state_cache_dir.empty())
-        so.state_cache_dir = (std::filesystem::absolute(ctx.experiment.run_dir) / "state_cache").string();
+      else so.DefaultStateCacheDir(ctx.experiment.run_dir);
       RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(sim_opt, so));
       sim = std::move(s);
     } else {

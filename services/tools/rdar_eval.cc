@@ -79,7 +79,7 @@ Result<std::unique_ptr<sim::Simulator>> MakeSimulator(const EvalOptions& o) {
     ConfigSection s(o.sumo_node, "config", "sumo");
     RDAR_RETURN_IF_ERROR(LoadAndValidate(s, &so));
   }
-  if (o.state_cache && so.state_cache_dir.empty()) so.state_cache_dir = (fs::absolute(o.out_dir) / "state_cache").string();
+  if (o.state_cache) so.DefaultStateCacheDir(o.out_dir);
   RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(o.sim, so));
   return std::unique_ptr<sim::Simulator>(std::move(s));
 }
