@@ -220,7 +220,11 @@ TEST(SumoSimulator, WarmupCheckpointsAreSharedAndOrderIndependent) {
   fs::remove_all(base + "_b");
   Sim()->SetWarmupCheckpoints(2.0, 1);
   Sim()->SetStateCacheDir(base + "_a");
-  for (size_t i = 0; i < seeds.size(); ++i) episode(seeds[i], &forward[seeds[i]], i == 0 ? &first_s : nullptr);
+  size_t first_files = 0;  // checkpoints written by the first reset (the chain up to seed 3's start)
+  for (size_t i = 0; i < seeds.size(); ++i) {
+    episode(seeds[i], &forward[seeds[i]], i == 0 ? &first_s : nullptr);
+    if (i == 0) first_files = files(base + "_a", "c").size();
+  }
   const auto checkpoints = files(base + "_a", "c");
   EXPECT_GE(checkpoints.size(), 2u);  // one chain for all four seeds: files per checkpoint, not per seed
   EXPECT_LE(checkpoints.size(), 11u);
@@ -230,16 +234,24 @@ TEST(SumoSimulator, WarmupCheckpointsAreSharedAndOrderIndependent) {
   fs::create_directories(base + "_b");
   fs::copy_file(checkpoints.front(), fs::path(base + "_b") / checkpoints.front().filename());
   Sim()->SetStateCacheDir(base + "_b");
-  for (size_t i = seeds.size(); i-- > 0;) episode(seeds[i], &backward[seeds[i]], i == 0 ? &later_s : nullptr);
+  fs::file_time_type before_seed3;
+  for (size_t i = seeds.size(); i-- > 0;) {
+    if (i == 0) before_seed3 = fs::file_time_type::clock::now();
+    episode(seeds[i], &backward[seeds[i]], i == 0 ? &later_s : nullptr);
+  }
   for (uint64_t s : seeds) EXPECT_EQ(forward[s], backward[s]) << "seed " << s;
   EXPECT_EQ(files(base + "_b", "c").size(), checkpoints.size());
   // Different seeds of one chain: different start times or egos, so different episodes.
   EXPECT_NE(forward[3], forward[4]);
-  // The first reset ran the whole chain from a fresh load; seed 3, last in the second folder,
-  // found its checkpoint there and paid only the remaining steps.
-  EXPECT_LT(later_s, first_s);
-  std::printf("first reset (chain from scratch): %.0f ms; seed 3 last in the reversed order: %.0f ms; %zu checkpoints\n", first_s * 1e3,
-              later_s * 1e3, checkpoints.size());
+  // The first reset ran the whole chain from a fresh load (checkpoints 0..t: t + 1 files); seed 3,
+  // last in the second folder, continued from the checkpoints the other seeds had left there and
+  // wrote at most t - 1 (counted by write time: a recomputed chain would rewrite t files). Wall
+  // time is only printed: under a parallel ctest it is noise (measured: 9.6 s vs 3.1 s once).
+  size_t written_by_seed3 = 0;
+  for (const fs::path& f : files(base + "_b", "c")) written_by_seed3 += fs::last_write_time(f) >= before_seed3;
+  EXPECT_LT(written_by_seed3 + 1, first_files);
+  std::printf("first reset (chain from scratch): %.0f ms, %zu checkpoints written; seed 3 last in the reversed order: %.0f ms, %zu written; %zu checkpoints\n",
+              first_s * 1e3, first_files, later_s * 1e3, written_by_seed3, checkpoints.size());
   Sim()->SetWarmupCheckpoints(0, 1);
   Sim()->SetStateCacheDir("");
   fs::remove_all(base + "_a");
