@@ -9,7 +9,7 @@ sim:
         max_abs_curvature: 0.5, depart_speed_mps: 8}
   events: {offroad_tolerance_m: 0.3, stop_speed_mps: 0.5, stop_zone_m: 5,
            terminate_on_collision: true, terminate_on_offroad: true}
-  reward: {progress: 1.0, collision: 10, off_road: 5, red_light: 5, stop_line: 2, comfort: 0.2}
+  reward: {progress: 1.0, progress_cap: 1.0, collision: 2.0, off_road: 1.0, red_light: 1.0, stop_line: 0.5, comfort: 0.2}
 sumo:
   time_to_teleport_s: 120
   quiet: true

@@ -14,6 +14,11 @@ int Choose(const ActionProbs& probs, ActionChoice choice, std::mt19937_64* rng) 
   return d(*rng);
 }
 
+sim::Action DriveAction(const DrivingPolicy& policy, const scene::Scene& visible, const ActionProbs& probs,
+                        ActionChoice choice, std::mt19937_64* rng) {
+  return policy.Decode(visible, probs, Choose(probs, choice, rng));
+}
+
 scene::Scene ApplyVisibility(const scene::Scene& scene, const std::vector<int>& visible_slots) {
   scene::Scene out = scene;
   const int n = static_cast<int>(scene.agent_mask.size());

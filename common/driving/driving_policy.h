@@ -55,6 +55,13 @@ class DrivingPolicy {
 // Picks an action index from a distribution: the mode (ties → lowest index) or a sample.
 int Choose(const ActionProbs& probs, ActionChoice choice, std::mt19937_64* rng);
 
+// The one decoding path from π^D's distribution on the (filtered) scene it saw to the action the
+// ego drives: Choose, then the policy's Decode. The actor (training), the evaluation runner
+// (evaluator service, rdar_eval) and the driving rollouts (drive report, data collection) all call
+// this, so the relevance policy is trained and judged against the same driver.
+sim::Action DriveAction(const DrivingPolicy& policy, const scene::Scene& visible, const ActionProbs& probs,
+                        ActionChoice choice, std::mt19937_64* rng);
+
 // A copy of `scene` in which only the agents in `visible_slots` stay present: every other slot is
 // emptied (mask 0, id -1, features zero), exactly as if those agents were not there.
 scene::Scene ApplyVisibility(const scene::Scene& scene, const std::vector<int>& visible_slots);

@@ -58,7 +58,7 @@ Result<EpisodeOutcome> RunEpisode(sim::Simulator* sim, sim::EpisodeRequest reque
           sc = &vis;
         }
         RDAR_RETURN_IF_ERROR(policy->Distribution({sc}, &probs));
-        act = policy->Decode(*sc, probs[0], Choose(probs[0], o.choice, &rng));
+        act = DriveAction(*policy, *sc, probs[0], o.choice, &rng);
         break;
       }
     }

@@ -22,6 +22,7 @@ void FillFromSummary(const sim::EpisodeSummary& s, EpisodeRecord* r) {
   r->stop_line = s.stop_line;
   r->comfort_mean = s.comfort_mean;
   r->progress_m = s.progress_m;
+  r->limit_progress = s.limit_progress;
   r->total_reward = s.total_reward;
 }
 
@@ -75,8 +76,7 @@ Result<EpisodeRecord> RunEpisode(sim::Simulator* sim, const driving::DrivingPoli
     score_s += Since(ts);
     const scene::Scene filtered = driving::ApplyVisibility(cur.scene, visible);
     RDAR_RETURN_IF_ERROR(policy.Distribution({&filtered}, &dist));
-    const int a = driving::Choose(dist[0], options.choice, &rng);
-    const sim::Action action = policy.ActionOf(filtered, a);
+    const sim::Action action = driving::DriveAction(policy, filtered, dist[0], options.choice, &rng);
     present_sum += cur.scene.num_agents();
     visible_sum += static_cast<double>(visible.size());
     ++decisions;
@@ -165,10 +165,10 @@ size_t LogProgressCache::size() const {
 std::string ToJsonLine(const EpisodeRecord& r) {
   return fmt::format(
       "{{\"method\":\"{}\",\"k\":{},\"scenario\":\"{}\",\"seed\":{},\"steps\":{},\"collision\":{},\"off_road\":{},"
-      "\"red_light\":{},\"stop_line\":{},\"comfort_mean\":{:.17g},\"progress_m\":{:.17g},\"total_reward\":{:.17g},"
+      "\"red_light\":{},\"stop_line\":{},\"comfort_mean\":{:.17g},\"progress_m\":{:.17g},\"limit_progress\":{:.17g},\"total_reward\":{:.17g},"
       "\"done_reason\":\"{}\",\"mean_present\":{:.17g},\"mean_visible\":{:.17g},\"score_s_per_step\":{:.17g},\"wall_s\":{:.6g}}}",
       JsonEscape(r.method), r.k, JsonEscape(r.scenario), r.seed, r.steps, r.collision ? 1 : 0, r.off_road ? 1 : 0,
-      r.red_light ? 1 : 0, r.stop_line ? 1 : 0, r.comfort_mean, r.progress_m, r.total_reward, JsonEscape(r.done_reason),
+      r.red_light ? 1 : 0, r.stop_line ? 1 : 0, r.comfort_mean, r.progress_m, r.limit_progress, r.total_reward, JsonEscape(r.done_reason),
       r.mean_present, r.mean_visible, r.score_s_per_step, r.wall_s);
 }
 
@@ -200,6 +200,7 @@ Result<EpisodeRecord> FromJsonLine(const std::string& line) {
     r.stop_line = get("stop_line").as<int>() != 0;
     r.comfort_mean = get("comfort_mean").as<double>();
     r.progress_m = get("progress_m").as<double>();
+    r.limit_progress = n["limit_progress"] ? n["limit_progress"].as<double>() : -1.0;  // optional: newer files
     r.total_reward = get("total_reward").as<double>();
     r.done_reason = get("done_reason").as<std::string>();
     r.mean_present = get("mean_present").as<double>();

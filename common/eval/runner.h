@@ -36,6 +36,7 @@ struct EpisodeRecord {
   bool collision = false, off_road = false, red_light = false, stop_line = false;
   double comfort_mean = 1.0;   // 0..1
   double progress_m = 0;       // route progress of the ego's front, m
+  double limit_progress = -1;  // sim::EpisodeSummary::limit_progress; -1 in files written before it
   double total_reward = 0;
   std::string done_reason;     // "time_limit", "collision", …, "sim_error: …"
   double mean_present = 0;     // agents present per step (mean)

@@ -90,11 +90,14 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
   const RdarModel& m = *model_;
   const int B = static_cast<int>(batch.size());
   const int N = m.spec().max_agents;
+  // Rows of an unroll: its T + 1 scenes, then its final scenes (truncated episodes' last states:
+  // only their values are used, as bootstrap targets, so no gradient reaches them).
+  auto rows_of = [&](int u) { return batch[u]->T() + 1 + static_cast<int>(batch[u]->final_scenes.size()); };
   // Chunks of whole unrolls with at most max_scenes_per_chunk scenes (at least one unroll each).
   std::vector<std::pair<int, int>> chunks;
   int begin = 0, scenes = 0;
   for (int i = 0; i < B; ++i) {
-    const int s = batch[i]->T() + 1;
+    const int s = rows_of(i);
     if (i > begin && scenes + s > options_.max_scenes_per_chunk) {
       chunks.emplace_back(begin, i);
       begin = i;
@@ -112,8 +115,10 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
 
   auto pack = [&](int c) {
     std::vector<const scene::Scene*> sc;
-    for (int u = chunks[c].first; u < chunks[c].second; ++u)
+    for (int u = chunks[c].first; u < chunks[c].second; ++u) {
       for (const auto& s : batch[u]->scenes) sc.push_back(&s);
+      for (const auto& s : batch[u]->final_scenes) sc.push_back(&s);
+    }
     return PackScenes<T>(m.spec(), sc);
   };
   pool_->ParallelFor(num_chunks, [&](int, int cb, int ce) {
@@ -132,6 +137,9 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
             for (int i = 0; i < N; ++i) f.logits(i, t) = static_cast<double>(logits(row, i));
           f.values[t] = static_cast<double>(values(row, 0));
         }
+        const int F = static_cast<int>(batch[u]->final_scenes.size());
+        f.final_values.resize(F);
+        for (int j = 0; j < F; ++j, ++row) f.final_values[j] = static_cast<double>(values(row, 0));
       }
     }
   });
@@ -153,8 +161,8 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
         m.Forward(params, in, &logits, &values, &local, true);
       }
       int S = 0;
-      for (int u = chunks[c].first; u < chunks[c].second; ++u) S += batch[u]->T() + 1;
-      nn::Mat<T> dlogits = nn::Mat<T>::Zero(S, N), dvalues(S, 1);
+      for (int u = chunks[c].first; u < chunks[c].second; ++u) S += rows_of(u);
+      nn::Mat<T> dlogits = nn::Mat<T>::Zero(S, N), dvalues = nn::Mat<T>::Zero(S, 1);
       int row = 0;
       for (int u = chunks[c].first; u < chunks[c].second; ++u) {
         const int T1 = batch[u]->T() + 1;
@@ -163,6 +171,7 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
             for (int i = 0; i < N; ++i) dlogits(row, i) = static_cast<T>(lg.logits[u](i, t));
           dvalues(row, 0) = static_cast<T>(lg.values[u][t]);
         }
+        row += static_cast<int>(batch[u]->final_scenes.size());  // targets only: zero gradient
       }
       m.Backward(params, *cache, dlogits, dvalues, &worker_grads[w]);
     }

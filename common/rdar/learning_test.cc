@@ -132,6 +132,7 @@ TEST_P(LearningWorks, GreedyTopKConvergesToTheRelevantAgents) {
         u.reward.push_back(static_cast<float>(Hits(u.scenes[t], a.agents)));
         reward_sum += u.reward.back();
         u.done.push_back(1);
+        u.truncated.push_back(0);
         u.episode_id.push_back(u.trajectory_seq * 10 + t);
       }
       auto v = L.Submit(std::move(u));

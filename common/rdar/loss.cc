@@ -26,6 +26,13 @@ std::vector<UnrollTargets> ComputeTargets(const std::vector<const Unroll*>& batc
     vin.reward.assign(u.reward.begin(), u.reward.end());
     vin.done = u.done;
     vin.values.assign(f.values.data(), f.values.data() + T + 1);
+    if (!u.final_scenes.empty()) {
+      assert(static_cast<size_t>(f.final_values.size()) == u.final_scenes.size());
+      vin.truncated = u.truncated;
+      vin.final_values.assign(T, 0.0);
+      for (int t = 0, i = 0; t < T; ++t)
+        if (u.truncated[t]) vin.final_values[t] = f.final_values[i++];
+    }
     VTraceOutput vt = ComputeVTrace(vin, vp);
     out[b].target_logp = std::move(vin.target_logp);
     out[b].vs = std::move(vt.vs);

@@ -25,6 +25,7 @@ namespace rdar::rl {
 struct UnrollForward {
   Eigen::MatrixXd logits;  // max_agents × T: column t = φ(s_t); entries of absent agents ignored
   Eigen::VectorXd values;  // T + 1: V(s_0..s_T)
+  Eigen::VectorXd final_values;  // one per Unroll::final_scenes entry: V of a truncated episode's last state
 };
 
 struct LossTerms {

@@ -37,6 +37,8 @@ Batch MakeBatch(int B, int T, uint64_t seed, double p_done = 0.2) {
       for (int a = 0; a < spec.max_agents; ++a) f.logits(a, t) = 1.5 * nd(rng);
     f.values.resize(T + 1);
     for (int t = 0; t <= T; ++t) f.values[t] = nd(rng);
+    f.final_values.resize(static_cast<Eigen::Index>(u.final_scenes.size()));
+    for (Eigen::Index i = 0; i < f.final_values.size(); ++i) f.final_values[i] = nd(rng);
     b.fwd.push_back(std::move(f));
   }
   return b;
@@ -177,6 +179,7 @@ TEST(RdarLoss, SmoothingMatchesAgentIdsAndStopsAtEpisodeEnds) {
   u.behaviour_logp = {-1, -1};
   u.reward = {0, 0};
   u.done = {0, 0};
+  u.truncated = {0, 0};
   u.episode_id = {1, 1};
   UnrollForward f;
   f.logits.resize(3, 2);

@@ -47,7 +47,8 @@ UnrollVerdict ValidateUnroll(const Unroll& u, const UnrollExpectations& e) {
   };
   for (auto v : {check_len("k", u.k.size(), uT), check_len("sample_idx", u.sample_idx.size(), uT * u.k_max),
                  check_len("behaviour_logp", u.behaviour_logp.size(), uT), check_len("reward", u.reward.size(), uT),
-                 check_len("done", u.done.size(), uT), check_len("episode_id", u.episode_id.size(), uT)}) {
+                 check_len("done", u.done.size(), uT), check_len("truncated", u.truncated.size(), uT),
+                 check_len("episode_id", u.episode_id.size(), uT)}) {
     if (!v.ok()) return v;
   }
   if (u.spec_hash != e.spec.Hash())
@@ -62,6 +63,18 @@ UnrollVerdict ValidateUnroll(const Unroll& u, const UnrollExpectations& e) {
   for (int t = 0; t <= T; ++t) {
     Status s = u.scenes[t].CheckAgainst(e.spec);
     if (!s.ok()) return Reject(UnrollDefect::kBadScene, s.WithContext(fmt::format("{}: scene {}", who, t)));
+  }
+  size_t truncations = 0;
+  for (int t = 0; t < T; ++t) {
+    if (u.truncated[t] > 1 || (u.truncated[t] && !u.done[t]))
+      return Reject(UnrollDefect::kBadDone, fmt::format("{}: truncated[{}] = {} with done {}", who, t, int(u.truncated[t]), int(u.done[t])));
+    truncations += u.truncated[t];
+  }
+  if (u.final_scenes.size() != truncations)
+    return Reject(UnrollDefect::kBadDone, fmt::format("{}: {} final scenes for {} truncations", who, u.final_scenes.size(), truncations));
+  for (size_t i = 0; i < u.final_scenes.size(); ++i) {
+    Status s = u.final_scenes[i].CheckAgainst(e.spec);
+    if (!s.ok()) return Reject(UnrollDefect::kBadScene, s.WithContext(fmt::format("{}: final scene {}", who, i)));
   }
   const int n = e.spec.max_agents;
   for (int t = 0; t < T; ++t) {

@@ -27,6 +27,10 @@ struct Unroll {
   std::vector<float> behaviour_logp;   // T: log μ(a_t | s_t)
   std::vector<float> reward;           // T
   std::vector<uint8_t> done;           // T: 1 if the episode ended at step t (scene t+1 is a new one)
+  std::vector<uint8_t> truncated;      // T: 1 if that end was a truncation (time limit, simulator
+                                       //    lost), 0 for a termination (collision, off-road, route end)
+  std::vector<scene::Scene> final_scenes;  // one per truncated step, in step order: the episode's
+                                           // last state, whose value V-trace bootstraps from
   std::vector<uint64_t> episode_id;    // T: episode of scene t
 
   int T() const { return static_cast<int>(unroll_length); }
@@ -44,7 +48,8 @@ enum class UnrollDefect : int {
   kNonFinite,    // NaN/inf reward or behaviour log-probability, or log μ > 0
   kKMismatch,    // k[t] < 0, > k_max, > present agents, or ≠ the number of non-padding indices
   kBadSample,    // an index out of range, of an absent agent, or a duplicate; padding not at the end
-  kBadDone,      // done not 0/1, or the episode id changes without a done
+  kBadDone,      // done/truncated not 0/1, truncated without done, final scenes ≠ truncations,
+                 // or the episode id changes without a done
   kNumDefects
 };
 

@@ -3,6 +3,8 @@
 #include <cmath>
 #include <limits>
 
+#include <algorithm>
+
 #include <gtest/gtest.h>
 
 #include "common/rdar/unroll_testing.h"
@@ -142,6 +144,35 @@ TEST_F(UnrollValidation, RejectsBadDone) {
   ASSERT_LT(t + 1, u.T());
   for (int s = t + 1; s < u.T(); ++s) u.episode_id[s] += 77;  // episode changes without done
   EXPECT_EQ(Check(u), UnrollDefect::kBadDone);
+}
+
+TEST_F(UnrollValidation, RejectsTruncationsThatDisagreeWithDonesOrFinalScenes) {
+  // Find an unroll with a truncation and a step that is not an end.
+  testing::RandomUnrollOptions o;
+  o.T = 8;  // the fixture's expected length
+  o.p_done = 0.3;
+  o.arch_hash = 0xabc;
+  Unroll u;
+  for (uint64_t seed = 1;; ++seed) {
+    u = testing::MakeRandomUnroll(spec_, o, seed);
+    if (!u.final_scenes.empty() && std::count(u.done.begin(), u.done.end(), 0) > 0) break;
+    ASSERT_LT(seed, 200u);
+  }
+  ASSERT_EQ(Check(u), UnrollDefect::kNone);
+  const Unroll good = u;
+  const int open = static_cast<int>(std::find(u.done.begin(), u.done.end(), 0) - u.done.begin());
+  u.truncated[open] = 1;  // a truncation without an episode end
+  u.final_scenes.push_back(u.scenes[open]);
+  EXPECT_EQ(Check(u), UnrollDefect::kBadDone);
+  u = good;
+  u.final_scenes.pop_back();  // a truncation without its final scene
+  EXPECT_EQ(Check(u), UnrollDefect::kBadDone);
+  u = good;
+  u.final_scenes[0].ego[0] = std::nanf("");
+  EXPECT_EQ(Check(u), UnrollDefect::kBadScene);
+  u = good;
+  u.truncated.pop_back();
+  EXPECT_EQ(Check(u), UnrollDefect::kSizes);
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 // Test helper (tests only): builds random but well-formed unrolls — agents appearing, leaving and
 // occasionally changing slot, episode ends inside the unroll, k-samples drawn by Gumbel top-k from
-// random behaviour scores. Pure functions of the seed; thread-safe.
+// random behaviour scores; about half the episode ends are truncations with a final scene. Pure
+// functions of the seed; thread-safe.
 #pragma once
 
 #include <algorithm>
@@ -28,12 +29,14 @@ struct RandomUnrollOptions {
   double p_leave = 0.15;      // per agent and step
   double p_join = 0.3;        // per empty slot and step
   double p_move = 0.1;        // per step: one agent changes slot (same id)
+  double p_truncate = 0.5;    // per episode end: a truncation (with a final scene), else a termination
   uint64_t policy_version = 0;
   uint64_t arch_hash = 0;
 };
 
 inline Unroll MakeRandomUnroll(const scene::SceneSpec& spec, const RandomUnrollOptions& o, uint64_t seed) {
   Rng rng(seed);
+  Rng trunc_rng(seed ^ 0x7275636e617465ull);  // own stream: the rest of the unroll does not depend on it
   std::uniform_real_distribution<double> ud(0, 1);
   std::normal_distribution<double> nd(0, 1);
   const int n = spec.max_agents, ad = spec.agent_dim();
@@ -101,6 +104,12 @@ inline Unroll MakeRandomUnroll(const scene::SceneSpec& spec, const RandomUnrollO
         KSampleLogProb(behaviour, sc.agent_mask.data(), a.data(), static_cast<int>(a.size()))));
     u.reward.push_back(static_cast<float>(nd(rng)));
     u.done.push_back(ud(rng) < o.p_done);
+    u.truncated.push_back(u.done.back() && ud(trunc_rng) < o.p_truncate);
+    if (u.truncated.back()) {
+      scene::Scene last = sc;  // the episode's last state: this one, moved on a little
+      for (auto& x : last.ego) x += static_cast<float>(0.3 * nd(trunc_rng));
+      u.final_scenes.push_back(std::move(last));
+    }
     u.episode_id.push_back(episode);
   }
   return u;

@@ -8,7 +8,8 @@
 namespace rdar::rl {
 namespace {
 
-// Naive per-step reference (IMPALA eq. 1): v_s = V(x_s) + Σ_{t≥s} (Π_{i=s}^{t−1} γ_i c_i) δ_t.
+// Naive per-step reference (IMPALA eq. 1): v_s = V(x_s) + Σ_{t≥s} (Π_{i=s}^{t−1} γ_i c_i) δ_t, with
+// δ_t bootstrapping from V(s_{t+1}), from nothing at a termination, from V(final_t) at a truncation.
 VTraceOutput Naive(const VTraceInput& in, const VTraceParams& p) {
   const int T = static_cast<int>(in.reward.size());
   VTraceOutput out;
@@ -17,12 +18,14 @@ VTraceOutput Naive(const VTraceInput& in, const VTraceParams& p) {
   out.rho.resize(T);
   auto ratio = [&](int t) { return std::exp(in.target_logp[t] - in.behaviour_logp[t]); };
   auto gam = [&](int t) { return in.done[t] ? 0.0 : p.discount; };
+  auto trunc = [&](int t) { return !in.truncated.empty() && in.truncated[t]; };
+  auto next_value = [&](int t) { return trunc(t) ? p.discount * in.final_values[t] : gam(t) * in.values[t + 1]; };
   for (int s = 0; s < T; ++s) {
     double v = in.values[s];
     for (int t = s; t < T; ++t) {
       double prod = 1;
       for (int i = s; i < t; ++i) prod *= gam(i) * std::min(p.c_bar, ratio(i));
-      const double delta = std::min(p.rho_bar, ratio(t)) * (in.reward[t] + gam(t) * in.values[t + 1] - in.values[t]);
+      const double delta = std::min(p.rho_bar, ratio(t)) * (in.reward[t] + next_value(t) - in.values[t]);
       v += prod * delta;
     }
     out.vs[s] = v;
@@ -30,7 +33,8 @@ VTraceOutput Naive(const VTraceInput& in, const VTraceParams& p) {
   }
   for (int s = 0; s < T; ++s) {
     const double vn = s + 1 < T ? out.vs[s + 1] : in.values[T];
-    out.pg_advantages[s] = std::min(p.pg_rho_bar, ratio(s)) * (in.reward[s] + gam(s) * vn - in.values[s]);
+    const double b = in.done[s] ? next_value(s) : p.discount * vn;
+    out.pg_advantages[s] = std::min(p.pg_rho_bar, ratio(s)) * (in.reward[s] + b - in.values[s]);
   }
   return out;
 }
@@ -67,6 +71,64 @@ TEST(VTrace, MatchesNaiveReferenceOffPolicyWithClipping) {
       ExpectEqual(ComputeVTrace(in, p), Naive(in, p));
       VTraceParams loose{0.9, 2.0, 1.5, 3.0};
       ExpectEqual(ComputeVTrace(in, loose), Naive(in, loose));
+    }
+  }
+}
+
+// Ends of both kinds: each done is a termination or (half the time) a truncation with the value of
+// its own last state.
+VTraceInput WithTruncations(VTraceInput in, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> nd(0, 1);
+  const int T = static_cast<int>(in.reward.size());
+  in.truncated.assign(T, 0);
+  in.final_values.assign(T, 0.0);
+  for (int t = 0; t < T; ++t) {
+    if (in.done[t] && (rng() & 1)) in.truncated[t] = 1;
+    in.final_values[t] = 3 * nd(rng);
+  }
+  return in;
+}
+
+TEST(VTrace, MatchesNaiveReferenceWithTerminationsAndTruncations) {
+  int truncations = 0;
+  for (uint64_t seed = 1; seed <= 20; ++seed) {
+    auto in = WithTruncations(RandomInput(16, true, true, seed), seed * 7);
+    for (auto x : in.truncated) truncations += x;
+    for (VTraceParams p : {VTraceParams{0.95, 1.0, 0.9, 1.0}, VTraceParams{0.9, 2.0, 1.5, 3.0}}) {
+      ExpectEqual(ComputeVTrace(in, p), Naive(in, p));
+    }
+  }
+  EXPECT_GT(truncations, 10);
+}
+
+// A truncation at step t gives the steps before it exactly the targets of an unroll that stops at
+// t + 1 and bootstraps from the final state's value; a termination gives those of a zero bootstrap.
+// (Before truncation was told apart, a time limit bootstrapped from 0 like a crash.)
+TEST(VTrace, TruncationBootstrapsFromTheFinalStateAndTerminationFromZero) {
+  const VTraceParams p{0.97, 1.0, 1.0, 1.0};
+  for (uint64_t seed = 1; seed <= 5; ++seed) {
+    VTraceInput in = RandomInput(12, false, true, seed);
+    const int cut = 7;  // the episode ends with the transition 7 → 8; a new one starts at scene 8
+    in.done[cut] = 1;
+    for (bool truncate : {true, false}) {
+      VTraceInput x = in;
+      x.truncated.assign(12, 0);
+      x.final_values.assign(12, 0.0);
+      x.truncated[cut] = truncate;
+      x.final_values[cut] = 4.5;
+      VTraceInput head;  // the first episode alone, ending at the cut
+      head.target_logp.assign(in.target_logp.begin(), in.target_logp.begin() + cut + 1);
+      head.behaviour_logp.assign(in.behaviour_logp.begin(), in.behaviour_logp.begin() + cut + 1);
+      head.reward.assign(in.reward.begin(), in.reward.begin() + cut + 1);
+      head.done.assign(cut + 1, 0);
+      head.values.assign(in.values.begin(), in.values.begin() + cut + 1);
+      head.values.push_back(truncate ? 4.5 : 0.0);
+      const auto full = ComputeVTrace(x, p), ref = ComputeVTrace(head, p);
+      for (int t = 0; t <= cut; ++t) {
+        EXPECT_NEAR(full.vs[t], ref.vs[t], 1e-12) << t << (truncate ? " truncated" : " terminated");
+        EXPECT_NEAR(full.pg_advantages[t], ref.pg_advantages[t], 1e-12) << t;
+      }
     }
   }
 }

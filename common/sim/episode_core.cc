@@ -191,12 +191,14 @@ void EpisodeCore::Advance(const EgoKinematics& ego, const WorldState& world, con
 
   const RewardOptions& w = opt_.reward;
   const double v_ref = std::max(1.0, route_.SpeedLimitAt(s_prev));
-  double r = w.progress * ev.progress_m / (v_ref * dt);
+  const double per_step = 1.0 / std::max(1, episode_steps_);
+  const double at_limit = ev.progress_m / (v_ref * dt);
+  double r = per_step * (w.progress * std::min(at_limit, w.progress_cap) - w.comfort * (1.0 - ev.comfort));
+  summary_.limit_progress += std::min(at_limit, 1.0);
   if (ev.collision) r -= w.collision;
   if (ev.off_road) r -= w.off_road;
   if (ev.red_light) r -= w.red_light;
   if (ev.stop_line) r -= w.stop_line;
-  r -= w.comfort * (1.0 - ev.comfort);
 
   ego_ = ego;
   s_front_ = s_new;
@@ -212,6 +214,7 @@ void EpisodeCore::Advance(const EgoKinematics& ego, const WorldState& world, con
   else if (s_new >= route_.line.length() - 1.0) out->done_reason = "route_end";
   else if (step_ >= episode_steps_) out->done_reason = "time_limit";
   out->done = !out->done_reason.empty();
+  out->truncated = out->done_reason == "time_limit";
 
   summary_.steps = step_;
   summary_.collision |= ev.collision;
@@ -231,6 +234,7 @@ void EpisodeCore::Advance(const EgoKinematics& ego, const WorldState& world, con
 
 void EpisodeCore::Fail(const std::string& reason, StepResult* out) {
   out->done = true;
+  out->truncated = reason.rfind("sim_error", 0) == 0;
   out->done_reason = reason;
   summary_.done_reason = reason;
   running_ = false;

@@ -1,6 +1,9 @@
 // FakeSimulator: valid scenes, moving agents, determinism, provokable events, errors as values.
 #include "common/sim/fake_simulator.h"
 
+#include <algorithm>
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 namespace rdar::sim {
@@ -152,6 +155,75 @@ TEST(FakeSimulator, OffRoadAndPedestrianCollision) {
   EXPECT_GT(exp_off, 0);
   EXPECT_EQ(off_step, exp_off);
   EXPECT_GT(hit_step, 0);
+}
+
+// The relevance policy's reward must not pay for hiding agents: over scripted episodes (constant
+// accelerations from gentle to reckless, many seeds), every episode with a collision scores below
+// every episode without one (and without other violations), and driving above the speed limit
+// earns no more progress than driving at it.
+TEST(FakeSimulator, RewardRanksEveryCollisionEpisodeBelowEveryCleanOne) {
+  SimOptions o;
+  o.episode_steps = 40;
+  FakeOptions f;
+  f.num_cars = 80;
+  f.num_pedestrians = 60;
+  auto sim = Make(o, f);
+  double worst_clean = 1e9, best_collision = -1e9;
+  int clean = 0, collided = 0;
+  for (uint64_t seed = 0; seed < 12; ++seed) {
+    for (double accel : {-0.3, 0.0, 0.8, 2.0, 4.0}) {
+      ASSERT_TRUE(sim->Reset({"fake", seed}).ok());
+      double ret = 0;
+      bool done = false;
+      while (!done) {
+        auto r = sim->Step({accel, 0.0});
+        ASSERT_TRUE(r.ok()) << r.status();
+        ret += r->reward;
+        done = r->done;
+      }
+      const EpisodeSummary e = sim->Summary();
+      EXPECT_NEAR(e.total_reward, ret, 1e-9);
+      if (e.collision) {
+        best_collision = std::max(best_collision, ret);
+        ++collided;
+      } else if (!e.off_road && !e.red_light && !e.stop_line) {
+        worst_clean = std::min(worst_clean, ret);
+        ++clean;
+      }
+    }
+  }
+  ASSERT_GT(collided, 3);
+  ASSERT_GT(clean, 3);
+  EXPECT_LT(best_collision, worst_clean) << collided << " collision and " << clean << " clean episodes";
+  // Above the limit: no more progress reward than at the limit (same steps, no events: the reward
+  // differs by the comfort term only, which is 0 at constant speed).
+  auto constant_speed_return = [&](double speed_factor) {
+    SimOptions q = o;
+    q.episode_steps = 60;
+    FakeOptions none;
+    none.num_cars = 0;
+    none.num_pedestrians = 0;
+    auto s = Make(q, none);
+    auto r = s->Reset({"fake", 1});
+    EXPECT_TRUE(r.ok());
+    const double target = speed_factor * r->scene.ego[scene::kEgoSpeedLimit];
+    // Reach the target speed, hold it two steps (no jerk left), then sum five steps' rewards.
+    double ret = 0;
+    int steady = 0;
+    for (int t = 0; t < 55 && steady < 7; ++t) {
+      const double v = r->scene.ego[scene::kEgoSpeed];
+      const double a = std::abs(target - v) < 0.05 ? 0.0 : std::clamp((target - v) / q.step_s, -3.0, 2.0);
+      r = s->Step({a, 0.0});
+      EXPECT_TRUE(r.ok() && !r->done);
+      steady = a == 0.0 ? steady + 1 : 0;
+      if (steady > 2) ret += r->reward;
+    }
+    EXPECT_EQ(steady, 7) << "never held " << target << " m/s";
+    return ret;
+  };
+  EXPECT_NEAR(constant_speed_return(1.5), constant_speed_return(1.0), 1e-6);
+  EXPECT_GT(constant_speed_return(1.0), 0.05);
+  EXPECT_NEAR(constant_speed_return(0.5), 0.5 * constant_speed_return(1.0), 1e-6);  // below the limit: proportional
 }
 
 TEST(FakeSimulator, BadInputsAreErrorsAndSimulatorStaysUsable) {

@@ -1,5 +1,7 @@
 #include "common/sim/sim_options.h"
 
+#include <fmt/format.h>
+
 namespace rdar::sim {
 
 Status EventOptions::LoadFrom(ConfigSection& s) {
@@ -48,6 +50,7 @@ Status ComfortOptions::Validate() const {
 
 Status RewardOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("progress", &progress));
+  RDAR_RETURN_IF_ERROR(s.Read("progress_cap", &progress_cap));
   RDAR_RETURN_IF_ERROR(s.Read("collision", &collision));
   RDAR_RETURN_IF_ERROR(s.Read("off_road", &off_road));
   RDAR_RETURN_IF_ERROR(s.Read("red_light", &red_light));
@@ -59,6 +62,11 @@ Status RewardOptions::Validate() const {
   for (auto [k, v] : {std::pair{"progress", progress}, {"collision", collision}, {"off_road", off_road},
                       {"red_light", red_light}, {"stop_line", stop_line}, {"comfort", comfort}})
     RDAR_RETURN_IF_ERROR(CheckRange(std::string("sim.reward.") + k, v, 0, 1e6));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.reward.progress_cap", progress_cap, 0.1, 10));
+  if (collision <= progress + comfort)
+    return Status::InvalidArgument(fmt::format(
+        "key 'sim.reward.collision' = {}: must exceed progress + comfort = {} (one collision must outweigh any progress gain)",
+        collision, progress + comfort));
   return Status::Ok();
 }
 

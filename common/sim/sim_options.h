@@ -37,16 +37,23 @@ struct ComfortOptions {
   Status Validate() const;
 };
 
-// Per-step reward r_t = progress·Δs/(v_lim·dt) − collision·[new collision] − off_road·[off road]
-// − red_light·[ran a red] − stop_line·[ran a stop sign] − comfort·(1 − comfort_t)
-// (common/sim/README.md, "Reward").
+// The relevance policy's reward: driving quality of π^D, which hiding agents must not improve.
+// Per step, with n = the episode's length in steps and v_lim the speed limit at the ego:
+//   r_t = progress · min(Δs / (v_lim·dt), progress_cap) / n − comfort · (1 − comfort_t) / n
+//         − collision·[new collision] − off_road·[off road] − red_light·[ran a red]
+//         − stop_line·[ran a stop sign].
+// progress and comfort are per whole episode (an episode at the limit earns `progress`), so one
+// collision (collision > progress + comfort, checked) outweighs any progress an ego that sees less
+// could gain by driving faster; progress beyond progress_cap × the limit earns nothing.
+// The weights were chosen by a sweep on evaluation pairs (common/sim/README.md, "Reward").
 struct RewardOptions {
-  double progress = 1.0;
-  double collision = 10.0;
-  double off_road = 5.0;
-  double red_light = 5.0;
-  double stop_line = 2.0;
-  double comfort = 0.2;
+  double progress = 1.0;      // per episode driven at the speed limit
+  double progress_cap = 1.0;  // speed / limit beyond which progress earns nothing (≥ 0.1)
+  double collision = 2.0;     // per collision (a new contact)
+  double off_road = 1.0;      // per step off the drivable area
+  double red_light = 1.0;     // per red light run
+  double stop_line = 0.5;     // per stop line run without stopping
+  double comfort = 0.2;       // per episode of steps with comfort 0
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };

@@ -57,6 +57,10 @@ struct StepResult {
   double reward = 0;    // of the transition that led here (0 after Reset)
   DrivingEvents events;
   bool done = false;
+  // With done: the episode was cut (time limit, simulator error) rather than ended by the ego
+  // (collision, off-road, route end). Learning bootstraps from the value of `scene` then; after a
+  // simulator error `scene` may be empty (all-zero ego), and the caller's last scene stands in.
+  bool truncated = false;
   std::string done_reason;  // "time_limit", "collision", "off_road", "route_end", "sim_error: …"
   EgoState ego;
   // The action that produced this transition (policy: the command; log: the inverse-model action
@@ -72,6 +76,9 @@ struct EpisodeSummary {
   bool collision = false, off_road = false, red_light = false, stop_line = false;
   double comfort_mean = 1.0;
   double progress_m = 0.0;      // route progress of the front, m
+  // Σ_t min(1, Δs_t / (v_lim·dt)): progress in steps' worth of driving at the speed limit (the
+  // reward's progress term before its weight and 1/n); lets result files re-score reward weights.
+  double limit_progress = 0.0;
   double total_reward = 0.0;
   std::string done_reason;
   // Progress ratio vs the log (SUMO-driven) run of the same scenario and seed: progress_m /

@@ -19,6 +19,9 @@ void UnrollToMsg(const rl::Unroll& u, msg::Trajectory* out) {
   out->behaviour_logp(u.behaviour_logp);
   out->reward(u.reward);
   out->done(u.done);
+  out->truncated(u.truncated);
+  out->final_scenes().resize(u.final_scenes.size());
+  for (size_t i = 0; i < u.final_scenes.size(); ++i) SceneToMsg(u.final_scenes[i], &out->final_scenes()[i]);
   out->episode_id().assign(u.episode_id.begin(), u.episode_id.end());
 }
 
@@ -37,6 +40,9 @@ void UnrollFromMsg(const msg::Trajectory& m, rl::Unroll* out) {
   out->behaviour_logp = m.behaviour_logp();
   out->reward = m.reward();
   out->done = m.done();
+  out->truncated = m.truncated();
+  out->final_scenes.resize(m.final_scenes().size());
+  for (size_t i = 0; i < m.final_scenes().size(); ++i) CopySceneFromMsg(m.final_scenes()[i], &out->final_scenes[i]);
   out->episode_id.assign(m.episode_id().begin(), m.episode_id().end());
 }
 

@@ -29,6 +29,9 @@ TEST(UnrollConvert, RoundTripIsFieldForFieldAndValid) {
   u.behaviour_logp = {-1.f, -0.5f, -1.2f};
   u.reward = {0.1f, 0.2f, 0.3f};
   u.done = {0, 0, 1};
+  u.truncated = {0, 0, 1};
+  u.final_scenes.push_back(u.scenes[2]);
+  u.final_scenes[0].ego[0] = 42.f;
   u.episode_id = {7, 7, 7};
   msg::Trajectory m;
   UnrollToMsg(u, &m);
@@ -40,6 +43,10 @@ TEST(UnrollConvert, RoundTripIsFieldForFieldAndValid) {
   EXPECT_EQ(back.scenes[2].agents, u.scenes[2].agents);
   EXPECT_EQ(back.sample_idx, u.sample_idx);
   EXPECT_EQ(back.episode_id, u.episode_id);
+  EXPECT_EQ(back.done, u.done);
+  EXPECT_EQ(back.truncated, u.truncated);
+  ASSERT_EQ(back.final_scenes.size(), 1u);
+  EXPECT_EQ(back.final_scenes[0].ego, u.final_scenes[0].ego);
   rl::UnrollExpectations ex;
   ex.spec = spec;
   ex.arch_hash = 0x55;

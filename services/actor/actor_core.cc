@@ -48,9 +48,18 @@ ActorCore::ActorCore(const ActorOptions& options, std::shared_ptr<const rl::Rdar
       params_(model_->InitParams()),
       rng_(static_cast<uint64_t>(options.seed) ^ std::hash<std::string>{}(actor_id_)) {}
 
-Status ActorCore::SetWeights(const std::vector<float>& params, uint64_t version) {
-  Status st = nn::ImportFlat(model_->arch_hash(), params.data(), params.size(), &params_);
-  if (!st.ok()) return st;
+Status ActorCore::SetWeights(const WeightSnapshotData& snapshot) {
+  nn::FlatParams flat;
+  flat.model_name = snapshot.model_name;
+  flat.arch_hash = snapshot.arch_hash;
+  flat.params = snapshot.params;
+  flat.checksum = snapshot.checksum;
+  Status st = nn::ImportFlat(flat, &params_);  // checks everything before it copies
+  if (!st.ok()) {
+    ++stats_.snapshots_refused;
+    return st.WithContext(fmt::format("snapshot v{}", snapshot.version));
+  }
+  const uint64_t version = snapshot.version;
   has_weights_ = true;
   version_ = version;
   stats_.version = version;
@@ -129,6 +138,15 @@ void ActorCore::OnAnswer(Slot* s, EnvObservation&& o, std::vector<rl::Unroll>* o
     const size_t t = s->buf.k.size() - 1;  // the action this answers
     s->buf.reward[t] = static_cast<float>(o.reward);
     s->buf.done[t] = o.done ? 1 : 0;
+    s->buf.truncated[t] = o.done && o.truncated ? 1 : 0;
+    if (s->buf.truncated[t]) {
+      // V-trace bootstraps from the episode's last state; a simulator error sends no state (an
+      // all-zero ego, which no real ego has: its length and width are features), then the state
+      // acted on stands in.
+      const bool has_state = std::any_of(o.scene.ego.begin(), o.scene.ego.end(), [](float x) { return x != 0.f; }) &&
+                             o.scene.CheckAgainst(model_->spec()).ok();
+      s->buf.final_scenes.push_back(has_state ? std::move(o.scene) : s->buf.scenes.back());
+    }
     s->episode_return += o.reward;
     if (o.done) {
       ++stats_.episodes;
@@ -221,9 +239,9 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     u.behaviour_logp.push_back(static_cast<float>(samples[i].logp));
     u.reward.push_back(0.f);
     u.done.push_back(0);
+    u.truncated.push_back(0);
     u.episode_id.push_back(s->episode);
-    const int a = driving::Choose(probs[i], choice, &rng_);
-    Status sent = s->ep->SendStep(driver_->Decode(visible[i], probs[i], a));
+    Status sent = s->ep->SendStep(driving::DriveAction(*driver_, visible[i], probs[i], choice, &rng_));
     s->has_scene = false;
     s->awaiting = true;
     if (!sent.ok()) log::Warn("step to '{}' not sent: {}", s->ep->id(), sent.ToString());

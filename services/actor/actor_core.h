@@ -15,6 +15,7 @@
 
 #include "common/core/clock.h"
 #include "common/core/config.h"
+#include "common/core/weights.h"
 #include "common/driving/driving_policy.h"
 #include "common/nn/params.h"
 #include "common/rdar/model.h"
@@ -42,6 +43,7 @@ struct ActorStats {
   int endpoints = 0;
   double mean_episode_return = 0;  // over the last 100 finished episodes
   uint64_t collisions = 0;         // episodes ended by a collision
+  uint64_t snapshots_refused = 0;  // weight snapshots that failed the architecture/checksum check
 };
 
 class ActorCore {
@@ -50,8 +52,10 @@ class ActorCore {
             std::shared_ptr<const driving::DrivingPolicy> driver, int k_min, int k_max, int unroll_length,
             std::string actor_id, const Clock& clock = SystemClock::Get());
 
-  // New weights (taken before the next inference). Mismatch if the size is not the model's.
-  Status SetWeights(const std::vector<float>& params, uint64_t version);
+  // New weights (taken before the next inference), checked against the actor's own model: Mismatch
+  // for another model name, architecture hash or size, Corruption for a wrong checksum. A refused
+  // snapshot is counted (stats().snapshots_refused) and the weights in use stay.
+  Status SetWeights(const WeightSnapshotData& snapshot);
   bool has_weights() const { return has_weights_; }
   uint64_t version() const { return version_; }
 

@@ -1,6 +1,9 @@
 #include <gtest/gtest.h>
 
 #include "common/core/clock.h"
+#include "common/driving/rollout.h"
+#include "common/eval/runner.h"
+#include "common/eval/scorer.h"
 #include "common/sim/fake_simulator.h"
 #include "services/actor/actor_core.h"
 
@@ -49,6 +52,18 @@ class SilentEndpoint final : public EnvEndpoint {
   double sent_;
 };
 
+// A sealed snapshot of `p` as the param server would publish it.
+WeightSnapshotData Snap(const nn::Params<float>& p, uint64_t version) {
+  const nn::FlatParams f = nn::ExportFlat(p);
+  WeightSnapshotData s;
+  s.model_name = f.model_name;
+  s.arch_hash = f.arch_hash;
+  s.version = version;
+  s.params = f.params;
+  s.checksum = f.checksum;
+  return s;
+}
+
 struct Fixture {
   scene::SceneSpec spec;
   std::shared_ptr<const rl::RdarModel> model;
@@ -82,8 +97,7 @@ TEST(ActorCore, AssemblesValidUnrollsAcrossEpisodesAndSwapsWeights) {
   actor.Tick(&out);
   EXPECT_TRUE(out.empty());  // no weights yet: nothing acts
   auto p = f.model->InitParams();
-  ASSERT_TRUE(actor.SetWeights(nn::ExportFlat(p).params, 3).ok());
-  EXPECT_TRUE(actor.SetWeights(std::vector<float>(5, 0.f), 4).IsMismatch());
+  ASSERT_TRUE(actor.SetWeights(Snap(p, 3)).ok());
   for (int i = 0; i < 60 && out.size() < 6; ++i) actor.Tick(&out);
   ASSERT_GE(out.size(), 6u);
   rl::UnrollExpectations ex;
@@ -91,17 +105,21 @@ TEST(ActorCore, AssemblesValidUnrollsAcrossEpisodesAndSwapsWeights) {
   ex.arch_hash = f.model->arch_hash();
   ex.learner_version = 10;
   ex.expected_length = 8;
-  int dones = 0;
+  int dones = 0, truncations = 0;
   for (const auto& u : out) {
     auto v = rl::ValidateUnroll(u, ex);
     EXPECT_TRUE(v.ok()) << v.status;
     EXPECT_EQ(u.scenes.size(), 9u);
     EXPECT_EQ(u.policy_version, 3u);
     for (auto d : u.done) dones += d;
+    for (auto x : u.truncated) truncations += x;
+    EXPECT_EQ(u.final_scenes.size(), static_cast<size_t>(std::count(u.truncated.begin(), u.truncated.end(), 1)));
   }
   EXPECT_GT(dones, 0);  // episodes of 5 and 7 steps end inside 8-step unrolls
+  // Those ends are time limits: truncations, each with the episode's last state to bootstrap from.
+  EXPECT_EQ(truncations, dones);
   // New weights are used from the next step on.
-  ASSERT_TRUE(actor.SetWeights(nn::ExportFlat(p).params, 9).ok());
+  ASSERT_TRUE(actor.SetWeights(Snap(p, 9)).ok());
   out.clear();
   for (int i = 0; i < 60 && out.size() < 4; ++i) actor.Tick(&out);
   ASSERT_GE(out.size(), 2u);
@@ -111,13 +129,40 @@ TEST(ActorCore, AssemblesValidUnrollsAcrossEpisodesAndSwapsWeights) {
   EXPECT_GT(st.env_steps, 40u);
 }
 
+TEST(ActorCore, RefusesSnapshotsOfAnotherArchitectureAndKeepsItsWeights) {
+  Fixture f;
+  FakeClock clock;
+  ActorCore actor(ActorOptions(), f.model, f.driver, 2, 6, 8, "actor/0", clock);
+  const auto p = f.model->InitParams();
+  ASSERT_TRUE(actor.SetWeights(Snap(p, 3)).ok());
+  // The same number of parameters under another architecture hash is refused (before, the actor
+  // compared its model's hash with itself and checked only the size), as is a smaller model.
+  WeightSnapshotData foreign = Snap(p, 4);
+  foreign.arch_hash ^= 0x1234;
+  EXPECT_TRUE(actor.SetWeights(foreign).IsMismatch());
+  rl::ModelOptions other;
+  other.arch = "agent_features";
+  other.d_model = 8;
+  other.heads = 2;
+  other.mlp_hidden = 8;
+  other.head_hidden = 8;
+  auto small = rl::RdarModel::Create(other, f.spec).value();
+  EXPECT_TRUE(actor.SetWeights(Snap(small->InitParams(), 5)).IsMismatch());
+  WeightSnapshotData torn = Snap(p, 6);
+  torn.params[0] += 1.f;  // checksum no longer matches
+  EXPECT_TRUE(actor.SetWeights(torn).IsCorruption());
+  EXPECT_EQ(actor.version(), 3u);
+  EXPECT_EQ(actor.stats().snapshots_refused, 3u);
+  EXPECT_EQ(actor.stats().version, 3u);
+}
+
 TEST(ActorCore, StalledEndpointIsDroppedWithItsPartialUnroll) {
   Fixture f;
   ActorOptions o;
   o.stall_timeout_s = 5;
   FakeClock clock;
   ActorCore actor(o, f.model, f.driver, 1, 4, 16, "actor/1", clock);
-  ASSERT_TRUE(actor.SetWeights(nn::ExportFlat(f.model->InitParams()).params, 1).ok());
+  ASSERT_TRUE(actor.SetWeights(Snap(f.model->InitParams(), 1)).ok());
   ASSERT_TRUE(actor.AddEndpoint(std::make_unique<SilentEndpoint>(&clock)).ok());
   ASSERT_TRUE(actor.AddEndpoint(f.Fake("w0", 50)).ok());
   std::vector<rl::Unroll> out;
@@ -134,6 +179,87 @@ TEST(ActorCore, StalledEndpointIsDroppedWithItsPartialUnroll) {
   for (int i = 0; i < 10; ++i) actor.Tick(&out);
   EXPECT_EQ(out.size(), before);
   EXPECT_EQ(actor.stats().endpoints, 0);
+}
+
+// A π^D whose Decode refines the bin (as the neural π^D's local-mean decoding does): every caller
+// that drives it must send Decode's action, never the plain bin of ActionOf.
+class RefiningDriver final : public driving::DrivingPolicy {
+ public:
+  explicit RefiningDriver(scene::SceneSpec spec) : spec_(spec) {}
+  std::string name() const override { return "refining"; }
+  uint64_t arch_hash() const override { return 0; }
+  const scene::SceneSpec& spec() const override { return spec_; }
+  int num_actions() const override { return 2; }
+  Status Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<driving::ActionProbs>* out) const override {
+    out->assign(scenes.size(), driving::ActionProbs{0.3f, 0.7f});
+    return Status::Ok();
+  }
+  sim::Action ActionOf(const scene::Scene&, int index) const override { return {index == 0 ? -4.0 : 0.5, 0.0}; }
+  sim::Action Decode(const scene::Scene& s, const driving::ActionProbs& p, int index) const override {
+    sim::Action a = ActionOf(s, index);
+    a.accel += 0.25 * p[1];
+    a.curvature = 0.01;
+    return a;
+  }
+
+ private:
+  scene::SceneSpec spec_;
+};
+
+// Records every action it is asked to step with.
+class RecordingSim final : public sim::Simulator {
+ public:
+  RecordingSim(std::unique_ptr<sim::Simulator> inner, std::vector<sim::Action>* log) : inner_(std::move(inner)), log_(log) {}
+  Result<sim::StepResult> Reset(const sim::EpisodeRequest& r) override { return inner_->Reset(r); }
+  Result<sim::StepResult> Step(const sim::Action& a) override {
+    log_->push_back(a);
+    return inner_->Step(a);
+  }
+  Result<sim::Action> ExpertAction() const override { return inner_->ExpertAction(); }
+  sim::EpisodeSummary Summary() const override { return inner_->Summary(); }
+  const scene::SceneSpec& spec() const override { return inner_->spec(); }
+  bool episode_running() const override { return inner_->episode_running(); }
+
+ private:
+  std::unique_ptr<sim::Simulator> inner_;
+  std::vector<sim::Action>* log_;
+};
+
+TEST(ActorCore, ActorEvaluatorAndDriveReportDriveTheSameDecodedAction) {
+  Fixture f;
+  auto driver = std::make_shared<RefiningDriver>(f.spec);
+  const sim::Action want = driver->Decode(scene::Scene(), {0.3f, 0.7f}, 1);
+  ASSERT_NE(want.accel, driver->ActionOf(scene::Scene(), 1).accel);
+  sim::SimOptions so;
+  so.scene = f.spec;
+  so.episode_steps = 6;
+  auto recording = [&](std::vector<sim::Action>* log) {
+    return std::make_unique<RecordingSim>(sim::FakeSimulator::Create(so).value(), log);
+  };
+  // The actor (training).
+  std::vector<sim::Action> by_actor, by_runner, by_rollout;
+  FakeClock clock;
+  ActorCore actor(ActorOptions(), f.model, driver, 2, 4, 4, "actor/0", clock);
+  ASSERT_TRUE(actor.SetWeights(Snap(f.model->InitParams(), 1)).ok());
+  ASSERT_TRUE(actor.AddEndpoint(std::make_unique<LocalEnvEndpoint>("w0", recording(&by_actor), std::vector<std::string>{"fake"})).ok());
+  std::vector<rl::Unroll> out;
+  for (int i = 0; i < 10; ++i) actor.Tick(&out);
+  // The evaluation runner (the evaluator service and rdar_eval run their episodes through it).
+  auto sim = recording(&by_runner);
+  eval::NoFilterScorer all;
+  sim::EpisodeRequest req;
+  req.scenario = "fake";
+  ASSERT_TRUE(eval::RunEpisode(sim.get(), *driver, &all, req, eval::RunnerOptions()).ok());
+  // The driving rollout (rdar_drive_report, data collection).
+  auto sim2 = recording(&by_rollout);
+  ASSERT_TRUE(driving::RunEpisode(sim2.get(), req, driver.get(), driving::RolloutOptions()).ok());
+  for (const auto* log : {&by_actor, &by_runner, &by_rollout}) {
+    ASSERT_FALSE(log->empty());
+    for (const sim::Action& a : *log) {
+      EXPECT_DOUBLE_EQ(a.accel, want.accel);
+      EXPECT_DOUBLE_EQ(a.curvature, want.curvature);
+    }
+  }
 }
 
 }  // namespace

@@ -92,8 +92,7 @@ class ActorService final : public service::Service {
   void TakeWeights() {
     while (weights_->Take(&snap_)) {
       latest_seen_ = std::max<uint64_t>(latest_seen_, snap_.version());
-      Status v = transport::VerifySnapshot(snap_);
-      if (v.ok()) v = core_->SetWeights(snap_.params(), snap_.version());
+      Status v = core_->SetWeights(transport::SnapshotFromMsg(snap_));
       if (!v.ok()) {
         log::Error("weight snapshot v{} refused: {}", snap_.version(), v.ToString());
         reporter_->Count("snapshots_refused", 1);

@@ -104,6 +104,7 @@ bool DdsEnvEndpoint::Poll(EnvObservation* out, Status* error) {
     out->step = static_cast<int>(in_.step());
     out->reward = in_.reward();
     out->done = in_.done();
+    out->truncated = in_.truncated();
     out->done_reason = in_.done_reason();
     out->events.collision = in_.events().collision();
     out->events.off_road = in_.events().off_road();

@@ -19,6 +19,7 @@ void LocalEnvEndpoint::Answer(Result<sim::StepResult> r) {
   answer_.scene = std::move(r->scene);
   answer_.reward = r->reward;
   answer_.done = r->done;
+  answer_.truncated = r->truncated;
   answer_.done_reason = r->done_reason;
   answer_.events = r->events;
 }

@@ -21,6 +21,7 @@ struct EnvObservation {
   scene::Scene scene;
   double reward = 0;
   bool done = false;
+  bool truncated = false;  // with done: cut, not ended (sim::StepResult::truncated)
   std::string done_reason;
   sim::DrivingEvents events;
 };

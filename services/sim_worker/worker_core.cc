@@ -105,6 +105,7 @@ void WorkerCore::Fill(const sim::StepResult& r, msg::Observation* out) {
   transport::SceneToMsg(r.scene, &out->scene());
   out->reward(static_cast<float>(r.reward));
   out->done(r.done);
+  out->truncated(r.truncated);
   out->done_reason(r.done_reason);
   msg::DrivingEvents ev;
   ev.collision(r.events.collision);
@@ -211,6 +212,7 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
         // Simulators turn their own errors into done; this is the last line of defence.
         sim::StepResult dead;
         dead.done = true;
+        dead.truncated = true;
         dead.done_reason = fmt::format("sim_error: {}", e.what());
         dead.scene = scene::Scene::Empty(sim_->spec());
         r = dead;
