@@ -3,7 +3,7 @@ rdar_library(rdar_core SOURCES core/status.cc core/log.cc core/config.cc core/ch
   DEPS yaml-cpp spdlog::spdlog fmt::fmt xxhash)
 rdar_test(core_test SOURCES core/core_test.cc DEPS rdar_core)
 
-rdar_library(rdar_scene SOURCES scene/scene_spec.cc DEPS rdar_core)
+rdar_library(rdar_scene SOURCES scene/scene_spec.cc scene/features.cc DEPS rdar_core)
 rdar_test(scene_test SOURCES scene/scene_test.cc DEPS rdar_scene)
 
 # Each component adds itself here when it exists.

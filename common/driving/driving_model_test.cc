@@ -421,3 +421,4 @@ TEST(DrivingModel, InteractionFeaturesStopLine) {
 
 }  // namespace
 }  // namespace rdar::driving
+

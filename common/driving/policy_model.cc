@@ -58,6 +58,8 @@ Status DrivingModelOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("init_seed", &init_seed));
   RDAR_RETURN_IF_ERROR(s.Read("choice", &choice));
   RDAR_RETURN_IF_ERROR(s.Read("decode", &decode));
+  RDAR_RETURN_IF_ERROR(s.Read("corridor_vehicle_m", &corridor.vehicle_m));
+  RDAR_RETURN_IF_ERROR(s.Read("corridor_pedestrian_m", &corridor.pedestrian_m));
   RDAR_ASSIGN_OR_RETURN(ConfigSection a, s.Section("actions"));
   RDAR_RETURN_IF_ERROR(actions.LoadFrom(a));
   RDAR_RETURN_IF_ERROR(a.Finish());
@@ -77,6 +79,8 @@ Status DrivingModelOptions::Validate() const {
   if (decode != "bin" && decode != "local_mean")
     return Status::InvalidArgument(fmt::format("key 'decode' = '{}': expected bin | local_mean", decode));
   RDAR_RETURN_IF_ERROR(actions.Validate().WithContext("actions"));
+  RDAR_RETURN_IF_ERROR(CheckRange("corridor_vehicle_m", corridor.vehicle_m, 0.2, 5));
+  RDAR_RETURN_IF_ERROR(CheckRange("corridor_pedestrian_m", corridor.pedestrian_m, 0.2, 5));
   return Status::Ok();
 }
 
@@ -91,6 +95,8 @@ std::string DrivingModelOptions::ToYaml() const {
   e << YAML::Key << "init_seed" << YAML::Value << static_cast<long long>(init_seed);
   e << YAML::Key << "choice" << YAML::Value << choice;
   e << YAML::Key << "decode" << YAML::Value << decode;
+  e << YAML::Key << "corridor_vehicle_m" << YAML::Value << corridor.vehicle_m;
+  e << YAML::Key << "corridor_pedestrian_m" << YAML::Value << corridor.pedestrian_m;
   e << YAML::Key << "actions" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "accel_bins" << YAML::Value << YAML::Flow << actions.accel_bins;
   e << YAML::Key << "curvature_offsets" << YAML::Value << YAML::Flow << actions.curvature_offsets;
@@ -122,95 +128,8 @@ double RouteCurvatureAhead(const scene::Scene& sc, double s0, double s1) {
 
 namespace {
 
-// Projection of a point (ego frame) onto the scene's route polyline: arc length from the front
-// bumper (negative behind the first point), signed lateral offset (left +), segment direction.
-struct RouteProj {
-  double s = 0, lat = 0, dx = 1, dy = 0;
-};
-
-// The scene's route points are ~5 m apart: on a tight turn their chords cut the corner by up to
-// a metre, which put pedestrians waiting at the corner "in the corridor". The projection uses a
-// Catmull-Rom densification (kRouteSub points per segment) that passes through every route point.
-constexpr int kRouteSub = 4;
-
-std::vector<double> DenseRoute(const scene::Scene& sc, int n) {
-  std::vector<double> d;
-  if (n < 2) {
-    for (int k = 0; k < n; ++k) d.insert(d.end(), {sc.route[2 * k], sc.route[2 * k + 1]});
-    return d;
-  }
-  d.reserve(static_cast<size_t>(2 * ((n - 1) * kRouteSub + 1)));
-  auto P = [&](int k, int c) -> double {
-    // End points extrapolated on the parabola through the last three route points (a reflected
-    // end point starts the curve along its chord, ~half a chord angle inside a bend: the reference
-    // curvature then turned 30 % too tight on an R = 8 m circle).
-    if (k < 0) return n >= 3 ? 3 * sc.route[c] - 3 * sc.route[2 + c] + sc.route[4 + c] : 2 * sc.route[c] - sc.route[2 + c];
-    if (k >= n)
-      return n >= 3 ? 3 * sc.route[2 * (n - 1) + c] - 3 * sc.route[2 * (n - 2) + c] + sc.route[2 * (n - 3) + c]
-                    : 2 * sc.route[2 * (n - 1) + c] - sc.route[2 * (n - 2) + c];
-    return sc.route[2 * k + c];
-  };
-  for (int k = 0; k + 1 < n; ++k) {
-    for (int j = 0; j < kRouteSub; ++j) {
-      const double t = static_cast<double>(j) / kRouteSub, t2 = t * t, t3 = t2 * t;
-      for (int c = 0; c < 2; ++c) {
-        const double p0 = P(k - 1, c), p1 = P(k, c), p2 = P(k + 1, c), p3 = P(k + 2, c);
-        d.push_back(0.5 * (2 * p1 + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2 + (-p0 + 3 * p1 - 3 * p2 + p3) * t3));
-      }
-    }
-  }
-  d.insert(d.end(), {sc.route[2 * (n - 1)], sc.route[2 * (n - 1) + 1]});
-  return d;
-}
-
-// `pts`: a polyline as x,y pairs (ego frame), e.g. DenseRoute.
-RouteProj ProjectOnRoute(const std::vector<double>& pts, double px, double py) {
-  RouteProj best;
-  const int n = static_cast<int>(pts.size() / 2);
-  if (n == 0) {
-    best.s = px;
-    best.lat = py;
-    return best;
-  }
-  if (n == 1) {
-    best.s = px - pts[0];
-    best.lat = py - pts[1];
-    return best;
-  }
-  double best_d = 1e18, s_acc = 0;
-  for (int k = 0; k + 1 < n; ++k) {
-    const double ax = pts[2 * k], ay = pts[2 * k + 1];
-    const double bx = pts[2 * k + 2], by = pts[2 * k + 3];
-    const double ex = bx - ax, ey = by - ay, len = std::max(1e-6, std::hypot(ex, ey));
-    const double ux = ex / len, uy = ey / len;
-    double t = (px - ax) * ux + (py - ay) * uy;
-    if (k > 0) t = std::max(0.0, t);
-    if (k + 2 < n) t = std::min(len, t);
-    const double qx = ax + ux * t, qy = ay + uy * t;
-    const double d = std::hypot(px - qx, py - qy);
-    if (d < best_d) {
-      best_d = d;
-      best.s = s_acc + t;
-      best.lat = ux * (py - ay) - uy * (px - ax);
-      best.dx = ux;
-      best.dy = uy;
-    }
-    s_acc += len;
-  }
-  return best;
-}
-
-// Half width (m) of the route corridor for an agent: the expert's rule (sim_options.h,
-// ExpertOptions): 1.6 m for vehicles, 1.1 m for pedestrians, plus half the agent's width.
-double CorridorHalfWidth(const float* f) {
-  return (f[scene::kAgType0 + scene::kTypePedestrian] > 0.5f ? 1.1 : 1.6) + f[scene::kAgWidth] / 2;
-}
-
-int RouteLength(const scene::Scene& s) {
-  int n = 0;
-  while (n < static_cast<int>(s.route_mask.size()) && s.route_mask[n]) ++n;
-  return n;
-}
+using scene::RouteFrame;
+using scene::RouteProj;
 
 void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double* w1) {
   const int n = static_cast<int>(bins.size());
@@ -228,8 +147,8 @@ void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double*
 // ---- Interaction features ------------------------------------------------------------------
 
 namespace {
-// `route`: DenseRoute of the scene (computed once per scene by the caller).
-InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vector<double>& route) {
+// `route`: the scene's route frame (built once per scene by the caller).
+InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const RouteFrame& route, const scene::CorridorRule& corridor) {
   constexpr double kMaxGap = 80.0, kAMax = 2.0, kBComf = 3.0, kHeadway = 1.2, kMinGap = 2.5;
   InteractionFeatures out;
   const int ad = scene::kAgentDim;
@@ -242,8 +161,8 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vect
     if (!s.agent_mask[i]) continue;  // only visible agents are read
     const float* f = s.agent(i, ad);
     if (std::hypot(f[scene::kAgX], f[scene::kAgY]) > kMaxGap + 20) continue;
-    const RouteProj pr = ProjectOnRoute(route, f[scene::kAgX], f[scene::kAgY]);
-    const double half_w = CorridorHalfWidth(f);
+    const RouteProj pr = route.Project(f[scene::kAgX], f[scene::kAgY]);
+    const double half_w = corridor.HalfWidth(f);
     const double v_along = f[scene::kAgVx] * pr.dx + f[scene::kAgVy] * pr.dy;
     if (pr.s > -1.0 && std::abs(pr.lat) < half_w) {
       const double g = pr.s - f[scene::kAgLength] / 2;
@@ -313,14 +232,14 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const std::vect
 }  // namespace
 
 double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a) {
-  const int n = RouteLength(scene);
+  const int n = scene::RoutePointCount(scene);
   if (n == 0) return 0.0;
   const double v = std::max(0.0, static_cast<double>(scene.ego[scene::kEgoSpeed]));
   // Route point 0 is at the front bumper, ~half a length ahead of the centre along the route.
   const double along = std::max(0.0, a.pursuit.Lookahead(v) - scene.ego[scene::kEgoLength] / 2.0);
   sim::Vec2 target(scene.route[0], scene.route[1]);
   if (n >= 2) {
-    const std::vector<double> d = DenseRoute(scene, n);
+    const std::vector<double>& d = RouteFrame(scene).points();
     std::vector<sim::Vec2> pts;
     pts.reserve(d.size() / 2);
     for (size_t k = 0; k + 1 < d.size(); k += 2) pts.emplace_back(d[k], d[k + 1]);
@@ -335,7 +254,9 @@ double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a
   return std::clamp(sim::PursuitCurvature(target), -a.max_abs_curvature, a.max_abs_curvature);
 }
 
-InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s) { return InteractionFeaturesOn(s, DenseRoute(s, RouteLength(s))); }
+InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s, const scene::CorridorRule& corridor) {
+  return InteractionFeaturesOn(s, RouteFrame(s), corridor);
+}
 
 // ---- Model ---------------------------------------------------------------------------------
 
@@ -404,23 +325,27 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
   out.road = Mat<T>::Zero(static_cast<Eigen::Index>(B) * nr, rd);
   out.road_mask = Mask::Zero(B, nr);
   out.route = Mat<T>::Zero(B, route_in());
-  static const float kEgoScale[] = {0.1f, 1.f / 3, 2.f, 0.2f, 0.5f, 0.1f, 0.05f};
+  const auto& ego_table = scene::EgoFeatures();
+  const auto& agent_table = scene::AgentFeatures();
+  const auto& route_table = scene::AgentRouteFeatures();
+  const scene::FeatureInfo &road_pt = scene::RoadPointFeature(), &road_w = scene::RoadWidthFeature(),
+                           &route_pt = scene::RoutePointFeature();
   for (int b = 0; b < B; ++b) {
     const scene::Scene& s = *scenes[b];
-    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f] * (f < 7 ? kEgoScale[f] : f == scene::kEgoJunctionDist ? 0.05f : 1.f));
+    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(ego_table[f].Input(s.ego[f]));
     out.ego(b, ed) = static_cast<T>(10.0 * ReferenceCurvature(s, opt_.actions));
     const double k_near = RouteCurvatureAhead(s, 0, 20), k_far = RouteCurvatureAhead(s, 20, 50);
     const double v = s.ego[scene::kEgoSpeed];
     out.ego(b, ed + 1) = static_cast<T>(std::min(10.0 * k_near, 5.0));
     out.ego(b, ed + 2) = static_cast<T>(std::min(10.0 * k_far, 5.0));
     out.ego(b, ed + 3) = static_cast<T>(std::min(v * v * std::max(k_near, k_far) / 4.0, 5.0));
-    const std::vector<double> dense_route = DenseRoute(s, RouteLength(s));
-    const InteractionFeatures inter = InteractionFeaturesOn(s, dense_route);
+    const RouteFrame frame(s);
+    const InteractionFeatures inter = InteractionFeaturesOn(s, frame, opt_.corridor);
     for (int k = 0; k < kEgoInteraction; ++k) out.ego(b, ed + 4 + k) = static_cast<T>(inter.v[k]);
     for (int i = 0; i < R; ++i) {
       const bool m = s.route_mask[i] != 0;
-      out.route(b, 3 * i) = m ? static_cast<T>(s.route[2 * i] / 20.f) : T(0);
-      out.route(b, 3 * i + 1) = m ? static_cast<T>(s.route[2 * i + 1] / 20.f) : T(0);
+      out.route(b, 3 * i) = m ? static_cast<T>(route_pt.Input(s.route[2 * i])) : T(0);
+      out.route(b, 3 * i + 1) = m ? static_cast<T>(route_pt.Input(s.route[2 * i + 1])) : T(0);
       out.route(b, 3 * i + 2) = m ? T(1) : T(0);
     }
     int j = 0;
@@ -428,23 +353,10 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
       if (!s.agent_mask[i]) continue;
       const float* f = s.agent(i, ad);
       T* o = out.agent.data() + (static_cast<size_t>(b) * na + j) * agent_in();
-      o[scene::kAgX] = static_cast<T>(f[scene::kAgX] / 20.f);
-      o[scene::kAgY] = static_cast<T>(f[scene::kAgY] / 20.f);
-      o[scene::kAgCosH] = static_cast<T>(f[scene::kAgCosH]);
-      o[scene::kAgSinH] = static_cast<T>(f[scene::kAgSinH]);
-      o[scene::kAgVx] = static_cast<T>(f[scene::kAgVx] / 10.f);
-      o[scene::kAgVy] = static_cast<T>(f[scene::kAgVy] / 10.f);
-      o[scene::kAgLength] = static_cast<T>(f[scene::kAgLength] / 5.f);
-      o[scene::kAgWidth] = static_cast<T>(f[scene::kAgWidth] / 2.f);
-      for (int t = 0; t < scene::kNumAgentTypes; ++t) o[scene::kAgType0 + t] = static_cast<T>(f[scene::kAgType0 + t]);
-      o[scene::kAgConflict] = static_cast<T>(f[scene::kAgConflict]);
-      const RouteProj pr = ProjectOnRoute(dense_route, f[scene::kAgX], f[scene::kAgY]);
-      const double v_along = f[scene::kAgVx] * pr.dx + f[scene::kAgVy] * pr.dy;
-      const bool corridor = std::abs(pr.lat) < CorridorHalfWidth(f) && pr.s > -3.0;
-      o[ad + 0] = static_cast<T>(std::clamp(pr.s, -60.0, 120.0) / 20.0);
-      o[ad + 1] = static_cast<T>(std::clamp(pr.lat, -20.0, 20.0) / 4.0);
-      o[ad + 2] = static_cast<T>(v_along / 10.0);
-      o[ad + 3] = corridor ? T(1) : T(0);
+      for (int k = 0; k < ad; ++k) o[k] = static_cast<T>(agent_table[k].Input(f[k]));
+      double on_route[scene::kAgentRouteDim];
+      frame.AgentOnRoute(s, i, opt_.corridor, on_route);
+      for (int k = 0; k < scene::kAgentRouteDim; ++k) o[ad + k] = static_cast<T>(route_table[k].Input(on_route[k]));
       out.agent_mask(b, j) = 1;
       ++j;
     }
@@ -453,8 +365,8 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
       if (!s.road_mask[i]) continue;
       const float* f = s.road.data() + static_cast<size_t>(i) * rd;
       T* o = out.road.data() + (static_cast<size_t>(b) * nr + j) * rd;
-      for (int k = 0; k < 2 * spec_.road_points; ++k) o[k] = static_cast<T>(f[k] / 20.f);
-      o[spec_.road_width_index()] = static_cast<T>(f[spec_.road_width_index()] / 3.5f);
+      for (int k = 0; k < 2 * spec_.road_points; ++k) o[k] = static_cast<T>(road_pt.Input(f[k]));
+      o[spec_.road_width_index()] = static_cast<T>(road_w.Input(f[spec_.road_width_index()]));
       for (int k = spec_.road_kind_index(); k < rd; ++k) o[k] = static_cast<T>(f[k]);
       out.road_mask(b, j) = 1;
       ++j;

@@ -21,6 +21,7 @@
 #include "common/core/status.h"
 #include "common/driving/driving_policy.h"
 #include "common/nn/nn.h"
+#include "common/scene/features.h"
 #include "common/scene/scene_spec.h"
 
 namespace rdar::driving {
@@ -58,6 +59,9 @@ struct DrivingModelOptions {
   // offsets are 0.015–0.06 1/m apart: one bin of steering error held through a turn drifts the
   // ego ~0.5 m towards the inside). The distribution itself is the same either way.
   std::string decode = "local_mean";
+  // Which agents are on the ego's path, for the route-relative agent features and the interaction
+  // features (m; the expert's rule; stored in the model file with every other option).
+  scene::CorridorRule corridor;
   ActionSpaceOptions actions;
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
@@ -69,9 +73,9 @@ struct DrivingModelOptions {
 // (turning angle between consecutive route segments / their spacing).
 double RouteCurvatureAhead(const scene::Scene& scene, double s0, double s1);
 
-// Extra per-agent features appended to the scene's (relation to the route): arc length along the
-// route ahead /20, signed lateral offset /4, speed along the route /10, in-corridor flag.
-constexpr int kAgentExtra = 4;
+// Extra per-agent features appended to the scene's: the route-relative features of the scene's
+// feature table (scene::AgentRouteFeature), scaled as the table says.
+constexpr int kAgentExtra = scene::kAgentRouteDim;
 
 // Extra ego features describing the interaction with the VISIBLE agents only (absent slots are
 // never read, so masking semantics stay exact), mirroring the expert's leader search:
@@ -95,7 +99,7 @@ struct InteractionFeatures {
   int leader_slot = -1, cross_slot = -1;
   float leader_lat = 0;
 };
-InteractionFeatures ComputeInteractionFeatures(const scene::Scene& scene);
+InteractionFeatures ComputeInteractionFeatures(const scene::Scene& scene, const scene::CorridorRule& corridor = {});
 
 // A batch of B scenes as network inputs (nn token conventions): present agents / road rows only,
 // padded to the batch maximum (≥ 1), features scaled to O(1).

@@ -184,6 +184,33 @@ TEST(Scorers, ClosestPicksTheNearestAgents) {
   EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 10).size(), 4u);
 }
 
+// The path scorer on a hand-built scene: the leader in the corridor outranks a nearer pedestrian
+// on the sidewalk (closest-k ranks them the other way round), the car behind it in the corridor
+// comes next, then a pedestrian walking towards the path, then the rest by route distance; an
+// agent in right-of-way conflict with the ego's junction passage goes first of all.
+TEST(Scorers, PathScorerRanksConflictLeaderCorridorCrosserThenDistance) {
+  const auto spec = SmallSpec();
+  // Types alternate car (even i) / pedestrian (odd i).
+  scene::Scene sc = MakeScene(spec, {{35, 0.3}, {6, 4.5}, {15, -8}, {20, 5}, {50, 0}, {-5, 2}});
+  sc.agent(SlotOf(3, spec), spec.agent_dim())[scene::kAgVy] = -1.5f;  // walking towards the route
+  PathScorer path;
+  std::vector<SlotScores> out;
+  ASSERT_TRUE(path.Score({&sc}, &out).ok());
+  auto slots = [&](std::vector<int> idx) {
+    for (int& i : idx) i = SlotOf(static_cast<size_t>(i), spec);
+    return idx;
+  };
+  EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 6), slots({0, 4, 3, 1, 5, 2}));
+  for (int i = 0; i < spec.max_agents; ++i) EXPECT_EQ(std::isnan(out[0][i]), sc.agent_mask[i] == 0) << i;
+  ClosestScorer closest;
+  ASSERT_TRUE(closest.Score({&sc}, &out).ok());
+  EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 1), slots({5}));  // the pedestrian behind, 5.4 m
+  // A car far off the path but in conflict with the ego's next junction passage goes first.
+  sc.agent(SlotOf(2, spec), spec.agent_dim())[scene::kAgConflict] = 1.f;
+  ASSERT_TRUE(path.Score({&sc}, &out).ok());
+  EXPECT_EQ(GreedyTopKSlots(out[0], sc.agent_mask, 2), slots({2, 0}));
+}
+
 TEST(Scorers, NoFilterShowsEveryAgentAndRandomIsSeededPerEpisode) {
   const auto spec = SmallSpec();
   const scene::Scene sc = MakeScene(spec, {{30, 0}, {-4, 3}, {12, -5}, {0, 50}, {5, 5}, {8, 1}});

@@ -45,6 +45,45 @@ std::vector<int> SelectVisible(const RelevanceScorer& scorer, const SlotScores& 
 
 // ---- Closest / random / no filter ---------------------------------------------------------------
 
+Status PathScorer::Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) {
+  out->resize(scenes.size());
+  for (size_t b = 0; b < scenes.size(); ++b) {
+    if (!scenes[b]) return Status::InvalidArgument(fmt::format("scene {}: null", b));
+    const scene::Scene& s = *scenes[b];
+    const int n = SlotsOf(s);
+    if (s.agents.size() != static_cast<size_t>(n) * scene::kAgentDim)
+      return Status::InvalidArgument(fmt::format("scene {}: agents tensor has {} values for {} slots", b, s.agents.size(), n));
+    const scene::RouteFrame frame(s);
+    SlotScores& o = (*out)[b];
+    o.assign(n, NoScore());
+    for (int i = 0; i < n; ++i) {
+      if (!s.agent_mask[i]) continue;
+      const float* a = s.agent(i, scene::kAgentDim);
+      double r[scene::kAgentRouteDim];
+      frame.AgentOnRoute(s, i, corridor_, r);
+      const double dist = std::hypot(static_cast<double>(a[scene::kAgX]), static_cast<double>(a[scene::kAgY]));
+      // Tier scores are 1000 apart; within a tier the rank key stays below 1000 (≤ 60 m scenes).
+      const double along = r[scene::kArS] >= 0 ? r[scene::kArS] : -2 * r[scene::kArS];
+      double score = 1000.0 - std::min(999.0, along + std::abs(r[scene::kArLat]));
+      if (a[scene::kAgConflict] > 0.5f) {
+        score = 4000.0 - std::min(999.0, dist);
+      } else if (r[scene::kArInCorridor] > 0.5) {
+        score = 3000.0 - std::min(999.0, std::max(0.0, r[scene::kArS] + 3.0));
+      } else if (r[scene::kArS] > 0) {
+        // Lateral speed towards the route centreline (left +) and the time to reach the corridor.
+        const double dx = a[scene::kAgVx], dy = a[scene::kAgVy];
+        const auto pr = frame.Project(a[scene::kAgX], a[scene::kAgY]);
+        const double v_lat = -dx * pr.dy + dy * pr.dx;
+        const double toward = r[scene::kArLat] > 0 ? -v_lat : v_lat;
+        const double gap = std::abs(r[scene::kArLat]) - corridor_.HalfWidth(a);
+        if (toward > 0.2 && gap / toward <= horizon_s_) score = 2000.0 - std::min(999.0, 100.0 * gap / toward);
+      }
+      o[i] = score;
+    }
+  }
+  return Status::Ok();
+}
+
 Status ClosestScorer::Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) {
   out->resize(scenes.size());
   for (size_t b = 0; b < scenes.size(); ++b) {
@@ -242,9 +281,9 @@ Status MethodOptions::LoadFrom(ConfigSection& s) {
 }
 
 Status MethodOptions::Validate() const {
-  static const std::vector<std::string> kinds = {"rdar", "closest", "random", "attribution", "no_filter"};
+  static const std::vector<std::string> kinds = {"rdar", "closest", "random", "attribution", "no_filter", "path"};
   if (std::find(kinds.begin(), kinds.end(), kind) == kinds.end())
-    return Status::InvalidArgument(fmt::format("key 'kind' = '{}': expected rdar | closest | random | attribution | no_filter", kind));
+    return Status::InvalidArgument(fmt::format("key 'kind' = '{}': expected rdar | closest | random | attribution | no_filter | path", kind));
   if (kind == "rdar") {
     Status m = model.Validate();
     if (!m.ok()) return m.WithContext("model");
@@ -272,6 +311,7 @@ Result<std::unique_ptr<RelevanceScorer>> MakeScorer(const MethodOptions& m, cons
   if (m.kind == "closest") out = std::make_unique<ClosestScorer>();
   else if (m.kind == "random") out = std::make_unique<RandomScorer>(m.seed);
   else if (m.kind == "no_filter") out = std::make_unique<NoFilterScorer>();
+  else if (m.kind == "path") out = std::make_unique<PathScorer>();
   else if (m.kind == "attribution") {
     if (!policy) return Status::InvalidArgument(fmt::format("method '{}': attribution needs a driving policy", m.Label()));
     out = std::make_unique<AttributionScorer>(std::move(policy), m.attribution_batch, driving_flops_per_scene);

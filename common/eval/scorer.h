@@ -23,6 +23,7 @@
 #include "common/driving/driving_policy.h"
 #include "common/nn/params.h"
 #include "common/rdar/model.h"
+#include "common/scene/features.h"
 #include "common/scene/scene_spec.h"
 
 namespace rdar::eval {
@@ -83,6 +84,27 @@ class RandomScorer final : public RelevanceScorer {
  private:
   uint64_t seed_;
   std::mt19937_64 rng_;
+};
+
+// Path scorer: a rule-based, route-aware ranking, the ceiling of what "who is on my path" can
+// reach (not a learned method). Tiers, each above the next: (1) agents flagged in right-of-way
+// conflict with the ego's next junction passage (kAgConflict), by distance; (2) agents in the
+// ego's path corridor ahead (scene::CorridorRule), the leader (smallest route distance) first;
+// (3) agents moving towards the corridor that reach it within crossing_horizon_s, soonest first;
+// (4) everyone else by distance along the route ahead (agents behind the front bumper count
+// double their distance) plus lateral offset.
+class PathScorer final : public RelevanceScorer {
+ public:
+  explicit PathScorer(scene::CorridorRule corridor = {}, double crossing_horizon_s = 4.0)
+      : corridor_(corridor), horizon_s_(crossing_horizon_s) {}
+  std::string name() const override { return "path"; }
+  Status Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) override;
+  // Projection onto the densified route (~80 segments) per agent.
+  double FlopsPerScene(int present) const override { return 80.0 * 20 * present; }
+
+ private:
+  scene::CorridorRule corridor_;
+  double horizon_s_;
 };
 
 // No filter (k = N): every present agent scores 0 and is shown.
@@ -151,7 +173,7 @@ class RdarScorer final : public RelevanceScorer {
 // One evaluation method of a config file's `methods:` list.
 struct MethodOptions {
   std::string name;          // label in results and reports (unique); default: from kind/arch
-  std::string kind;          // "rdar" | "closest" | "random" | "attribution" | "no_filter"
+  std::string kind;          // "rdar" | "closest" | "random" | "attribution" | "no_filter" | "path"
   std::string weights;       // rdar: weight file (snapshot or params file), or a folder of snapshots
                              // (a run's <run_dir>/weights: the newest); "" = untrained init
   rl::ModelOptions model;    // rdar: architecture (model.arch, d_model, …) matching the weights

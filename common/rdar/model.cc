@@ -51,54 +51,51 @@ Status ModelOptions::Validate() const {
 
 template <typename T>
 SceneBatch<T> PackScenes(const scene::SceneSpec& spec, const std::vector<const scene::Scene*>& scenes) {
-  // Fixed input scales (the scene is in SI units, up to ±60 m): lengths /20 m, speeds /10 m/s,
-  // box sizes /5 m, accelerations /3 m/s²; angles (cos/sin), rates and one-hots as they are.
-  constexpr T kPos = T(1) / 20, kVel = T(1) / 10, kSize = T(1) / 5, kAcc = T(1) / 3;
-  static const std::vector<T> ego_scale = [] {
-    std::vector<T> s(scene::kEgoDim, T(1));
-    s[scene::kEgoSpeed] = kVel;
-    s[scene::kEgoAccel] = kAcc;
-    s[scene::kEgoLength] = kSize;
-    s[scene::kEgoWidth] = kSize;
-    s[scene::kEgoSpeedLimit] = kVel;
-    s[scene::kEgoStopLineDist] = kPos;
-    s[scene::kEgoJunctionDist] = kPos;
-    return s;
-  }();
-  static const std::vector<T> agent_scale = [] {
-    std::vector<T> s(scene::kAgentDim, T(1));
-    s[scene::kAgX] = s[scene::kAgY] = kPos;
-    s[scene::kAgVx] = s[scene::kAgVy] = kVel;
-    s[scene::kAgLength] = s[scene::kAgWidth] = kSize;
-    return s;
-  }();
-  std::vector<T> road_scale(spec.road_dim(), T(1));
-  for (int i = 0; i < spec.road_points * 2; ++i) road_scale[i] = kPos;
-  road_scale[spec.road_width_index()] = kSize;
+  // Scales and the route-relative agent features from the scene's one feature table.
+  const auto& ego_table = scene::EgoFeatures();
+  const auto& agent_table = scene::AgentFeatures();
+  const auto& route_table = scene::AgentRouteFeatures();
+  const scene::FeatureInfo &road_pt = scene::RoadPointFeature(), &road_w = scene::RoadWidthFeature(),
+                           &route_pt = scene::RoutePointFeature();
+  const scene::CorridorRule corridor;
   const int B = static_cast<int>(scenes.size());
   const int N = spec.max_agents, L = spec.max_road, R = spec.route_points;
   const int ed = spec.ego_dim(), ad = spec.agent_dim(), rd = spec.road_dim();
   SceneBatch<T> out;
   out.batch = B;
   out.ego.resize(B, ed);
-  out.agents.resize(static_cast<Eigen::Index>(B) * N, ad);
+  const int ai = kAgentInputs;
+  out.agents.setZero(static_cast<Eigen::Index>(B) * N, ai);
   out.agent_mask.resize(B, N);
   out.road.resize(static_cast<Eigen::Index>(B) * L, rd);
   out.road_mask.resize(B, L);
   out.route.resize(B, 3 * R);
   for (int b = 0; b < B; ++b) {
     const scene::Scene& s = *scenes[b];
-    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(s.ego[f]) * ego_scale[f];
-    T* ag = out.agents.data() + static_cast<size_t>(b) * N * ad;
-    for (size_t i = 0; i < static_cast<size_t>(N) * ad; ++i) ag[i] = static_cast<T>(s.agents[i]) * agent_scale[i % ad];
+    for (int f = 0; f < ed; ++f) out.ego(b, f) = static_cast<T>(ego_table[f].Input(s.ego[f]));
+    const scene::RouteFrame frame(s);
+    for (int i = 0; i < N; ++i) {
+      if (!s.agent_mask[i]) continue;  // absent slots stay zero
+      T* o = out.agents.data() + (static_cast<size_t>(b) * N + i) * ai;
+      const float* f = s.agent(i, ad);
+      for (int k = 0; k < ad; ++k) o[k] = static_cast<T>(agent_table[k].Input(f[k]));
+      double on_route[scene::kAgentRouteDim];
+      frame.AgentOnRoute(s, i, corridor, on_route);
+      for (int k = 0; k < scene::kAgentRouteDim; ++k) o[ad + k] = static_cast<T>(route_table[k].Input(on_route[k]));
+    }
     T* rp = out.road.data() + static_cast<size_t>(b) * L * rd;
-    for (size_t i = 0; i < static_cast<size_t>(L) * rd; ++i) rp[i] = static_cast<T>(s.road[i]) * road_scale[i % rd];
+    for (size_t i = 0; i < static_cast<size_t>(L) * rd; ++i) {
+      const int f = static_cast<int>(i % rd);
+      rp[i] = static_cast<T>(f < 2 * spec.road_points ? road_pt.Input(s.road[i])
+                             : f == spec.road_width_index() ? road_w.Input(s.road[i])
+                                                             : static_cast<double>(s.road[i]));
+    }
     for (int i = 0; i < N; ++i) out.agent_mask(b, i) = s.agent_mask[i];
     for (int i = 0; i < L; ++i) out.road_mask(b, i) = s.road_mask[i];
     for (int i = 0; i < R; ++i) {
       const bool m = s.route_mask[i] != 0;
-      out.route(b, 3 * i) = m ? static_cast<T>(s.route[2 * i]) * kPos : T(0);
-      out.route(b, 3 * i + 1) = m ? static_cast<T>(s.route[2 * i + 1]) * kPos : T(0);
+      out.route(b, 3 * i) = m ? static_cast<T>(route_pt.Input(s.route[2 * i])) : T(0);
+      out.route(b, 3 * i + 1) = m ? static_cast<T>(route_pt.Input(s.route[2 * i + 1])) : T(0);
       out.route(b, 3 * i + 2) = m ? T(1) : T(0);
     }
   }
@@ -112,7 +109,7 @@ RdarModel::RdarModel(const ModelOptions& o, const scene::SceneSpec& spec, Scorer
   const int d = o.d_model;
   const auto relu = nn::Activation::kReLU;
   ego_proj_ = nn::MLP(L, "ego_proj", {spec.ego_dim(), d, d}, relu);
-  agent_proj_ = nn::MLP(L, "agent_proj", {spec.agent_dim(), d, d}, relu);
+  agent_proj_ = nn::MLP(L, "agent_proj", {kAgentInputs, d, d}, relu);
   road_proj_ = nn::MLP(L, "road_proj", {spec.road_dim(), d, d}, relu);
   route_proj_ = nn::MLP(L, "route_proj", {3 * spec.route_points, d, d}, relu);
   agent_enc_ = nn::TransformerBlock(L, "agent_enc", d, o.heads, o.mlp_hidden);
@@ -247,7 +244,7 @@ double RdarModel::ForwardFlopsPerScene(bool scores_only) const {
   auto mlp2 = [&](double rows, double in, double mid, double out) { return 2 * rows * (in * mid + mid * out); };
   auto self_block = [&](double n) { return 8 * n * d * d + 4 * n * n * d + 4 * n * d * h; };
   auto cross_block = [&](double tq, double tk) { return 4 * tq * d * d + 4 * tk * d * d + 4 * tq * tk * d + 4 * tq * d * h; };
-  const double agent = mlp2(N, spec_.agent_dim(), d, d);
+  const double agent = mlp2(N, kAgentInputs, d, d);
   const double score = mlp2(N, d, hh, 1);
   const double enc = mlp2(1, spec_.ego_dim(), d, d) + self_block(N + 1);
   const double scene = mlp2(L, spec_.road_dim(), d, d) + mlp2(1, 3.0 * spec_.route_points, d, d) +

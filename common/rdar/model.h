@@ -18,6 +18,7 @@
 #include "common/core/config.h"
 #include "common/core/status.h"
 #include "common/nn/nn.h"
+#include "common/scene/features.h"
 #include "common/scene/scene_spec.h"
 
 namespace rdar::rl {
@@ -45,15 +46,19 @@ template <typename T>
 struct SceneBatch {
   int batch = 0;
   nn::Mat<T> ego;        // B × ego_dim
-  nn::Mat<T> agents;     // (B*N) × agent_dim
+  nn::Mat<T> agents;     // (B*N) × kAgentInputs: the scene's agent features, then the route-relative ones
   nn::Mask agent_mask;   // B × N
   nn::Mat<T> road;       // (B*L) × road_dim
   nn::Mask road_mask;    // B × L
   nn::Mat<T> route;      // B × (route_points * 3): x, y, mask per point, as one token
 };
 
-// Packs scenes into model inputs, scaling SI features to order one (lengths /20 m, speeds /10 m/s,
-// box sizes /5 m, accelerations /3 m/s²).
+// Inputs of one agent token: its scene features and its route-relative features (distance along
+// the ego's route, lateral offset, speed along it, in the path corridor), so that every scorer
+// architecture sees who is on the ego's path.
+constexpr int kAgentInputs = scene::kAgentDim + scene::kAgentRouteDim;
+
+// Packs scenes into model inputs, scaled by the scene's feature table (common/scene/features.h).
 template <typename T>
 SceneBatch<T> PackScenes(const scene::SceneSpec& spec, const std::vector<const scene::Scene*>& scenes);
 

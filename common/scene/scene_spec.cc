@@ -1,5 +1,7 @@
 #include "common/scene/scene_spec.h"
 
+#include "common/scene/features.h"
+
 #include <cmath>
 #include <unordered_set>
 
@@ -43,6 +45,7 @@ uint64_t SceneSpec::Hash() const {
   mix(kEgoDim); mix(kAgentDim); mix(road_dim()); mix(kNumControls); mix(kNumAgentTypes); mix(kNumLaneKinds);
   mix(static_cast<int64_t>(agent_radius_m * 1000)); mix(static_cast<int64_t>(road_radius_m * 1000));
   mix(static_cast<int64_t>(route_length_m * 1000));
+  mix(static_cast<int64_t>(FeatureTableHash()));  // names, units, scales and clamps of every feature
   return h;
 }
 
