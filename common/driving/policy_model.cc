@@ -239,7 +239,8 @@ double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a
   const double along = std::max(0.0, a.pursuit.Lookahead(v) - scene.ego[scene::kEgoLength] / 2.0);
   sim::Vec2 target(scene.route[0], scene.route[1]);
   if (n >= 2) {
-    const std::vector<double>& d = RouteFrame(scene).points();
+    const RouteFrame frame(scene);
+    const std::vector<double>& d = frame.points();
     std::vector<sim::Vec2> pts;
     pts.reserve(d.size() / 2);
     for (size_t k = 0; k + 1 < d.size(); k += 2) pts.emplace_back(d[k], d[k + 1]);

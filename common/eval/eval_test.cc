@@ -427,6 +427,76 @@ TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
   EXPECT_EQ(m.progress_n, 4);
 }
 
+// The paired comparison from a hand-made episodes file: 14 pairs; RDAR collides alone on 10, no
+// filter alone on 1, both on 1; one pair failed for RDAR (not counted), one exists only for no
+// filter (not paired). Closest at k = 10 is a reference too; no filter's own row is compared
+// against closest.
+TEST(Results, PairedCollisionsFromAnEpisodesFile) {
+  const std::string dir = TmpDir("paired");
+  {
+    std::ofstream f(dir + "/episodes.jsonl");
+    auto put = [&](const std::string& m, int k, uint64_t seed, bool coll, const std::string& why = "time_limit") {
+      EpisodeRecord r;
+      r.method = m;
+      r.k = k;
+      r.scenario = "town";
+      r.seed = seed;
+      r.steps = 50;
+      r.collision = coll;
+      r.done_reason = coll ? "collision" : why;
+      f << ToJsonLine(r) << "\n";
+    };
+    for (uint64_t seed = 0; seed < 14; ++seed) {
+      put("rdar_full_scene", 10, seed, seed < 10 || seed == 11);
+      put("no_filter", kAllAgents, seed, seed == 10 || seed == 11);
+      put("closest", 10, seed, seed < 12);
+    }
+    put("rdar_full_scene", 10, 20, false, "sim_error: boom");
+    put("no_filter", kAllAgents, 20, true);
+    put("no_filter", kAllAgents, 21, true);
+    put("log", kAllAgents, 0, false);
+  }
+  auto recs = ReadResults(dir + "/episodes.jsonl");
+  ASSERT_TRUE(recs.ok()) << recs.status();
+  const auto paired = PairedCollisions(*recs, 10, {"no_filter", "closest"});
+  auto find = [&](const std::string& m, const std::string& ref) -> const PairedStat* {
+    for (const auto& p : paired)
+      if (p.method == m && p.reference == ref) return &p;
+    return nullptr;
+  };
+  const PairedStat* r = find("rdar_full_scene", "no_filter");
+  ASSERT_NE(r, nullptr);
+  EXPECT_EQ(r->pairs, 14);
+  EXPECT_EQ(r->method_only, 10);
+  EXPECT_EQ(r->reference_only, 1);
+  EXPECT_NEAR(r->p_value, 2.0 * 12 / 2048, 1e-12);  // P(X ≤ 1), X ~ Bin(11, 1/2), two-sided
+  const PairedStat* c = find("rdar_full_scene", "closest");
+  ASSERT_NE(c, nullptr);
+  EXPECT_EQ(c->method_only, 0);
+  EXPECT_EQ(c->reference_only, 1);  // seed 10
+  EXPECT_DOUBLE_EQ(c->p_value, 1.0);
+  const PairedStat* n = find("no_filter", "closest");
+  ASSERT_NE(n, nullptr);
+  EXPECT_EQ(n->pairs, 14);  // seeds 0–13: closest has no seed 20 or 21
+  EXPECT_EQ(find("no_filter", "no_filter"), nullptr);
+  EXPECT_EQ(find("log", "no_filter"), nullptr);
+  EXPECT_DOUBLE_EQ(SignTestP(5, 0), 2.0 / 32);
+  EXPECT_DOUBLE_EQ(SignTestP(0, 0), 1.0);
+  EXPECT_GT(SignTestP(3000, 2900), 0.05);
+  EXPECT_LT(SignTestP(3000, 2500), 1e-9);
+  // The report writes the comparison under Table 1 and as CSV.
+  ReportInputs in;
+  in.stats = Aggregate(*recs);
+  in.paired = paired;
+  ASSERT_TRUE(WriteTable1Markdown(in, dir + "/table1.md").ok());
+  ASSERT_TRUE(WritePairedCsv(in, dir + "/paired.csv").ok());
+  std::ifstream md(dir + "/table1.md");
+  const std::string text((std::istreambuf_iterator<char>(md)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("| rdar_full_scene | 10 | no_filter | 14 | 10 | 1 | 0.0117 |"), std::string::npos) << text;
+  const auto csv = ReadCsv(dir + "/paired.csv");
+  ASSERT_EQ(csv.size(), paired.size() + 1);
+}
+
 TEST(Results, JsonLinesRoundTripAndTornTail) {
   EpisodeRecord r;
   r.method = "rdar_full_scene";

@@ -90,4 +90,51 @@ std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, co
   return out;
 }
 
+double SignTestP(int b, int c) {
+  const int n = b + c, m = std::min(b, c);
+  if (n == 0) return 1.0;
+  // P(X ≤ m) for X ~ Bin(n, 1/2), summed in log space (n may be thousands).
+  double tail = 0, log_c = 0;  // log C(n, 0)
+  const double log_half_n = n * std::log(0.5);
+  for (int i = 0; i <= m; ++i) {
+    if (i > 0) log_c += std::log(static_cast<double>(n - i + 1)) - std::log(static_cast<double>(i));
+    tail += std::exp(log_c + log_half_n);
+  }
+  return std::min(1.0, 2.0 * tail);
+}
+
+std::vector<PairedStat> PairedCollisions(const std::vector<EpisodeRecord>& records, int k,
+                                         const std::vector<std::string>& references) {
+  // (method, k) → (scenario, seed) → collided, valid episodes only.
+  std::map<std::pair<std::string, int>, std::map<std::pair<std::string, uint64_t>, bool>> by;
+  for (const EpisodeRecord& r : records) {
+    if (r.method == kLogMethod || r.failed()) continue;
+    by[{r.method, r.k}][{r.scenario, r.seed}] = r.collision;
+  }
+  std::vector<PairedStat> out;
+  for (const auto& [mk, eps] : by) {
+    if (mk.second != k && mk.second != kAllAgents) continue;
+    for (const std::string& ref : references) {
+      if (ref == mk.first) continue;
+      auto it = by.find({ref, k});
+      if (it == by.end()) it = by.find({ref, kAllAgents});
+      if (it == by.end()) continue;
+      PairedStat p;
+      p.method = mk.first;
+      p.k = mk.second;
+      p.reference = ref;
+      for (const auto& [pair, collided] : eps) {
+        auto q = it->second.find(pair);
+        if (q == it->second.end()) continue;
+        ++p.pairs;
+        p.method_only += collided && !q->second;
+        p.reference_only += !collided && q->second;
+      }
+      p.p_value = SignTestP(p.method_only, p.reference_only);
+      out.push_back(p);
+    }
+  }
+  return out;
+}
+
 }  // namespace rdar::eval

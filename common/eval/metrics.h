@@ -46,6 +46,26 @@ struct AggregateOptions {
   double min_log_progress_m = 1.0;  // log runs that moved less are no reference (ratio skipped)
 };
 
+// Paired comparison of one method with a reference on the episodes both ran on the same pairs
+// (scenario, seed), neither failed: discordant collision counts and the exact two-sided sign test
+// (binomial, p = 1/2) on them.
+struct PairedStat {
+  std::string method, reference;
+  int k = kAllAgents;            // the method's k (the reference: its row at the same k, or no filter)
+  int pairs = 0;                 // pairs both ran
+  int method_only = 0;           // pairs where the method collided and the reference did not
+  int reference_only = 0;        // the other way round
+  double p_value = 1;            // exact sign test on the discordant pairs
+};
+
+// Two-sided exact binomial test of b successes in b + c trials at p = 1/2.
+double SignTestP(int b, int c);
+
+// Every method at k (and no-filter rows) against each reference that has records at k or at
+// kAllAgents (a reference method's row at k is preferred); a method is not compared with itself.
+std::vector<PairedStat> PairedCollisions(const std::vector<EpisodeRecord>& records, int k,
+                                         const std::vector<std::string>& references);
+
 // One MethodStats per (method, k) among non-log records, sorted by method then k (kAllAgents
 // last). Log records give the progress reference.
 std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, const AggregateOptions& options = {});

@@ -142,6 +142,24 @@ Status WriteTable1Markdown(const ReportInputs& in, const std::string& path) {
                      Pct(m->red_light), Pct(m->stop_line), Iv(m->comfort), Iv(m->progress_ratio), m->progress_n,
                      ComplexityCell(in, *m));
   }
+  if (!in.paired.empty()) {
+    f << "\nPaired collisions on the same pairs (scenario, seed) against each reference: pairs both ran, "
+         "pairs where only the method collided / only the reference did, exact two-sided sign test.\n\n";
+    f << "| Method | k | Reference | Pairs | Method only | Reference only | p (sign test) |\n|---|---|---|---|---|---|---|\n";
+    for (const PairedStat& p : in.paired)
+      f << fmt::format("| {} | {} | {} | {} | {} | {} | {:.3g} |\n", p.method, KName(p.k), p.reference, p.pairs, p.method_only,
+                       p.reference_only, p.p_value);
+  }
+  if (!f) return Status::IoError(fmt::format("{}: write failed", path));
+  return Status::Ok();
+}
+
+Status WritePairedCsv(const ReportInputs& in, const std::string& path) {
+  std::ofstream f;
+  RDAR_RETURN_IF_ERROR(OpenOut(path, &f));
+  f << "method,k,reference,pairs,method_only,reference_only,p_value\n";
+  for (const PairedStat& p : in.paired)
+    f << fmt::format("{},{},{},{},{},{},{:.6g}\n", p.method, KName(p.k), p.reference, p.pairs, p.method_only, p.reference_only, p.p_value);
   if (!f) return Status::IoError(fmt::format("{}: write failed", path));
   return Status::Ok();
 }

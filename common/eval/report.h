@@ -31,6 +31,7 @@ struct ReportInputs {
   std::vector<MethodStats> stats;            // Aggregate() output (Table 1)
   std::vector<MethodStats> curve_stats;      // Fig. 4 and its CSV, if the curves use a subset; empty: stats
   std::vector<ComplexityPoint> complexity;   // may be empty
+  std::vector<PairedStat> paired;            // PairedCollisions at table_k; may be empty
   int table_k = 10;                          // Table 1's k
   std::string title = "RDAR closed-loop evaluation";
 };
@@ -41,6 +42,8 @@ struct ReportInputs {
 Status WriteTable1Markdown(const ReportInputs& in, const std::string& path);
 // Same as CSV with one numeric column per value (…_pct, …_lo, …_hi, …_count).
 Status WriteTable1Csv(const ReportInputs& in, const std::string& path);
+// The paired comparison alone (in.paired) as CSV.
+Status WritePairedCsv(const ReportInputs& in, const std::string& path);
 // Fig. 4: one panel per metric against k, one series per method (with CI band); methods with only
 // a no-filter row appear as a horizontal line over the k range.
 Status WriteMetricsVsK(const ReportInputs& in, const std::string& path);

@@ -217,6 +217,7 @@ Status WriteReport(const EvalOptions& o, const std::vector<EpisodeRecord>& recor
   ReportInputs in;
   in.stats = Aggregate(records);
   in.table_k = o.table_k;
+  in.paired = PairedCollisions(records, o.table_k, {"no_filter", "closest"});
   if (o.curve_episodes >= 0) {
     RDAR_ASSIGN_OR_RETURN(auto subset, CurveRecords(o, records));
     in.curve_stats = Aggregate(subset);
@@ -240,6 +241,7 @@ Status WriteReport(const EvalOptions& o, const std::vector<EpisodeRecord>& recor
   }
   RDAR_RETURN_IF_ERROR(WriteTable1Markdown(in, dir + "/table1.md"));
   RDAR_RETURN_IF_ERROR(WriteTable1Csv(in, dir + "/table1.csv"));
+  RDAR_RETURN_IF_ERROR(WritePairedCsv(in, dir + "/paired.csv"));
   RDAR_RETURN_IF_ERROR(WriteAllStatsCsv(in, dir + "/metrics_vs_k.csv"));
   Status fig = WriteMetricsVsK(in, dir + "/metrics_vs_k.png");
   if (!fig.ok()) log::Warn("metrics-vs-k figure not written: {}", fig.ToString());
