@@ -38,6 +38,7 @@ methods:                        # one entry per method; `name` defaults to rdar_
   - {kind: closest}
   - {kind: random, seed: 7}
   - {kind: attribution, attribution_batch: 256}
+  - {kind: path}                # rule-based route-aware ranking: a ceiling baseline, not a learned method
   - {kind: no_filter}
 # sim:, scene:, sumo:, fake: sections as in configs/sim.yaml (common/sim/sim_options.h).
 sim:
