@@ -21,6 +21,15 @@ Status CheckScene(const scene::Scene* s, size_t b, int n_expected, int agent_dim
 
 int SlotsOf(const scene::Scene& s) { return static_cast<int>(s.agent_mask.size()); }
 
+// Scene b of a batch whose agent features are read: not null, an agents tensor of its slot count.
+Status CheckAgentsTensor(const std::vector<const scene::Scene*>& scenes, size_t b) {
+  if (!scenes[b]) return Status::InvalidArgument(fmt::format("scene {}: null", b));
+  const scene::Scene& s = *scenes[b];
+  if (s.agents.size() != static_cast<size_t>(SlotsOf(s)) * scene::kAgentDim)
+    return Status::InvalidArgument(fmt::format("scene {}: agents tensor has {} values for {} slots", b, s.agents.size(), SlotsOf(s)));
+  return Status::Ok();
+}
+
 }  // namespace
 
 std::vector<int> GreedyTopKSlots(const SlotScores& scores, const std::vector<uint8_t>& mask, int k) {
@@ -48,11 +57,9 @@ std::vector<int> SelectVisible(const RelevanceScorer& scorer, const SlotScores& 
 Status PathScorer::Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) {
   out->resize(scenes.size());
   for (size_t b = 0; b < scenes.size(); ++b) {
-    if (!scenes[b]) return Status::InvalidArgument(fmt::format("scene {}: null", b));
+    RDAR_RETURN_IF_ERROR(CheckAgentsTensor(scenes, b));
     const scene::Scene& s = *scenes[b];
     const int n = SlotsOf(s);
-    if (s.agents.size() != static_cast<size_t>(n) * scene::kAgentDim)
-      return Status::InvalidArgument(fmt::format("scene {}: agents tensor has {} values for {} slots", b, s.agents.size(), n));
     const scene::RouteFrame frame(s);
     SlotScores& o = (*out)[b];
     o.assign(n, NoScore());
@@ -87,11 +94,9 @@ Status PathScorer::Score(const std::vector<const scene::Scene*>& scenes, std::ve
 Status ClosestScorer::Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) {
   out->resize(scenes.size());
   for (size_t b = 0; b < scenes.size(); ++b) {
-    if (!scenes[b]) return Status::InvalidArgument(fmt::format("scene {}: null", b));
+    RDAR_RETURN_IF_ERROR(CheckAgentsTensor(scenes, b));
     const scene::Scene& s = *scenes[b];
     const int n = SlotsOf(s);
-    if (s.agents.size() != static_cast<size_t>(n) * scene::kAgentDim)
-      return Status::InvalidArgument(fmt::format("scene {}: agents tensor has {} values for {} slots", b, s.agents.size(), n));
     SlotScores& o = (*out)[b];
     o.assign(n, NoScore());
     for (int i = 0; i < n; ++i) {
