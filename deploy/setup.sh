@@ -14,6 +14,9 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libcairo2-dev libxxhash-dev
   iproute2 procps python3 python3-yaml
+  libcpp-httplib-dev prometheus
+  cyclonedds-dev cyclonedds-tools
+  slurmctld slurmd slurm-client munge util-linux
 )
 
 # One dpkg query for every package (fast when everything is there).
