@@ -50,6 +50,8 @@ find_package(fastcdr REQUIRED)
 find_package(fastrtps 2.9 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+# The monitor's Prometheus endpoint (Debian libcpp-httplib-dev).
+pkg_check_modules(CPPHTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 if(RDAR_WITH_SUMO)
   find_package(SUMO CONFIG REQUIRED)
 endif()

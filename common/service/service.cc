@@ -2,6 +2,7 @@
 
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <thread>
 
 #include <fmt/format.h>
@@ -19,6 +20,24 @@ const std::vector<std::string>& KnownSections() {
   return k;
 }
 
+// Launchers (deploy/rdar start --slurm) give one job its own identity without rewriting the
+// config: RDAR_EXPERIMENT_DOMAIN_ID, _TOPIC_PREFIX, _DISCOVERY_SERVER and _QOS_FILE, when set and
+// non-empty, replace the experiment keys of the same name (validated like them afterwards).
+Status ApplyExperimentEnvironment(transport::ExperimentOptions* ex) {
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_DOMAIN_ID"); v && *v) {
+    char* end = nullptr;
+    const long d = std::strtol(v, &end, 10);
+    if (*end != '\0' || d < 0 || d > 232) {
+      return Status::InvalidArgument(fmt::format("environment RDAR_EXPERIMENT_DOMAIN_ID = '{}': expected an integer 0..232", v));
+    }
+    ex->domain_id = static_cast<int>(d);
+  }
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_TOPIC_PREFIX"); v && *v) ex->topic_prefix = v;
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_DISCOVERY_SERVER"); v && *v) ex->discovery_server = v;
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_QOS_FILE"); v && *v) ex->qos_file = v;
+  return ex->Validate();
+}
+
 Status LoadServiceConfig(const std::string& path, const std::string& role, ServiceContext* ctx,
                          std::unique_ptr<ConfigSection>* root, std::unique_ptr<ConfigSection>* own) {
   YAML::Node node(YAML::NodeType::Map);
@@ -29,6 +48,7 @@ Status LoadServiceConfig(const std::string& path, const std::string& role, Servi
   *root = std::make_unique<ConfigSection>(node, file);
   RDAR_ASSIGN_OR_RETURN(ConfigSection ex, (*root)->Section("experiment"));
   RDAR_RETURN_IF_ERROR(LoadAndValidate(ex, &ctx->experiment));
+  RDAR_RETURN_IF_ERROR(ApplyExperimentEnvironment(&ctx->experiment));
   RDAR_ASSIGN_OR_RETURN(ConfigSection sc, (*root)->Section("scene"));
   RDAR_RETURN_IF_ERROR(LoadAndValidate(sc, &ctx->scene));
   RDAR_ASSIGN_OR_RETURN(ConfigSection mine, (*root)->Section(role));

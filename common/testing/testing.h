@@ -39,6 +39,8 @@ class ChildProcess {
   std::string log_path_;
 };
 
+// A TCP port on 127.0.0.1 that was free a moment ago (bound to port 0, then closed).
+int FreeTcpPort();
 // A domain id unlikely to collide with other tests or experiments on the machine (from the pid).
 int FreeDomainId();
 // A fresh folder under the test temp dir.

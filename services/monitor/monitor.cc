@@ -1,5 +1,6 @@
 // monitor: subscribes to the experiment's Throughput, Health and EvalReport topics and shows a
-// live table (in place on a terminal), optionally writing JSON lines, CSV and learning curves.
+// live table (in place on a terminal), optionally writing JSON lines, CSV and learning curves, and
+// serving every process's counters to Prometheus (monitor.metrics_port).
 #include <cstdio>
 
 #include <unistd.h>
@@ -9,6 +10,7 @@
 #include "common/service/service.h"
 #include "common/transport/dds.h"
 #include "idl/rdarPubSubTypes.h"
+#include "services/monitor/metrics_http.h"
 #include "services/monitor/monitor_state.h"
 
 namespace rdar::monitor {
@@ -25,9 +27,16 @@ class MonitorService final : public service::Service {
       if (!overrides.jsonl_path.empty()) opt.jsonl_path = overrides.jsonl_path;
       if (!overrides.plot_path.empty()) opt.plot_path = overrides.plot_path;
       if (!overrides.csv_path.empty()) opt.csv_path = overrides.csv_path;
+      if (overrides.metrics_port > 0) opt.metrics_port = overrides.metrics_port;
+      if (overrides.metrics_bind != "127.0.0.1") opt.metrics_bind = overrides.metrics_bind;
+      RDAR_RETURN_IF_ERROR(opt.Validate());
     }
     auto svc = std::unique_ptr<MonitorService>(new MonitorService(opt));
     RDAR_RETURN_IF_ERROR(svc->state_.OpenSinks());
+    if (opt.metrics_port > 0) {
+      RDAR_ASSIGN_OR_RETURN(svc->metrics_, MetricsHttpServer::Start(opt.metrics_bind, opt.metrics_port));
+      log::Info("Prometheus metrics on http://{}:{}/metrics", opt.metrics_bind, opt.metrics_port);
+    }
     RDAR_ASSIGN_OR_RETURN(svc->participant_, transport::Participant::Create(ctx.experiment, ctx.name()));
     using transport::profiles::kStatsReader;
     RDAR_ASSIGN_OR_RETURN(svc->tput_, svc->participant_->MakeReader<msg::ThroughputPubSubType>(transport::topics::kThroughput, kStatsReader));
@@ -40,7 +49,7 @@ class MonitorService final : public service::Service {
   Status Run(const service::StopFlag& stop) override {
     const Clock& clock = SystemClock::Get();
     const double start = clock.NowSeconds();
-    double next_render = start, next_plot = start + opt_.plot_period_s;
+    double next_render = start, next_plot = start + opt_.plot_period_s, next_metrics = start;
     const bool tty = isatty(STDOUT_FILENO) && opt_.clear_screen;
     msg::Throughput t;
     msg::Health h;
@@ -60,6 +69,10 @@ class MonitorService final : public service::Service {
         EvalSummary s{e.evaluator_id(), e.method(), e.policy_version(), e.k(), e.episodes(), {}};
         for (const auto& m : e.metrics()) s.metrics[m.name()] = EvalMetric{m.value(), m.ci_low(), m.ci_high(), m.count()};
         state_.Ingest(s, now);
+      }
+      if (metrics_ && clock.NowSeconds() >= next_metrics) {
+        next_metrics = clock.NowSeconds() + opt_.metrics_period_s;
+        metrics_->Publish(state_.RenderPrometheus(now));
       }
       if (clock.NowSeconds() >= next_render) {
         next_render += opt_.refresh_s;
@@ -88,6 +101,7 @@ class MonitorService final : public service::Service {
   MonitorOptions opt_;
   MonitorState state_;
   std::string prefix_;
+  std::unique_ptr<MetricsHttpServer> metrics_;
   std::unique_ptr<transport::Participant> participant_;
   std::unique_ptr<transport::Reader<msg::ThroughputPubSubType>> tput_;
   std::unique_ptr<transport::Reader<msg::HealthPubSubType>> health_;
@@ -109,6 +123,10 @@ int main(int argc, char** argv) {
          app.add_option("--jsonl", over.jsonl_path, "append every report as a JSON line to this file");
          app.add_option("--csv", over.csv_path, "append metric rows to this CSV file");
          app.add_option("--plot", over.plot_path, "redraw learning curves to this PNG");
+         app.add_option("--metrics-port", over.metrics_port,
+                        "serve Prometheus metrics on http://<metrics_bind>:PORT/metrics (config: monitor.metrics_port)");
+         app.add_option("--metrics-bind", over.metrics_bind,
+                        "address of the metrics endpoint (default 127.0.0.1; config: monitor.metrics_bind)");
        },
        [&over](rdar::service::ServiceContext& ctx) { return rdar::monitor::MonitorService::Build(ctx, over, true); }});
 }

@@ -4,6 +4,8 @@
 #include <set>
 #include <sstream>
 
+#include <arpa/inet.h>
+
 #include <fmt/format.h>
 
 #include "common/plot/plot.h"
@@ -19,6 +21,9 @@ Status MonitorOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("plot_period_s", &plot_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("duration_s", &duration_s));
   RDAR_RETURN_IF_ERROR(s.Read("clear_screen", &clear_screen));
+  RDAR_RETURN_IF_ERROR(s.Read("metrics_port", &metrics_port));
+  RDAR_RETURN_IF_ERROR(s.Read("metrics_bind", &metrics_bind));
+  RDAR_RETURN_IF_ERROR(s.Read("metrics_period_s", &metrics_period_s));
   return Status::Ok();
 }
 
@@ -27,6 +32,12 @@ Status MonitorOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("monitor.stale_after_s", stale_after_s, 0.5, 3600));
   RDAR_RETURN_IF_ERROR(CheckRange("monitor.plot_period_s", plot_period_s, 1, 3600));
   RDAR_RETURN_IF_ERROR(CheckRange("monitor.duration_s", duration_s, 0, 1e7));
+  RDAR_RETURN_IF_ERROR(CheckRange("monitor.metrics_port", metrics_port, 0, 65535));
+  RDAR_RETURN_IF_ERROR(CheckRange("monitor.metrics_period_s", metrics_period_s, 0.05, 60));
+  in_addr addr{};
+  if (inet_pton(AF_INET, metrics_bind.c_str(), &addr) != 1) {
+    return Status::InvalidArgument(fmt::format("monitor.metrics_bind '{}': expected an IPv4 address such as 127.0.0.1", metrics_bind));
+  }
   return Status::Ok();
 }
 

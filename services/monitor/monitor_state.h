@@ -28,6 +28,9 @@ struct MonitorOptions {
   std::string plot_path;         // "" = none; else learning curves redrawn as PNG
   double plot_period_s = 10.0;   // s between PNG redraws (1..3600)
   double duration_s = 0;         // 0 = until SIGINT/SIGTERM; else stop after this long, s
+  int metrics_port = 0;          // 0 = off; else serve Prometheus text on http://<metrics_bind>:<port>/metrics (1..65535)
+  std::string metrics_bind = "127.0.0.1";  // address the metrics endpoint binds to (an IPv4 literal)
+  double metrics_period_s = 0.5; // s between refreshes of the served metrics (0.05..60)
   bool clear_screen = true;      // redraw in place (ANSI) when stdout is a terminal
 
   Status LoadFrom(ConfigSection& s);
@@ -72,6 +75,12 @@ class MonitorState {
 
   // The live table as text (no ANSI codes).
   std::string Render(double now_s) const;
+  // The latest reports in the Prometheus text exposition format (0.0.4): every process's
+  // "<name>_total" counters as counters and its gauges, plus process_uptime_seconds,
+  // report_age_seconds, process_stale and health_state, all labelled role/id/host; the latest
+  // EvalReport metrics as eval_<metric>{evaluator,method,k}. Rates ("_per_s") are left to
+  // Prometheus (rate()). A gauge named "*_total" (loss_total) is exported without the suffix.
+  std::string RenderPrometheus(double now_s) const;
   // Processes silent for longer than stale_after_s.
   std::vector<std::string> StaleProcesses(double now_s) const;
   // Number of distinct processes ever seen, optionally of one role.

@@ -1,5 +1,6 @@
 #include <cmath>
 #include <fstream>
+#include <regex>
 #include <sstream>
 
 #include <gtest/gtest.h>
@@ -80,6 +81,51 @@ TEST(MonitorOptions, Validate) {
   EXPECT_TRUE(o.Validate().ok());
   o.refresh_s = 0;
   EXPECT_TRUE(o.Validate().IsOutOfRange());
+}
+
+TEST(MonitorState, PrometheusTextHasCountersGaugesAndLabels) {
+  MonitorOptions o;
+  o.stale_after_s = 3;
+  MonitorState m(o);
+  m.Ingest(Learner(0.5, 7), 1.0);
+  ProcessReport w{"sim_worker", "a0w1", "host\"x", 12, 4.5, {{"env_steps_per_s", 50}, {"env_steps_total", 1234}, {"workers", 2}}};
+  m.Ingest(w, 1.0);
+  m.Ingest(HealthReport{"sim_worker", "a0w1", "host\"x", "", "actor/0", 12, 1}, 1.5);
+  EvalSummary e{"0", "rdar", 7, 3, 2, {{"collision_rate", EvalMetric{0.25, 0.1, 0.4, 2}}}};
+  m.Ingest(e, 1.5);
+  const std::string t = m.RenderPrometheus(2.0);
+  const std::string labels = "{role=\"sim_worker\",id=\"a0w1\",host=\"host\\\"x\"}";
+  EXPECT_NE(t.find("# TYPE env_steps_total counter\nenv_steps_total" + labels + " 1234\n"), std::string::npos) << t;
+  EXPECT_NE(t.find("# TYPE workers gauge\n"), std::string::npos) << t;
+  EXPECT_NE(t.find("health_state" + labels + " 1\n"), std::string::npos) << t;
+  EXPECT_NE(t.find("process_uptime_seconds" + labels + " 4.5\n"), std::string::npos) << t;
+  EXPECT_NE(t.find("report_age_seconds" + labels + " 0.5\n"), std::string::npos) << t;
+  // Rates are left to Prometheus; the learner's loss_total gauge is not mistaken for a counter.
+  EXPECT_EQ(t.find("_per_s"), std::string::npos) << t;
+  EXPECT_EQ(t.find("loss_total"), std::string::npos) << t;
+  EXPECT_NE(t.find("# TYPE loss gauge\nloss{role=\"learner\",id=\"0\",host=\"h\"} 0.5\n"), std::string::npos) << t;
+  EXPECT_NE(t.find("eval_collision_rate{evaluator=\"0\",method=\"rdar\",k=\"3\"} 0.25\n"), std::string::npos) << t;
+  // Each family has exactly one TYPE line, and every sample line is "name{labels} value".
+  EXPECT_EQ(t.find("# TYPE version gauge"), t.rfind("# TYPE version gauge"));
+  std::istringstream in(t);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("# ", 0) == 0) continue;
+    EXPECT_TRUE(std::regex_match(line, std::regex(R"([a-zA-Z_:][a-zA-Z0-9_:]*\{.*\} [-+0-9.eEInfNa]+)"))) << line;
+  }
+  // Stale after 3 s of silence.
+  EXPECT_NE(m.RenderPrometheus(9.0).find("process_stale" + labels + " 1\n"), std::string::npos);
+}
+
+TEST(MonitorOptions, MetricsKeysAreValidated) {
+  MonitorOptions o;
+  o.metrics_port = 70000;
+  EXPECT_NE(o.Validate().ToString().find("monitor.metrics_port"), std::string::npos);
+  o.metrics_port = 9100;
+  o.metrics_bind = "localhost:9";
+  EXPECT_NE(o.Validate().ToString().find("monitor.metrics_bind"), std::string::npos);
+  o.metrics_bind = "127.0.0.1";
+  EXPECT_TRUE(o.Validate().ok());
 }
 
 }  // namespace

@@ -10,3 +10,5 @@ foreach(t IN ITEMS param_server_process_test sim_worker_process_test e2e_test mu
   endif()
 endforeach()
 rdar_test(evaluator_hot_reload_test SOURCES evaluator_hot_reload_test.cc DEPS rdar_testing rdar_msgconv rdar_model TIMEOUT 300)
+# Issue 19: Prometheus scraping the monitor's exporter (skips without /usr/bin/prometheus).
+rdar_test(prometheus_test SOURCES prometheus_test.cc DEPS rdar_testing rdar_msgconv PkgConfig::CPPHTTPLIB TIMEOUT 300)
