@@ -102,7 +102,8 @@ TEST(MonitorState, PrometheusTextHasCountersGaugesAndLabels) {
   EXPECT_NE(t.find("report_age_seconds" + labels + " 0.5\n"), std::string::npos) << t;
   // Rates are left to Prometheus; the learner's loss_total gauge is not mistaken for a counter.
   EXPECT_EQ(t.find("_per_s"), std::string::npos) << t;
-  EXPECT_EQ(t.find("loss_total"), std::string::npos) << t;
+  EXPECT_EQ(t.find("\nloss_total"), std::string::npos) << t;
+  EXPECT_EQ(t.find("# TYPE loss_total"), std::string::npos) << t;
   EXPECT_NE(t.find("# TYPE loss gauge\nloss{role=\"learner\",id=\"0\",host=\"h\"} 0.5\n"), std::string::npos) << t;
   EXPECT_NE(t.find("eval_collision_rate{evaluator=\"0\",method=\"rdar\",k=\"3\"} 0.25\n"), std::string::npos) << t;
   // Each family has exactly one TYPE line, and every sample line is "name{labels} value".

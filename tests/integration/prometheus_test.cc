@@ -21,8 +21,8 @@ constexpr const char* kPrometheus = "/usr/bin/prometheus";
 std::set<std::string> PositiveSeries(const std::string& json) {
   std::set<std::string> out;
   // Each result: {"metric":{...,"id":"a0w1",...,"role":"sim_worker"},"value":[ts,"123"]}
-  std::regex item(R"(\{"metric":\{([^}]*)\},"value":\[[0-9.]+,"([^"]+)"\]\})");
-  std::regex id_re(R"("id":"([^"]*)")"), role_re(R"("role":"([^"]*)")");
+  std::regex item(R"x(\{"metric":\{([^}]*)\},"value":\[[0-9.]+,"([^"]+)"\]\})x");
+  std::regex id_re(R"x("id":"([^"]*)")x"), role_re(R"x("role":"([^"]*)")x");
   for (std::sregex_iterator it(json.begin(), json.end(), item), end; it != end; ++it) {
     const std::string labels = (*it)[1];
     std::smatch id, role;

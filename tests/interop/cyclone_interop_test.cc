@@ -24,7 +24,7 @@ TEST(CycloneInterop, DecodesThroughputHealthAndEvalReports) {
   e.Start("evaluator", "0");
   const int n_procs = static_cast<int>(e.procs.size());  // param_server, learner, 2 sim_workers, actor, evaluator
   testing::ChildProcess reader({testing::BinaryPath("rdar_cyclone_reader"), "--domain", std::to_string(e.ex.domain_id),
-                                "--prefix", e.ex.topic_prefix, "--processes", std::to_string(n_procs), "--eval-reports", "1",
+                                "--prefix", e.ex.topic_prefix, "--processes", std::to_string(n_procs), "--eval-reports", "1", "--positive", "env_steps_total",
                                 "--timeout-s", "150"},
                                e.dir + "/cyclone_reader.log");
   ASSERT_EQ(reader.Wait(200), 0) << reader.ReadLog().substr(0, 4000) << e.Logs();
@@ -36,7 +36,7 @@ TEST(CycloneInterop, DecodesThroughputHealthAndEvalReports) {
   std::map<std::string, int> tput_lines, health_lines;
   std::map<std::string, double> max_steps;
   std::regex tput(R"(^throughput role=(\S+) id=(\S+) host=(\S+) pid=(\d+) seq=(\d+) uptime_s=([0-9.]+) metrics=(\d+)(.*)$)");
-  std::regex health(R"(^health role=(\S+) id=(\S+) host=(\S+) pid=(\d+) state=(\d+) )");
+  std::regex health(R"(^health role=(\S+) id=(\S+) host=(\S+) pid=(\d+) state=(\d+) .*$)");
   std::regex eval(R"(^eval evaluator=evaluator/0 version=(\d+) method=(\S+) k=3 episodes=(\d+) metrics=(\d+) (.*)$)");
   std::regex steps(R"( env_steps_total=([0-9.e+]+))");
   int evals = 0;

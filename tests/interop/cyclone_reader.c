@@ -16,23 +16,35 @@
 #define MAX_SEEN 256
 
 static const char* kUsage =
-    "usage: rdar_cyclone_reader --domain ID --prefix PREFIX [--processes N] [--eval-reports N] [--timeout-s S]\n"
+    "usage: rdar_cyclone_reader --domain ID --prefix PREFIX [--processes N] [--eval-reports N]\n"
+    "                           [--positive METRIC] [--timeout-s S]\n"
     "  Subscribes with Cyclone DDS to rdar/PREFIX/{throughput,health,eval_report} on DDS domain ID\n"
     "  (loopback only) and prints every decoded sample. Exits 0 after Throughput and Health from N\n"
-    "  distinct processes (default 1) and N EvalReports (default 0), 1 after S seconds (default 60).\n";
+    "  distinct processes (default 1) and N EvalReports (default 0) and, with --positive, once every\n"
+    "  process that publishes METRIC (e.g. env_steps_total) reported it > 0; 1 after S seconds (60).\n";
 
 typedef struct {
   char names[MAX_SEEN][128];
+  int waiting[MAX_SEEN];  /* 1: publishes the --positive metric, latest value not > 0 yet */
   int n;
 } SeenSet;
 
+/* Index of role/id in the set (added when new), or -1 when full. */
 static int SeenAdd(SeenSet* s, const char* role, const char* id) {
   char key[128];
   snprintf(key, sizeof key, "%s/%s", role, id);
   for (int i = 0; i < s->n; ++i)
-    if (strcmp(s->names[i], key) == 0) return 0;
-  if (s->n < MAX_SEEN) snprintf(s->names[s->n++], sizeof s->names[0], "%s", key);
-  return 1;
+    if (strcmp(s->names[i], key) == 0) return i;
+  if (s->n >= MAX_SEEN) return -1;
+  snprintf(s->names[s->n], sizeof s->names[0], "%s", key);
+  s->waiting[s->n] = 0;
+  return s->n++;
+}
+
+static int AnyWaiting(const SeenSet* s) {
+  for (int i = 0; i < s->n; ++i)
+    if (s->waiting[i]) return 1;
+  return 0;
 }
 
 static double Now(void) {
@@ -55,6 +67,7 @@ static int ParseInt(const char* flag, const char* v, long lo, long hi, long* out
 int main(int argc, char** argv) {
   long domain = -1, processes = 1, evals = 0, timeout_s = 60;
   const char* prefix = NULL;
+  const char* positive = NULL;
   for (int i = 1; i < argc; ++i) {
     const char* a = argv[i];
     const char* v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -66,6 +79,9 @@ int main(int argc, char** argv) {
       ++i;
     } else if (!strcmp(a, "--prefix") && v) {
       prefix = v;
+      ++i;
+    } else if (!strcmp(a, "--positive") && v) {
+      positive = v;
       ++i;
     } else if (!strcmp(a, "--processes")) {
       if (!ParseInt(a, v, 0, MAX_SEEN, &processes)) return 2;
@@ -143,9 +159,12 @@ int main(int argc, char** argv) {
       if (!info.valid_data) continue;
       printf("throughput role=%s id=%s host=%s pid=%d seq=%llu uptime_s=%.3f metrics=%u", t.role, t.id, t.host, (int)t.pid,
              (unsigned long long)t.seq, t.uptime_s, (unsigned)t.metrics._length);
-      for (uint32_t i = 0; i < t.metrics._length; ++i) printf(" %s=%g", t.metrics._buffer[i].name, t.metrics._buffer[i].value);
+      const int at = SeenAdd(&tput, t.role, t.id);
+      for (uint32_t i = 0; i < t.metrics._length; ++i) {
+        printf(" %s=%g", t.metrics._buffer[i].name, t.metrics._buffer[i].value);
+        if (positive && at >= 0 && strcmp(t.metrics._buffer[i].name, positive) == 0) tput.waiting[at] = !(t.metrics._buffer[i].value > 0);
+      }
       printf("\n");
-      SeenAdd(&tput, t.role, t.id);
       rdar_msg_Throughput_free(&t, DDS_FREE_CONTENTS);
       memset(&t, 0, sizeof t);
     }
@@ -179,7 +198,7 @@ int main(int argc, char** argv) {
       memset(&e, 0, sizeof e);
     }
     fflush(stdout);
-    done = tput.n >= processes && health.n >= processes && eval_count >= evals;
+    done = tput.n >= processes && health.n >= processes && eval_count >= evals && !AnyWaiting(&tput);
     if (!got && !done) dds_sleepfor(DDS_MSECS(50));
   }
   printf("decoded throughput from %d, health from %d process(es), %ld eval report(s)%s\n", tput.n, health.n, eval_count,
