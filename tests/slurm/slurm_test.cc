@@ -203,9 +203,13 @@ TEST(Slurm, HeterogeneousJobOnThreeNamespaceHosts) {
     for (const auto& w : workers) all = all && Get(l, "sim_worker/" + w, "env_steps_total") > 0;
     return all;
   }, 90)) << job_log();
-  // The job has its own topic prefix, and roles ran where the groups say.
-  EXPECT_NE(testing::ReadFile(run_dir + "/logs/learner-0.log").find("topics rdar/" + ex.topic_prefix + "-j" + job + "/"),
-            std::string::npos);
+  // The job has its own domain id and topic prefix (the job's monitor, which hears everyone, uses
+  // them too), and roles ran where the groups say.
+  const int job_domain = (ex.domain_id + std::stoi(job)) % 233;
+  EXPECT_NE(testing::ReadFile(run_dir + "/slurm/job-" + job + ".out")
+                .find("domain " + std::to_string(job_domain) + " prefix " + ex.topic_prefix + "-j" + job + " discovery 10.199.0.1:"),
+            std::string::npos)
+      << testing::ReadFile(run_dir + "/slurm/job-" + job + ".out");
   std::map<std::string, std::string> node;
   std::error_code ec;
   for (auto& f : std::filesystem::directory_iterator(run_dir + "/slurm/tasks", ec)) {
