@@ -17,3 +17,10 @@ if(TARGET rdar_sim_sumo)
   rdar_bench(system_bench SOURCES system_bench.cc DEPS rdar_testing rdar_sim_sumo)
   target_compile_definitions(system_bench PRIVATE RDAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
 endif()
+# Issue 19: snapshot fan-out, discovery and heartbeat traffic against the number of readers, and one
+# learner's trajectories/s (docs/scale_plan.md). Needs root (own network namespace).
+rdar_bench(scale_bench SOURCES scale_bench.cc DEPS rdar_testing rdar_msgconv rdar_learner)
+target_compile_definitions(scale_bench PRIVATE RDAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
+if(TARGET rdar_dds_peer)
+  add_dependencies(scale_bench rdar_dds_peer)
+endif()
