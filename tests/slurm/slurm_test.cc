@@ -122,6 +122,40 @@ struct Cluster {
   }
 };
 
+// The job script from the config (no cluster needed): resources, groups and steps as configured,
+// and bad deploy.slurm keys refused with a message naming them.
+TEST(Slurm, ScriptFollowsTheConfigAndBadKeysAreRefused) {
+  const auto ex = testing::LoopbackExperiment("slurm_script");
+  const std::string cfg = ex.run_dir + "/gpu.yaml";
+  testing::WriteFile(cfg, "experiment: {domain_id: 17, topic_prefix: town, run_dir: " + ex.run_dir +
+                              "}\ndeploy:\n  workers_per_actor: 3\n  evaluators: 2\n"
+                              "  slurm: {actor_nodes: 4, actors_per_node: 2, learner_cpus: 16, learner_mem_mb: 32000, "
+                              "learner_gpus: 1, cpus_per_task: 2, actor_mem_mb: 8000, partition: gpu, time_limit_min: 90}\n");
+  ExecResult r = Exec({kTool, "start", cfg, "--slurm", "--dry-run"}, ex.run_dir + "/dry.log");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const std::string script = testing::ReadFile(ex.run_dir + "/slurm/job.sbatch");
+  for (const char* want : {"#SBATCH --cpus-per-task=16\n#SBATCH --mem=32000M\n#SBATCH --gres=gpu:1\n#SBATCH hetjob\n",
+                           "#SBATCH --nodes=4\n#SBATCH --ntasks-per-node=8\n#SBATCH --cpus-per-task=2\n#SBATCH --mem=8000M\n",
+                           "#SBATCH --partition=gpu\n#SBATCH --time=90\n", "#SBATCH --signal=B:TERM@120\n",
+                           "step learner 0 -N1 -n1 -c16 --gres=gpu:1\n", "step sim_worker 1 -N4 -n24 --ntasks-per-node=6 -c2\n",
+                           "step actor 1 -N4 -n8 --ntasks-per-node=2 -c2\n", "step evaluator 0 -N1 -n2\n",
+                           "RDAR_EXPERIMENT_DOMAIN_ID=$(( (17 + SLURM_JOB_ID) % 233 ))", "RDAR_EXPERIMENT_TOPIC_PREFIX=town-j$SLURM_JOB_ID",
+                           "for role in evaluator actor sim_worker learner param_server monitor discovery_server"}) {
+    EXPECT_NE(script.find(want), std::string::npos) << want << "\n" << script;
+  }
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"slurm: {actor_nodes: 0}", "deploy.slurm.actor_nodes"},
+      {"slurm: {learner_mem_mb: 1.5}", "deploy.slurm.learner_mem_mb"},
+      {"slurm: {actor_hosts: 2}", "deploy.slurm.actor_hosts"},
+      {"slurm: {monitor: 1}", "deploy.slurm.monitor"}};
+  for (const auto& [yaml, key] : bad) {
+    testing::WriteFile(cfg, "experiment: {run_dir: " + ex.run_dir + "}\ndeploy:\n  " + yaml + "\n");
+    r = Exec({kTool, "start", cfg, "--slurm", "--dry-run"}, ex.run_dir + "/bad.log");
+    EXPECT_EQ(r.code, 2) << yaml;
+    EXPECT_NE(r.out.find(key), std::string::npos) << r.out;
+  }
+}
+
 TEST(Slurm, HeterogeneousJobOnThreeNamespaceHosts) {
   const std::string base = testing::MakeTempDir("slurm");
   ExecResult check = Exec({"/bin/bash", kCluster, "check"}, base + "/check.log", {}, 30);
