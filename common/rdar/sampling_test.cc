@@ -102,50 +102,71 @@ TEST(GumbelTopK, FrequenciesMatchSequentialSamplerK3) {
 }
 
 TEST(GumbelTopK, PerturbingProbabilitiesInsteadOfLogitsIsDetected) {
-  // The paper's eq. 3 writes p + G; the right trick is φ + G. The test above must tell them apart:
-  // feeding p as "logits" yields a clearly different distribution.
+  // The paper's eq. 3 writes p + G; the right trick is φ + G. The frequency test tells them apart
+  // on the same scores and draws: the sampler perturbing φ passes it, perturbing p (fed as
+  // "logits") yields a clearly different distribution.
   Eigen::VectorXd phi(5);
   phi << 0.3, 1.2, 9.0, -0.7, 0.0;
   std::vector<uint8_t> mask = {1, 1, 0, 1, 1};
-  Eigen::VectorXd p = MaskedSoftmax(phi, mask.data());
+  const Eigen::VectorXd p = MaskedSoftmax(phi, mask.data());
   std::vector<int> present = {0, 1, 3, 4};
   std::vector<std::vector<int>> all;
   std::vector<int> cur;
   Enumerate(present, 2, cur, all);
-  std::map<std::vector<int>, int> count;
-  Rng rng(5);
   const int draws = 200000;
-  for (int d = 0; d < draws; ++d) ++count[GumbelTopK(p, mask.data(), 2, rng)];
-  double chi2 = 0;
-  for (const auto& a : all) {
-    const double e = draws * SequentialProb(phi, mask, a);
-    chi2 += (count[a] - e) * (count[a] - e) / e;
-  }
-  EXPECT_GT(chi2, 1000.0);
+  auto chi2_of = [&](const Eigen::VectorXd& fed) {
+    std::map<std::vector<int>, int> count;
+    Rng rng(5);
+    for (int d = 0; d < draws; ++d) ++count[GumbelTopK(fed, mask.data(), 2, rng)];
+    double chi2 = 0;
+    for (const auto& a : all) {
+      const double e = draws * SequentialProb(phi, mask, a);
+      chi2 += (count[a] - e) * (count[a] - e) / e;
+    }
+    return chi2;
+  };
+  EXPECT_LT(chi2_of(phi), 40.0) << "φ + G must match the sequential sampler (df = 11)";
+  EXPECT_GT(chi2_of(p), 1000.0) << "p + G must not";
 }
 
 TEST(GumbelTopK, AbsentNeverSelectedAndAllPresentWhenKLarge) {
+  // Absent slots carry the largest scores: a sampler that ranks them at all would pick them.
   Eigen::VectorXd phi(6);
   phi << 50, -3, 50, 0, 1, 50;
   std::vector<uint8_t> mask = {0, 1, 0, 1, 1, 0};
   Rng rng(1);
+  std::set<int> first;  // every present agent comes first sometimes (p = 0.013, 0.26, 0.72)
   for (int rep = 0; rep < 1000; ++rep) {
     auto s = GumbelTopK(phi, mask.data(), 2, rng);
     ASSERT_EQ(s.size(), 2u);
     for (int x : s) EXPECT_TRUE(mask[x]);
     EXPECT_NE(s[0], s[1]);
+    first.insert(s[0]);
     auto all = GumbelTopK(phi, mask.data(), 10, rng);
     EXPECT_EQ(std::set<int>(all.begin(), all.end()), (std::set<int>{1, 3, 4}));
   }
+  EXPECT_EQ(first, (std::set<int>{1, 3, 4})) << "the present agents are sampled, not ranked";
   std::vector<uint8_t> none(6, 0);
   EXPECT_TRUE(GumbelTopK(phi, none.data(), 3, rng).empty());
 }
 
 TEST(GumbelTopK, SeededIsReproducible) {
-  Eigen::VectorXd phi = Eigen::VectorXd::Zero(20);
+  // Distinct scores with an almost uniform softmax: a sample is random, not the ranking of the
+  // scores (nor their index order, as all-zero scores would make it).
+  Eigen::VectorXd phi(20);
+  for (int i = 0; i < 20; ++i) phi[i] = 0.01 * ((7 * i) % 20);
   std::vector<uint8_t> mask(20, 1);
-  Rng a(42), b(42);
-  for (int i = 0; i < 10; ++i) EXPECT_EQ(GumbelTopK(phi, mask.data(), 5, a), GumbelTopK(phi, mask.data(), 5, b));
+  Rng a(42), b(42), c(43);
+  std::set<std::vector<int>> seen;
+  int differs_from_other_seed = 0;
+  for (int i = 0; i < 10; ++i) {
+    const auto sa = GumbelTopK(phi, mask.data(), 5, a);
+    EXPECT_EQ(sa, GumbelTopK(phi, mask.data(), 5, b)) << "draw " << i;
+    differs_from_other_seed += sa != GumbelTopK(phi, mask.data(), 5, c);
+    seen.insert(sa);
+  }
+  EXPECT_EQ(seen.size(), 10u) << "successive draws of one generator differ";
+  EXPECT_GE(differs_from_other_seed, 9) << "another seed gives other samples";
 }
 
 TEST(GreedyTopK, OrderedPresentOnly) {
@@ -204,15 +225,22 @@ void ExpectGradientMatchesFiniteDifferences(const Eigen::VectorXd& phi, const st
 }
 
 TEST(KSampleLogProb, GradientMatchesFiniteDifferences) {
+  // Samples are random orders of random subsets of the present agents, drawn here (not by the
+  // sampler under test), so unlikely orders are checked as well as likely ones.
   Rng rng(11);
   std::normal_distribution<double> nd(0, 2);
   for (int rep = 0; rep < 20; ++rep) {
     const int n = 9;
     Eigen::VectorXd phi(n);
     std::vector<uint8_t> mask(n);
-    for (int i = 0; i < n; ++i) { phi[i] = nd(rng); mask[i] = (i % 4 != 1); }
-    const int k = 1 + rep % 6;
-    auto a = GumbelTopK(phi, mask.data(), k, rng);
+    std::vector<int> a;
+    for (int i = 0; i < n; ++i) {
+      phi[i] = nd(rng);
+      mask[i] = (i % 4 != 1);
+      if (mask[i]) a.push_back(i);
+    }
+    std::shuffle(a.begin(), a.end(), rng);
+    a.resize(1 + rep % 6);
     ExpectGradientMatchesFiniteDifferences(phi, mask, a, 1e-8);
   }
 }
