@@ -1,4 +1,4 @@
-# pi^D (issue 5): options of rdar_drive_record / rdar_drive_train / rdar_drive_report and of
+# pi^D: options of rdar_drive_record / rdar_drive_train / rdar_drive_report and of
 # deploy/train_driving.sh. Every key is optional; defaults and units are documented in
 # common/driving/policy_model.h (model), trainer.h (train) and the tools' option structs.
 sim:

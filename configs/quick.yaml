@@ -28,23 +28,21 @@ actor:
   driving_action: mode
 
 sim_worker:
-  backend: sumo
   scenarios: runs/quick/scenarios/sets.yaml
-  sumo: {warmup_checkpoint_s: 10}   # one shared warm-up per town (common/sim/sumo_simulator.h)
 
 sim:
+  backend: sumo              # every simulator of this config (sim_workers, evaluator): sumo | fake
   episode_steps: 50          # 10 s at 5 Hz
   warmup_s: 60
   start_jitter_s: 30
 
 driving:
-  kind: model                # the frozen π^D (issue 5); `kind: scripted` = the rule-based stand-in
+  kind: model                # the frozen π^D; `kind: scripted` = the rule-based stand-in
   model_file: models/pi_d.bin  # relative to this file; reproduced by deploy/train_driving.sh (common/driving/README.md)
 
-sumo: {warmup_checkpoint_s: 10}     # the evaluator's SUMO
+sumo: {warmup_checkpoint_s: 10}     # every SUMO of this config: one shared warm-up per town (common/sim/sumo_simulator.h)
 
 evaluator:
-  backend: sumo
   scenario_sets: runs/quick/scenarios/sets.yaml
   episodes: 4                # evaluation (town, seed) pairs per weight version
   k: [4, 10]

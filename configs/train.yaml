@@ -1,4 +1,4 @@
-# A longer RDAR training run (issue 8's model): quick.yaml's learner and model on 8 generated
+# A longer RDAR training run: quick.yaml's learner and model on 8 generated
 # training towns, with the evaluation's warm-up (120 s + [0, 300 s) of traffic before the ego
 # starts) and warm-up checkpoints. No evaluator process: both cores go to the actors and the
 # learner; evaluate afterwards with deploy/evaluate.sh (rdar_eval, configs/eval.yaml).
@@ -26,10 +26,10 @@ actor:
   max_workers: 2
   driving_action: mode
 sim_worker:
-  backend: sumo
   scenarios: runs/train/scenarios/sets.yaml
-  sumo: {warmup_checkpoint_s: 10}
+sumo: {warmup_checkpoint_s: 10}  # every SUMO of this config (sim_workers, evaluator)
 sim:
+  backend: sumo
   episode_steps: 50          # 10 s at 5 Hz
   warmup_s: 120
   start_jitter_s: 300

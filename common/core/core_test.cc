@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include "common/core/config.h"
+#include "common/core/hash.h"
 #include "common/core/status.h"
 
 namespace rdar {
@@ -133,6 +134,23 @@ TEST(Config, Uint64KeysRefuseNegativeValues) {
   EXPECT_EQ(a, 18446744073709551615ull);
   EXPECT_TRUE(s.Read("b", &b).IsInvalidArgument());
   EXPECT_EQ(b, 7u);
+}
+
+TEST(Hash, Fnv1aMatchesTheReferenceVectors) {
+  // Published FNV-1a 64 test vectors, with the standard offset basis.
+  EXPECT_EQ(Fnv1a("", kFnv1aStandardOffset), 0xcbf29ce484222325ull);
+  EXPECT_EQ(Fnv1a("a", kFnv1aStandardOffset), 0xaf63dc4c8601ec8cull);
+  EXPECT_EQ(Fnv1a("foobar", kFnv1aStandardOffset), 0x85944171f73967e8ull);
+  // The project's basis (what every stored hash was made with).
+  EXPECT_EQ(Fnv1a(""), 1469598103934665603ull);
+  EXPECT_EQ(Fnv1a("a"), (1469598103934665603ull ^ 'a') * 1099511628211ull);
+  // Continuing a hash is hashing the concatenation.
+  EXPECT_EQ(Fnv1a("bar", Fnv1a("foo")), Fnv1a("foobar"));
+  // An int64 is its 8 little-endian bytes; a field is its length, then its bytes.
+  const unsigned char le[8] = {0x01, 0x02, 0, 0, 0, 0, 0, 0};
+  EXPECT_EQ(Fnv1aInt64(0x0201), Fnv1aBytes(le, 8));
+  EXPECT_EQ(Fnv1aField("ab"), Fnv1a("ab", Fnv1aInt64(2)));
+  EXPECT_NE(Fnv1aField("b", Fnv1aField("a")), Fnv1aField("", Fnv1aField("ab")));
 }
 
 }  // namespace

@@ -15,6 +15,7 @@ const char* ErrorKindName(ErrorKind kind) {
     case ErrorKind::kTimeout: return "Timeout";
     case ErrorKind::kAborted: return "Aborted";
     case ErrorKind::kInternal: return "Internal";
+    case ErrorKind::kPermissionDenied: return "PermissionDenied";
   }
   return "Unknown";
 }

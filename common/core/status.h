@@ -23,6 +23,7 @@ enum class ErrorKind {
   kUnavailable,      // a peer or resource is not there (yet); retry may help
   kTimeout,          // a deadline passed
   kAborted,          // an operation was stopped (shutdown, episode ended)
+  kPermissionDenied, // the resource belongs to another client (a sim_worker owned by another actor)
   kInternal,         // a bug or an unexpected library failure
 };
 
@@ -44,6 +45,7 @@ class [[nodiscard]] Status {
   static Status Timeout(std::string m) { return {ErrorKind::kTimeout, std::move(m)}; }
   static Status Aborted(std::string m) { return {ErrorKind::kAborted, std::move(m)}; }
   static Status Internal(std::string m) { return {ErrorKind::kInternal, std::move(m)}; }
+  static Status PermissionDenied(std::string m) { return {ErrorKind::kPermissionDenied, std::move(m)}; }
 
   bool ok() const { return kind_ == ErrorKind::kOk; }
   ErrorKind kind() const { return kind_; }
@@ -59,6 +61,7 @@ class [[nodiscard]] Status {
   bool IsTimeout() const { return kind_ == ErrorKind::kTimeout; }
   bool IsAborted() const { return kind_ == ErrorKind::kAborted; }
   bool IsInternal() const { return kind_ == ErrorKind::kInternal; }
+  bool IsPermissionDenied() const { return kind_ == ErrorKind::kPermissionDenied; }
 
   // "Corruption: checkpoint 'x' checksum mismatch" or "OK".
   std::string ToString() const;

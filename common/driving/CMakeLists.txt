@@ -2,7 +2,7 @@
 rdar_library(rdar_driving_api SOURCES driving_policy.cc DEPS rdar_scene)
 rdar_test(driving_policy_test SOURCES driving_policy_test.cc DEPS rdar_driving_api)
 
-# The learned π^D (issue 5): model + frozen file, behaviour-cloning data, trainer, closed-loop rollouts.
+# The learned π^D: model + frozen file, behaviour-cloning data, trainer, closed-loop rollouts.
 rdar_library(rdar_driving
   SOURCES policy_model.cc dataset.cc trainer.cc rollout.cc
   DEPS rdar_driving_api rdar_nn rdar_sim_core rdar_plot)

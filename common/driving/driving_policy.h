@@ -1,4 +1,4 @@
-// The seam of the frozen driving policy π^D (DESIGN.md §1): a scene in, a distribution over a
+// The seam of the frozen driving policy π^D: a scene in, a distribution over a
 // finite set of driving actions out. Agents whose slot is masked (scene.agent_mask == 0) must have
 // no influence at all on the output; a relevance filter therefore hides agents with
 // ApplyVisibility() before calling it. The distribution serves the attribution baseline

@@ -1,5 +1,5 @@
 // Closed-loop episodes of π^D (or of SUMO's log driver, or a noisy expert) on any Simulator, with a
-// visibility rule (all agents, or a random k each step), and the aggregation of DESIGN.md §4
+// visibility rule (all agents, or a random k each step), and the aggregation of the paper's Table 1 metrics
 // metrics over episodes with counts and 95 % confidence intervals. Used by the data recorder
 // (DAgger / perturbed states), the quality report and the tests. Not thread-safe: one thread
 // drives one Simulator; the policy itself may be shared.

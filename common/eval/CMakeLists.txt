@@ -1,9 +1,9 @@
-# Closed-loop evaluation (issue 8): relevance scorers (RDAR + baselines), a scripted π^D stand-in,
+# Closed-loop evaluation: relevance scorers (RDAR + baselines), a scripted π^D stand-in,
 # the episode runner and metrics, the report (Table 1, Fig. 4, complexity) and scene pictures.
 # No DDS and no process management in any of these targets.
 rdar_library(rdar_eval_core SOURCES scorer.cc scripted_policy.cc runner.cc metrics.cc
   DEPS rdar_model rdar_driving_api rdar_sim_core)
-rdar_library(rdar_eval_report SOURCES report.cc scene_picture.cc DEPS rdar_eval_core rdar_plot PkgConfig::CAIRO)
+rdar_library(rdar_eval_report SOURCES report.cc scene_picture.cc DEPS rdar_eval_core rdar_plot rdar_test_scenes PkgConfig::CAIRO)
 
 
 # The π^D factory of the `driving:` section (shared with the actor and evaluator services).

@@ -29,6 +29,7 @@
 #include "common/eval/scripted_policy.h"
 #include "common/sim/fake_simulator.h"
 #include "common/sim/sumo_simulator.h"
+#include "common/testing/scenes.h"
 
 namespace fs = std::filesystem;
 using namespace rdar;
@@ -43,42 +44,15 @@ scene::SceneSpec SmallSpec() {
   return s;
 }
 
-// A scene with a straight route ahead and agents at the given (x, y) (ego frame).
+// A scene with a straight route ahead, two lanes, and agents at the given (x, y) (ego frame),
+// cars and pedestrians alternating, heading +x, at rest.
 scene::Scene MakeScene(const scene::SceneSpec& spec, const std::vector<std::pair<double, double>>& xy, double speed = 10) {
-  scene::Scene s = scene::Scene::Empty(spec);
-  s.ego[scene::kEgoSpeed] = static_cast<float>(speed);
-  s.ego[scene::kEgoLength] = 4.5f;
-  s.ego[scene::kEgoWidth] = 1.8f;
-  s.ego[scene::kEgoSpeedLimit] = 13.9f;
-  s.ego[scene::kEgoStopLineDist] = spec.road_radius_m;
-  s.ego[scene::kEgoControl0 + scene::kCtrlNone] = 1;
-  for (int k = 0; k < spec.route_points; ++k) {
-    s.route[2 * k] = static_cast<float>(2.25 + spec.route_length_m * k / (spec.route_points - 1));
-    s.route_mask[k] = 1;
-  }
-  for (int l = 0; l < 2; ++l) {
-    float* r = s.road.data() + static_cast<size_t>(l) * spec.road_dim();
-    for (int p = 0; p < spec.road_points; ++p) {
-      r[2 * p] = static_cast<float>(-40 + 100.0 * p / (spec.road_points - 1));
-      r[2 * p + 1] = static_cast<float>(l == 0 ? 0 : 3.2);
-    }
-    r[spec.road_width_index()] = 3.2f;
-    r[spec.road_kind_index() + scene::kLaneCar] = 1;
-    r[spec.road_control_index() + scene::kCtrlNone] = 1;
-    s.road_mask[l] = 1;
-  }
+  scene::Scene s = rdar::testing::StraightRoadScene(spec, speed, {0, 3.2}, -40);
   // Fill slots out of order (slot = 2*i+1) so slot ≠ rank.
   for (size_t i = 0; i < xy.size(); ++i) {
     const int slot = static_cast<int>(2 * i + 1) % spec.max_agents;
-    float* a = s.agent(slot, spec.agent_dim());
-    a[scene::kAgX] = static_cast<float>(xy[i].first);
-    a[scene::kAgY] = static_cast<float>(xy[i].second);
-    a[scene::kAgCosH] = 1;
-    a[scene::kAgLength] = 4.5f;
-    a[scene::kAgWidth] = 1.8f;
-    a[scene::kAgType0 + (i % 2 ? scene::kTypePedestrian : scene::kTypeCar)] = 1;
-    s.agent_mask[slot] = 1;
-    s.agent_ids[slot] = static_cast<int>(i);
+    rdar::testing::PlaceAgent(spec, slot, static_cast<int>(i), xy[i].first, xy[i].second, 0, 0,
+                        i % 2 ? scene::kTypePedestrian : scene::kTypeCar, &s);
   }
   return s;
 }
@@ -537,6 +511,35 @@ TEST(Results, JsonLinesRoundTripAndTornTail) {
   fs::remove_all(dir);
 }
 
+TEST(Results, ReadsLinesOfTheFormatStringWriter) {
+  // A line of an episodes.jsonl written before the JSON library (fmt, %.17g): still read, with
+  // the same values, so `rdar_eval` resumes runs started by older builds.
+  const std::string old =
+      "{\"method\":\"closest\",\"k\":4,\"scenario\":\"/tmp/wt18_eval/scen/eval/town_524288\",\"seed\":5767168000,\"steps\":26,"
+      "\"collision\":1,\"off_road\":0,\"red_light\":0,\"stop_line\":0,\"comfort_mean\":0.94771467083295058,"
+      "\"progress_m\":54.994000000000028,\"total_reward\":9.5243725878273935,\"done_reason\":\"collision\","
+      "\"mean_present\":121.38461538461539,\"mean_visible\":4,\"score_s_per_step\":1.8897384615384618e-05,\"wall_s\":25.6227}";
+  auto r = FromJsonLine(old);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->Key(), EpisodeKey("closest", 4, "/tmp/wt18_eval/scen/eval/town_524288", 5767168000ull));
+  EXPECT_TRUE(r->collision);
+  EXPECT_FALSE(r->off_road);
+  EXPECT_EQ(r->comfort_mean, 0.94771467083295058);
+  EXPECT_EQ(r->progress_m, 54.994000000000028);
+  EXPECT_EQ(r->mean_present, 121.38461538461539);
+  EXPECT_EQ(r->limit_progress, -1.0);  // not in files of that time
+  // Written again: the same keys in the same order, the same values.
+  auto again = FromJsonLine(ToJsonLine(*r));
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(ToJsonLine(*again), ToJsonLine(*r));
+  const Json j = ParseJson(ToJsonLine(*r));
+  std::vector<std::string> keys;
+  for (auto it = j.begin(); it != j.end(); ++it) keys.push_back(it.key());
+  EXPECT_EQ(keys, (std::vector<std::string>{"method", "k", "scenario", "seed", "steps", "collision", "off_road", "red_light",
+                                             "stop_line", "comfort_mean", "progress_m", "limit_progress", "total_reward", "done_reason",
+                                             "mean_present", "mean_visible", "score_s_per_step", "wall_s"}));
+}
+
 // ---- Pictures -------------------------------------------------------------------------------------
 
 TEST(Pictures, EgoInBlackAndRelevanceDots) {
@@ -581,8 +584,8 @@ namespace {
 std::string WriteFakeConfig(const std::string& dir, int seeds, int steps) {
   const std::string path = dir + "/eval.yaml";
   std::ofstream f(path);
-  f << "eval:\n"
-       "  simulator: fake\n"
+  f << "sim: {backend: fake}\n"
+       "eval:\n"
        "  scenarios: [fake_road]\n"
     << "  seeds_per_scenario: " << seeds << "\n"
     << "  episode_steps: " << steps << "\n"
@@ -751,14 +754,14 @@ TEST(TinyEvaluation, ConfigErrorsNameTheKey) {
   const std::string dir = TmpDir("cfg");
   {
     std::ofstream f(dir + "/a.yaml");
-    f << "eval: {simulator: fake, scenarios: [x], ks: [1, 500]}\nscene: {max_agents: 32}\n";
+    f << "eval: {scenarios: [x], ks: [1, 500]}\nsim: {backend: fake}\nscene: {max_agents: 32}\n";
   }
   auto a = EvalOptions::LoadFile(dir + "/a.yaml");
   ASSERT_FALSE(a.ok());
   EXPECT_NE(a.status().ToString().find("eval.ks[1]"), std::string::npos) << a.status();
   {
     std::ofstream f(dir + "/b.yaml");
-    f << "eval: {simulator: fake, scenarios: [x], workerz: 3}\n";
+    f << "eval: {scenarios: [x], workerz: 3}\nsim: {backend: fake}\n";
   }
   auto b = EvalOptions::LoadFile(dir + "/b.yaml");
   ASSERT_FALSE(b.ok());
@@ -770,6 +773,22 @@ TEST(TinyEvaluation, ConfigErrorsNameTheKey) {
   auto c = EvalOptions::LoadFile(dir + "/c.yaml");
   ASSERT_FALSE(c.ok());
   EXPECT_NE(c.status().ToString().find("methods[1]"), std::string::npos) << c.status();
+  // The simulator setting's old name is still read, unless it contradicts the new one.
+  {
+    std::ofstream f(dir + "/d.yaml");
+    f << "eval: {simulator: fake, scenarios: [x]}\n";
+  }
+  auto d = EvalOptions::LoadFile(dir + "/d.yaml");
+  ASSERT_TRUE(d.ok()) << d.status();
+  EXPECT_EQ(d->sim.backend, "fake");
+  {
+    std::ofstream f(dir + "/e.yaml");
+    f << "eval: {simulator: fake, scenarios: [x]}\nsim: {backend: sumo}\n";
+  }
+  auto e = EvalOptions::LoadFile(dir + "/e.yaml");
+  ASSERT_FALSE(e.ok());
+  EXPECT_NE(e.status().ToString().find("eval.simulator"), std::string::npos) << e.status();
+  EXPECT_NE(e.status().ToString().find("sim.backend"), std::string::npos) << e.status();
   fs::remove_all(dir);
 }
 
@@ -880,7 +899,7 @@ TEST(RealCity, Ingolstadt7EpisodeAndLogRun) {
   const std::string dir = TmpDir("city");
   {
     std::ofstream f(dir + "/eval.yaml");
-    f << "eval:\n  simulator: sumo\n  scenarios: [" << cfg << "]\n  seeds_per_scenario: 1\n  episode_steps: 40\n  ks: [4]\n"
+    f << "eval:\n  scenarios: [" << cfg << "]\n  seeds_per_scenario: 1\n  episode_steps: 40\n  ks: [4]\n"
       << "  table_k: 4\nmethods:\n  - {kind: closest}\n  - {kind: attribution}\nsim: {warmup_s: 60, start_jitter_s: 10}\n";
   }
   auto o = EvalOptions::LoadFile(dir + "/eval.yaml");

@@ -1,4 +1,4 @@
-// Aggregation of evaluation episodes into the metrics of DESIGN.md §4 / the paper's Table 1, per
+// Aggregation of evaluation episodes into the metrics of the paper's Table 1, per
 // (method, k): every rate with its count and a 95 % Wilson interval, comfort and progress ratio as
 // mean ± Student-t 95 % interval, the progress ratio taken against the log run of the same scenario
 // and seed. Pure functions on values; thread-safe.

@@ -21,6 +21,7 @@ Status PictureJobOptions::LoadFrom(ConfigSection& s) {
 
 Result<EvalOptions> EvalOptions::LoadFile(const std::string& path) {
   EvalOptions o;
+  std::string legacy_simulator;
   RDAR_ASSIGN_OR_RETURN(YAML::Node root_node, LoadYamlFile(path));
   if (!root_node.IsMap()) return Status::InvalidArgument(fmt::format("{}: expected a mapping at the top level", path));
   ConfigSection root(root_node, path);
@@ -35,7 +36,7 @@ Result<EvalOptions> EvalOptions::LoadFile(const std::string& path) {
     RDAR_RETURN_IF_ERROR(e.Read("workers", &o.workers));
     RDAR_RETURN_IF_ERROR(e.Read("ks", &o.ks));
     RDAR_RETURN_IF_ERROR(e.Read("table_k", &o.table_k));
-    RDAR_RETURN_IF_ERROR(e.Read("simulator", &o.simulator));
+    RDAR_RETURN_IF_ERROR(e.Read("simulator", &legacy_simulator));  // the old name of sim.backend
     RDAR_RETURN_IF_ERROR(e.Read("scenario_sets", &o.scenario_sets));
     RDAR_RETURN_IF_ERROR(e.Read("scenarios", &o.scenarios));
     RDAR_RETURN_IF_ERROR(e.Read("seeds_per_scenario", &o.seeds_per_scenario));
@@ -62,6 +63,7 @@ Result<EvalOptions> EvalOptions::LoadFile(const std::string& path) {
     RDAR_ASSIGN_OR_RETURN(ConfigSection s, root.Section("sim"));
     RDAR_RETURN_IF_ERROR(o.sim.LoadFrom(s));
     RDAR_RETURN_IF_ERROR(finish(s));
+    RDAR_RETURN_IF_ERROR(sim::ApplyDeprecatedBackend("eval.simulator", legacy_simulator, &o.sim).WithContext(path));
     RDAR_ASSIGN_OR_RETURN(ConfigSection sc, root.Section("scene"));
     RDAR_RETURN_IF_ERROR(o.sim.scene.LoadFrom(sc));
     RDAR_RETURN_IF_ERROR(finish(sc));
@@ -99,8 +101,8 @@ Status EvalOptions::Validate() const {
   if (ks.empty()) return Status::InvalidArgument("key 'eval.ks': at least one k");
   for (size_t i = 0; i < ks.size(); ++i) RDAR_RETURN_IF_ERROR(CheckRange(fmt::format("eval.ks[{}]", i), ks[i], 1, sim.scene.max_agents));
   RDAR_RETURN_IF_ERROR(CheckRange("eval.table_k", table_k, 1, sim.scene.max_agents));
-  if (simulator != "sumo" && simulator != "fake")
-    return Status::InvalidArgument(fmt::format("key 'eval.simulator' = '{}': expected sumo | fake", simulator));
+  if (sim.backend != "sumo" && sim.backend != "fake")
+    return Status::InvalidArgument(fmt::format("key 'sim.backend' = '{}': expected sumo | fake", sim.backend));
   if (scenario_sets.empty() && scenarios.empty())
     return Status::InvalidArgument("keys 'eval.scenario_sets' / 'eval.scenarios': give the evaluation scenarios (one of them)");
   if (!scenario_sets.empty() && !scenarios.empty())

@@ -41,7 +41,6 @@ struct EvalOptions {
   int workers = 2;                             // worker processes (one simulator each)
   std::vector<int> ks = {1, 2, 4, 6, 8, 10, 15, 20};  // agents shown to π^D
   int table_k = 10;                            // k of Table 1
-  std::string simulator = "sumo";              // "sumo" | "fake"
   std::string scenario_sets;                   // sets.yaml of rdar_scenarios (its eval list), or
   std::vector<std::string> scenarios;          // explicit scenarios (any SUMO scenario: .sumocfg, dir, net)…
   int seeds_per_scenario = 5;                  // …with this many episode seeds each…

@@ -12,57 +12,10 @@
 #include <fmt/format.h>
 
 #include "common/plot/plot.h"
+#include "common/testing/scenes.h"
 
 namespace rdar::eval {
 namespace {
-
-scene::Scene SyntheticScene(const scene::SceneSpec& spec, int n, std::mt19937_64& rng) {
-  scene::Scene s = scene::Scene::Empty(spec);
-  std::uniform_real_distribution<double> u(-1, 1);
-  const int ad = spec.agent_dim();
-  for (int i = 0; i < std::min(n, spec.max_agents); ++i) {
-    float* a = s.agent(i, ad);
-    double x, y;
-    do {
-      x = u(rng) * spec.agent_radius_m;
-      y = u(rng) * spec.agent_radius_m;
-    } while (x * x + y * y > spec.agent_radius_m * spec.agent_radius_m);
-    const double h = u(rng) * M_PI, v = 5 + 5 * u(rng);
-    a[scene::kAgX] = static_cast<float>(x);
-    a[scene::kAgY] = static_cast<float>(y);
-    a[scene::kAgCosH] = static_cast<float>(std::cos(h));
-    a[scene::kAgSinH] = static_cast<float>(std::sin(h));
-    a[scene::kAgVx] = static_cast<float>(v * std::cos(h));
-    a[scene::kAgVy] = static_cast<float>(v * std::sin(h));
-    a[scene::kAgLength] = 4.5f;
-    a[scene::kAgWidth] = 1.8f;
-    a[scene::kAgType0 + (i % scene::kNumAgentTypes)] = 1.f;
-    s.agent_mask[i] = 1;
-    s.agent_ids[i] = i;
-  }
-  s.ego[scene::kEgoSpeed] = 8;
-  s.ego[scene::kEgoLength] = 4.5f;
-  s.ego[scene::kEgoWidth] = 1.8f;
-  s.ego[scene::kEgoSpeedLimit] = 13.9f;
-  s.ego[scene::kEgoStopLineDist] = spec.road_radius_m;
-  s.ego[scene::kEgoControl0 + scene::kCtrlNone] = 1;
-  for (int k = 0; k < spec.route_points; ++k) {
-    s.route[2 * k] = static_cast<float>(2.25 + spec.route_length_m * k / (spec.route_points - 1));
-    s.route_mask[k] = 1;
-  }
-  for (int l = 0; l < std::min(spec.max_road, 8); ++l) {
-    float* r = s.road.data() + static_cast<size_t>(l) * spec.road_dim();
-    for (int p = 0; p < spec.road_points; ++p) {
-      r[2 * p] = static_cast<float>(-50 + 100.0 * p / (spec.road_points - 1));
-      r[2 * p + 1] = static_cast<float>(-14 + 4 * l);
-    }
-    r[spec.road_width_index()] = 3.2f;
-    r[spec.road_kind_index()] = 1;
-    r[spec.road_control_index() + scene::kCtrlNone] = 1;
-    s.road_mask[l] = 1;
-  }
-  return s;
-}
 
 std::string Pct(const RateStat& r) {
   return fmt::format("{:.2f} [{:.2f}, {:.2f}] ({})", 100 * r.rate.value, 100 * r.rate.low, 100 * r.rate.high, r.count);
@@ -112,7 +65,7 @@ Result<std::vector<ComplexityPoint>> MeasureComplexity(const std::vector<Relevan
   for (int n : ns) {
     if (n < 0 || n > spec.max_agents)
       return Status::OutOfRange(fmt::format("complexity N = {}: expected 0..{}", n, spec.max_agents));
-    const scene::Scene sc = SyntheticScene(spec, n, rng);
+    const scene::Scene sc = testing::RandomScene(spec, n, rng);
     for (RelevanceScorer* s : scorers) {
       std::vector<SlotScores> tmp;
       RDAR_RETURN_IF_ERROR(s->Score({&sc}, &tmp));  // warm-up

@@ -1,12 +1,12 @@
 #include "common/eval/runner.h"
 
 #include <chrono>
+#include <cmath>
 #include <fstream>
 #include <random>
 #include <unordered_map>
 
 #include <fmt/format.h>
-#include <yaml-cpp/yaml.h>
 
 namespace rdar::eval {
 namespace {
@@ -24,23 +24,6 @@ void FillFromSummary(const sim::EpisodeSummary& s, EpisodeRecord* r) {
   r->progress_m = s.progress_m;
   r->limit_progress = s.limit_progress;
   r->total_reward = s.total_reward;
-}
-
-std::string JsonEscape(const std::string& s) {
-  std::string o;
-  o.reserve(s.size() + 2);
-  for (char c : s) {
-    switch (c) {
-      case '"': o += "\\\""; break;
-      case '\\': o += "\\\\"; break;
-      case '\n': o += "\\n"; break;
-      case '\t': o += "\\t"; break;
-      default:
-        if (static_cast<unsigned char>(c) < 0x20) o += fmt::format("\\u{:04x}", static_cast<int>(c));
-        else o += c;
-    }
-  }
-  return o;
 }
 
 }  // namespace
@@ -162,55 +145,77 @@ size_t LogProgressCache::size() const {
   return progress_.size();
 }
 
-std::string ToJsonLine(const EpisodeRecord& r) {
-  return fmt::format(
-      "{{\"method\":\"{}\",\"k\":{},\"scenario\":\"{}\",\"seed\":{},\"steps\":{},\"collision\":{},\"off_road\":{},"
-      "\"red_light\":{},\"stop_line\":{},\"comfort_mean\":{:.17g},\"progress_m\":{:.17g},\"limit_progress\":{:.17g},\"total_reward\":{:.17g},"
-      "\"done_reason\":\"{}\",\"mean_present\":{:.17g},\"mean_visible\":{:.17g},\"score_s_per_step\":{:.17g},\"wall_s\":{:.6g}}}",
-      JsonEscape(r.method), r.k, JsonEscape(r.scenario), r.seed, r.steps, r.collision ? 1 : 0, r.off_road ? 1 : 0,
-      r.red_light ? 1 : 0, r.stop_line ? 1 : 0, r.comfort_mean, r.progress_m, r.limit_progress, r.total_reward, JsonEscape(r.done_reason),
-      r.mean_present, r.mean_visible, r.score_s_per_step, r.wall_s);
+Json ToJson(const EpisodeRecord& r) {
+  // Flags as 0/1 and this key order: the format of every results file written so far.
+  Json j;
+  j["method"] = r.method;
+  j["k"] = r.k;
+  j["scenario"] = r.scenario;
+  j["seed"] = r.seed;
+  j["steps"] = r.steps;
+  j["collision"] = r.collision ? 1 : 0;
+  j["off_road"] = r.off_road ? 1 : 0;
+  j["red_light"] = r.red_light ? 1 : 0;
+  j["stop_line"] = r.stop_line ? 1 : 0;
+  j["comfort_mean"] = r.comfort_mean;
+  j["progress_m"] = r.progress_m;
+  j["limit_progress"] = r.limit_progress;
+  j["total_reward"] = r.total_reward;
+  j["done_reason"] = r.done_reason;
+  j["mean_present"] = r.mean_present;
+  j["mean_visible"] = r.mean_visible;
+  j["score_s_per_step"] = r.score_s_per_step;
+  j["wall_s"] = r.wall_s;
+  return j;
 }
 
-Result<EpisodeRecord> FromJsonLine(const std::string& line) {
-  YAML::Node n;
-  try {
-    n = YAML::Load(line);
-  } catch (const std::exception& e) {
-    return Status::Corruption(fmt::format("not JSON: {}", e.what()));
-  }
-  if (!n.IsMap()) return Status::Corruption("not a JSON object");
+std::string ToJsonLine(const EpisodeRecord& r) { return JsonLine(ToJson(r)); }
+
+Result<EpisodeRecord> FromJson(const Json& j) {
+  if (!j.is_object()) return Status::Corruption("not a JSON object");
   EpisodeRecord r;
   std::string field;
   try {
-    auto get = [&](const char* f) {
+    auto get = [&](const char* f) -> const Json& {
       field = f;
-      const YAML::Node v = n[f];
-      if (!v) throw std::runtime_error("missing");
-      return v;
+      auto it = j.find(f);
+      if (it == j.end()) throw std::runtime_error("missing");
+      return *it;
     };
-    r.method = get("method").as<std::string>();
-    r.k = get("k").as<int>();
-    r.scenario = get("scenario").as<std::string>();
-    r.seed = get("seed").as<uint64_t>();
-    r.steps = get("steps").as<int>();
-    r.collision = get("collision").as<int>() != 0;
-    r.off_road = get("off_road").as<int>() != 0;
-    r.red_light = get("red_light").as<int>() != 0;
-    r.stop_line = get("stop_line").as<int>() != 0;
-    r.comfort_mean = get("comfort_mean").as<double>();
-    r.progress_m = get("progress_m").as<double>();
-    r.limit_progress = n["limit_progress"] ? n["limit_progress"].as<double>() : -1.0;  // optional: newer files
-    r.total_reward = get("total_reward").as<double>();
-    r.done_reason = get("done_reason").as<std::string>();
-    r.mean_present = get("mean_present").as<double>();
-    r.mean_visible = get("mean_visible").as<double>();
-    r.score_s_per_step = get("score_s_per_step").as<double>();
-    r.wall_s = get("wall_s").as<double>();
+    // A number; null is NaN (what the writer makes of a NaN).
+    auto number = [&](const char* f) {
+      const auto& v = get(f);
+      return v.is_null() ? std::nan("") : v.get<double>();
+    };
+    r.method = get("method").get<std::string>();
+    r.k = get("k").get<int>();
+    r.scenario = get("scenario").get<std::string>();
+    r.seed = get("seed").get<uint64_t>();
+    r.steps = get("steps").get<int>();
+    r.collision = get("collision").get<int>() != 0;
+    r.off_road = get("off_road").get<int>() != 0;
+    r.red_light = get("red_light").get<int>() != 0;
+    r.stop_line = get("stop_line").get<int>() != 0;
+    r.comfort_mean = number("comfort_mean");
+    r.progress_m = number("progress_m");
+    // Optional (files written before it existed): -1.
+    r.limit_progress = j.contains("limit_progress") ? number("limit_progress") : -1.0;
+    r.total_reward = number("total_reward");
+    r.done_reason = get("done_reason").get<std::string>();
+    r.mean_present = number("mean_present");
+    r.mean_visible = number("mean_visible");
+    r.score_s_per_step = number("score_s_per_step");
+    r.wall_s = number("wall_s");
   } catch (const std::exception& e) {
     return Status::Corruption(fmt::format("field '{}': {}", field, e.what()));
   }
   return r;
+}
+
+Result<EpisodeRecord> FromJsonLine(const std::string& line) {
+  const Json j = ParseJson(line);
+  if (j.is_discarded()) return Status::Corruption("not JSON");
+  return FromJson(j);
 }
 
 Result<std::vector<EpisodeRecord>> ReadResults(const std::string& path, int* skipped) {

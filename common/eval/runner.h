@@ -1,6 +1,6 @@
 // The closed-loop evaluation episode (paper §5 "Metrics"): Simulator + frozen π^D + a relevance
 // scorer with greedy top-k → per-step records (for pictures) and one EpisodeRecord of the driving
-// metrics of DESIGN.md §4. Also the "log" run (SUMO's own driver in control of the ego) that gives
+// metrics of the paper's Table 1. Also the "log" run (SUMO's own driver in control of the ego) that gives
 // the progress reference, and an in-memory cache of log progress per (scenario, seed). Free of DDS
 // and of process management, so the evaluator service and the rdar_eval command share it.
 // Thread-safety: RunEpisode uses the simulator, policy and scorer it is given from the calling
@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "common/core/json.h"
 #include "common/core/status.h"
 #include "common/driving/driving_policy.h"
 #include "common/eval/scorer.h"
@@ -96,6 +97,10 @@ class LogProgressCache {
 
 // ---- Result files (JSON lines, one EpisodeRecord per line) ---------------------------------------
 
+// The record as a JSON object (keys in the order above; flags as 0/1), and back. Others add their
+// keys to it (the evaluator's version and times); FromJson ignores keys it does not know.
+Json ToJson(const EpisodeRecord& r);
+Result<EpisodeRecord> FromJson(const Json& j);
 std::string ToJsonLine(const EpisodeRecord& r);
 // Parses one line; Corruption naming the missing/bad field.
 Result<EpisodeRecord> FromJsonLine(const std::string& line);

@@ -1,4 +1,4 @@
-# Neural-network core on Eigen (issue 4): layers with explicit forward/backward, attention,
+# Neural-network core on Eigen: layers with explicit forward/backward, attention,
 # flat parameters with an architecture hash, Adam, threading.
 rdar_library(rdar_nn
   SOURCES params.cc layers.cc attention.cc adam.cc threading.cc

@@ -9,26 +9,10 @@
 
 #include <xxhash.h>
 
+#include "common/core/hash.h"
+
 namespace rdar::nn {
 namespace {
-
-constexpr uint64_t kFnvOffset = 1469598103934665603ull;
-constexpr uint64_t kFnvPrime = 1099511628211ull;
-
-uint64_t FnvBytes(uint64_t h, const void* data, size_t n) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (size_t i = 0; i < n; ++i) {
-    h ^= p[i];
-    h *= kFnvPrime;
-  }
-  return h;
-}
-uint64_t FnvString(uint64_t h, const std::string& s) {
-  const uint64_t len = s.size();
-  h = FnvBytes(h, &len, sizeof(len));
-  return FnvBytes(h, s.data(), s.size());
-}
-uint64_t FnvInt(uint64_t h, int64_t v) { return FnvBytes(h, &v, sizeof(v)); }
 
 uint64_t SplitMix64(uint64_t x) {
   x += 0x9e3779b97f4a7c15ull;
@@ -86,13 +70,13 @@ std::optional<ParamId> ParamLayout::Find(const std::string& name) const {
 }
 
 uint64_t ParamLayout::ArchHash() const {
-  uint64_t h = FnvString(kFnvOffset, "rdar::nn/1");
-  h = FnvString(h, model_type_);
-  h = FnvInt(h, static_cast<int64_t>(tensors_.size()));
+  uint64_t h = Fnv1aField("rdar::nn/1");
+  h = Fnv1aField(model_type_, h);
+  h = Fnv1aInt64(static_cast<int64_t>(tensors_.size()), h);
   for (const TensorInfo& t : tensors_) {
-    h = FnvString(h, t.name);
-    h = FnvInt(h, t.rows);
-    h = FnvInt(h, t.cols);
+    h = Fnv1aField(t.name, h);
+    h = Fnv1aInt64(t.rows, h);
+    h = Fnv1aInt64(t.cols, h);
   }
   return h;
 }
@@ -114,7 +98,7 @@ void Params<T>::SetZero() {
 template <typename T>
 void Params<T>::InitFromSeed(uint64_t seed) {
   for (const TensorInfo& t : layout_->tensors()) {
-    const uint64_t key = SplitMix64(FnvString(kFnvOffset, t.name) ^ SplitMix64(seed));
+    const uint64_t key = SplitMix64(Fnv1aField(t.name) ^ SplitMix64(seed));
     T* dst = data_.data() + t.offset;
     const size_t n = t.size();
     for (size_t i = 0; i < n; ++i) {

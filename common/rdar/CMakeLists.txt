@@ -1,4 +1,4 @@
-# RDAR learning core (issue 6): sampling, V-trace, loss, unrolls; model and learner on rdar_nn.
+# RDAR learning core: sampling, V-trace, loss, unrolls; model and learner on rdar_nn.
 # No DDS in any of these targets.
 rdar_library(rdar_rl SOURCES rl_options.cc sampling.cc vtrace.cc loss.cc unroll.cc
   DEPS rdar_core rdar_scene Eigen3::Eigen)

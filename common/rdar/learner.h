@@ -1,4 +1,4 @@
-// The learner core (issue 6, DESIGN.md §2): admits unrolls (validating them and counting the
+// The learner core: admits unrolls (validating them and counting the
 // refused ones by reason), forms batches, recomputes π^R and V on them with the current weights,
 // computes the V-trace loss and its gradients through the RDAR model, clips the global gradient
 // norm and applies Adam; counts versions (one per update), reports throughput, policy lag and every

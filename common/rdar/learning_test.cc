@@ -1,4 +1,4 @@
-// "Learning works" (issue 6): a synthetic contextual bandit. Each scene has 8–12 agents; the two
+// "Learning works": a synthetic contextual bandit. Each scene has 8–12 agents; the two
 // pedestrians IN FRONT of the ego (x > 0) are the relevant ones, among distractors that share one
 // of the two features (pedestrians behind, vehicles in front). The reward of a step is the fraction
 // of relevant agents inside the k-sample. Actors sample with Gumbel top-k from the current

@@ -1,4 +1,4 @@
-// The RDAR loss (paper eq. 5–9, DESIGN.md §1) over a batch of unrolls, given the model's scores φ
+// The RDAR loss (paper eq. 5–9) over a batch of unrolls, given the model's scores φ
 // and values V for every scene: L = L_policy + λ_c L_critic + λ_e L_entropy + λ_s L_smooth, each
 // term reported separately, with gradients w.r.t. φ and V (the model backpropagates them).
 //   L_policy  = −mean_t[log π(a_t|s_t) · Â_t], Â_t = min(pg_ρ̄, π/μ)(r_t + γ_t v_{t+1} − V(s_t)),

@@ -1,4 +1,4 @@
-// Options of the RDAR learning core (DESIGN.md §1, paper §3–4): k-sample range, V-trace clipping
+// Options of the RDAR learning core (paper §3–4): k-sample range, V-trace clipping
 // and discount, loss weights, optimiser. Every field documents its unit and default; defaults are
 // the paper's where it gives one. Plain values; load at start-up from one thread.
 #pragma once

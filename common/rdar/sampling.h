@@ -1,4 +1,4 @@
-// Agent selection of the relevance policy (paper §3, DESIGN.md §1): masked softmax over the scores
+// Agent selection of the relevance policy (paper §3): masked softmax over the scores
 // φ of the present agents, Gumbel top-k sampling without replacement (training), greedy top-k
 // (deployment), the per-scenario random k, and the log-likelihood of an ordered k-sample with its
 // gradient w.r.t. φ. Absent agents never get probability mass and are never selected.

@@ -7,6 +7,8 @@
 
 #include <fmt/format.h>
 
+#include "common/core/hash.h"
+
 namespace rdar::scene {
 
 Status SceneSpec::Validate() const {
@@ -33,13 +35,8 @@ Status SceneSpec::LoadFrom(ConfigSection& s) {
 
 uint64_t SceneSpec::Hash() const {
   // FNV-1a over the layout constants; changes whenever a size or feature layout changes.
-  uint64_t h = 1469598103934665603ull;
-  auto mix = [&h](int64_t v) {
-    for (int i = 0; i < 8; ++i) {
-      h ^= static_cast<uint64_t>((v >> (8 * i)) & 0xff);
-      h *= 1099511628211ull;
-    }
-  };
+  uint64_t h = kFnv1aOffset;
+  auto mix = [&h](int64_t v) { h = Fnv1aInt64(v, h); };
   mix(1);  // layout version
   mix(max_agents); mix(max_road); mix(road_points); mix(route_points);
   mix(kEgoDim); mix(kAgentDim); mix(road_dim()); mix(kNumControls); mix(kNumAgentTypes); mix(kNumLaneKinds);

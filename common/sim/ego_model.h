@@ -14,7 +14,7 @@
 namespace rdar::sim {
 
 // The driving action. accel: m/s², longitudinal (negative brakes). curvature: 1/m of the path,
-// positive turns left (κ = tan(steer)/wheelbase for a bicycle with steering angle `steer`).
+// positive turns left (for a bicycle with wheelbase L and front-wheel angle δ, κ = tan(δ)/L).
 struct Action {
   double accel = 0;
   double curvature = 0;

@@ -1,6 +1,6 @@
 // The simulator-independent half of an episode: the static map (lanes, drivable area), the ego
-// route with its stop lines, the agent slot map, observation extraction (DESIGN.md §3), driving
-// events, comfort and reward (§4) and the expert controller. SumoSimulator and FakeSimulator fill
+// route with its stop lines, the agent slot map, observation extraction, driving
+// events, comfort and reward (the paper's Table 1 metrics) and the expert controller. SumoSimulator and FakeSimulator fill
 // a WorldState each step and let EpisodeCore do the rest, so both produce identical semantics.
 // Not thread-safe; owned by one simulator.
 #pragma once

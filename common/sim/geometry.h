@@ -1,4 +1,4 @@
-// Plane geometry for the simulator's own event detection (DESIGN.md §4): oriented boxes and their
+// Plane geometry for the simulator's own event detection: oriented boxes and their
 // overlap (separating axes), polylines with arc length and projection, point-in-polygon, the
 // ego-frame transform, and the drivable area (car lanes + junction shapes) with a grid index.
 // Plain values and const queries; a built DrivableArea may be queried from several threads.

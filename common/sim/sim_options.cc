@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include "common/core/log.h"
+
 namespace rdar::sim {
 
 Status EventOptions::LoadFrom(ConfigSection& s) {
@@ -98,6 +100,8 @@ Status ExpertOptions::Validate() const {
 }
 
 Status SimOptions::LoadFrom(ConfigSection& s) {
+  backend_given = s.Has("backend");
+  RDAR_RETURN_IF_ERROR(s.Read("backend", &backend));
   RDAR_RETURN_IF_ERROR(s.Read("step_s", &step_s));
   RDAR_RETURN_IF_ERROR(s.Read("episode_steps", &episode_steps));
   RDAR_RETURN_IF_ERROR(s.Read("warmup_s", &warmup_s));
@@ -119,6 +123,8 @@ Status SimOptions::LoadFrom(ConfigSection& s) {
 }
 
 Status SimOptions::Validate() const {
+  if (backend != "sumo" && backend != "fake")
+    return Status::InvalidArgument(fmt::format("key 'sim.backend' = '{}': expected sumo | fake", backend));
   RDAR_RETURN_IF_ERROR(scene.Validate());
   RDAR_RETURN_IF_ERROR(CheckRange("sim.step_s", step_s, 0.01, 2));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.episode_steps", episode_steps, 1, 100000));
@@ -132,6 +138,17 @@ Status SimOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(comfort.Validate());
   RDAR_RETURN_IF_ERROR(reward.Validate());
   RDAR_RETURN_IF_ERROR(expert.Validate());
+  return Status::Ok();
+}
+
+Status ApplyDeprecatedBackend(const std::string& old_key, const std::string& old_value, SimOptions* so) {
+  if (old_value.empty()) return Status::Ok();
+  if (so->backend_given && so->backend != old_value) {
+    return Status::InvalidArgument(fmt::format("key '{}' = '{}' is the old name of 'sim.backend', which says '{}': remove '{}'",
+                                               old_key, old_value, so->backend, old_key));
+  }
+  log::Warn("key '{}' is deprecated: it is 'sim.backend' now (read as sim.backend: {})", old_key, old_value);
+  so->backend = old_value;
   return Status::Ok();
 }
 

@@ -1,5 +1,5 @@
 // Options of the simulator core (episode length, events, reward weights, comfort limits, expert
-// controller) with documented units, one loader and one Validate() (DESIGN.md §5). Plain values.
+// controller) with documented units, one loader and one Validate(). Plain values.
 #pragma once
 
 #include <string>
@@ -12,7 +12,7 @@
 
 namespace rdar::sim {
 
-// Event detection (DESIGN.md §4).
+// Event detection.
 struct EventOptions {
   double offroad_tolerance_m = 0.3;  // slack added to half a lane width (lane joints, bends)
   double stop_speed_mps = 0.5;       // "stopped" means speed below this…
@@ -85,6 +85,10 @@ struct ExpertOptions {
 
 // Everything the simulators share.
 struct SimOptions {
+  // Which simulator every process of the config runs (sim_workers, evaluators, rdar_eval):
+  // "sumo" (SUMO through libsumo) | "fake" (FakeSimulator: a scripted straight road, for tests).
+  std::string backend = "sumo";
+  bool backend_given = false;    // whether the config named sim.backend (set by LoadFrom)
   scene::SceneSpec scene;
   double step_s = 0.2;           // s per step (5 Hz)
   int episode_steps = 50;        // steps per episode (10 s)
@@ -105,5 +109,10 @@ struct SimOptions {
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };
+
+// The simulator setting under an old name (sim_worker.backend, evaluator.backend, eval.simulator;
+// `old_value` "" when the config does not have `old_key`): it becomes so->backend, with a
+// deprecation warning naming the new key; InvalidArgument when sim.backend is also given and differs.
+Status ApplyDeprecatedBackend(const std::string& old_key, const std::string& old_value, SimOptions* so);
 
 }  // namespace rdar::sim

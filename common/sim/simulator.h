@@ -1,4 +1,4 @@
-// The simulator seam (DESIGN.md §2, §5): reset(scenario, seed) → observation; step(action) →
+// The simulator seam: reset(scenario, seed) → observation; step(action) →
 // observation, reward, events, done. Implementations: SumoSimulator (libsumo in process, one per
 // process) and FakeSimulator (deterministic, cheap, for tests of other processes). Knows nothing
 // of DDS. Not thread-safe: one thread drives one Simulator.
@@ -31,7 +31,7 @@ struct EpisodeRequest {
   int episode_steps = -1;              // optional override of SimOptions::episode_steps
 };
 
-// Per-step driving events (DESIGN.md §4), computed by our own geometry.
+// Per-step driving events, computed by our own geometry.
 struct DrivingEvents {
   bool collision = false;   // a new overlap of the ego box with an agent box began this step
   bool off_road = false;    // centre or a corner outside car lanes + junction shapes this step
@@ -70,7 +70,7 @@ struct StepResult {
   Action expert_action;
 };
 
-// Episode metrics (DESIGN.md §4) accumulated since Reset.
+// Episode metrics accumulated since Reset.
 struct EpisodeSummary {
   int steps = 0;
   bool collision = false, off_road = false, red_light = false, stop_line = false;

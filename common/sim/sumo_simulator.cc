@@ -17,6 +17,7 @@
 #include <fmt/format.h>
 #include <libsumo/libsumo.h>
 
+#include "common/core/hash.h"
 #include "common/core/log.h"
 
 namespace rdar::sim {
@@ -268,8 +269,7 @@ Status SumoSimulator::AddExtraDemand(const EpisodeRequest& r, std::vector<std::s
                                       sumo_.extra_ped_period_s, begin, sumo_.extra_demand_duration_s);
   auto it = extra_routes_.find(key);
   if (it == extra_routes_.end()) {
-    uint64_t h = 1469598103934665603ull;
-    for (unsigned char c : key) h = (h ^ c) * 1099511628211ull;
+    const uint64_t h = Fnv1a(key);
     const fs::path dir = !sumo_.extra_demand_dir.empty() ? fs::path(sumo_.extra_demand_dir)
                          : !sumo_.state_cache_dir.empty() ? fs::path(sumo_.state_cache_dir) / "extra_demand"
                                                           : fs::temp_directory_path() / "rdar_extra_demand";
@@ -645,6 +645,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     const uint64_t mix = req.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E5ull;
     const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
     last_reset_from_cache_ = false;
+    last_reset_warmup_steps_ = 0;
     const std::string state = StatePath(req.scenario, "s", req.seed, warm);
     // A missing state is computed by one process at a time (the others wait, then load it): every
     // episode of this seed, in any process, starts from the same file. (SUMO's warm-up from a fresh
@@ -674,6 +675,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
       } else {
         DefineEgoType();
         for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
+        last_reset_warmup_steps_ += warm;
       }
       if (!state.empty()) {
         // Save, then start from the file like every later episode will (a continuation after
@@ -732,17 +734,20 @@ Status SumoSimulator::WarmFromCheckpoints(const EpisodeRequest& req, int base_st
       RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
       DefineEgoType();
       for (int i = 0; i < base_steps; ++i) libsumo::Simulation::step();
+      last_reset_warmup_steps_ += base_steps;
       RDAR_RETURN_IF_ERROR(SaveStateFile(path(0)));
       have = 0;
     }
     for (int c = have + 1; c <= target; ++c) {
       RDAR_RETURN_IF_ERROR(start_from(c - 1));
       for (int i = 0; i < every; ++i) libsumo::Simulation::step();
+      last_reset_warmup_steps_ += every;
       RDAR_RETURN_IF_ERROR(SaveStateFile(path(c)));
     }
   }
   RDAR_RETURN_IF_ERROR(start_from(target));
   for (int i = base_steps + target * every; i < warm; ++i) libsumo::Simulation::step();
+  last_reset_warmup_steps_ += std::max(0, warm - base_steps - target * every);
   return Status::Ok();
 }
 
@@ -776,9 +781,7 @@ std::string SumoSimulator::StatePath(const std::string& scenario, const char* ta
   for (const auto& a : sumo_.extra_args) key += "|" + a;
   if (sumo_.extra_bike_period_s > 0 || sumo_.extra_ped_period_s > 0)
     key += fmt::format("|xd{}|{}|{}", sumo_.extra_bike_period_s, sumo_.extra_ped_period_s, sumo_.extra_demand_duration_s);
-  // FNV-1a 64: stable across processes and builds (std::hash is not guaranteed to be).
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : key) h = (h ^ c) * 1099511628211ull;
+  const uint64_t h = Fnv1a(key);  // stable across processes and builds
   return (fs::path(sumo_.state_cache_dir) / fmt::format("{}_{}{}_{:016x}.xml", sc.filename().string(), tag, seed, h)).string();
 }
 

@@ -106,6 +106,9 @@ class SumoSimulator final : public Simulator {
   }
   // Whether the last Reset started from a cached state file (false: it ran the warm-up).
   bool last_reset_from_cache() const { return last_reset_from_cache_; }
+  // SUMO steps the last Reset simulated before inserting the ego (warm-up and checkpoints; 0 when
+  // it started from a cached state): what the state cache saves, counted rather than timed.
+  int last_reset_warmup_steps() const { return last_reset_warmup_steps_; }
 
  private:
   SumoSimulator(const SimOptions& options, const SumoOptions& sumo);
@@ -163,6 +166,7 @@ class SumoSimulator final : public Simulator {
   int route_counter_ = 0;
   double last_sumo_step_s_ = 0;
   bool last_reset_from_cache_ = false;
+  int last_reset_warmup_steps_ = 0;
   bool loaded_ = false;
 };
 

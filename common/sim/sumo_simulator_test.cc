@@ -165,11 +165,16 @@ TEST(SumoSimulator, StateCacheGivesFastReproducibleResets) {
   double first_s = 0, cached_s = 0;
   run(&a, &first_s);
   EXPECT_FALSE(Sim()->last_reset_from_cache());
+  const int first_warmup_steps = Sim()->last_reset_warmup_steps();
   int files = 0;
   for (const auto& e : fs::directory_iterator(cache)) files += e.path().extension() == ".xml";
   EXPECT_EQ(files, 1);
   run(&b, &cached_s);
   EXPECT_TRUE(Sim()->last_reset_from_cache());
+  // Faster because it simulates nothing before the ego enters: steps counted, not wall time
+  // (which a parallel ctest makes noise; the times are only printed).
+  EXPECT_GT(first_warmup_steps, 0);
+  EXPECT_EQ(Sim()->last_reset_warmup_steps(), 0);
   // The saved state keeps the pedestrians (SUMO drops persons unless --save-state.transportables),
   // so the ego starts where it would after the plain warm-up.
   auto again = Sim()->Reset({town, 9});
@@ -178,7 +183,6 @@ TEST(SumoSimulator, StateCacheGivesFastReproducibleResets) {
   EXPECT_EQ(libsumo::Person::getIDList().size(), persons_plain);
   EXPECT_EQ(libsumo::Vehicle::getLaneID("rdar_ego"), lane_plain);
   EXPECT_EQ(a, b);  // the first episode also started from the saved state
-  EXPECT_LT(cached_s, first_s);
   std::printf("reset with warm-up + save: %.0f ms, from the cache: %.0f ms\n", first_s * 1e3, cached_s * 1e3);
   Sim()->SetStateCacheDir("");
   fs::remove_all(cache);

@@ -1,5 +1,7 @@
 #include "common/testing/testing.h"
 
+#include "common/core/json.h"
+
 #include <chrono>
 #include <csignal>
 #include <cstdlib>
@@ -154,31 +156,131 @@ std::vector<std::string> ShmFiles() {
   return out;
 }
 
-std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before) {
-  std::set<std::string> old(before.begin(), before.end());
-  std::vector<std::string> fresh;
-  for (auto& n : ShmFiles()) {
-    // Only participant memory segments count: "fastrtps_port<N>" files are the per-port listening
-    // queues (and their "sem.…_mutex" semaphores) Fast DDS keeps for reuse (removed by
-    // `fastdds shm clean`), and "_el" are their locks.
-    if (!old.count(n) && n.find("_el") == std::string::npos && n.find("fastrtps_port") == std::string::npos) fresh.push_back(n);
-  }
-  if (fresh.empty()) return fresh;
+namespace {
+
+bool IsParticipantSegment(const std::string& n) {
+  // "fastrtps_port<N>" files are the per-port listening queues (and their "sem.…_mutex"
+  // semaphores) Fast DDS keeps for reuse (removed by `fastdds shm clean`), and "_el" are their locks.
+  return n.find("_el") == std::string::npos && n.find("fastrtps_port") == std::string::npos;
+}
+
+// /dev/shm names mapped by process `pid` (every live process when pid ≤ 0).
+std::set<std::string> MappedShm(pid_t pid) {
   std::set<std::string> mapped;
-  std::error_code ec;
-  for (auto& p : std::filesystem::directory_iterator("/proc", ec)) {
-    std::ifstream maps(p.path() / "maps");
+  auto read = [&mapped](const std::filesystem::path& proc) {
+    std::ifstream maps(proc / "maps");
     std::string line;
     while (std::getline(maps, line)) {
       auto pos = line.find("/dev/shm/");
       if (pos != std::string::npos) mapped.insert(line.substr(pos + 9));
     }
+  };
+  if (pid > 0) {
+    read(std::filesystem::path("/proc") / std::to_string(pid));
+    return mapped;
   }
-  std::vector<std::string> leaked;
-  for (auto& n : fresh) {
-    if (!mapped.count(n)) leaked.push_back(n);
+  std::error_code ec;
+  for (auto& p : std::filesystem::directory_iterator("/proc", ec)) read(p.path());
+  return mapped;
+}
+
+}  // namespace
+
+std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before) {
+  std::set<std::string> old(before.begin(), before.end());
+  std::vector<std::string> fresh;
+  for (auto& n : ShmFiles()) {
+    if (!old.count(n) && IsParticipantSegment(n)) fresh.push_back(n);
   }
-  return leaked;
+  if (fresh.empty()) return fresh;
+  return UnmappedShmFiles(fresh);
+}
+
+std::vector<std::string> ShmSegmentsMappedBy(pid_t pid) {
+  std::vector<std::string> out;
+  for (const auto& n : MappedShm(pid)) {
+    if (n.rfind("fastrtps_", 0) == 0 && IsParticipantSegment(n)) out.push_back(n);
+  }
+  return out;
+}
+
+std::vector<std::string> UnmappedShmFiles(const std::vector<std::string>& names) {
+  const std::set<std::string> mapped = MappedShm(-1);
+  std::vector<std::string> out;
+  std::error_code ec;
+  for (const auto& n : names) {
+    if (!mapped.count(n) && std::filesystem::exists(std::filesystem::path("/dev/shm") / n, ec)) out.push_back(n);
+  }
+  return out;
+}
+
+std::vector<std::string> ReleasedShmFiles(const std::vector<std::string>& names) {
+  const std::set<std::string> mapped = MappedShm(-1);
+  std::vector<std::string> out;
+  for (const auto& n : names) {
+    if (!mapped.count(n)) out.push_back(n);
+  }
+  return out;
+}
+
+bool UdpPortBound(pid_t pid, int port) {
+  // Lines: "sl local_address rem_address st ...", local_address = HEXIP:HEXPORT.
+  for (const char* table : {"udp", "udp6"}) {
+    std::ifstream f("/proc/" + std::to_string(pid) + "/net/" + table);
+    std::string line;
+    std::getline(f, line);  // header
+    while (std::getline(f, line)) {
+      std::istringstream in(line);
+      std::string sl, local;
+      in >> sl >> local;
+      const auto colon = local.rfind(':');
+      if (colon != std::string::npos && std::stoi(local.substr(colon + 1), nullptr, 16) == port) return true;
+    }
+  }
+  return false;
+}
+
+bool WaitFor(const std::function<bool()>& pred, double timeout_s, double poll_s) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (std::chrono::steady_clock::now() < end) {
+    if (pred()) return true;
+    std::this_thread::sleep_for(std::chrono::duration<double>(poll_s));
+  }
+  return pred();
+}
+
+namespace {
+// Calls f(line) for every complete JSON object line of the file.
+template <typename F>
+void ForEachJsonLine(const std::string& path, F f) {
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    const Json j = ParseJson(line);
+    if (!j.is_discarded() && j.is_object()) f(j);  // a line being written is skipped
+  }
+}
+bool From(const Json& j, const std::string& role, const std::string& id) {
+  return j.value("role", "") == role && j.value("id", "") == id;
+}
+}  // namespace
+
+double LastMonitorMetric(const std::string& jsonl, const std::string& role, const std::string& id, const std::string& metric) {
+  double v = -1;
+  ForEachJsonLine(jsonl, [&](const Json& j) {
+    if (j.value("type", "") != "throughput" || !From(j, role, id)) return;
+    auto m = j.find("metrics");
+    if (m == j.end() || !m->is_object()) return;
+    auto x = m->find(metric);
+    if (x != m->end() && x->is_number()) v = x->get<double>();
+  });
+  return v;
+}
+
+bool MonitorSaw(const std::string& jsonl, const std::string& role, const std::string& id) {
+  bool seen = false;
+  ForEachJsonLine(jsonl, [&](const Json& j) { seen = seen || From(j, role, id); });
+  return seen;
 }
 
 std::string BinaryPath(const std::string& name) {

@@ -3,6 +3,7 @@
 // Not thread-safe: use from the test's main thread.
 #pragma once
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -59,6 +60,22 @@ std::vector<std::string> ShmFiles();
 // process maps: segments leaked by a process that has exited (robust to other processes using SHM
 // at the same time).
 std::vector<std::string> LeakedShmFiles(const std::vector<std::string>& before);
+// Fast DDS participant segments (not the per-port queue files) that process `pid` maps now: its
+// own segment and those of the peers it writes to.
+std::vector<std::string> ShmSegmentsMappedBy(pid_t pid);
+// Those of `names` that still exist in /dev/shm and that no live process maps.
+std::vector<std::string> UnmappedShmFiles(const std::vector<std::string>& names);
+// Those of `names` that no live process maps (whether a peer has already removed the file or not).
+std::vector<std::string> ReleasedShmFiles(const std::vector<std::string>& names);
+// Whether a UDP socket is bound to local `port` in the network namespace of process `pid`
+// (read from /proc/<pid>/net/udp): a server is listening, without parsing its output.
+bool UdpPortBound(pid_t pid, int port);
+// Polls `pred` every `poll_s` until it holds or `timeout_s` passes; returns its last value.
+bool WaitFor(const std::function<bool()>& pred, double timeout_s, double poll_s = 0.1);
+// The monitor's JSON lines (monitor --jsonl): the latest value of throughput metric `metric` of
+// process role/id, or -1 when it has not reported it; and whether any line came from role/id.
+double LastMonitorMetric(const std::string& jsonl, const std::string& role, const std::string& id, const std::string& metric);
+bool MonitorSaw(const std::string& jsonl, const std::string& role, const std::string& id);
 // Path of a built binary (build/bin/<name>).
 std::string BinaryPath(const std::string& name);
 

@@ -3,7 +3,9 @@
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
 #include <fastdds/rtps/attributes/ServerAttributes.h>
+#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 #include <fastrtps/utils/IPLocator.h>
+#include <fastrtps/xmlparser/XMLProfileManager.h>
 
 #include "common/core/log.h"
 
@@ -47,6 +49,20 @@ Result<std::unique_ptr<Participant>> Participant::Create(const ExperimentOptions
     return Status::NotFound(fmt::format("QoS file '{}' has no participant profile '{}'", qos_file, profiles::kParticipant));
   }
   qos.name(name);
+  if (options.network != "loopback") {
+    // The profile's UDP transport is the loopback one; the other comes from the same file.
+    const std::string id = UdpTransportId(options.network);
+    auto udp = eprosima::fastrtps::xmlparser::XMLProfileManager::getTransportById(id);
+    if (!udp) return Status::NotFound(fmt::format("QoS file '{}' has no transport '{}' (experiment.network: {})", qos_file, id, options.network));
+    bool replaced = false;
+    for (auto& t : qos.transport().user_transports) {
+      if (dynamic_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor*>(t.get())) {
+        t = udp;
+        replaced = true;
+      }
+    }
+    if (!replaced) qos.transport().user_transports.push_back(udp);
+  }
   if (!options.discovery_server.empty()) {
     // Client of a Fast DDS discovery server (server id 0's well-known GUID prefix).
     const auto colon = options.discovery_server.rfind(':');

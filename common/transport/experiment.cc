@@ -16,6 +16,7 @@ Status ExperimentOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("topic_prefix", &topic_prefix));
   RDAR_RETURN_IF_ERROR(s.Read("qos_file", &qos_file));
   RDAR_RETURN_IF_ERROR(s.Read("discovery_server", &discovery_server));
+  RDAR_RETURN_IF_ERROR(s.Read("network", &network));
   RDAR_RETURN_IF_ERROR(s.Read("run_dir", &run_dir));
   if (!qos_file.empty() && std::filesystem::path(qos_file).is_relative()) {
     qos_file = (std::filesystem::path(s.file()).parent_path() / qos_file).lexically_normal().string();
@@ -32,7 +33,15 @@ Status ExperimentOptions::Validate() const {
           "key 'experiment.topic_prefix' = '{}': only letters, digits, '_' and '-' are allowed", topic_prefix));
     }
   }
+  if (network != "loopback" && network != "any") {
+    return Status::InvalidArgument(fmt::format("key 'experiment.network' = '{}': expected loopback | any", network));
+  }
   std::string q = ResolveQosFile(*this);
+  if (std::filesystem::path(q).filename() == "rdar_qos_network.xml" && !std::filesystem::exists(q)) {
+    return Status::NotFound(fmt::format(
+        "key 'experiment.qos_file': '{}' no longer exists: configs/qos/rdar_qos.xml holds both transports; "
+        "drop qos_file and set 'experiment.network: any'", q));
+  }
   if (q.empty() || !std::filesystem::exists(q)) {
     return Status::NotFound(fmt::format("key 'experiment.qos_file': QoS profile file '{}' does not exist", q));
   }
@@ -43,6 +52,8 @@ Status ExperimentOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckNonEmpty("experiment.run_dir", run_dir));
   return Status::Ok();
 }
+
+const char* UdpTransportId(const std::string& network) { return network == "any" ? "rdar_udp_network" : "rdar_udp"; }
 
 std::string ResolveQosFile(const ExperimentOptions& options) {
   if (!options.qos_file.empty()) return options.qos_file;

@@ -20,6 +20,10 @@ struct ExperimentOptions {
   std::string qos_file;
   // "IP:PORT" of a Fast DDS discovery server, or "" for the profile's discovery (simple / SHM).
   std::string discovery_server;
+  // Where UDP goes: "loopback" (this machine only: the profile's transport rdar_udp) or "any"
+  // (every interface, for experiments over several machines: transport rdar_udp_network of the
+  // same QoS file). Shared memory is used between processes of one machine either way.
+  std::string network = "loopback";
   // Folder where processes write logs, checkpoints and results.
   std::string run_dir = "runs/default";
 
@@ -29,5 +33,7 @@ struct ExperimentOptions {
 
 // The QoS file actually used: options.qos_file resolved, or the built-in default.
 std::string ResolveQosFile(const ExperimentOptions& options);
+// Transport id (in the QoS file) of the UDP transport for `network` ("loopback" | "any").
+const char* UdpTransportId(const std::string& network);
 
 }  // namespace rdar::transport

@@ -43,7 +43,7 @@ scene::Scene FullScene(const scene::SceneSpec& spec, int seed) {
 TEST(IdlRoundTrip, EveryType) {
   msg::DriveCommand c;
   c.worker_id("w1"); c.actor_id("a0"); c.kind(msg::CMD_STEP); c.request_seq(7); c.episode_id(3);
-  c.scenario_seed(11); c.scenario_set("train"); c.accel(-1.5f); c.steer(0.02f);
+  c.scenario_seed(11); c.scenario_set("train"); c.accel(-1.5f); c.curvature(0.02f);
   EXPECT_EQ(RoundTrip<msg::DriveCommandPubSubType>(c), c);
 
   scene::SceneSpec spec;

@@ -1,9 +1,11 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- RDAR QoS profiles (Fast DDS 2.9). Fixes the defaults that fail silently with large samples
-     (see shared notes): 32 MiB SHM segment, 4 MiB UDP socket buffers, 3 s lease, reliable
-     KEEP_ALL trajectories, TRANSIENT_LOCAL + KEEP_LAST 1 weights on BOTH writer and reader.
-     This file keeps UDP on loopback only (one machine). For several machines use
-     rdar_qos_network.xml (same profiles, UDP on every interface). -->
+<!-- RDAR QoS profiles (Fast DDS 2.9). Fixes the defaults that fail silently with large samples:
+     32 MiB SHM segment (the default 0.5 MiB cannot hold a trajectory or a weight snapshot),
+     4 MiB UDP socket buffers, 3 s lease, reliable KEEP_ALL trajectories, TRANSIENT_LOCAL +
+     KEEP_LAST 1 weights on BOTH writer and reader.
+     One machine or several: the participant profile's UDP transport is rdar_udp (loopback only);
+     with `experiment.network: any` in the config, the participant uses rdar_udp_network instead
+     (every interface; common/transport/dds.cc swaps the one for the other). Nothing else differs. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
@@ -21,6 +23,13 @@
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>
+      </transport_descriptor>
+      <!-- experiment.network: any (several machines): rdar_udp without the loopback restriction. -->
+      <transport_descriptor>
+        <transport_id>rdar_udp_network</transport_id>
+        <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
     </transport_descriptors>
 

@@ -75,10 +75,10 @@ Status ActorCore::AddEndpoint(std::unique_ptr<EnvEndpoint> ep) {
   return Status::Ok();
 }
 
-void ActorCore::RemoveEndpoint(const std::string& id, const std::string& why) {
+void ActorCore::RemoveEndpoint(const std::string& id, const Status& why) {
   auto it = slots_.find(id);
   if (it == slots_.end()) return;
-  log::Warn("dropping sim worker '{}' ({}): its unfinished unroll of {} steps is discarded", id, why,
+  log::Warn("dropping sim worker '{}' ({}): its unfinished unroll of {} steps is discarded", id, why.ToString(),
             it->second.buf.k.size());
   slots_.erase(it);
   ++stats_.dropped_endpoints;
@@ -167,33 +167,31 @@ void ActorCore::OnAnswer(Slot* s, EnvObservation&& o, std::vector<rl::Unroll>* o
 
 int ActorCore::Tick(std::vector<rl::Unroll>* out) {
   int answered = 0;
-  std::vector<std::string> lost;
+  std::vector<std::pair<std::string, Status>> lost;  // endpoint id, why
   for (auto& [id, s] : slots_) {
     if (!s.awaiting) continue;
     EnvObservation o;
     Status err;
     if (s.ep->Poll(&o, &err)) {
       if (!err.ok()) {
-        if (s.awaiting_reset && err.message().find("owned by") == std::string::npos &&
+        // A reset that failed on this worker (not one owned by another actor): another scenario.
+        if (s.awaiting_reset && !err.IsPermissionDenied() &&
             ++s.reset_failures < kMaxResetFailures) {
           ++stats_.reset_failures;
           log::Warn("reset on '{}' failed ({}); trying another scenario", id, err.ToString());
           StartEpisode(&s);
           continue;
         }
-        lost.push_back(id + "|" + err.ToString());
+        lost.emplace_back(id, err);
         continue;
       }
       answered += s.awaiting_reset ? 0 : 1;
       OnAnswer(&s, std::move(o), out);
     } else if (s.ep->PendingSeconds() > opt_.stall_timeout_s) {
-      lost.push_back(id + "|stalled for " + fmt::format("{:.1f}", s.ep->PendingSeconds()) + " s");
+      lost.emplace_back(id, Status::Timeout(fmt::format("stalled for {:.1f} s", s.ep->PendingSeconds())));
     }
   }
-  for (const auto& l : lost) {
-    const auto bar = l.find('|');
-    RemoveEndpoint(l.substr(0, bar), l.substr(bar + 1));
-  }
+  for (const auto& [id, why] : lost) RemoveEndpoint(id, why);
   if (!has_weights_) return answered;
 
   // Every endpoint whose current state is not yet acted on: one batched inference.

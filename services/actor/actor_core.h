@@ -1,4 +1,4 @@
-// The actor's core, without DDS (DESIGN.md §2): drives several simulators at once through
+// The actor's core, without DDS: drives several simulators at once through
 // EnvEndpoints — while some simulate it infers for the others, batching π^R and π^D over every
 // endpoint that answered — samples k per scenario and the k-sample by Gumbel top-k, assembles
 // unrolls of T steps (T+1 scenes) tagged with the behaviour policy version, and takes new weights
@@ -62,7 +62,7 @@ class ActorCore {
   // Starts an episode on a new endpoint (its reset is sent at once).
   Status AddEndpoint(std::unique_ptr<EnvEndpoint> ep);
   // Drops an endpoint and everything it had not yet published.
-  void RemoveEndpoint(const std::string& id, const std::string& why);
+  void RemoveEndpoint(const std::string& id, const Status& why);
   bool HasEndpoint(const std::string& id) const { return slots_.count(id) > 0; }
   std::vector<std::string> EndpointIds() const;
 

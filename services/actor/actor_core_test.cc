@@ -64,6 +64,34 @@ WeightSnapshotData Snap(const nn::Params<float>& p, uint64_t version) {
   return s;
 }
 
+// Refuses every reset with `refusal` (the kind the DDS endpoint gives a sim_worker's refusal code).
+class RefusingEndpoint final : public EnvEndpoint {
+ public:
+  // `resets` counts the resets sent; it outlives the endpoint, which the actor destroys when it drops it.
+  RefusingEndpoint(std::string id, Status refusal, std::shared_ptr<int> resets)
+      : resets(std::move(resets)), id_(std::move(id)), refusal_(std::move(refusal)) {}
+  const std::string& id() const override { return id_; }
+  Status SendReset(const std::string&, uint64_t) override {
+    ++*resets;
+    pending_ = true;
+    return Status::Ok();
+  }
+  Status SendStep(const sim::Action&) override { return Status::Ok(); }
+  bool Poll(EnvObservation*, Status* error) override {
+    if (!pending_) return false;
+    pending_ = false;
+    *error = refusal_;
+    return true;
+  }
+  double PendingSeconds() const override { return 0; }
+  std::shared_ptr<int> resets;
+
+ private:
+  std::string id_;
+  Status refusal_;
+  bool pending_ = false;
+};
+
 struct Fixture {
   scene::SceneSpec spec;
   std::shared_ptr<const rl::RdarModel> model;
@@ -175,7 +203,7 @@ TEST(ActorCore, StalledEndpointIsDroppedWithItsPartialUnroll) {
   // The other endpoint goes on; dropping it mid-unroll publishes nothing of it.
   const size_t before = out.size();
   for (int i = 0; i < 3; ++i) actor.Tick(&out);
-  actor.RemoveEndpoint("w0", "test");
+  actor.RemoveEndpoint("w0", Status::Aborted("test"));
   for (int i = 0; i < 10; ++i) actor.Tick(&out);
   EXPECT_EQ(out.size(), before);
   EXPECT_EQ(actor.stats().endpoints, 0);
@@ -260,6 +288,29 @@ TEST(ActorCore, ActorEvaluatorAndDriveReportDriveTheSameDecodedAction) {
       EXPECT_DOUBLE_EQ(a.curvature, want.curvature);
     }
   }
+
+TEST(ActorCore, RefusalByCodeOwnedElsewhereDropsFailedResetRetries) {
+  Fixture f;
+  ActorOptions o;
+  FakeClock clock;
+  ActorCore actor(o, f.model, f.driver, 1, 4, 16, "actor/2", clock);
+  auto owned_resets = std::make_shared<int>(0), failing_resets = std::make_shared<int>(0);
+  ASSERT_TRUE(actor.AddEndpoint(std::make_unique<RefusingEndpoint>("owned", Status::PermissionDenied("refused: someone else's"), owned_resets)).ok());
+  ASSERT_TRUE(actor.AddEndpoint(std::make_unique<RefusingEndpoint>(
+                  "failing", Status::Unavailable("refused: owned by nobody, reset failed"), failing_resets)).ok());
+  std::vector<rl::Unroll> out;
+  actor.Tick(&out);
+  // Owned by another actor: dropped at once, no other scenario tried (the words do not matter).
+  EXPECT_FALSE(actor.HasEndpoint("owned"));
+  EXPECT_EQ(*owned_resets, 1);
+  // A failed reset, even one whose text says "owned by": another scenario, then dropped after
+  // the allowed failures.
+  ASSERT_TRUE(actor.HasEndpoint("failing"));
+  EXPECT_EQ(*failing_resets, 2);
+  for (int i = 0; i < 20 && actor.HasEndpoint("failing"); ++i) actor.Tick(&out);
+  EXPECT_FALSE(actor.HasEndpoint("failing"));
+  EXPECT_EQ(actor.stats().dropped_endpoints, 2u);
+  EXPECT_GT(actor.stats().reset_failures, 0u);
 }
 
 }  // namespace

@@ -114,11 +114,11 @@ class ActorService final : public service::Service {
       // A worker that restarted (new pid) lost our episode: drop it now rather than at the stall
       // timeout, and claim it again below.
       if (mine && claimed_pid_.count(id) && claimed_pid_[id] != h.pid()) {
-        core_->RemoveEndpoint(id, "restarted (pid " + std::to_string(h.pid()) + ")");
+        core_->RemoveEndpoint(id, Status::Aborted("restarted (pid " + std::to_string(h.pid()) + ")"));
         mine = false;
       }
       if (!h.owner().empty() && h.owner() != name_) {
-        if (mine) core_->RemoveEndpoint(id, "owned by " + h.owner());
+        if (mine) core_->RemoveEndpoint(id, Status::PermissionDenied("owned by " + h.owner()));
         continue;
       }
       if (mine || h.state() == msg::HEALTH_STOPPING) continue;

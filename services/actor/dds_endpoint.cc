@@ -66,7 +66,7 @@ Status DdsEnvEndpoint::SendStep(const sim::Action& action) {
   msg::DriveCommand c;
   c.kind(msg::CMD_STEP);
   c.accel(static_cast<float>(action.accel));
-  c.steer(static_cast<float>(action.curvature));
+  c.curvature(static_cast<float>(action.curvature));
   return Send(std::move(c));
 }
 
@@ -85,8 +85,13 @@ bool DdsEnvEndpoint::Poll(EnvObservation* out, Status* error) {
     if (in_.actor_id() != actor_ || in_.request_seq() != seq_) continue;  // another actor's, or stale
     pending_ = false;
     bytes_in_ += msg::Observation::getCdrSerializedSize(in_);
-    if (!in_.error().empty()) {
-      *error = Status::Unavailable(fmt::format("sim worker '{}' refused request {}: {}", worker_, seq_, in_.error()));
+    if (in_.refusal() != msg::REFUSAL_NONE) {
+      const std::string why = fmt::format("sim worker '{}' refused request {}: {}", worker_, seq_, in_.error());
+      switch (in_.refusal()) {
+        case msg::REFUSAL_OWNED: *error = Status::PermissionDenied(why); break;
+        case msg::REFUSAL_BAD_COMMAND: *error = Status::InvalidArgument(why); break;
+        default: *error = Status::Unavailable(why); break;
+      }
       return true;
     }
     if (in_.spec_hash() != spec_.Hash()) {

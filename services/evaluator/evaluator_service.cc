@@ -1,4 +1,4 @@
-// evaluator: closed-loop evaluation of the relevance policy during training (DESIGN.md §2). Runs
+// evaluator: closed-loop evaluation of the relevance policy during training. Runs
 // its own simulator (one SUMO per process), episodes on a fixed list of evaluation scenarios and
 // seeds with greedy top-k for each configured k, and hot-reloads weights from the parameter server
 // between episodes — never mid-episode, without restarting; the version used is recorded with
@@ -11,6 +11,7 @@
 #include <fmt/format.h>
 
 #include "common/core/clock.h"
+#include "common/core/json.h"
 #include "common/core/log.h"
 #include "common/eval/metrics.h"
 #include "common/eval/runner.h"
@@ -31,7 +32,7 @@ namespace {
 namespace fs = std::filesystem;
 
 struct EvaluatorOptions {
-  std::string backend = "sumo";        // "sumo" | "fake" (FakeSimulator: tests)
+  std::string legacy_backend;          // the old name of sim.backend ("" when absent)
   std::string scenario_sets;           // sets.yaml of rdar_scenarios; "" = <run_dir>/scenarios/sets.yaml
   std::vector<std::string> scenarios;  // alternatively: explicit scenario paths (seeds 0..episodes-1)
   int episodes = 8;                    // evaluation (scenario, seed) pairs used per version, ≥ 1
@@ -45,7 +46,7 @@ struct EvaluatorOptions {
   bool finish_set = false;
 
   Status LoadFrom(ConfigSection& s) {
-    RDAR_RETURN_IF_ERROR(s.Read("backend", &backend));
+    RDAR_RETURN_IF_ERROR(s.Read("backend", &legacy_backend));
     RDAR_RETURN_IF_ERROR(s.Read("scenario_sets", &scenario_sets));
     RDAR_RETURN_IF_ERROR(s.Read("scenarios", &scenarios));
     RDAR_RETURN_IF_ERROR(s.Read("episodes", &episodes));
@@ -58,9 +59,6 @@ struct EvaluatorOptions {
     return Status::Ok();
   }
   Status Validate() const {
-    if (backend != "sumo" && backend != "fake") {
-      return Status::InvalidArgument(fmt::format("key 'evaluator.backend' = '{}': expected 'sumo' or 'fake'", backend));
-    }
     RDAR_RETURN_IF_ERROR(CheckRange("evaluator.episodes", episodes, 1, 1e6));
     if (k.empty()) return Status::InvalidArgument("key 'evaluator.k': expected a non-empty list of agent counts");
     for (int v : k) RDAR_RETURN_IF_ERROR(CheckRange("evaluator.k", v, 1, 1024));
@@ -69,10 +67,12 @@ struct EvaluatorOptions {
   }
 };
 
-// Every result records the weight version that produced it and when the episode ran.
-std::string WithVersion(const std::string& json_line, uint64_t version, int64_t start_ns, int64_t end_ns) {
-  return "{\"version\":" + std::to_string(version) + ",\"start_unix_ns\":" + std::to_string(start_ns) +
-         ",\"end_unix_ns\":" + std::to_string(end_ns) + "," + json_line.substr(1);
+// Every result records the weight version that produced it and when the episode ran (first, then
+// the record's own keys).
+std::string WithVersion(const eval::EpisodeRecord& r, uint64_t version, int64_t start_ns, int64_t end_ns) {
+  Json j = {{"version", version}, {"start_unix_ns", start_ns}, {"end_unix_ns", end_ns}};
+  j.update(eval::ToJson(r));
+  return JsonLine(j);
 }
 
 class EvaluatorService final : public service::Service {
@@ -94,9 +94,12 @@ class EvaluatorService final : public service::Service {
 
     sim::SimOptions so;
     RDAR_ASSIGN_OR_RETURN(ConfigSection simsec, ctx.root->Section("sim"));
-    RDAR_RETURN_IF_ERROR(LoadAndValidate(simsec, &so));
+    RDAR_RETURN_IF_ERROR(so.LoadFrom(simsec));
+    RDAR_RETURN_IF_ERROR(simsec.Finish());
     so.scene = ctx.scene;
-    if (o.backend == "fake") {
+    RDAR_RETURN_IF_ERROR(sim::ApplyDeprecatedBackend("evaluator.backend", o.legacy_backend, &so));
+    RDAR_RETURN_IF_ERROR(so.Validate().WithContext(ctx.config_path.empty() ? "<defaults>" : ctx.config_path));
+    if (so.backend == "fake") {
       RDAR_ASSIGN_OR_RETURN(svc->sim_, sim::FakeSimulator::Create(so));
       for (int i = 0; i < o.episodes; ++i) svc->pairs_.emplace_back("fake", static_cast<uint64_t>(i));
     } else {
@@ -164,13 +167,14 @@ class EvaluatorService final : public service::Service {
           continue;
         }
         logs_[{scenario, seed}] = *log_rec;
-        results << WithVersion(eval::ToJsonLine(*log_rec), 0, t0, SystemClock::Get().UnixNanos()) << "\n";
+        results << WithVersion(*log_rec, 0, t0, SystemClock::Get().UnixNanos()) << "\n";
         continue;
       }
       ++next_job_;
       eval::RunnerOptions ro;
       ro.k = k;
       const int64_t t0 = SystemClock::Get().UnixNanos();
+      log::Debug("v{} episode started: {} seed {} k {}", version_, scenario, seed, k);
       auto rec = eval::RunEpisode(sim_.get(), *driver_, scorer_.get(), req, ro);
       if (!rec.ok()) {
         log::Warn("episode {} seed {} k {} failed: {}", scenario, seed, k, rec.status().ToString());
@@ -178,7 +182,7 @@ class EvaluatorService final : public service::Service {
         continue;
       }
       records_.push_back(*rec);
-      results << WithVersion(eval::ToJsonLine(*rec), version_, t0, SystemClock::Get().UnixNanos()) << "\n";
+      results << WithVersion(*rec, version_, t0, SystemClock::Get().UnixNanos()) << "\n";
       results.flush();
       reporter_->Count("episodes", 1);
       reporter_->Count("env_steps", rec->steps);
@@ -245,13 +249,10 @@ class EvaluatorService final : public service::Service {
       add("progress_ratio", m.progress_ratio, m.progress_n);
       Status st = reports_->Write(rep, 1.0);
       if (!st.ok()) log::Warn("eval report not published: {}", st.ToString());
-      std::string line = fmt::format("{{\"version\":{},\"complete\":{},\"method\":\"{}\",\"k\":{},\"episodes\":{}", report_version_,
-                                     complete ? "true" : "false", m.method, m.k, m.episodes);
-      for (const auto& c : rep.metrics()) {
-        line += fmt::format(",\"{}\":{{\"value\":{},\"ci_low\":{},\"ci_high\":{},\"count\":{}}}", c.name(), c.value(),
-                            c.ci_low(), c.ci_high(), c.count());
-      }
-      out << line << "}\n";
+      Json line = {{"version", report_version_}, {"complete", complete}, {"method", m.method}, {"k", m.k}, {"episodes", m.episodes}};
+      for (const auto& c : rep.metrics())
+        line[c.name()] = {{"value", c.value()}, {"ci_low", c.ci_low()}, {"ci_high", c.ci_high()}, {"count", c.count()}};
+      out << JsonLine(line) << "\n";
       log::Info("v{} {} k={}: {} episodes, collisions {:.3f} [{:.3f}, {:.3f}], progress ratio {:.3f}", report_version_,
                 m.method, m.k, m.episodes, m.collision.rate.value, m.collision.rate.low, m.collision.rate.high,
                 m.progress_ratio.value);

@@ -8,6 +8,7 @@
 
 #include <fmt/format.h>
 
+#include "common/core/json.h"
 #include "common/plot/plot.h"
 
 namespace rdar::monitor {
@@ -60,19 +61,14 @@ Status MonitorState::OpenSinks() {
 }
 
 namespace {
-std::string JsonStr(const std::string& s) {
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') o += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      o += fmt::format("\\u{:04x}", static_cast<int>(c));
-      continue;
-    }
-    o += c;
-  }
-  return o + "\"";
+std::string CsvNum(double v) { return std::isfinite(v) ? fmt::format("{}", v) : "null"; }
+// Seconds rounded to the millisecond, as the lines have always shown them.
+double Ms(double s) { return std::round(s * 1000.0) / 1000.0; }
+void WriteLine(std::FILE* f, const Json& j) {
+  // Non-finite numbers become null, as before.
+  std::fprintf(f, "%s\n", JsonLine(j).c_str());
+  std::fflush(f);
 }
-std::string JsonNum(double v) { return std::isfinite(v) ? fmt::format("{}", v) : "null"; }
 const char* StateName(int s) {
   switch (s) {
     case 0: return "STARTING";
@@ -97,19 +93,15 @@ void MonitorState::Ingest(const ProcessReport& r, double now_s) {
   row.last_seen_s = now_s;
   for (const auto& [m, v] : r.metrics) {
     Record(key, m, now_s, v);
-    if (csv_) std::fprintf(csv_, "%.3f,%s,%s,%s,%s\n", now_s, r.role.c_str(), r.id.c_str(), m.c_str(), JsonNum(v).c_str());
+    if (csv_) std::fprintf(csv_, "%.3f,%s,%s,%s,%s\n", now_s, r.role.c_str(), r.id.c_str(), m.c_str(), CsvNum(v).c_str());
   }
   if (jsonl_) {
-    std::string j = fmt::format("{{\"type\":\"throughput\",\"time_s\":{:.3f},\"role\":{},\"id\":{},\"host\":{},\"pid\":{},\"uptime_s\":{:.3f},\"metrics\":{{",
-                                now_s, JsonStr(r.role), JsonStr(r.id), JsonStr(r.host), r.pid, r.uptime_s);
-    bool first = true;
-    for (const auto& [m, v] : r.metrics) {
-      j += fmt::format("{}{}:{}", first ? "" : ",", JsonStr(m), JsonNum(v));
-      first = false;
-    }
-    std::fprintf(jsonl_, "%s}}\n", j.c_str());
+    Json j = {{"type", "throughput"}, {"time_s", Ms(now_s)}, {"role", r.role}, {"id", r.id},
+                                {"host", r.host}, {"pid", r.pid}, {"uptime_s", Ms(r.uptime_s)}};
+    Json& metrics = j["metrics"] = Json::object();
+    for (const auto& [m, v] : r.metrics) metrics[m] = v;
+    WriteLine(jsonl_, j);
   }
-  if (jsonl_) std::fflush(jsonl_);
   if (csv_) std::fflush(csv_);
 }
 
@@ -126,10 +118,8 @@ void MonitorState::Ingest(const HealthReport& h, double now_s) {
     row.last.pid = h.pid;
   }
   if (jsonl_) {
-    std::fprintf(jsonl_, "{\"type\":\"health\",\"time_s\":%.3f,\"role\":%s,\"id\":%s,\"state\":\"%s\",\"message\":%s,\"owner\":%s}\n",
-                 now_s, JsonStr(h.role).c_str(), JsonStr(h.id).c_str(), StateName(h.state), JsonStr(h.message).c_str(),
-                 JsonStr(h.owner).c_str());
-    std::fflush(jsonl_);
+    WriteLine(jsonl_, Json{{"type", "health"}, {"time_s", Ms(now_s)}, {"role", h.role}, {"id", h.id},
+                                             {"state", StateName(h.state)}, {"message", h.message}, {"owner", h.owner}});
   }
 }
 
@@ -139,16 +129,12 @@ void MonitorState::Ingest(const EvalSummary& e, double now_s) {
     eval_history_[e.method + " k=" + std::to_string(e.k) + "|" + m].emplace_back(static_cast<double>(e.version), v.value);
   }
   if (jsonl_) {
-    std::string j = fmt::format("{{\"type\":\"eval\",\"time_s\":{:.3f},\"evaluator\":{},\"version\":{},\"method\":{},\"k\":{},\"episodes\":{},\"metrics\":{{",
-                                now_s, JsonStr(e.evaluator_id), e.version, JsonStr(e.method), e.k, e.episodes);
-    bool first = true;
-    for (const auto& [m, v] : e.metrics) {
-      j += fmt::format("{}{}:{{\"value\":{},\"ci_low\":{},\"ci_high\":{},\"count\":{}}}", first ? "" : ",", JsonStr(m),
-                       JsonNum(v.value), JsonNum(v.low), JsonNum(v.high), v.count);
-      first = false;
-    }
-    std::fprintf(jsonl_, "%s}}\n", j.c_str());
-    std::fflush(jsonl_);
+    Json j = {{"type", "eval"}, {"time_s", Ms(now_s)}, {"evaluator", e.evaluator_id}, {"version", e.version},
+                                {"method", e.method}, {"k", e.k}, {"episodes", e.episodes}};
+    Json& metrics = j["metrics"] = Json::object();
+    for (const auto& [m, v] : e.metrics)
+      metrics[m] = {{"value", v.value}, {"ci_low", v.low}, {"ci_high", v.high}, {"count", v.count}};
+    WriteLine(jsonl_, j);
   }
 }
 

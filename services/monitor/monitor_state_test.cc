@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "common/core/json.h"
 #include "services/monitor/monitor_state.h"
 
 namespace rdar::monitor {
@@ -61,12 +62,22 @@ TEST(MonitorState, JsonLinesCsvAndCurves) {
   std::ifstream j(o.jsonl_path);
   std::string line;
   int lines = 0;
+  std::vector<Json> parsed;
   while (std::getline(j, line)) {
     ++lines;
-    EXPECT_EQ(line.front(), '{');
-    EXPECT_EQ(line.back(), '}');
+    parsed.push_back(ParseJson(line));
+    ASSERT_FALSE(parsed.back().is_discarded()) << line;
   }
   EXPECT_EQ(lines, 6);
+  // The keys (and their order) consumers read: type, time_s, role, id, ... metrics.
+  EXPECT_EQ(parsed[0]["type"], "throughput");
+  EXPECT_EQ(parsed[0].begin().key(), "type");
+  EXPECT_EQ(parsed[4]["time_s"].get<double>(), 4.0);
+  EXPECT_TRUE(parsed[0]["metrics"].is_object());
+  EXPECT_EQ(parsed[5]["type"], "eval");
+  EXPECT_EQ(parsed[5]["method"], "rdar");
+  EXPECT_DOUBLE_EQ(parsed[5]["metrics"]["collision_rate"]["value"].get<double>(), 0.1);
+  EXPECT_EQ(parsed[5]["metrics"]["collision_rate"]["count"].get<int>(), 20);
   std::ifstream c(o.csv_path);
   std::getline(c, line);
   EXPECT_EQ(line, "time_s,role,id,metric,value");

@@ -5,6 +5,8 @@
 // episode in flight is lost (never half-recorded, since answers are only written after the step).
 #include <filesystem>
 
+#include <fmt/format.h>
+
 #include "common/core/clock.h"
 #include "common/core/log.h"
 #include "common/service/reporter.h"
@@ -30,12 +32,27 @@ class SimWorkerService final : public service::Service {
       RDAR_RETURN_IF_ERROR(s.Finish());
     }
     sim_opt.scene = ctx.scene;
+    RDAR_RETURN_IF_ERROR(sim::ApplyDeprecatedBackend("sim_worker.backend", opt.legacy_backend, &sim_opt));
     if (Status v = sim_opt.Validate(); !v.ok()) return v.WithContext(ctx.config_path.empty() ? "<defaults>" : ctx.config_path);
+    // The simulator's own options: the top-level `sumo:` / `fake:` sections (sim_worker.sumo /
+    // sim_worker.fake are their old places).
+    auto shared = [&ctx](const char* key, bool nested_given, auto* opts) -> Status {
+      if (!ctx.root->Has(key)) {
+        if (nested_given) log::Warn("key 'sim_worker.{}' is deprecated: move it to the top-level '{}:' section", key, key);
+        return Status::Ok();
+      }
+      if (nested_given)
+        return Status::InvalidArgument(fmt::format("keys 'sim_worker.{}' and '{}': give these options once, in the top-level '{}:' section", key, key, key));
+      RDAR_ASSIGN_OR_RETURN(ConfigSection s, ctx.root->Section(key));
+      return LoadAndValidate(s, opts);
+    };
+    RDAR_RETURN_IF_ERROR(shared("sumo", opt.sumo_given, &opt.sumo));
+    RDAR_RETURN_IF_ERROR(shared("fake", opt.fake_given, &opt.fake));
 
     std::unique_ptr<sim::Simulator> sim;
     ScenarioCatalog catalog;
     std::string sets_path = opt.scenarios;
-    if (sets_path.empty() && opt.backend == "sumo") {
+    if (sets_path.empty() && sim_opt.backend == "sumo") {
       RDAR_ASSIGN_OR_RETURN(sets_path, EnsureDefaultScenarioSets(opt, ctx.experiment.run_dir));
     }
     if (!sets_path.empty()) {
@@ -45,7 +62,7 @@ class SimWorkerService final : public service::Service {
       log::Info("scenario sets {}: {} train towns, {} eval scenarios", sets_path, catalog.sets().train.size(),
                 catalog.sets().eval.size());
     }
-    if (opt.backend == "sumo") {
+    if (sim_opt.backend == "sumo") {
       sim::SumoOptions so = opt.sumo;
       if (!opt.state_cache) so.state_cache_dir.clear();
       else so.DefaultStateCacheDir(ctx.experiment.run_dir);
@@ -63,7 +80,7 @@ class SimWorkerService final : public service::Service {
     RDAR_ASSIGN_OR_RETURN(svc->obs_, svc->participant_->MakeWriter<msg::ObservationPubSubType>(
                                          transport::topics::SimObservation(ctx.id), transport::profiles::kCommandWriter));
     RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(*svc->participant_, ctx.role, ctx.id));
-    log::Info("backend {}, serving {} / {}", opt.backend, svc->cmd_->topic(), svc->obs_->topic());
+    log::Info("backend {}, serving {} / {}", sim_opt.backend, svc->cmd_->topic(), svc->obs_->topic());
     return std::unique_ptr<service::Service>(std::move(svc));
   }
 
@@ -127,7 +144,7 @@ int main(int argc, char** argv) {
       {"sim_worker",
        "RDAR simulator worker: one SUMO (or fake) simulator served over DDS. Answers every DriveCommand on "
        "sim/<id>/cmd with one Observation on sim/<id>/obs; claimed by the first RESET, refuses other actors, "
-       "freed by RELEASE or an owner silent for sim_worker.owner_timeout_s. Config: `sim_worker:` (backend, "
-       "scenarios, owner_timeout_s, report_period_s, sumo, fake, town) and `sim:` (common/sim/sim_options.h).",
+       "freed by RELEASE or an owner silent for sim_worker.owner_timeout_s. Config: `sim_worker:` ("
+       "scenarios, owner_timeout_s, report_period_s, town), `sim:` (backend: sumo | fake; common/sim/sim_options.h), `sumo:`, `fake:`.",
        nullptr, &rdar::sim_worker::SimWorkerService::Build});
 }

@@ -20,7 +20,9 @@ namespace rdar::sim_worker {
 namespace fs = std::filesystem;
 
 Status WorkerOptions::LoadFrom(ConfigSection& s) {
-  RDAR_RETURN_IF_ERROR(s.Read("backend", &backend));
+  RDAR_RETURN_IF_ERROR(s.Read("backend", &legacy_backend));
+  sumo_given = s.Has("sumo");
+  fake_given = s.Has("fake");
   RDAR_RETURN_IF_ERROR(s.Read("scenarios", &scenarios));
   RDAR_RETURN_IF_ERROR(s.Read("owner_timeout_s", &owner_timeout_s));
   RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
@@ -44,8 +46,6 @@ Status WorkerOptions::LoadFrom(ConfigSection& s) {
 }
 
 Status WorkerOptions::Validate() const {
-  if (backend != "sumo" && backend != "fake")
-    return Status::InvalidArgument(fmt::format("sim_worker.backend = '{}': expected sumo or fake", backend));
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.owner_timeout_s", owner_timeout_s, 0.1, 86400));
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.report_period_s", report_period_s, 0.01, 3600));
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.default_train_towns", default_train_towns, 1, 1000));
@@ -53,7 +53,7 @@ Status WorkerOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.default_eval_seeds", default_eval_seeds, 1, 1000));
   RDAR_RETURN_IF_ERROR(sumo.Validate());
   RDAR_RETURN_IF_ERROR(fake.Validate());
-  if (backend == "sumo" && scenarios.empty()) RDAR_RETURN_IF_ERROR(town.Validate());
+  if (scenarios.empty()) RDAR_RETURN_IF_ERROR(town.Validate());
   return Status::Ok();
 }
 
@@ -82,8 +82,9 @@ WorkerCore::WorkerCore(std::string worker_id, std::unique_ptr<sim::Simulator> si
       owner_timeout_s_(owner_timeout_s),
       spec_hash_(sim_->spec().Hash()) {}
 
-void WorkerCore::Refuse(const Status& s, msg::Observation* out) {
+void WorkerCore::Refuse(const Status& s, msg::Refusal why, msg::Observation* out) {
   ++counters_.refused;
+  out->refusal(why);
   out->error(s.ToString());
 }
 
@@ -131,17 +132,17 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
   out->episode_id(cmd.episode_id());
   out->spec_hash(spec_hash_);
   if (cmd.worker_id() != id_) {
-    Refuse(Status::InvalidArgument(fmt::format("command for worker '{}' received by worker '{}'", cmd.worker_id(), id_)), out);
+    Refuse(Status::InvalidArgument(fmt::format("command for worker '{}' received by worker '{}'", cmd.worker_id(), id_)),
+           msg::REFUSAL_BAD_COMMAND, out);
     return;
   }
   if (cmd.actor_id().empty()) {
-    Refuse(Status::InvalidArgument("command without actor_id"), out);
+    Refuse(Status::InvalidArgument("command without actor_id"), msg::REFUSAL_BAD_COMMAND, out);
     return;
   }
   ExpireOwner(now_s);
   if (!owner_.empty() && cmd.actor_id() != owner_) {
-    ++counters_.refused;
-    out->error("owned by " + owner_);
+    Refuse(Status::PermissionDenied("owned by " + owner_), msg::REFUSAL_OWNED, out);
     return;
   }
   switch (cmd.kind()) {
@@ -154,7 +155,7 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
       auto where = catalog_.Resolve(cmd.scenario_set(), cmd.scenario_seed());
       if (!where.ok()) {
         if (!claim) owner_last_s_ = now_s;
-        Refuse(where.status(), out);
+        Refuse(where.status(), msg::REFUSAL_FAILED, out);
         return;
       }
       sim::EpisodeRequest req;
@@ -175,7 +176,7 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
           owner_last_s_ = now_s;
           have_episode_ = false;
         }
-        Refuse(r.status(), out);
+        Refuse(r.status(), msg::REFUSAL_FAILED, out);
         return;
       }
       if (claim) log::Info("claimed by '{}'", cmd.actor_id());
@@ -189,21 +190,21 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
     }
     case msg::CMD_STEP: {
       if (owner_.empty()) {
-        Refuse(Status::Aborted("worker is free: send CMD_RESET first"), out);
+        Refuse(Status::Aborted("worker is free: send CMD_RESET first"), msg::REFUSAL_BAD_COMMAND, out);
         return;
       }
       owner_last_s_ = now_s;
       if (!have_episode_ || !sim_->episode_running()) {
-        Refuse(Status::Aborted("no running episode: send CMD_RESET"), out);
+        Refuse(Status::Aborted("no running episode: send CMD_RESET"), msg::REFUSAL_BAD_COMMAND, out);
         return;
       }
       if (cmd.episode_id() != episode_id_) {
         Refuse(Status::InvalidArgument(
                    fmt::format("episode_id {} is not the running episode {}", cmd.episode_id(), episode_id_)),
-               out);
+               msg::REFUSAL_BAD_COMMAND, out);
         return;
       }
-      const sim::Action a{static_cast<double>(cmd.accel()), static_cast<double>(cmd.steer())};
+      const sim::Action a{static_cast<double>(cmd.accel()), static_cast<double>(cmd.curvature())};
       const auto t0 = std::chrono::steady_clock::now();
       Result<sim::StepResult> r = Status::Internal("no result");
       try {
@@ -220,7 +221,8 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
       }
       counters_.step_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       if (!r.ok()) {
-        Refuse(r.status(), out);
+        // The simulators refuse bad actions (NaN, out of range) as InvalidArgument.
+        Refuse(r.status(), r.status().IsInvalidArgument() ? msg::REFUSAL_BAD_COMMAND : msg::REFUSAL_FAILED, out);
         return;
       }
       ++counters_.env_steps;
@@ -229,7 +231,8 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
       return;
     }
   }
-  Refuse(Status::InvalidArgument(fmt::format("unknown command kind {}", static_cast<int>(cmd.kind()))), out);
+  Refuse(Status::InvalidArgument(fmt::format("unknown command kind {}", static_cast<int>(cmd.kind()))),
+         msg::REFUSAL_BAD_COMMAND, out);
 }
 
 }  // namespace rdar::sim_worker

@@ -22,7 +22,8 @@ namespace rdar::sim_worker {
 
 // The `sim_worker:` config section (the simulator options come from the shared `sim:` section).
 struct WorkerOptions {
-  std::string backend = "sumo";      // "sumo" (libsumo, one per process) | "fake" (FakeSimulator)
+  // The old name of sim.backend ("" when absent; mapped with a deprecation warning).
+  std::string legacy_backend;
   // sets.yaml written by rdar_scenarios. Empty: <run_dir>/scenarios/sets.yaml, generated on first
   // start (sumo backend) from `town` with default_* towns; the fake backend needs none.
   std::string scenarios;
@@ -36,8 +37,11 @@ struct WorkerOptions {
   // (town, seed) instead of re-running the warm-up. Folder: sumo.state_cache_dir, or
   // <run_dir>/state_cache when that is empty. false: every reset runs the warm-up.
   bool state_cache = true;
+  // Old places of the top-level `sumo:` and `fake:` sections (which the evaluator reads too):
+  // still read, with a deprecation warning; an error when both places are given.
   sim::SumoOptions sumo;             // nested `sumo:` section
   sim::FakeOptions fake;             // nested `fake:` section
+  bool sumo_given = false, fake_given = false;
   sim::TownOptions town;             // nested `town:` section (towns of the default set)
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
@@ -92,7 +96,8 @@ class WorkerCore {
   sim::Simulator& simulator() { return *sim_; }
 
  private:
-  void Refuse(const Status& s, msg::Observation* out);
+  // Answers with refusal code `why` and the status in words (counted as refused).
+  void Refuse(const Status& s, msg::Refusal why, msg::Observation* out);
   void Fill(const sim::StepResult& r, msg::Observation* out);
   void Release();
 

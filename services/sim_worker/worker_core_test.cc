@@ -67,10 +67,12 @@ TEST(WorkerCore, OwnershipRefusalReleaseAndTimeout) {
   core->Handle(Cmd("a", msg::CMD_RESET, 1), 0, &o);
   ASSERT_EQ(o.error(), "");
   core->Handle(Cmd("b", msg::CMD_RESET, 1), 0.5, &o);
-  EXPECT_EQ(o.error(), "owned by a");
+  EXPECT_EQ(o.refusal(), msg::REFUSAL_OWNED);
+  EXPECT_NE(o.error().find("owned by a"), std::string::npos) << o.error();
   EXPECT_EQ(o.actor_id(), "b");
   core->Handle(Cmd("b", msg::CMD_STEP, 2), 0.6, &o);
-  EXPECT_EQ(o.error(), "owned by a");
+  EXPECT_EQ(o.refusal(), msg::REFUSAL_OWNED);
+  EXPECT_NE(o.error().find("owned by a"), std::string::npos) << o.error();
   core->Handle(Cmd("a", msg::CMD_RELEASE, 2), 1.0, &o);
   EXPECT_EQ(o.error(), "");
   EXPECT_EQ(core->owner(), "");
@@ -103,7 +105,7 @@ TEST(WorkerCore, RefusesBadActionsAndScenariosAndKeepsServing) {
   EXPECT_NE(o.error().find("not finite"), std::string::npos) << o.error();
   EXPECT_EQ(o.request_seq(), 3u);
   auto far = Cmd("a", msg::CMD_STEP, 4);
-  far.steer(5.f);
+  far.curvature(5.f);
   core->Handle(far, 1, &o);
   EXPECT_NE(o.error().find("curvature"), std::string::npos) << o.error();
   auto stale = Cmd("a", msg::CMD_STEP, 5, 99);

@@ -2,7 +2,7 @@
 if(RDAR_WITH_SUMO)
   rdar_service(rdar_scenarios SOURCES rdar_scenarios.cc DEPS rdar_sim_sumo CLI11::CLI11)
 endif()
-# rdar_eval (issue 8): closed-loop evaluation command over worker processes, resumable, with report.
+# rdar_eval: closed-loop evaluation command over worker processes, resumable, with report.
 if(RDAR_WITH_SUMO)
   rdar_service(rdar_eval SOURCES rdar_eval.cc DEPS rdar_eval_plan CLI11::CLI11)
 endif()

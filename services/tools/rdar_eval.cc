@@ -46,7 +46,7 @@ struct Cli {
   std::vector<std::string> scenarios;
   int seeds = 0;
   int max_episodes = -2;
-  std::string simulator;
+  std::string backend;
   bool report_only = false, no_pictures = false, worker = false;
 };
 
@@ -60,12 +60,12 @@ Status ApplyOverrides(const Cli& c, EvalOptions* o) {
   }
   if (c.seeds > 0) o->seeds_per_scenario = c.seeds;
   if (c.max_episodes >= -1) o->max_episodes = c.max_episodes;
-  if (!c.simulator.empty()) o->simulator = c.simulator;
+  if (!c.backend.empty()) o->sim.backend = c.backend;
   return o->Validate();
 }
 
 Result<std::unique_ptr<sim::Simulator>> MakeSimulator(const EvalOptions& o) {
-  if (o.simulator == "fake") {
+  if (o.sim.backend == "fake") {
     sim::FakeOptions fo;
     if (o.fake_node) {
       ConfigSection s(o.fake_node, "config", "fake");
@@ -452,7 +452,7 @@ int main(int argc, char** argv) {
   app.add_option("--scenario", cli.scenarios, "evaluate on this SUMO scenario instead (.sumocfg, scenario dir or net; repeatable)");
   app.add_option("--seeds", cli.seeds, "episode seeds per --scenario (overrides eval.seeds_per_scenario)")->check(CLI::Range(1, 1000000));
   app.add_option("--max-episodes", cli.max_episodes, "use only the first n scenario seeds (-1: all)")->check(CLI::Range(-1, 100000000));
-  app.add_option("--simulator", cli.simulator, "sumo | fake (overrides eval.simulator)")->check(CLI::IsMember({"sumo", "fake"}));
+  app.add_option("--backend,--simulator", cli.backend, "sumo | fake (overrides sim.backend; --simulator is its old name)")->check(CLI::IsMember({"sumo", "fake"}));
   app.add_flag("--report-only", cli.report_only, "only rebuild the report from <out>/episodes.jsonl");
   app.add_flag("--no-pictures", cli.no_pictures, "skip the scene-picture episode");
   app.add_flag("--worker", cli.worker, "internal: run as a worker process (jobs on stdin)")->group("");

@@ -13,7 +13,7 @@ if(RDAR_WITH_SUMO)
 endif()
 rdar_bench(driving_bench SOURCES driving_bench.cc DEPS rdar_driving)
 if(TARGET rdar_sim_sumo)
-  # The deployed system against bare SUMO (issue 7).
+  # The deployed system against bare SUMO.
   rdar_bench(system_bench SOURCES system_bench.cc DEPS rdar_testing rdar_sim_sumo)
   target_compile_definitions(system_bench PRIVATE RDAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
 endif()

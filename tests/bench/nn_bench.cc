@@ -1,6 +1,6 @@
 // Throughput of the nn core's pre-norm transformer block over 128 agent tokens (width 64 and 128,
 // batch 1 and 64), forward and forward+backward, as achieved GFLOP/s next to Eigen's own float
-// GEMM measured in the same run (DESIGN.md §5: ratios in one run on a shared, noisy machine).
+// GEMM measured in the same run (ratios measured in one run: the machine is shared and noisy).
 // FLOPs count the matrix products only: forward 24·N·D² (q,k,v,o projections and a 4D MLP) +
 // 4·B·T²·D (scores and weighted values), N = B·T; forward+backward is 3× that.
 // Inference (forward without a cache) and training (forward with cache + backward) are timed with

@@ -1,4 +1,4 @@
-// RDAR learning-core benchmark (issue 6): learner samples/s (unroll steps per second) per scorer
+// RDAR learning-core benchmark: learner samples/s (unroll steps per second) per scorer
 // architecture at N = 128, unroll 32, batch 8–64, with achieved GFLOP/s against the Eigen float
 // GEMM peak measured in the same run; and scorer inference time per scene against N (one forward
 // pass per scene whatever N, vs N+1 driving-policy passes for attribution).

@@ -1,4 +1,4 @@
-// Simulator benchmark, ratios in one run (DESIGN.md §5). Default: on grid towns of three demand
+// Simulator benchmark, ratios in one run. Default: on grid towns of three demand
 // levels (~50, ~120, ~190 agents within 60 m), steps/s of bare SUMO stepping (libsumo), our
 // SumoSimulator step in process (ego push, agents, observation, events, reward), a sim_worker
 // process stepped through DDS from this process, and the TraCI peer (a `sumo` server driven by
@@ -160,7 +160,7 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
     const Action a = Follow(o.scene().ego(), o.scene().route(), route_mask);
     c.request_seq(2 + i);
     c.accel(static_cast<float>(a.accel));
-    c.steer(static_cast<float>(a.curvature));
+    c.curvature(static_cast<float>(a.curvature));
     if (!call(30)) break;
     ++res.steps;
     for (auto m : o.scene().agent_mask()) agents += m != 0;

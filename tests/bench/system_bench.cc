@@ -1,4 +1,4 @@
-// System benchmark (issue 7): env steps/s of the deployed system (param server, learner, one
+// System benchmark: env steps/s of the deployed system (param server, learner, one
 // actor with M = 1, 2, 4 SUMO sim_workers, monitor; the learner trains throughout) against bare
 // libsumo stepping of the same towns on the same cores, measured in the same run (ratio); the
 // policy-lag distribution seen by the learner (median, max); and the time from a snapshot's
@@ -10,10 +10,11 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
-#include <regex>
 #include <thread>
 
 #include <libsumo/libsumo.h>
+
+#include "common/core/json.h"
 
 #include "common/sim/scenario_gen.h"
 #include "common/testing/testing.h"
@@ -33,34 +34,45 @@ struct Series {
   double Max() const { return v.empty() ? 0 : *std::max_element(v.begin(), v.end()); }
 };
 
+// Calls f(line) for each throughput line of processes of `role` in the monitor's JSON lines.
+template <typename F>
+void ForThroughput(const std::string& jsonl, const std::string& role, F f) {
+  std::ifstream in(jsonl);
+  std::string line;
+  while (std::getline(in, line)) {
+    const Json j = ParseJson(line);
+    if (j.is_discarded() || !j.is_object() || j.value("type", "") != "throughput" || j.value("role", "") != role) continue;
+    f(j);
+  }
+}
+// Metric `m` of a throughput line, or none.
+bool MetricOf(const Json& j, const std::string& m, double* v) {
+  auto ms = j.find("metrics");
+  if (ms == j.end() || !ms->is_object()) return false;
+  auto x = ms->find(m);
+  if (x == ms->end() || !x->is_number()) return false;
+  *v = x->get<double>();
+  return true;
+}
+
 // Values of metric m for processes of `role` over monitor time [t0, t1].
 Series Collect(const std::string& jsonl, const std::string& role, const std::string& m, double t0, double t1) {
   Series s;
-  std::ifstream f(jsonl);
-  std::string line;
-  std::regex tre("\"time_s\":([0-9.]+)"), mre("\"" + m + "\":([-0-9.e+]+)");
-  std::smatch a, b;
-  while (std::getline(f, line)) {
-    if (line.find("\"type\":\"throughput\"") == std::string::npos || line.find("\"role\":\"" + role + "\"") == std::string::npos) continue;
-    if (!std::regex_search(line, a, tre) || !std::regex_search(line, b, mre)) continue;
-    const double t = std::stod(a[1]);
-    if (t >= t0 && t <= t1) s.v.push_back(std::stod(b[1]));
-  }
+  ForThroughput(jsonl, role, [&](const Json& j) {
+    const double t = j.value("time_s", -1.0);
+    double v = 0;
+    if (t >= t0 && t <= t1 && MetricOf(j, m, &v)) s.v.push_back(v);
+  });
   return s;
 }
 
 // Total of counter m (from <m>_total) summed over processes of `role`, at the last report <= t.
 double TotalAt(const std::string& jsonl, const std::string& role, const std::string& m, double t) {
-  std::ifstream f(jsonl);
-  std::string line;
   std::map<std::string, double> last;
-  std::regex tre("\"time_s\":([0-9.]+)"), ire("\"id\":\"([^\"]+)\""), mre("\"" + m + "_total\":([-0-9.e+]+)");
-  std::smatch a, b, c;
-  while (std::getline(f, line)) {
-    if (line.find("\"role\":\"" + role + "\"") == std::string::npos) continue;
-    if (!std::regex_search(line, a, tre) || std::stod(a[1]) > t) continue;
-    if (std::regex_search(line, b, ire) && std::regex_search(line, c, mre)) last[b[1]] = std::stod(c[1]);
-  }
+  ForThroughput(jsonl, role, [&](const Json& j) {
+    double v = 0;
+    if (j.value("time_s", 1e300) <= t && MetricOf(j, m + "_total", &v)) last[j.value("id", "")] = v;
+  });
   double s = 0;
   for (auto& [k, v] : last) s += v;
   return s;

@@ -1,4 +1,4 @@
-// Transport benchmark (issue 2): Trajectory samples/s and MB/s from this process to a reader in
+// Transport benchmark: Trajectory samples/s and MB/s from this process to a reader in
 // another process, and the time to deliver one 8 MB WeightSnapshot to 1 and to 4 reader processes;
 // each next to memcpy of the same bytes measured in the same run (ratio). Prints a table.
 #include <algorithm>

@@ -1,4 +1,4 @@
-// deploy/rdar (issue 7): start a whole experiment from one config (fake simulators), see every
+// deploy/rdar: start a whole experiment from one config (fake simulators), see every
 // process up in `status`, a SIGKILLed sim_worker restarted by the supervisor, and `stop` end
 // everything cleanly with no stray process left.
 #include <signal.h>
@@ -27,29 +27,34 @@ TEST(Deploy, StartStatusRestartStop) {
   testing::WriteFile(cfg, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
                               "\n  run_dir: " + dir +
                               "\nrdar:\n  unroll_length: 8\n  model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n"
-                              "learner: {batch_size: 2}\nsim_worker: {backend: fake}\nevaluator: {backend: fake, episodes: 2}\n"
+                              "learner: {batch_size: 2}\nsim: {backend: fake}\nevaluator: {episodes: 2}\n"
                               "deploy: {actors: 2, workers_per_actor: 2, evaluators: 1, restart_delay_s: 0.2, grace_s: 15}\n");
   int code = -1;
   std::string out = RunTool({tool, "start", cfg}, dir + "/start.log", &code);
   ASSERT_EQ(code, 0) << out;
   EXPECT_NE(out.find("4 sim_worker"), std::string::npos) << out;
-  std::this_thread::sleep_for(std::chrono::seconds(3));
-  out = RunTool({tool, "status", "--run-dir", dir}, dir + "/status1.log", &code);
-  ASSERT_EQ(code, 0) << out;
-  for (const char* p : {"param_server/0", "learner/0", "actor/0", "actor/1", "evaluator/0", "sim_worker/a0w0", "sim_worker/a1w1"}) {
-    EXPECT_TRUE(std::regex_search(out, std::regex(std::string(p) + "\\s+\\d+\\s+up"))) << p << "\n" << out;
-  }
+  // The supervisor starts the roles one after the other: poll `status` until every process is up
+  // and has not been restarted (a process that crashed on start would show a restart).
+  const std::vector<std::string> expected = {"param_server/0", "learner/0", "actor/0", "actor/1", "evaluator/0",
+                                             "sim_worker/a0w0", "sim_worker/a1w1"};
+  auto all_up = [&] {
+    out = RunTool({tool, "status", "--run-dir", dir}, dir + "/status1.log", &code);
+    if (code != 0) return false;
+    for (const auto& p : expected) {
+      if (!std::regex_search(out, std::regex(p + "\\s+\\d+\\s+up\\s+0\\s"))) return false;
+    }
+    return true;
+  };
+  ASSERT_TRUE(testing::WaitFor(all_up, 60, 0.2)) << out;
   // SIGKILL a worker: the supervisor restarts it.
   std::smatch m;
   ASSERT_TRUE(std::regex_search(out, m, std::regex("sim_worker/a0w1\\s+(\\d+)")));
   const int pid = std::stoi(m[1]);
   ASSERT_EQ(kill(pid, SIGKILL), 0);
-  bool restarted = false;
-  for (int i = 0; i < 50 && !restarted; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  const bool restarted = testing::WaitFor([&] {
     out = RunTool({tool, "status", "--run-dir", dir}, dir + "/status2.log", &code);
-    restarted = std::regex_search(out, std::regex("sim_worker/a0w1\\s+\\d+\\s+up\\s+1\\s"));
-  }
+    return std::regex_search(out, std::regex("sim_worker/a0w1\\s+\\d+\\s+up\\s+1\\s"));
+  }, 30, 0.2);
   EXPECT_TRUE(restarted) << out;
   // Stop: every process ends; none is left running.
   out = RunTool({tool, "stop", "--run-dir", dir}, dir + "/stop.log", &code);

@@ -1,4 +1,4 @@
-// End to end on loopback (issue 7): parameter server, learner, 2 actors × 2 sim_workers (fake
+// End to end on loopback: parameter server, learner, 2 actors × 2 sim_workers (fake
 // backend), one evaluator and the monitor as separate processes. Trajectories flow, the learner's
 // version advances, actors and the evaluator pick up new versions, the monitor sees every process;
 // kill -9 of a sim_worker and of an actor leaves the rest running with no malformed trajectory at
@@ -48,13 +48,12 @@ actor:
   stall_timeout_s: 5
   report_period_s: 0.3
 sim_worker:
-  backend: fake
   report_period_s: 0.3
   owner_timeout_s: 4
 sim:
+  backend: fake
   episode_steps: 20
 evaluator:
-  backend: fake
   episodes: 2
   k: [3]
   report_period_s: 0.3
@@ -73,28 +72,12 @@ param_server:
 
 // Latest value of metric `m` of process `proc` ("role/id") in the monitor's JSON lines.
 double LastMetric(const std::string& jsonl, const std::string& proc, const std::string& m) {
-  std::ifstream f(jsonl);
-  std::string line;
-  double v = -1;
   const auto slash = proc.find('/');
-  const std::string who = "\"role\":\"" + proc.substr(0, slash) + "\",\"id\":\"" + proc.substr(slash + 1) + "\"";
-  std::regex re("\"" + m + "\":([-0-9.e+]+)");
-  std::smatch sm;
-  while (std::getline(f, line)) {
-    if (line.find("\"type\":\"throughput\"") == std::string::npos || line.find(who) == std::string::npos) continue;
-    if (std::regex_search(line, sm, re)) v = std::stod(sm[1]);
-  }
-  return v;
+  return testing::LastMonitorMetric(jsonl, proc.substr(0, slash), proc.substr(slash + 1), m);
 }
 
-bool WaitFor(const std::function<bool()>& pred, double timeout_s) {
-  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-  while (std::chrono::steady_clock::now() < end) {
-    if (pred()) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
-  }
-  return pred();
-}
+// Polls every 0.2 s: each poll reads the monitor's whole JSON-lines file.
+bool WaitFor(const std::function<bool()>& pred, double timeout_s) { return testing::WaitFor(pred, timeout_s, 0.2); }
 
 std::string Logs(Experiment& e) {
   std::string s;
@@ -130,10 +113,8 @@ TEST(EndToEnd, TrainsPropagatesVersionsAndSurvivesFailures) {
   }, 60)) << Logs(e);
   // The monitor saw every process.
   auto seen = [&](const std::string& s) {
-    std::ifstream f(e.jsonl);
-    std::string all((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
     const auto slash = s.find('/');
-    return all.find("\"role\":\"" + s.substr(0, slash) + "\",\"id\":\"" + s.substr(slash + 1) + "\"") != std::string::npos;
+    return testing::MonitorSaw(e.jsonl, s.substr(0, slash), s.substr(slash + 1));
   };
   for (const char* p : {"param_server/0", "learner/0", "actor/0", "actor/1", "evaluator/0", "sim_worker/a0w0",
                         "sim_worker/a0w1", "sim_worker/a1w0", "sim_worker/a1w1"}) {
@@ -142,15 +123,24 @@ TEST(EndToEnd, TrainsPropagatesVersionsAndSurvivesFailures) {
 
   // kill -9 of a sim_worker and of an actor: the rest goes on, nothing malformed reaches the learner.
   const double v_before = LastMetric(e.jsonl, "learner/0", "version");
+  // The participant segments the two victims map: their own among them (one each), the others
+  // belong to live processes, which keep mapping their own.
+  std::vector<std::string> victims_maps = testing::ShmSegmentsMappedBy(e.P("sim_worker/a0w0").pid());
+  for (const auto& s : testing::ShmSegmentsMappedBy(e.P("actor/1").pid())) victims_maps.push_back(s);
   EXPECT_EQ(e.P("sim_worker/a0w0").Stop(SIGKILL, 5), 128 + SIGKILL);
   EXPECT_EQ(e.P("actor/1").Stop(SIGKILL, 5), 128 + SIGKILL);
-  const auto killed_at = std::chrono::steady_clock::now();
   ASSERT_TRUE(WaitFor([&] { return LastMetric(e.jsonl, "learner/0", "version") >= v_before + 4; }, 90)) << Logs(e);
   EXPECT_EQ(LastMetric(e.jsonl, "learner/0", "rejected"), 0) << Logs(e);
   // A SIGKILLed process cannot release its SHM segment (deploy/rdar stop runs `fastdds shm clean`
-  // for such leftovers). Peers unmap a dead participant's segment when its lease (3 s) expires:
-  // record the leftovers after that, so that the final check sees only what clean stops leave.
-  std::this_thread::sleep_until(killed_at + std::chrono::seconds(5));
+  // for such leftovers). Peers unmap a dead participant's segment when its lease expires: wait
+  // until both victims' own segments are mapped by no live process (or already removed by a peer),
+  // then record the leftovers, so
+  // that the final check sees only what clean stops leave.
+  ASSERT_TRUE(WaitFor([&] {
+    std::sort(victims_maps.begin(), victims_maps.end());
+    victims_maps.erase(std::unique(victims_maps.begin(), victims_maps.end()), victims_maps.end());
+    return testing::ReleasedShmFiles(victims_maps).size() >= 2;
+  }, 60)) << "the killed processes' SHM segments stayed mapped by their peers\n" << Logs(e);
   const auto killed_leftovers = testing::LeakedShmFiles(shm_before);
   // The restarted worker is claimed again.
   e.Start("sim_worker", "a0w0");

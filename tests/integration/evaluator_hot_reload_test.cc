@@ -1,16 +1,16 @@
-// Hot reload (issue 7): a new snapshot published mid-evaluation is used by the next episode,
+// Hot reload: a new snapshot published mid-evaluation is used by the next episode,
 // never mid-episode. The test publishes valid weights v1 then v2 on the weights topic (as the
 // parameter server would) while an evaluator process runs fake-simulator episodes, and reads the
 // version and start/end times the evaluator records with every result.
 #include <chrono>
 #include <csignal>
 #include <fstream>
-#include <regex>
 #include <thread>
 
 #include <gtest/gtest.h>
 
 #include "common/core/clock.h"
+#include "common/core/json.h"
 #include "common/rdar/model.h"
 #include "common/testing/testing.h"
 #include "common/transport/dds.h"
@@ -30,10 +30,12 @@ std::vector<Rec> ReadRecords(const std::string& path) {
   std::vector<Rec> out;
   std::ifstream f(path);
   std::string line;
-  std::regex re("^\\{\"version\":(\\d+),\"start_unix_ns\":(\\d+),\"end_unix_ns\":(\\d+),.*\"method\":\"([^\"]+)\"");
-  std::smatch m;
   while (std::getline(f, line)) {
-    if (std::regex_search(line, m, re) && m[4] != "log") out.push_back({std::stoull(m[1]), std::stoll(m[2]), std::stoll(m[3]), m[4]});
+    const Json j = ParseJson(line);
+    if (j.is_discarded()) continue;  // a line being written
+    const std::string method = j.value("method", "");
+    if (method.empty() || method == "log") continue;
+    out.push_back({j.value("version", uint64_t{0}), j.value("start_unix_ns", int64_t{0}), j.value("end_unix_ns", int64_t{0}), method});
   }
   return out;
 }
@@ -44,7 +46,7 @@ TEST(EvaluatorHotReload, NewSnapshotIsUsedFromTheNextEpisodeNeverMidEpisode) {
   testing::WriteFile(config, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
                                  "\n  run_dir: " + dir +
                                  "\nrdar:\n  model: {arch: full_scene, d_model: 64, heads: 4, mlp_hidden: 64, head_hidden: 32}\n"
-                                 "sim:\n  episode_steps: 150\n  events: {terminate_on_collision: false, terminate_on_offroad: false}\nevaluator:\n  backend: fake\n  episodes: 200\n  k: [3]\n");
+                                 "sim:\n  backend: fake\n  episode_steps: 250\n  events: {terminate_on_collision: false, terminate_on_offroad: false}\nevaluator:\n  episodes: 200\n  k: [3]\n");
   rl::ModelOptions mo;
   // A full-scene model makes an episode last long enough (~3 ms a step) to publish mid-episode.
   mo.arch = "full_scene";
@@ -62,7 +64,7 @@ TEST(EvaluatorHotReload, NewSnapshotIsUsedFromTheNextEpisodeNeverMidEpisode) {
     ASSERT_TRUE(w->Write(s).ok());
   };
 
-  testing::ChildProcess ev({testing::BinaryPath("evaluator"), "--config=" + config, "--log-level=info"}, dir + "/evaluator.log");
+  testing::ChildProcess ev({testing::BinaryPath("evaluator"), "--config=" + config, "--log-level=debug"}, dir + "/evaluator.log");
   publish(1);
   auto wait_records = [&](size_t n, double timeout_s) {
     const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
@@ -70,22 +72,27 @@ TEST(EvaluatorHotReload, NewSnapshotIsUsedFromTheNextEpisodeNeverMidEpisode) {
     return ReadRecords(results).size() >= n;
   };
   ASSERT_TRUE(wait_records(2, 60)) << ev.ReadLog();
-  // Right after a policy episode ends, the next pair's (fast) log run and then its policy episode
-  // (150 steps, ~0.5 s) start: publishing 100 ms later lands inside that policy episode.
-  const size_t before = ReadRecords(results).size();
-  ASSERT_TRUE(wait_records(before + 1, 30));
-  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  // Publish v2 as soon as the evaluator reports that a policy episode has started (its debug line
+  // precedes the episode's first step; an episode is 250 steps, ~1 s): the event, not a guessed
+  // delay, puts the publication inside an episode.
+  auto started_lines = [&] {
+    const std::string log = ev.ReadLog();
+    size_t n = 0;
+    for (size_t at = log.find("v1 episode started"); at != std::string::npos; at = log.find("v1 episode started", at + 1)) ++n;
+    return n;
+  };
+  const size_t started_before = started_lines();
+  ASSERT_TRUE(testing::WaitFor([&] { return started_lines() > started_before; }, 30, 0.001)) << ev.ReadLog();
   const int64_t t_pub = SystemClock::Get().UnixNanos();
   publish(2);
   // Wait until an episode has started well after the publication.
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
   auto started_after = [&] {
     for (const auto& r : ReadRecords(results)) {
       if (r.start > t_pub + 200'000'000) return true;
     }
     return false;
   };
-  while (!started_after() && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  EXPECT_TRUE(testing::WaitFor(started_after, 60, 0.02));
   EXPECT_EQ(ev.Stop(SIGTERM, 20), 0) << ev.ReadLog();
 
   const auto recs = ReadRecords(results);

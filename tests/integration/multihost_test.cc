@@ -1,4 +1,4 @@
-// Multi-host (issue 7): the same experiment with actors on two "machines" — network namespaces
+// Multi-host: the same experiment with actors on two "machines" — network namespaces
 // made by the test, joined by a bridge inside a third namespace that runs the parameter server,
 // learner, monitor and a Fast DDS discovery server. Every address lives only inside namespaces
 // the test created; they are deleted at the end. Skipped with a message where namespaces cannot
@@ -10,7 +10,6 @@
 #include <cstdlib>
 #include <fstream>
 #include <map>
-#include <regex>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -69,25 +68,15 @@ class Namespaces {
   bool ok_ = false;
 };
 
-// The `experiment:` section both tests share: its own domain and topics, the network QoS profile
+// The `experiment:` section both tests share: its own domain and topics, UDP on every interface
 // and the discovery server at `ds` (ip:port).
 std::string NetworkExperiment(int domain, const std::string& prefix, const std::string& dir, const std::string& ds) {
   return "experiment:\n  domain_id: " + std::to_string(domain) + "\n  topic_prefix: " + prefix + "\n  run_dir: " + dir +
-         "\n  qos_file: " + RDAR_SOURCE_DIR + "/configs/qos/rdar_qos_network.xml\n  discovery_server: \"" + ds + "\"\n";
+         "\n  network: any\n  discovery_server: \"" + ds + "\"\n";
 }
 
 double LastMetric(const std::string& jsonl, const std::string& role, const std::string& id, const std::string& m) {
-  std::ifstream f(jsonl);
-  std::string line;
-  double v = -1;
-  const std::string who = "\"role\":\"" + role + "\",\"id\":\"" + id + "\"";
-  std::regex re("\"" + m + "\":([-0-9.e+]+)");
-  std::smatch sm;
-  while (std::getline(f, line)) {
-    if (line.find(who) == std::string::npos) continue;
-    if (std::regex_search(line, sm, re)) v = std::stod(sm[1]);
-  }
-  return v;
+  return testing::LastMonitorMetric(jsonl, role, id, m);
 }
 
 TEST(MultiHost, ActorsInTwoNamespacesWithDiscoveryServer) {
@@ -103,8 +92,8 @@ TEST(MultiHost, ActorsInTwoNamespacesWithDiscoveryServer) {
   model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}
 learner: {batch_size: 2, learning_rate: 1.0e-3, publish_every: 1, report_period_s: 0.3}
 actor: {max_workers: 1, report_period_s: 0.3}
-sim_worker: {backend: fake, report_period_s: 0.3}
-sim: {episode_steps: 20}
+sim_worker: {report_period_s: 0.3}
+sim: {backend: fake, episode_steps: 20}
 )");
   auto in = [&](const std::string& h, const std::vector<std::string>& argv) { return net.In(h, argv); };
   auto svc = [&](const std::string& h, const std::string& role, const std::string& id) {
@@ -114,7 +103,10 @@ sim: {episode_steps: 20}
   std::map<std::string, ChildProcess> p;
   p.emplace("ds", ChildProcess(in("s", {"/usr/bin/fast-discovery-server", "-i", "0", "-l", net.server_ip(), "-p", "11811"}),
                                dir + "/ds.log"));
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  // Clients that start before the server listens retry slowly: wait until its UDP port is bound
+  // (in the server namespace: `ip netns exec` execs the server in the same process).
+  ASSERT_TRUE(testing::WaitFor([&] { return testing::UdpPortBound(p.at("ds").pid(), 11811); }, 20, 0.02))
+      << p.at("ds").ReadLog();
   p.emplace("mon", ChildProcess(in("s", {BinaryPath("monitor"), "--config=" + config, "--jsonl=" + jsonl}), dir + "/mon.log"));
   p.emplace("ps", svc("s", "param_server", "0"));
   p.emplace("learner", svc("s", "learner", "0"));
@@ -150,7 +142,8 @@ TEST(MultiHost, DeployToolStartsActorsOnOtherHosts) {
   model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}
 learner: {batch_size: 2, publish_every: 1, report_period_s: 0.3}
 actor: {max_workers: 1, report_period_s: 0.3}
-sim_worker: {backend: fake, report_period_s: 0.3}
+sim_worker: {report_period_s: 0.3}
+sim: {backend: fake}
 deploy: {actors: 0, evaluators: 0, discovery_server: ")" + ds + R"(", grace_s: 15}
 )");
   testing::WriteFile(hosts, "hosts:\n  - {name: a, exec: [/usr/sbin/ip, netns, exec, " + net.ns("a") +

@@ -36,15 +36,6 @@ struct Exp {
   }
 };
 
-bool WaitFor(const std::function<bool()>& pred, double timeout_s) {
-  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-  while (std::chrono::steady_clock::now() < end) {
-    if (pred()) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-  return pred();
-}
-
 // Runs a late reader; returns its output ("version V params N ok 1 sum S ...").
 std::string ReadLatest(const Exp& e, const std::string& tag) {
   ChildProcess r(e.peer({"--mode=read-weights", "--count=10", "--timeout-s=15"}), e.dir + "/read_" + tag + ".log");
@@ -75,7 +66,7 @@ TEST(ParamServerProcess, ServesLatestRestoresAndRefusesCorruption) {
                              "--hold-s=0"}),
                      e.dir + "/submit.log");
     EXPECT_EQ(sub.Wait(30), 0) << sub.ReadLog() << ps.ReadLog();
-    ASSERT_TRUE(WaitFor([&] { return fs::exists(CkptPath(e, 5)); }, 10)) << ps.ReadLog();
+    ASSERT_TRUE(testing::WaitFor([&] { return fs::exists(CkptPath(e, 5)); }, 10)) << ps.ReadLog();
     auto got = Versions(ReadLatest(e, "a"));
     ASSERT_EQ(got.size(), 1u) << ps.ReadLog();
     EXPECT_EQ(got[0].substr(0, 2), "5:");
@@ -85,7 +76,7 @@ TEST(ParamServerProcess, ServesLatestRestoresAndRefusesCorruption) {
                              "--params=100", "--readers=1", "--hold-s=0"}),
                      e.dir + "/bad.log");
     EXPECT_EQ(bad.Wait(30), 0) << bad.ReadLog();
-    ASSERT_TRUE(WaitFor([&] { return ps.ReadLog().find("rejected: Mismatch") != std::string::npos; }, 10)) << ps.ReadLog();
+    ASSERT_TRUE(testing::WaitFor([&] { return ps.ReadLog().find("rejected: Mismatch") != std::string::npos; }, 10)) << ps.ReadLog();
     EXPECT_FALSE(fs::exists(CkptPath(e, 6)));
     EXPECT_EQ(ps.Stop(SIGTERM, 15), 0) << ps.ReadLog();
     EXPECT_NE(ps.ReadLog().find("stopped cleanly"), std::string::npos) << ps.ReadLog();

@@ -133,7 +133,8 @@ TEST(SimWorkerProcess, FakeBackendProtocol) {
     // A second actor is refused while A owns the worker.
     auto intruder = d.Make("actorB", msg::CMD_RESET, 7);
     ASSERT_TRUE(d.Call(intruder, &o));
-    EXPECT_EQ(o.error(), "owned by actorA");
+    EXPECT_EQ(o.refusal(), msg::REFUSAL_OWNED);
+    EXPECT_NE(o.error().find("owned by actorA"), std::string::npos) << o.error();
     EXPECT_EQ(o.request_seq(), intruder.request_seq());
     // NaN refused with a clear error; the episode goes on at the same step.
     auto nan = d.Make("actorA", msg::CMD_STEP, 41);
@@ -161,7 +162,8 @@ TEST(SimWorkerProcess, FakeBackendProtocol) {
     const int64_t claimed_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
                                    std::chrono::system_clock::now().time_since_epoch()).count();
     ASSERT_TRUE(d.Call(d.Make("actorA", msg::CMD_STEP, 43), &o));
-    EXPECT_EQ(o.error(), "owned by actorB");
+    EXPECT_EQ(o.refusal(), msg::REFUSAL_OWNED);
+    EXPECT_NE(o.error().find("owned by actorB"), std::string::npos) << o.error();
     // B goes silent: after owner_timeout_s (3 s) the worker is free and A may claim it.
     EXPECT_TRUE(d.WaitHealth([&](const msg::Health& h) { return h.owner().empty() && h.unix_ns() > claimed_ns + 2500000000LL; }, 8))
         << w.ReadLog();
@@ -246,7 +248,7 @@ TEST(SimWorkerProcess, SumoBackendDefaultSetsTwoWorkers) {
   ASSERT_TRUE(d1.Call(ev, &o, 60)) << w1.ReadLog();
   ASSERT_EQ(o.error(), "") << w1.ReadLog();
   auto bad = d1.Make("actorB", msg::CMD_STEP, 9);
-  bad.steer(100.f);
+  bad.curvature(100.f);
   ASSERT_TRUE(d1.Call(bad, &o));
   EXPECT_NE(o.error().find("curvature"), std::string::npos) << o.error();
   // One set, no temporary folders left.
@@ -270,7 +272,7 @@ TEST(SimWorkerProcess, ConfigErrorsAndHelp) {
   };
   const Case cases[] = {
       {"unknown_key", "  backend: fake\n  owner_timout_s: 3\n", "sim_worker.owner_timout_s': unknown key"},
-      {"bad_backend", "  backend: carla\n", "sim_worker.backend = 'carla'"},
+      {"bad_backend", "  backend: carla\n", "sim.backend' = 'carla'"},  // the old name, mapped
       {"bad_timeout", "  backend: fake\n  owner_timeout_s: 0\n", "sim_worker.owner_timeout_s"},
       {"missing_sets", "  backend: fake\n  scenarios: /no/such/sets.yaml\n", "/no/such/sets.yaml"},
   };
@@ -284,6 +286,12 @@ TEST(SimWorkerProcess, ConfigErrorsAndHelp) {
   ChildProcess w = e.Worker("0", "sim");
   EXPECT_NE(w.Wait(30), 0);
   EXPECT_NE(w.ReadLog().find("sim.step_z"), std::string::npos) << w.ReadLog();
+  // The old and the new name of the simulator setting disagree: refused, naming both.
+  Exp both("simw_cfg_both", "  backend: fake\n", "sim:\n  backend: sumo\n");
+  ChildProcess wb = both.Worker("0", "both");
+  EXPECT_NE(wb.Wait(30), 0);
+  EXPECT_NE(wb.ReadLog().find("sim_worker.backend"), std::string::npos) << wb.ReadLog();
+  EXPECT_NE(wb.ReadLog().find("sim.backend"), std::string::npos) << wb.ReadLog();
   ChildProcess help({BinaryPath("sim_worker"), "--help"}, e.dir + "/help.log");
   EXPECT_EQ(help.Wait(20), 0);
   EXPECT_NE(help.ReadLog().find("owner_timeout_s"), std::string::npos) << help.ReadLog();

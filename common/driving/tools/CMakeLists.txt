@@ -1,4 +1,4 @@
-# π^D tools (issue 5): record behaviour-cloning data, train, closed-loop quality report.
+# π^D tools: record behaviour-cloning data, train, closed-loop quality report.
 rdar_library(rdar_driving_tool_util SOURCES tool_util.cc DEPS rdar_driving)
 rdar_service(rdar_drive_train SOURCES rdar_drive_train.cc DEPS rdar_driving_tool_util CLI11::CLI11)
 if(RDAR_WITH_SUMO)

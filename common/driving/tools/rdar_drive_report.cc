@@ -1,6 +1,6 @@
 // rdar_drive_report: closed-loop quality report of π^D on the EVAL scenario seeds: every eval
 // (scenario, seed) is run three times — the log (SUMO's driver), π^D with every agent visible, and
-// π^D with a random k agents visible each step — and DESIGN.md §4 metrics are reported with counts
+// π^D with a random k agents visible each step — and the paper's Table 1 metrics are reported with counts
 // and 95 % intervals (all episodes and the dense subset), with the issue-5 acceptance checks.
 // Writes <out>/report.md, <out>/episodes.csv. Thin main over common/driving/rollout.h.
 #include <algorithm>
@@ -357,9 +357,9 @@ int main(int argc, char** argv) {
   };
   md += fmt::format("\nCollisions with the ego (nearly) stopped (< 0.5 m/s when hit: the other agent ran into it — nuPlan counts these as not at "
                     "fault): log {} of {}, all visible {} of {}, random {} {} of {}. "
-                    "The checks below count every collision (DESIGN.md §4).\n",
+                    "The checks below count every collision.\n",
                     stationary_hits[0], hits[0], stationary_hits[1], hits[1], ro.visible_k, stationary_hits[2], hits[2]);
-  md += "\n## Acceptance checks (issue 5)\n\n";
+  md += "\n## Acceptance checks\n\n";
   for (const auto& c : checks) md += fmt::format("- [{}] {}\n", c.pass ? "x" : " ", c.what);
   FILE* f = std::fopen((out + "/report.md").c_str(), "w");
   if (!f) tools::DieIf(Status::IoError("cannot write " + out + "/report.md"), "output");
