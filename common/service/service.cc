@@ -16,7 +16,7 @@ const std::vector<std::string>& KnownSections() {
   static const std::vector<std::string> k = {"experiment", "scene",    "param_server", "learner", "actor",
                                              "sim_worker", "sim",      "evaluator",    "monitor", "driving",
                                              "rdar",       "scenarios", "deploy",      "eval",
-                                             "sumo",       "town",      "methods",     "pictures"};
+                                             "sumo",       "fake",      "town",        "methods",  "pictures"};
   return k;
 }
 

@@ -288,6 +288,7 @@ TEST(ActorCore, ActorEvaluatorAndDriveReportDriveTheSameDecodedAction) {
       EXPECT_DOUBLE_EQ(a.curvature, want.curvature);
     }
   }
+}
 
 TEST(ActorCore, RefusalByCodeOwnedElsewhereDropsFailedResetRetries) {
   Fixture f;
