@@ -21,7 +21,7 @@ const std::vector<std::string>& KnownSections() {
 }
 
 // Launchers (deploy/rdar start --slurm) give one job its own identity without rewriting the
-// config: RDAR_EXPERIMENT_DOMAIN_ID, _TOPIC_PREFIX, _DISCOVERY_SERVER and _QOS_FILE, when set and
+// config: RDAR_EXPERIMENT_DOMAIN_ID, _TOPIC_PREFIX, _DISCOVERY_SERVER, _QOS_FILE and _NETWORK, when set and
 // non-empty, replace the experiment keys of the same name (validated like them afterwards).
 Status ApplyExperimentEnvironment(transport::ExperimentOptions* ex) {
   if (const char* v = std::getenv("RDAR_EXPERIMENT_DOMAIN_ID"); v && *v) {
@@ -35,6 +35,7 @@ Status ApplyExperimentEnvironment(transport::ExperimentOptions* ex) {
   if (const char* v = std::getenv("RDAR_EXPERIMENT_TOPIC_PREFIX"); v && *v) ex->topic_prefix = v;
   if (const char* v = std::getenv("RDAR_EXPERIMENT_DISCOVERY_SERVER"); v && *v) ex->discovery_server = v;
   if (const char* v = std::getenv("RDAR_EXPERIMENT_QOS_FILE"); v && *v) ex->qos_file = v;
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_NETWORK"); v && *v) ex->network = v;
   return ex->Validate();
 }
 
