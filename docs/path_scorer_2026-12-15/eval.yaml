@@ -5,7 +5,6 @@
 eval:
   out_dir: runs/eval            # run folder: episodes.jsonl (one JSON line per episode) and report/
   workers: 2                    # worker processes, one SUMO each (libsumo: one simulation per process)
-  simulator: sumo               # sumo | fake
   scenario_sets: runs/train/scenarios/sets.yaml  # rdar_scenarios output (deploy/train_rdar.sh): its `eval` list; paths relative to the working directory…
   # scenarios: [../shared/scenarios/ingolstadt7/ingolstadt7.sumocfg]  # …or explicit scenarios
   # seeds_per_scenario: 5       #    with episode seeds seed_base, seed_base + 1, …
@@ -40,6 +39,7 @@ methods:                        # one entry per method; `name` defaults to rdar_
   - {kind: no_filter}
 # sim:, scene:, sumo:, fake: sections as in configs/sim.yaml (common/sim/sim_options.h).
 sim:
+  backend: sumo                 # sumo | fake
   step_s: 0.2
   episode_steps: 50
   warmup_s: 120                 # the first start time of a scenario's traffic…
