@@ -20,7 +20,8 @@ learner:
   threads: 1
   publish_every: 2           # updates between snapshots to the param server
   checkpoint_every: 20
-  loss: {critic_weight: 0.1, entropy_weight: 0.2, smooth_weight: 0.05, discount: 0.99}
+  # entropy_weight 0.004, not the paper's 0.2: our reward is per episode (docs/path_scorer_2026-12-15: 30 % vs 79 % collisions)
+  loss: {critic_weight: 0.1, entropy_weight: 0.004, smooth_weight: 0.05, discount: 0.99}
 
 actor:
   scenario_set: train
