@@ -67,7 +67,8 @@ Status PathScorer::Score(const std::vector<const scene::Scene*>& scenes, std::ve
       if (!s.agent_mask[i]) continue;
       const float* a = s.agent(i, scene::kAgentDim);
       double r[scene::kAgentRouteDim];
-      frame.AgentOnRoute(s, i, corridor_, r);
+      scene::RouteProj pr;
+      frame.AgentOnRoute(s, i, corridor_, r, &pr);
       const double dist = std::hypot(static_cast<double>(a[scene::kAgX]), static_cast<double>(a[scene::kAgY]));
       // Tier scores are 1000 apart; within a tier the rank key stays below 1000 (≤ 60 m scenes).
       const double along = r[scene::kArS] >= 0 ? r[scene::kArS] : -2 * r[scene::kArS];
@@ -79,7 +80,6 @@ Status PathScorer::Score(const std::vector<const scene::Scene*>& scenes, std::ve
       } else if (r[scene::kArS] > 0) {
         // Lateral speed towards the route centreline (left +) and the time to reach the corridor.
         const double dx = a[scene::kAgVx], dy = a[scene::kAgVy];
-        const auto pr = frame.Project(a[scene::kAgX], a[scene::kAgY]);
         const double v_lat = -dx * pr.dy + dy * pr.dx;
         const double toward = r[scene::kArLat] > 0 ? -v_lat : v_lat;
         const double gap = std::abs(r[scene::kArLat]) - corridor_.HalfWidth(a);
@@ -226,12 +226,7 @@ Status RdarScorer::Score(const std::vector<const scene::Scene*>& scenes, std::ve
 Status RdarScorer::SetWeights(const WeightSnapshotData& snapshot) {
   if (snapshot.model_name != params_.layout().model_type())
     return Status::Mismatch(fmt::format("weights of model '{}', scorer is '{}'", snapshot.model_name, params_.layout().model_type()));
-  nn::FlatParams flat;
-  flat.model_name = snapshot.model_name;
-  flat.arch_hash = snapshot.arch_hash;
-  flat.params = snapshot.params;
-  flat.checksum = snapshot.checksum;
-  RDAR_RETURN_IF_ERROR(nn::ImportFlat(flat, &params_));
+  RDAR_RETURN_IF_ERROR(nn::ImportSnapshot(snapshot, &params_));
   version_ = snapshot.version;
   return Status::Ok();
 }

@@ -192,19 +192,30 @@ Status ImportFlat(uint64_t arch_hash, const float* data, size_t n, Params<float>
   return Status::Ok();
 }
 
-Status ImportFlat(const FlatParams& flat, Params<float>* params) {
+namespace {
+Status ImportChecked(const std::string& model_name, uint64_t arch_hash, const std::vector<float>& values, uint64_t checksum,
+                     Params<float>* params) {
   const ParamLayout& l = params->layout();
-  if (flat.model_name != l.model_type()) {
-    return Status::Mismatch("weights of model '" + flat.model_name + "' (architecture " + Hex(flat.arch_hash) +
+  if (model_name != l.model_type()) {
+    return Status::Mismatch("weights of model '" + model_name + "' (architecture " + Hex(arch_hash) +
                             ") cannot load into model '" + l.model_type() + "' (architecture " +
                             Hex(l.ArchHash()) + ")");
   }
-  const uint64_t sum = ParamsChecksum(flat.params.data(), flat.params.size());
-  if (sum != flat.checksum) {
-    return Status::Corruption("weights of model '" + flat.model_name + "': checksum " + Hex(sum) +
-                              " != declared " + Hex(flat.checksum));
+  const uint64_t sum = ParamsChecksum(values.data(), values.size());
+  if (sum != checksum) {
+    return Status::Corruption("weights of model '" + model_name + "': checksum " + Hex(sum) +
+                              " != declared " + Hex(checksum));
   }
-  return ImportFlat(flat.arch_hash, flat.params.data(), flat.params.size(), params);
+  return ImportFlat(arch_hash, values.data(), values.size(), params);
+}
+}  // namespace
+
+Status ImportFlat(const FlatParams& flat, Params<float>* params) {
+  return ImportChecked(flat.model_name, flat.arch_hash, flat.params, flat.checksum, params);
+}
+
+Status ImportSnapshot(const WeightSnapshotData& s, Params<float>* params) {
+  return ImportChecked(s.model_name, s.arch_hash, s.params, s.checksum, params);
 }
 
 Status WriteFileAtomic(const std::string& path, const std::vector<uint8_t>& bytes) {

@@ -18,6 +18,7 @@
 #include <Eigen/Core>
 
 #include "common/core/status.h"
+#include "common/core/weights.h"
 #include "common/nn/tensor.h"
 
 namespace rdar::nn {
@@ -146,6 +147,9 @@ FlatParams ExportFlat(const Params<float>& params);
 // Copies `flat` into *params. Mismatch when the model name, arch hash or size differs from the
 // layout of *params (the message names both sides); Corruption when the checksum is wrong.
 Status ImportFlat(const FlatParams& flat, Params<float>* params);
+// The accept path of a weight snapshot (actor, evaluator, rdar_eval): the same checks, no copy
+// before them; *params is unchanged on refusal.
+Status ImportSnapshot(const WeightSnapshotData& snapshot, Params<float>* params);
 // Same without a checksum (e.g. data already verified by the transport).
 Status ImportFlat(uint64_t arch_hash, const float* data, size_t n, Params<float>* params);
 

@@ -178,9 +178,11 @@ RouteProj RouteFrame::Project(double px, double py) const {
   return best;
 }
 
-void RouteFrame::AgentOnRoute(const Scene& scene, int slot, const CorridorRule& rule, double out[kAgentRouteDim]) const {
+void RouteFrame::AgentOnRoute(const Scene& scene, int slot, const CorridorRule& rule, double out[kAgentRouteDim],
+                              RouteProj* proj) const {
   const float* f = scene.agent(slot, kAgentDim);
   const RouteProj pr = Project(f[kAgX], f[kAgY]);
+  if (proj) *proj = pr;
   out[kArS] = pr.s;
   out[kArLat] = pr.lat;
   out[kArVAlong] = f[kAgVx] * pr.dx + f[kAgVy] * pr.dy;

@@ -70,8 +70,10 @@ class RouteFrame {
  public:
   explicit RouteFrame(const Scene& scene);
   RouteProj Project(double x, double y) const;
-  // Raw (unscaled) AgentRouteFeature values of the agent in `slot` (present or not).
-  void AgentOnRoute(const Scene& scene, int slot, const CorridorRule& rule, double out[kAgentRouteDim]) const;
+  // Raw (unscaled) AgentRouteFeature values of the agent in `slot` (present or not); `proj`, if
+  // given, receives the projection they come from.
+  void AgentOnRoute(const Scene& scene, int slot, const CorridorRule& rule, double out[kAgentRouteDim],
+                    RouteProj* proj = nullptr) const;
   const std::vector<double>& points() const { return pts_; }  // x,y pairs, ego frame
   int route_points() const { return n_; }                    // masked-in route points of the scene
 

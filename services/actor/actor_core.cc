@@ -49,12 +49,7 @@ ActorCore::ActorCore(const ActorOptions& options, std::shared_ptr<const rl::Rdar
       rng_(static_cast<uint64_t>(options.seed) ^ std::hash<std::string>{}(actor_id_)) {}
 
 Status ActorCore::SetWeights(const WeightSnapshotData& snapshot) {
-  nn::FlatParams flat;
-  flat.model_name = snapshot.model_name;
-  flat.arch_hash = snapshot.arch_hash;
-  flat.params = snapshot.params;
-  flat.checksum = snapshot.checksum;
-  Status st = nn::ImportFlat(flat, &params_);  // checks everything before it copies
+  Status st = nn::ImportSnapshot(snapshot, &params_);  // checks everything before it copies
   if (!st.ok()) {
     ++stats_.snapshots_refused;
     return st.WithContext(fmt::format("snapshot v{}", snapshot.version));
