@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include "common/core/budget.h"
 #include "common/core/config.h"
 #include "common/core/hash.h"
 #include "common/core/status.h"
@@ -153,5 +154,30 @@ TEST(Hash, Fnv1aMatchesTheReferenceVectors) {
   EXPECT_NE(Fnv1aField("b", Fnv1aField("a")), Fnv1aField("", Fnv1aField("ab")));
 }
 
+}  // namespace
+}  // namespace rdar
+
+namespace rdar {
+namespace {
+TEST(TimeBudget, AddsPerPhaseInFirstUseOrderAndScopesStopOnce) {
+  TimeBudget b;
+  b.Add("b", 0.5);
+  b.Add("a", 0.25);
+  b.Add("b", 1.0);
+  {
+    auto s = b.Time("scoped");
+    s.Stop();
+    s.Stop();  // a second Stop (and the destructor) adds nothing
+  }
+  ASSERT_EQ(b.phases().size(), 3u);
+  EXPECT_EQ(b.phases()[0].name, "b");
+  EXPECT_DOUBLE_EQ(b.phases()[0].seconds, 1.5);
+  EXPECT_EQ(b.phases()[0].calls, 2u);
+  EXPECT_EQ(b.phases()[1].name, "a");
+  EXPECT_EQ(b.phases()[2].calls, 1u);
+  EXPECT_GE(b.Seconds("scoped"), 0.0);
+  EXPECT_LT(b.Seconds("scoped"), 1.0);
+  EXPECT_EQ(b.Seconds("none"), 0.0);
+}
 }  // namespace
 }  // namespace rdar

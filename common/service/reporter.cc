@@ -1,5 +1,6 @@
 #include "common/service/reporter.h"
 
+#include <time.h>
 #include <unistd.h>
 
 namespace rdar::service {
@@ -27,6 +28,11 @@ void Reporter::Count(const std::string& counter, double n) {
   totals_[counter] += n;
 }
 
+void Reporter::SetBudget(const TimeBudget& budget) {
+  std::lock_guard<std::mutex> l(mu_);
+  for (const auto& ph : budget.phases()) totals_["t_" + ph.name + "_s"] = ph.seconds;
+}
+
 void Reporter::Set(const std::string& gauge, double value) {
   std::lock_guard<std::mutex> l(mu_);
   gauges_[gauge] = value;
@@ -44,6 +50,8 @@ Status Reporter::Report(msg::HealthState state, const std::string& message) {
     std::lock_guard<std::mutex> l(mu_);
     const double now = clock_->NowSeconds();
     const double dt = std::max(1e-6, now - last_s_);
+    timespec cpu{};
+    if (clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &cpu) == 0) totals_["cpu_s"] = static_cast<double>(cpu.tv_sec) + 1e-9 * static_cast<double>(cpu.tv_nsec);
     t.role(role_);
     t.id(id_);
     t.host(host_);

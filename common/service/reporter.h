@@ -9,6 +9,7 @@
 #include <mutex>
 #include <string>
 
+#include "common/core/budget.h"
 #include "common/core/clock.h"
 #include "common/core/status.h"
 #include "common/transport/dds.h"
@@ -22,6 +23,9 @@ class Reporter {
                                                   const Clock& clock = SystemClock::Get());
 
   void Count(const std::string& counter, double n);
+  // The phases of a cumulative time budget as counters "t_<phase>_s" (totals, so the rates are
+  // seconds per second); every report also carries the process's CPU time as counter "cpu_s".
+  void SetBudget(const TimeBudget& budget);
   void Set(const std::string& gauge, double value);
   void SetOwner(const std::string& owner);
   // Publishes Throughput (rates since the last report, totals, gauges) and Health.

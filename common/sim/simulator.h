@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "common/core/budget.h"
 #include "common/core/status.h"
 #include "common/scene/scene_spec.h"
 #include "common/sim/ego_model.h"
@@ -101,6 +102,10 @@ class Simulator {
   virtual EpisodeSummary Summary() const = 0;
   virtual const scene::SceneSpec& spec() const = 0;
   virtual bool episode_running() const = 0;
+  // Where this simulator's time went so far (cumulative wall seconds per phase: for SUMO "load",
+  // "load_state", "warmup_steps", "save_state", "insert_ego", "ego_move", "sumo_step",
+  // "read_world", "events"), or nullptr when it keeps none.
+  virtual const TimeBudget* budget() const { return nullptr; }
 };
 
 }  // namespace rdar::sim

@@ -169,6 +169,7 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("state_cache_dir", &state_cache_dir));
   RDAR_RETURN_IF_ERROR(s.Read("warmup_checkpoint_s", &warmup_checkpoint_s));
   RDAR_RETURN_IF_ERROR(s.Read("warmup_chains", &warmup_chains));
+  RDAR_RETURN_IF_ERROR(s.Read("start_on_checkpoints", &start_on_checkpoints));
   RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
@@ -207,6 +208,7 @@ SumoSimulator::~SumoSimulator() {
 }
 
 Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
+  auto timed = budget_.Time("load");
   std::vector<std::string> args;
   RDAR_RETURN_IF_ERROR(ScenarioArgs(r.scenario, &args));
   RDAR_RETURN_IF_ERROR(AddExtraDemand(r, &args));
@@ -630,6 +632,51 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
   return Status::Unavailable(fmt::format("could not insert the ego in scenario '{}' after {} attempts", req.scenario, opt_.ego_insert_attempts));
 }
 
+// The per-seed start: the state after this seed's own warm-up (cached per seed), loaded after a
+// fresh load with the episode's seed.
+Status SumoSimulator::StartFromSeedState(const EpisodeRequest& req, int base_steps, int warm) {
+  const std::string state = StatePath(req.scenario, "s", req.seed, warm);
+  // A missing state is computed by one process at a time (the others wait, then load it): every
+  // episode of this seed, in any process, starts from the same file. (SUMO's warm-up from a fresh
+  // load is not reproducible across a process's history; continuing from a state file is.)
+  std::unique_ptr<FileLock> lock;
+  if (!state.empty() && !fs::exists(state)) {
+    RDAR_ASSIGN_OR_RETURN(lock, FileLock::Acquire(state + ".lock"));
+  }
+  bool cached = !state.empty() && fs::exists(state);
+  if (cached) {
+    try {
+      LoadState(state);
+      last_reset_from_cache_ = true;
+    } catch (const std::exception& e) {
+      // Not written by a crashed run (files appear only by rename), but e.g. by another SUMO
+      // version: replace it with a fresh warm-up.
+      log::Warn("sim: cached state '{}' could not be loaded ({}): warming up again", state, e.what());
+      std::error_code ec;
+      fs::remove(state, ec);
+      cached = false;
+      RDAR_RETURN_IF_ERROR(LoadScenario(req));
+    }
+  }
+  if (!cached) {
+    if (!state.empty() && sumo_.warmup_checkpoint_s > 0) {
+      RDAR_RETURN_IF_ERROR(WarmFromCheckpoints(req, base_steps, warm));
+    } else {
+      DefineEgoType();
+      WarmSteps(warm);
+      last_reset_warmup_steps_ += warm;
+    }
+    if (!state.empty()) {
+      // Save, then start from the file like every later episode will (a continuation after
+      // saveState is not bit-identical to a loadState of it).
+      RDAR_RETURN_IF_ERROR(SaveState(state));
+      RDAR_RETURN_IF_ERROR(LoadScenario(req));
+      LoadState(state);
+    }
+  }
+  return Status::Ok();
+}
+
 Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   if (req.episode_steps == 0 || req.episode_steps < -1)
     return Status::InvalidArgument(fmt::format("episode_steps = {}: expected > 0 or -1 (default)", req.episode_steps));
@@ -646,47 +693,21 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
     last_reset_from_cache_ = false;
     last_reset_warmup_steps_ = 0;
-    const std::string state = StatePath(req.scenario, "s", req.seed, warm);
-    // A missing state is computed by one process at a time (the others wait, then load it): every
-    // episode of this seed, in any process, starts from the same file. (SUMO's warm-up from a fresh
-    // load is not reproducible across a process's history; continuing from a state file is.)
-    std::unique_ptr<FileLock> lock;
-    if (!state.empty() && !fs::exists(state)) {
-      RDAR_ASSIGN_OR_RETURN(lock, FileLock::Acquire(state + ".lock"));
-    }
-    bool cached = !state.empty() && fs::exists(state);
-    if (cached) {
-      try {
-        libsumo::Simulation::loadState(state);
-        last_reset_from_cache_ = true;
-      } catch (const std::exception& e) {
-        // Not written by a crashed run (files appear only by rename), but e.g. by another SUMO
-        // version: replace it with a fresh warm-up.
-        log::Warn("sim: cached state '{}' could not be loaded ({}): warming up again", state, e.what());
-        std::error_code ec;
-        fs::remove(state, ec);
-        cached = false;
-        RDAR_RETURN_IF_ERROR(LoadScenario(req));
-      }
-    }
-    if (!cached) {
-      if (!state.empty() && sumo_.warmup_checkpoint_s > 0) {
-        RDAR_RETURN_IF_ERROR(WarmFromCheckpoints(req, static_cast<int>(opt_.warmup_s / opt_.step_s), warm));
-      } else {
-        DefineEgoType();
-        for (int i = 0; i < warm; ++i) libsumo::Simulation::step();
-        last_reset_warmup_steps_ += warm;
-      }
-      if (!state.empty()) {
-        // Save, then start from the file like every later episode will (a continuation after
-        // saveState is not bit-identical to a loadState of it).
-        RDAR_RETURN_IF_ERROR(SaveStateFile(state));
-        RDAR_RETURN_IF_ERROR(LoadScenario(req));
-        libsumo::Simulation::loadState(state);
-      }
+    const int base_steps = static_cast<int>(opt_.warmup_s / opt_.step_s);
+    if (sumo_.start_on_checkpoints && sumo_.warmup_checkpoint_s > 0 && !sumo_.state_cache_dir.empty()) {
+      // The episode starts on its chain's newest checkpoint at or before its warm-up time:
+      // load (episode seed) + loadState of that file, no per-seed steps or state file.
+      bool computed = false;
+      RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(req, base_steps, warm, &computed));
+      if (computed) RDAR_RETURN_IF_ERROR(LoadScenario(req));
+      LoadState(ck);
+      last_reset_from_cache_ = !computed;
+    } else {
+      RDAR_RETURN_IF_ERROR(StartFromSeedState(req, base_steps, warm));
     }
     DefineEgoType();
     std::mt19937_64 rng(req.seed ^ 0xA5A5A5A5ull);
+    auto timed = budget_.Time("insert_ego");
     RDAR_RETURN_IF_ERROR(InsertEgo(req, rng));
   } catch (const std::exception& e) {
     return Status::Internal(fmt::format("SUMO error while starting an episode of '{}': {}", req.scenario, e.what()));
@@ -710,43 +731,68 @@ void SumoSimulator::DefineEgoType() {
   libsumo::VehicleType::setSpeedDeviation(kEgoType, 0.0);
 }
 
-Status SumoSimulator::WarmFromCheckpoints(const EpisodeRequest& req, int base_steps, int warm) {
+void SumoSimulator::LoadState(const std::string& file) {
+  auto timed = budget_.Time("load_state");
+  libsumo::Simulation::loadState(file);
+}
+
+void SumoSimulator::WarmSteps(int n) {
+  auto timed = budget_.Time("warmup_steps");
+  for (int i = 0; i < n; ++i) libsumo::Simulation::step();
+}
+
+Status SumoSimulator::SaveState(const std::string& file) {
+  auto timed = budget_.Time("save_state");
+  return SaveStateFile(file);
+}
+
+Result<std::string> SumoSimulator::EnsureCheckpoint(const EpisodeRequest& req, int base_steps, int warm, bool* computed) {
   const int every = std::max(1, static_cast<int>(std::lround(sumo_.warmup_checkpoint_s / opt_.step_s)));
   const uint64_t chain = req.seed % static_cast<uint64_t>(sumo_.warmup_chains);
   const int target = std::max(0, warm - base_steps) / every;  // newest checkpoint at or before `warm`
   auto path = [&](int c) { return StatePath(req.scenario, "c", chain, base_steps + c * every); };
+  *computed = false;
+  if (fs::exists(path(target))) return path(target);
   EpisodeRequest chain_req = req;  // the chain's SUMO --seed (RNG states come with every loadState)
   chain_req.seed = chain;
-  // Start from a fresh load + loadState of a file, like every later user of that file.
-  auto start_from = [&](int c) -> Status {
+  // One process extends a chain at a time; the others wait and then find the files.
+  RDAR_ASSIGN_OR_RETURN(auto lock, FileLock::Acquire(StatePath(req.scenario, "lock", chain, base_steps) + ".lock"));
+  int have = target;
+  while (have >= 0 && !fs::exists(path(have))) --have;
+  if (have == target) return path(target);  // another process computed it while we waited
+  *computed = true;
+  if (have < 0) {
+    log::Debug("sim: warm-up chain {} of '{}': first checkpoint ({} steps)", chain, req.scenario, base_steps);
     RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
-    libsumo::Simulation::loadState(path(c));
     DefineEgoType();
-    return Status::Ok();
-  };
-  if (!fs::exists(path(target))) {
-    // One process extends a chain at a time; the others wait and then find the files.
-    RDAR_ASSIGN_OR_RETURN(auto lock, FileLock::Acquire(StatePath(req.scenario, "lock", chain, base_steps) + ".lock"));
-    int have = target;
-    while (have >= 0 && !fs::exists(path(have))) --have;
-    if (have < 0) {
-      log::Debug("sim: warm-up chain {} of '{}': first checkpoint ({} steps)", chain, req.scenario, base_steps);
-      RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
-      DefineEgoType();
-      for (int i = 0; i < base_steps; ++i) libsumo::Simulation::step();
-      last_reset_warmup_steps_ += base_steps;
-      RDAR_RETURN_IF_ERROR(SaveStateFile(path(0)));
-      have = 0;
-    }
-    for (int c = have + 1; c <= target; ++c) {
-      RDAR_RETURN_IF_ERROR(start_from(c - 1));
-      for (int i = 0; i < every; ++i) libsumo::Simulation::step();
-      last_reset_warmup_steps_ += every;
-      RDAR_RETURN_IF_ERROR(SaveStateFile(path(c)));
-    }
+    WarmSteps(base_steps);
+    last_reset_warmup_steps_ += base_steps;
+    RDAR_RETURN_IF_ERROR(SaveState(path(0)));
+    have = 0;
   }
-  RDAR_RETURN_IF_ERROR(start_from(target));
-  for (int i = base_steps + target * every; i < warm; ++i) libsumo::Simulation::step();
+  for (int c = have + 1; c <= target; ++c) {
+    // From a fresh load + loadState of the previous file, like every later user of that file.
+    RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
+    LoadState(path(c - 1));
+    DefineEgoType();
+    WarmSteps(every);
+    last_reset_warmup_steps_ += every;
+    RDAR_RETURN_IF_ERROR(SaveState(path(c)));
+  }
+  return path(target);
+}
+
+Status SumoSimulator::WarmFromCheckpoints(const EpisodeRequest& req, int base_steps, int warm) {
+  const int every = std::max(1, static_cast<int>(std::lround(sumo_.warmup_checkpoint_s / opt_.step_s)));
+  const int target = std::max(0, warm - base_steps) / every;
+  bool computed = false;
+  RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(req, base_steps, warm, &computed));
+  EpisodeRequest chain_req = req;
+  chain_req.seed = req.seed % static_cast<uint64_t>(sumo_.warmup_chains);
+  RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
+  LoadState(ck);
+  DefineEgoType();
+  WarmSteps(warm - base_steps - target * every);
   last_reset_warmup_steps_ += std::max(0, warm - base_steps - target * every);
   return Status::Ok();
 }
@@ -884,11 +930,14 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
     if (mode_ == EgoMode::kPolicy) {
       next = StepEgo(ego_, action, opt_.step_s, opt_.ego);
       const Vec2 f = FrontOf(next.centre, opt_.ego.length_m);
+      auto timed = budget_.Time("ego_move");
       libsumo::Vehicle::moveToXY(kEgo, "", 0, f.x, f.y, YawToSumoAngle(next.centre.yaw), 3);
     }
     const auto t0 = std::chrono::steady_clock::now();
     libsumo::Simulation::step();
     last_sumo_step_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    budget_.Add("sumo_step", last_sumo_step_s_);
+    auto read_timed = budget_.Time("read_world");
     const auto arrived = libsumo::Simulation::getArrivedIDList();
     const bool gone = std::find(arrived.begin(), arrived.end(), kEgo) != arrived.end();
     bool present = false;
@@ -898,6 +947,8 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
     }
     if (!present) {
       ReadWorld(&world_);
+      read_timed.Stop();
+      auto events_timed = budget_.Time("events");
       core_.Observe(world_, &out);
       core_.Fail(gone ? "route_end" : "sim_error: SUMO removed the ego (teleport or collision removal)", &out);
       out.step = core_.step();
@@ -909,6 +960,8 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
     }
     ego_ = next;
     ReadWorld(&world_);
+    read_timed.Stop();
+    auto events_timed = budget_.Time("events");
     core_.Advance(ego_, world_, signals_before, applied, &out);
   } catch (const std::exception& e) {
     core_.Fail(fmt::format("sim_error: {}", e.what()), &out);

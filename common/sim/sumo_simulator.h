@@ -38,6 +38,13 @@ struct SumoOptions {
   // route. 0 = off: a full warm-up per (scenario, seed), with SUMO --seed = the episode seed.
   double warmup_checkpoint_s = 0;
   int warmup_chains = 1;                 // traffic realisations per scenario (≥ 1)
+  // With warm-up checkpoints: true makes an episode start on its chain's newest checkpoint at or
+  // before its warm-up time (load with the episode's SUMO --seed + loadState of the checkpoint):
+  // no per-seed warm-up steps and no per-seed state file, so a seed's first episode costs what
+  // every later one does. Starts per scenario: warmup_chains × (1 + start_jitter_s /
+  // warmup_checkpoint_s); episodes from one start differ by the SUMO seed and the ego's route.
+  // Changes which traffic a seed starts in (deterministically); false = the per-seed warm-up above.
+  bool start_on_checkpoints = false;
   // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
   // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,
   // randomTrips.py adds one departure every extra_bike_period_s (bicycles, vClass bicycle, on any
@@ -79,6 +86,7 @@ class SumoSimulator final : public Simulator {
   EpisodeSummary Summary() const override { return core_.summary(); }
   const scene::SceneSpec& spec() const override { return opt_.scene; }
   bool episode_running() const override { return core_.running(); }
+  const TimeBudget* budget() const override { return &budget_; }
 
   // On the currently loaded network: a route through a link whose control is `c` (kCtrlRed:
   // any traffic light, kCtrlStopSign, kCtrlAllWayStop), straight on if possible, with at least
@@ -98,6 +106,8 @@ class SumoSimulator final : public Simulator {
     sumo_.warmup_checkpoint_s = interval_s;
     sumo_.warmup_chains = chains;
   }
+  // Changes SumoOptions::start_on_checkpoints for the following Resets.
+  void SetStartOnCheckpoints(bool on) { sumo_.start_on_checkpoints = on; }
   // Changes the extra cyclist/pedestrian demand (SumoOptions::extra_*) for the following Resets.
   void SetExtraDemand(double bike_period_s, double ped_period_s, double duration_s = 3600) {
     sumo_.extra_bike_period_s = bike_period_s;
@@ -126,12 +136,22 @@ class SumoSimulator final : public Simulator {
   // Adds the extra bicycle/pedestrian route files (generated on first use) to the SUMO args.
   Status AddExtraDemand(const EpisodeRequest& r, std::vector<std::string>* args);
   void DefineEgoType();
+  // libsumo's loadState / n warm-up steps / saveState (atomic rename), timed into the budget.
+  void LoadState(const std::string& file);
+  void WarmSteps(int n);
+  Status SaveState(const std::string& file);
   // Cache file of the state after `warm_steps` of warm-up; `tag` tells episode states ("s", per
   // seed) from checkpoints ("c", per chain).
   std::string StatePath(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps) const;
   // Leaves the simulation `warm` steps into chain `seed % warmup_chains`, loaded from the newest
   // checkpoint at or before it (computing missing checkpoints first) plus the remaining steps.
   Status WarmFromCheckpoints(const EpisodeRequest& req, int base_steps, int warm);
+  // Leaves the simulation at the seed's own warm-up state (cached per seed when the cache is on).
+  Status StartFromSeedState(const EpisodeRequest& req, int base_steps, int warm);
+  // Path of the newest checkpoint at or before `warm` of the request's chain, computing missing
+  // ones first under the chain's file lock (*computed: whether this call ran SUMO for it, which
+  // leaves the simulation in another state).
+  Result<std::string> EnsureCheckpoint(const EpisodeRequest& req, int base_steps, int warm, bool* computed);
   Status BuildMap();
   Result<RouteInfo> BuildRoute(const std::vector<std::string>& edges, int* depart_lane) const;
   Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng, int insert_attempt) const;
@@ -165,6 +185,7 @@ class SumoSimulator final : public Simulator {
   WorldState world_;
   int route_counter_ = 0;
   double last_sumo_step_s_ = 0;
+  TimeBudget budget_;
   bool last_reset_from_cache_ = false;
   int last_reset_warmup_steps_ = 0;
   bool loaded_ = false;

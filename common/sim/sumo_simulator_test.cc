@@ -262,6 +262,71 @@ TEST(SumoSimulator, WarmupCheckpointsAreSharedAndOrderIndependent) {
   fs::remove_all(base + "_b");
 }
 
+TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
+  const std::string town = Town(11, "grid");
+  const std::string base = std::string(RDAR_BINARY_DIR) + "/test_start_ckpt_" + std::to_string(::getpid());
+  const std::vector<uint64_t> seeds = {3, 4, 5, 6};
+  auto episode = [&](uint64_t seed, std::vector<std::vector<float>>* out) {
+    auto r = Sim()->Reset({town, seed});
+    ASSERT_TRUE(r.ok()) << r.status();
+    out->push_back(r->scene.agents);
+    out->push_back(std::vector<float>{static_cast<float>(r->sim_time), static_cast<float>(r->ego.front.x), static_cast<float>(r->ego.front.y)});
+    for (int i = 0; i < 5; ++i) {
+      auto s = Sim()->Step(Follow(*r, 0.5));
+      ASSERT_TRUE(s.ok()) << s.status();
+      out->push_back(s->scene.agents);
+    }
+  };
+  auto count = [](const std::string& dir, const std::string& tag) {
+    size_t n = 0;
+    for (const auto& e : fs::directory_iterator(dir))
+      n += e.path().extension() == ".xml" && e.path().filename().string().find("_" + tag) != std::string::npos;
+    return n;
+  };
+  fs::remove_all(base + "_a");
+  fs::remove_all(base + "_b");
+  Sim()->SetWarmupCheckpoints(5.0, 1);
+  Sim()->SetStartOnCheckpoints(true);
+  Sim()->SetStateCacheDir(base + "_a");
+  std::map<uint64_t, std::vector<std::vector<float>>> first, again, other_order;
+  for (uint64_t s : seeds) episode(s, &first[s]);
+  // No per-seed state: only the chain's checkpoints (at most 1 + 20 s / 5 s starts).
+  EXPECT_EQ(count(base + "_a", "s"), 0u);
+  EXPECT_GE(count(base + "_a", "c"), 2u);
+  EXPECT_LE(count(base + "_a", "c"), 5u);
+  // Every later episode, of any seed: load + loadState, no warm-up step, the same episode.
+  for (size_t i = seeds.size(); i-- > 0;) {
+    episode(seeds[i], &again[seeds[i]]);
+    EXPECT_TRUE(Sim()->last_reset_from_cache());
+    EXPECT_EQ(Sim()->last_reset_warmup_steps(), 0);
+  }
+  // Checkpoints computed in another order (the seeds reversed, a folder holding only the chain's
+  // first checkpoint: a warm-up from a fresh load depends on the process's history, continuing
+  // from a state file does not): the same episodes.
+  std::vector<fs::path> ck;
+  for (const auto& e : fs::directory_iterator(base + "_a")) ck.push_back(e.path());
+  ck.erase(std::remove_if(ck.begin(), ck.end(), [](const fs::path& f) { return f.extension() != ".xml"; }), ck.end());
+  std::sort(ck.begin(), ck.end(), [](const fs::path& x, const fs::path& y) { return fs::last_write_time(x) < fs::last_write_time(y); });
+  ASSERT_FALSE(ck.empty());
+  fs::create_directories(base + "_b");
+  fs::copy_file(ck.front(), fs::path(base + "_b") / ck.front().filename());
+  Sim()->SetStateCacheDir(base + "_b");
+  for (size_t i = seeds.size(); i-- > 0;) episode(seeds[i], &other_order[seeds[i]]);
+  for (uint64_t s : seeds) {
+    EXPECT_EQ(first[s], again[s]) << "seed " << s;
+    EXPECT_EQ(first[s], other_order[s]) << "seed " << s;
+  }
+  EXPECT_EQ(count(base + "_b", "c"), count(base + "_a", "c"));
+  // Seeds differ by their start, the SUMO seed and the ego's route.
+  EXPECT_NE(first[3], first[5]);
+  EXPECT_NE(first[4], first[6]);
+  Sim()->SetStartOnCheckpoints(false);
+  Sim()->SetWarmupCheckpoints(0, 1);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(base + "_a");
+  fs::remove_all(base + "_b");
+}
+
 TEST(SumoSimulator, RunningARedLightIsDetectedAtTheCrossingStep) {
   const std::string town = Town(11, "grid");
   ASSERT_TRUE(Sim()->Reset({town, 1}).ok());

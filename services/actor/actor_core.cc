@@ -163,6 +163,7 @@ void ActorCore::OnAnswer(Slot* s, EnvObservation&& o, std::vector<rl::Unroll>* o
 int ActorCore::Tick(std::vector<rl::Unroll>* out) {
   int answered = 0;
   std::vector<std::pair<std::string, Status>> lost;  // endpoint id, why
+  auto poll_timed = budget_.Time("poll");
   for (auto& [id, s] : slots_) {
     if (!s.awaiting) continue;
     EnvObservation o;
@@ -187,6 +188,7 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     }
   }
   for (const auto& [id, why] : lost) RemoveEndpoint(id, why);
+  poll_timed.Stop();
   if (!has_weights_) return answered;
 
   // Every endpoint whose current state is not yet acted on: one batched inference.
@@ -199,9 +201,12 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     }
   }
   if (ready.empty()) return answered;
+  auto pi_r_timed = budget_.Time("pi_r");
   const auto batch = rl::PackScenes<float>(model_->spec(), scenes);
   nn::Mat<float> logits;
   model_->Score(params_, batch, &logits);
+  pi_r_timed.Stop();
+  auto topk_timed = budget_.Time("topk");
   const int N = model_->spec().max_agents;
   std::vector<scene::Scene> visible(ready.size());
   std::vector<const scene::Scene*> vis_ptrs(ready.size());
@@ -214,13 +219,17 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     visible[i] = driving::ApplyVisibility(sc, samples[i].agents);
     vis_ptrs[i] = &visible[i];
   }
+  topk_timed.Stop();
   std::vector<driving::ActionProbs> probs;
+  auto pi_d_timed = budget_.Time("pi_d");
   Status st = driver_->Distribution(vis_ptrs, &probs);
+  pi_d_timed.Stop();
   if (!st.ok()) {
     log::Error("driving policy failed: {}", st.ToString());
     return answered;
   }
   const auto choice = opt_.driving_action == "sample" ? driving::ActionChoice::kSample : driving::ActionChoice::kMode;
+  auto send_timed = budget_.Time("assemble_send");
   for (size_t i = 0; i < ready.size(); ++i) {
     Slot* s = ready[i];
     rl::Unroll& u = s->buf;

@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "common/core/budget.h"
 #include "common/core/clock.h"
 #include "common/core/config.h"
 #include "common/core/weights.h"
@@ -72,6 +73,10 @@ class ActorCore {
   int Tick(std::vector<rl::Unroll>* out);
 
   ActorStats stats() const;
+  // Wall seconds of Tick's phases: "poll" (taking answers, assembling unrolls), "pi_r" (packing
+  // and scoring), "topk" (Gumbel top-k, visibility), "pi_d", "assemble_send" (decoding, recording
+  // the step, sending the actions).
+  const TimeBudget& budget() const { return budget_; }
 
  private:
   struct Slot {
@@ -105,6 +110,7 @@ class ActorCore {
   std::map<std::string, Slot> slots_;
   uint64_t next_episode_ = 1, next_seq_ = 0;
   ActorStats stats_;
+  TimeBudget budget_;
   std::vector<double> returns_;
 };
 

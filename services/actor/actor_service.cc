@@ -51,11 +51,16 @@ class ActorService final : public service::Service {
     std::vector<rl::Unroll> unrolls;
     msg::Trajectory out;
     uint64_t steps_before = 0, episodes_before = 0;
+    TimeBudget budget;  // the service's own phases (the core's are in core_->budget())
     while (!stop.requested()) {
-      TakeWeights();
-      Discover();
+      {
+        auto timed = budget.Time("weights_discovery");
+        TakeWeights();
+        Discover();
+      }
       unrolls.clear();
       const int answered = core_->Tick(&unrolls);
+      auto publish_timed = budget.Time("publish");
       for (auto& u : unrolls) {
         transport::UnrollToMsg(u, &out);
         Status st = traj_->Write(out, 5.0);
@@ -67,6 +72,9 @@ class ActorService final : public service::Service {
         reporter_->Count("trajectories", 1);
         reporter_->Count("bytes_out", static_cast<double>(transport::TrajectoryBytes(out)));
       }
+      publish_timed.Stop();
+      reporter_->SetBudget(budget);
+      reporter_->SetBudget(core_->budget());
       const auto st = core_->stats();
       reporter_->Count("env_steps", static_cast<double>(st.env_steps - steps_before));
       reporter_->Count("episodes", static_cast<double>(st.episodes - episodes_before));
@@ -81,7 +89,10 @@ class ActorService final : public service::Service {
                                         core_->has_weights() ? msg::HEALTH_OK : msg::HEALTH_STARTING,
                                         core_->has_weights() ? "" : "waiting for weights from the param server");
       if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
-      if (answered == 0 && unrolls.empty()) std::this_thread::sleep_for(std::chrono::microseconds(300));
+      if (answered == 0 && unrolls.empty()) {
+        auto idle = budget.Time("idle");
+        std::this_thread::sleep_for(std::chrono::microseconds(300));
+      }
     }
     return Status::Ok();
   }

@@ -82,7 +82,11 @@ class LearnerService final : public service::Service {
     uint64_t last_ckpt = learner_->version();
     while (!stop.requested()) {
       bool any = false;
-      if (traj_->Wait(learner_->queued() >= static_cast<size_t>(learner_->options().batch_size) ? 0.0 : 0.05)) {
+      auto idle = budget_.Time("idle");
+      const bool woke = traj_->Wait(learner_->queued() >= static_cast<size_t>(learner_->options().batch_size) ? 0.0 : 0.05);
+      idle.Stop();
+      if (woke) {
+        auto take_timed = budget_.Time("take_validate");
         while (traj_->Take(&in)) {
           any = true;
           reporter_->Count("bytes_in", static_cast<double>(transport::TrajectoryBytes(in)));
@@ -98,17 +102,24 @@ class LearnerService final : public service::Service {
       }
       (void)any;
       if (learner_->queued() >= static_cast<size_t>(learner_->options().batch_size)) {
+        auto update_timed = budget_.Time("update");
         auto up = learner_->Update();
+        update_timed.Stop();
         if (!up.ok()) return up.status();
         reporter_->Count("updates", 1);
         reporter_->Count("samples", static_cast<double>(up->samples));
         last_ = *up;
-        if (learner_->version() % opt_.publish_every == 0) RDAR_RETURN_IF_ERROR(Publish());
+        if (learner_->version() % opt_.publish_every == 0) {
+          auto timed = budget_.Time("publish");
+          RDAR_RETURN_IF_ERROR(Publish());
+        }
         if (learner_->version() - last_ckpt >= static_cast<uint64_t>(opt_.checkpoint_every)) {
+          auto timed = budget_.Time("checkpoint");
           RDAR_RETURN_IF_ERROR(learner_->SaveCheckpoint(opt_.checkpoint_dir));
           last_ckpt = learner_->version();
         }
       }
+      reporter_->SetBudget(budget_);
       const auto st = learner_->stats();
       reporter_->Set("version", static_cast<double>(st.version));
       reporter_->Set("queue_depth", static_cast<double>(st.queued));
@@ -154,6 +165,7 @@ class LearnerService final : public service::Service {
   std::string name_;
   std::unique_ptr<rl::Learner> learner_;
   rl::UpdateStats last_;
+  TimeBudget budget_;  // idle, take_validate, update, publish, checkpoint (wall s)
   msg::WeightSnapshot out_;
   std::unique_ptr<transport::Participant> participant_;
   std::unique_ptr<transport::Reader<msg::TrajectoryPubSubType>> traj_;

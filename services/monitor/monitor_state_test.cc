@@ -1,4 +1,6 @@
 #include <cmath>
+#include <map>
+#include <unistd.h>
 #include <fstream>
 #include <regex>
 #include <sstream>
@@ -6,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include "common/core/json.h"
+#include "services/monitor/budget_table.h"
 #include "services/monitor/monitor_state.h"
 
 namespace rdar::monitor {
@@ -138,6 +141,56 @@ TEST(MonitorOptions, MetricsKeysAreValidated) {
   EXPECT_NE(o.Validate().ToString().find("monitor.metrics_bind"), std::string::npos);
   o.metrics_bind = "127.0.0.1";
   EXPECT_TRUE(o.Validate().ok());
+}
+
+
+TEST(Budget, PhasesPerEnvStepFromTheMonitorsLines) {
+  const std::string path = ::testing::TempDir() + "/budget_" + std::to_string(::getpid()) + ".jsonl";
+  {
+    std::ofstream f(path);
+    auto line = [&f](double t, const std::string& role, const std::string& id, long pid, double up, const Json& metrics) {
+      f << Json{{"type", "throughput"}, {"time_s", t}, {"role", role}, {"id", id}, {"pid", pid}, {"uptime_s", up}, {"metrics", metrics}}.dump()
+        << "\n";
+    };
+    // Two workers and an actor reporting at t = 10 and t = 20: 100 env steps in between.
+    for (int w = 0; w < 2; ++w) {
+      const std::string id = "w" + std::to_string(w);
+      line(10, "sim_worker", id, 100 + w, 10, {{"t_sim_step_s_total", 1.0}, {"t_sumo_step_s_total", 0.5}, {"t_sim_reset_s_total", 0.2}, {"cpu_s_total", 3.0}});
+      line(20, "sim_worker", id, 100 + w, 20, {{"t_sim_step_s_total", 3.0}, {"t_sumo_step_s_total", 2.0}, {"t_sim_reset_s_total", 4.2}, {"cpu_s_total", 9.0}});
+    }
+    line(10, "actor", "0", 200, 10, {{"env_steps_total", 50.0}, {"t_pi_r_s_total", 0.1}, {"cpu_s_total", 1.0}});
+    f << "{\"type\": \"health\", \"time_s\": 15}\nnot json\n";
+    line(20, "actor", "0", 200, 20, {{"env_steps_total", 150.0}, {"t_pi_r_s_total", 0.3}, {"cpu_s_total", 2.0}});
+    line(30, "actor", "0", 200, 30, {{"env_steps_total", 1150.0}, {"t_pi_r_s_total", 9.3}, {"cpu_s_total", 9.0}});  // outside [0, 25]
+  }
+  auto b = ComputeBudget(path, 0, 25);
+  ASSERT_TRUE(b.ok()) << b.status();
+  EXPECT_DOUBLE_EQ(b->env_steps, 100);
+  EXPECT_DOUBLE_EQ(b->window_s, 10);
+  EXPECT_EQ(b->processes, 3);
+  std::map<std::string, BudgetRow> rows;
+  std::vector<std::string> order;
+  for (const auto& r : b->rows) {
+    rows[r.role + "/" + r.phase] = r;
+    order.push_back(r.role + "/" + r.phase);
+  }
+  // Workers: reset 2 × 4.0 s and step 2 × 2.0 s over 100 steps; sumo_step shown inside sim_step.
+  EXPECT_DOUBLE_EQ(rows.at("sim_worker/sim_reset").ms_per_env_step, 80);
+  EXPECT_DOUBLE_EQ(rows.at("sim_worker/sim_step").ms_per_env_step, 40);
+  EXPECT_DOUBLE_EQ(rows.at("sim_worker/sim_step › sumo_step").ms_per_env_step, 30);
+  EXPECT_DOUBLE_EQ(rows.at("sim_worker/sim_reset").share, 0.4);  // 8 s of 2 × 10 s
+  EXPECT_DOUBLE_EQ(rows.at("sim_worker/cpu").ms_per_env_step, 120);
+  EXPECT_DOUBLE_EQ(rows.at("actor/pi_r").ms_per_env_step, 2);
+  const std::vector<std::string> want = {"actor/pi_r", "actor/cpu", "sim_worker/sim_reset", "sim_worker/sim_step",
+                                         "sim_worker/sim_step › sumo_step", "sim_worker/cpu"};
+  EXPECT_EQ(order, want);
+  EXPECT_NE(FormatBudget(*b).find("| sim_worker | sim_step › sumo_step | 30.00 |"), std::string::npos) << FormatBudget(*b);
+  // Errors name the file: missing, or a window without env steps.
+  EXPECT_TRUE(ComputeBudget(path + ".missing").status().IsNotFound());
+  auto none = ComputeBudget(path, 21, 29);
+  EXPECT_FALSE(none.ok());
+  EXPECT_NE(none.status().ToString().find(path), std::string::npos);
+  std::remove(path.c_str());
 }
 
 }  // namespace

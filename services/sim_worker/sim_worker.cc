@@ -90,12 +90,22 @@ class SimWorkerService final : public service::Service {
     msg::Observation out;  // reused: scene sequences keep their capacity
     WorkerCore::Counters last = core_->counters();
     std::string reported_owner = "-";
+    TimeBudget budget;  // the service's own phases: waiting for, taking and writing messages
     while (!stop.requested()) {
-      if (cmd_->Wait(0.05)) {
-        while (!stop.requested() && cmd_->Take(&cmd)) {
+      auto idle = budget.Time("idle");
+      const bool woke = cmd_->Wait(0.05);
+      idle.Stop();
+      if (woke) {
+        while (!stop.requested()) {
+          auto take = budget.Time("dds_take");
+          const bool got = cmd_->Take(&cmd);
+          take.Stop();
+          if (!got) break;
           core_->Handle(cmd, clock.NowSeconds(), &out);
           if (!out.error().empty()) log::Debug("refused {} from '{}' (seq {}): {}", static_cast<int>(cmd.kind()), cmd.actor_id(), cmd.request_seq(), out.error());
+          auto write = budget.Time("dds_write");
           Status w = obs_->Write(out, 5.0);
+          write.Stop();
           if (!w.ok()) log::Warn("answer to '{}' seq {} not written: {}", cmd.actor_id(), cmd.request_seq(), w.ToString());
         }
       }
@@ -106,6 +116,9 @@ class SimWorkerService final : public service::Service {
       reporter_->Count("resets", static_cast<double>(c.resets - last.resets));
       reporter_->Count("refused", static_cast<double>(c.refused - last.refused));
       last = c;
+      reporter_->SetBudget(budget);
+      reporter_->SetBudget(core_->budget());
+      if (const TimeBudget* b = core_->simulator().budget()) reporter_->SetBudget(*b);
       reporter_->Set("agents_in_view", c.agents_in_view);
       reporter_->Set("step_ms", c.step_ms);
       reporter_->Set("reset_ms", c.reset_ms);

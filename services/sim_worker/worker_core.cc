@@ -102,6 +102,7 @@ bool WorkerCore::ExpireOwner(double now_s) {
 }
 
 void WorkerCore::Fill(const sim::StepResult& r, msg::Observation* out) {
+  auto timed = budget_.Time("fill");
   out->step(static_cast<uint32_t>(r.step));
   transport::SceneToMsg(r.scene, &out->scene());
   out->reward(static_cast<float>(r.reward));
@@ -169,6 +170,7 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
         r = Status::Internal(fmt::format("simulator exception during reset: {}", e.what()));
       }
       counters_.reset_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      budget_.Add("sim_reset", counters_.reset_ms / 1e3);
       ++counters_.resets;
       if (!r.ok()) {
         // A failed reset claims nothing; an owner keeps the worker but has no episode.
@@ -220,6 +222,7 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
         have_episode_ = false;
       }
       counters_.step_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      budget_.Add("sim_step", counters_.step_ms / 1e3);
       if (!r.ok()) {
         // The simulators refuse bad actions (NaN, out of range) as InvalidArgument.
         Refuse(r.status(), r.status().IsInvalidArgument() ? msg::REFUSAL_BAD_COMMAND : msg::REFUSAL_FAILED, out);

@@ -10,6 +10,7 @@
 #include <string>
 #include <utility>
 
+#include "common/core/budget.h"
 #include "common/core/config.h"
 #include "common/core/status.h"
 #include "common/sim/fake_simulator.h"
@@ -93,6 +94,9 @@ class WorkerCore {
   const std::string& worker_id() const { return id_; }
   bool episode_running() const { return sim_->episode_running(); }
   const Counters& counters() const { return counters_; }
+  // Wall seconds in the simulator's Reset ("sim_reset") and Step ("sim_step") calls and in
+  // filling the answers ("fill"); the simulator's own phases are in simulator().budget().
+  const TimeBudget& budget() const { return budget_; }
   sim::Simulator& simulator() { return *sim_; }
 
  private:
@@ -111,6 +115,7 @@ class WorkerCore {
   uint64_t episode_id_ = 0;
   bool have_episode_ = false;  // an episode of the owner was started (and not dropped)
   Counters counters_;
+  TimeBudget budget_;
 };
 
 }  // namespace rdar::sim_worker

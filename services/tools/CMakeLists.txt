@@ -9,3 +9,5 @@ endif()
 if(RDAR_WITH_SUMO AND TARGET eval_test)
   add_dependencies(eval_test rdar_eval)  # the resume test runs the command
 endif()
+# rdar_budget: the per-env-step time budget of a run from the monitor's JSON lines.
+rdar_service(rdar_budget SOURCES rdar_budget.cc DEPS rdar_monitor_state CLI11::CLI11)
