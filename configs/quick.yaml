@@ -41,7 +41,10 @@ driving:
   kind: model                # the frozen π^D; `kind: scripted` = the rule-based stand-in
   model_file: models/pi_d.bin  # relative to this file; reproduced by deploy/train_driving.sh (common/driving/README.md)
 
-sumo: {warmup_checkpoint_s: 10}     # every SUMO of this config: one shared warm-up per town (common/sim/sumo_simulator.h)
+# Every SUMO of this config (common/sim/sumo_simulator.h): one shared warm-up per town in 8 traffic
+# chains, episodes start on the chains' checkpoints (a new seed costs no warm-up), agents beyond
+# 250 m of the ego are not read (same observations, fewer libsumo calls).
+sumo: {warmup_checkpoint_s: 10, warmup_chains: 8, start_on_checkpoints: true, read_radius_m: 250}
 
 evaluator:
   scenario_sets: runs/quick/scenarios/sets.yaml

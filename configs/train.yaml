@@ -28,7 +28,10 @@ actor:
   driving_action: mode
 sim_worker:
   scenarios: runs/train/scenarios/sets.yaml
-sumo: {warmup_checkpoint_s: 10}  # every SUMO of this config (sim_workers, evaluator)
+# Every SUMO of this config (common/sim/sumo_simulator.h): one shared warm-up per town in 8 traffic
+# chains, episodes start on the chains' checkpoints (a new seed costs no warm-up), agents beyond
+# 250 m of the ego are not read (same observations, fewer libsumo calls).
+sumo: {warmup_checkpoint_s: 10, warmup_chains: 8, start_on_checkpoints: true, read_radius_m: 250}
 sim:
   backend: sumo
   episode_steps: 50          # 10 s at 5 Hz

@@ -170,6 +170,7 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("warmup_checkpoint_s", &warmup_checkpoint_s));
   RDAR_RETURN_IF_ERROR(s.Read("warmup_chains", &warmup_chains));
   RDAR_RETURN_IF_ERROR(s.Read("start_on_checkpoints", &start_on_checkpoints));
+  RDAR_RETURN_IF_ERROR(s.Read("read_radius_m", &read_radius_m));
   RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
@@ -180,6 +181,7 @@ Status SumoOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6));
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_checkpoint_s", warmup_checkpoint_s, 0, 86400));
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_chains", warmup_chains, 1, 1000000));
+  if (read_radius_m != 0) RDAR_RETURN_IF_ERROR(CheckRange("sumo.read_radius_m", read_radius_m, 200, 1e6));
   for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s}})
     if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.05, 1e5));
   return CheckRange("sumo.extra_demand_duration_s", extra_demand_duration_s, 1, 7 * 86400);
@@ -552,7 +554,9 @@ Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng
 }
 
 Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng) {
+  last_reset_insert_attempts_ = 0;
   for (int attempt = 0; attempt < opt_.ego_insert_attempts; ++attempt) {
+    ++last_reset_insert_attempts_;
     std::vector<std::string> edges = req.ego_route;
     if (edges.empty()) {
       auto rr = RandomRoute(rng, attempt);
@@ -867,15 +871,24 @@ void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
 void SumoSimulator::ReadWorld(WorldState* w) {
   w->time = libsumo::Simulation::getTime();
   w->agents.clear();
+  // Agents farther than sumo.read_radius_m from the ego are not read (one position call each
+  // instead of six getters): nothing the episode computes reaches that far.
+  const double r2 = sumo_.read_radius_m > 0 ? sumo_.read_radius_m * sumo_.read_radius_m : -1;
+  const Vec2 ego_at = ego_.centre.p;
+  auto far = [&](const libsumo::TraCIPosition& p) {
+    const Vec2 d = Vec2(p.x, p.y) - ego_at;
+    return r2 > 0 && d.dot(d) > r2;
+  };
   for (const std::string& id : libsumo::Vehicle::getIDList()) {
     if (id == kEgo) continue;
+    const auto p = libsumo::Vehicle::getPosition(id);
+    if (far(p)) continue;
     AgentState a;
     a.key = id;
     const TypeInfo& t = TypeOf(libsumo::Vehicle::getTypeID(id), false);
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;
-    const auto p = libsumo::Vehicle::getPosition(id);
     a.centre.yaw = SumoAngleToYaw(libsumo::Vehicle::getAngle(id));
     a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
     a.speed = libsumo::Vehicle::getSpeed(id);
@@ -904,13 +917,14 @@ void SumoSimulator::ReadWorld(WorldState* w) {
     w->agents.push_back(std::move(a));
   }
   for (const std::string& id : libsumo::Person::getIDList()) {
+    const auto p = libsumo::Person::getPosition(id);
+    if (far(p)) continue;
     AgentState a;
     a.key = "p:" + id;
     const TypeInfo& t = TypeOf(libsumo::Person::getTypeID(id), true);
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;
-    const auto p = libsumo::Person::getPosition(id);
     a.centre.yaw = SumoAngleToYaw(libsumo::Person::getAngle(id));
     a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
     a.speed = libsumo::Person::getSpeed(id);

@@ -45,6 +45,11 @@ struct SumoOptions {
   // warmup_checkpoint_s); episodes from one start differ by the SUMO seed and the ego's route.
   // Changes which traffic a seed starts in (deterministically); false = the per-seed warm-up above.
   bool start_on_checkpoints = false;
+  // Agents whose position is farther than this from the ego's centre are not read each step (m;
+  // 0 = read every agent of the network). What an episode uses reaches ~180 m at most: the scene
+  // radius, the expert's 80 m look-ahead, and agents within their 2.5 s yield horizon of a
+  // junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are the same either way (test).
+  double read_radius_m = 0;
   // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
   // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,
   // randomTrips.py adds one departure every extra_bike_period_s (bicycles, vClass bicycle, on any
@@ -106,6 +111,8 @@ class SumoSimulator final : public Simulator {
     sumo_.warmup_checkpoint_s = interval_s;
     sumo_.warmup_chains = chains;
   }
+  // Changes SumoOptions::read_radius_m from the next step on.
+  void SetReadRadius(double m) { sumo_.read_radius_m = m; }
   // Changes SumoOptions::start_on_checkpoints for the following Resets.
   void SetStartOnCheckpoints(bool on) { sumo_.start_on_checkpoints = on; }
   // Changes the extra cyclist/pedestrian demand (SumoOptions::extra_*) for the following Resets.
@@ -119,6 +126,8 @@ class SumoSimulator final : public Simulator {
   // SUMO steps the last Reset simulated before inserting the ego (warm-up and checkpoints; 0 when
   // it started from a cached state): what the state cache saves, counted rather than timed.
   int last_reset_warmup_steps() const { return last_reset_warmup_steps_; }
+  // Ego insertion attempts of the last Reset (each costs at least one SUMO step).
+  int last_reset_insert_attempts() const { return last_reset_insert_attempts_; }
 
  private:
   SumoSimulator(const SimOptions& options, const SumoOptions& sumo);
@@ -188,6 +197,7 @@ class SumoSimulator final : public Simulator {
   TimeBudget budget_;
   bool last_reset_from_cache_ = false;
   int last_reset_warmup_steps_ = 0;
+  int last_reset_insert_attempts_ = 0;
   bool loaded_ = false;
 };
 

@@ -327,6 +327,52 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
   fs::remove_all(base + "_b");
 }
 
+TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
+  // A large dense town: most agents are far from the ego.
+  TownOptions o;
+  o.shapes = {"grid"};
+  o.density = 1.05;
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_read_radius_" + std::to_string(::getpid());
+  fs::remove_all(dir);
+  auto town = GenerateTown(o, 21, dir + "/town");
+  ASSERT_TRUE(town.ok()) << town.status();
+  const std::string cache = dir + "/cache";
+  Sim()->SetStateCacheDir(cache);  // identical starts for both reads
+  auto episode = [&](uint64_t seed, double radius, std::vector<std::vector<float>>* out, size_t* world_agents) {
+    Sim()->SetReadRadius(radius);
+    auto r = Sim()->Reset({town->dir, seed});
+    ASSERT_TRUE(r.ok()) << r.status();
+    out->push_back(r->scene.agents);
+    *world_agents = libsumo::Vehicle::getIDCount() + libsumo::Person::getIDCount();
+    StepResult last = *r;
+    for (int i = 0; i < 40 && !last.done; ++i) {
+      auto s = Sim()->Step(Follow(last, 0.8));
+      ASSERT_TRUE(s.ok()) << s.status();
+      last = *s;
+      out->push_back(s->scene.agents);
+      out->push_back(s->scene.ego);
+      out->push_back({static_cast<float>(s->reward), static_cast<float>(s->done), static_cast<float>(s->events.collision),
+                      static_cast<float>(s->events.off_road), static_cast<float>(s->events.red_light),
+                      static_cast<float>(s->events.stop_line), static_cast<float>(s->events.comfort)});
+    }
+    Sim()->SetReadRadius(0);
+  };
+  for (uint64_t seed : {1, 2}) {
+    std::vector<std::vector<float>> all, near;
+    size_t n_all = 0, n_near = 0;
+    episode(seed, 0, &all, &n_all);
+    episode(seed, 200, &near, &n_near);
+    EXPECT_GT(n_all, 300u) << "the town should hold far more agents than the ego sees";
+    EXPECT_EQ(all.size(), near.size()) << "seed " << seed;
+    EXPECT_TRUE(all == near) << "seed " << seed;
+  }
+  SumoOptions bad;
+  bad.read_radius_m = 80;
+  EXPECT_NE(bad.Validate().ToString().find("sumo.read_radius_m"), std::string::npos);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(dir);
+}
+
 TEST(SumoSimulator, RunningARedLightIsDetectedAtTheCrossingStep) {
   const std::string town = Town(11, "grid");
   ASSERT_TRUE(Sim()->Reset({town, 1}).ok());

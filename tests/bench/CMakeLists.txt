@@ -14,7 +14,7 @@ endif()
 rdar_bench(driving_bench SOURCES driving_bench.cc DEPS rdar_driving)
 if(TARGET rdar_sim_sumo)
   # The deployed system against bare SUMO.
-  rdar_bench(system_bench SOURCES system_bench.cc DEPS rdar_testing rdar_sim_sumo)
+  rdar_bench(system_bench SOURCES system_bench.cc DEPS rdar_testing rdar_sim_sumo rdar_monitor_state CLI11::CLI11)
   target_compile_definitions(system_bench PRIVATE RDAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
 endif()
 # Issue 19: snapshot fan-out, discovery and heartbeat traffic against the number of readers, and one

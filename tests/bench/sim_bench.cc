@@ -194,12 +194,92 @@ std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<st
 
 }  // namespace
 
+// --resets: what an episode start costs, phase by phase (the simulator's own time budget), per
+// reset and in SUMO steps of the same town, for per-seed warm-up states and for starts on the
+// warm-up checkpoints (sumo.start_on_checkpoints), each over `n` new seeds (first use) and again
+// over the same seeds (every later use), with `steps` steps per episode.
+int ResetTable(SumoSimulator& sim, const std::vector<double>& levels, int n, int steps) {
+  std::printf("| town.density | start | pass | reset ms | load | load_state | warm-up steps | save_state | insert_ego (attempts) | SUMO step ms | reset in SUMO steps |\n"
+              "|---|---|---|---|---|---|---|---|---|---|---|\n");
+  const std::vector<std::string> phases = {"load", "load_state", "warmup_steps", "save_state", "insert_ego"};
+  for (double d : levels) {
+    const std::string dir = Town("grid", d, 7);
+    for (bool on_ck : {false, true}) {
+      const std::string cache = testing::MakeTempDir("simbench_cache");
+      sim.SetStateCacheDir(cache);
+      sim.SetWarmupCheckpoints(10.0, 4);
+      sim.SetStartOnCheckpoints(on_ck);
+      for (int pass = 0; pass < 2; ++pass) {
+        const TimeBudget before = *sim.budget();
+        double reset_s = 0, attempts = 0;
+        for (int i = 0; i < n; ++i) {
+          EpisodeRequest req{dir, static_cast<uint64_t>(100 + i)};
+          const auto t0 = Clock::now();
+          auto r = sim.Reset(req);
+          reset_s += Since(t0);
+          if (!r.ok()) {
+            std::fprintf(stderr, "%s\n", r.status().ToString().c_str());
+            return 1;
+          }
+          attempts += sim.last_reset_insert_attempts();
+          scene::Scene s = r->scene;
+          for (int k = 0; k < steps; ++k) {
+            auto st = sim.Step(Follow(s.ego, s.route, s.route_mask));
+            if (!st.ok() || st->done) break;
+            s = st->scene;
+          }
+        }
+        const TimeBudget& after = *sim.budget();
+        auto ms = [&](const std::string& ph) { return 1e3 * (after.Seconds(ph) - before.Seconds(ph)) / n; };
+        unsigned long long step_calls = 0, step_calls0 = 0;
+        for (const auto& p : after.phases())
+          if (p.name == "sumo_step") step_calls = p.calls;
+        for (const auto& p : before.phases())
+          if (p.name == "sumo_step") step_calls0 = p.calls;
+        const double step_ms = step_calls > step_calls0 ? 1e3 * (after.Seconds("sumo_step") - before.Seconds("sumo_step")) / static_cast<double>(step_calls - step_calls0) : 0;
+        std::printf("| %.2f | %s | %s | %.0f | %.0f | %.0f | %.0f | %.0f | %.0f (%.1f) | %.2f | %.0f |\n", d, on_ck ? "checkpoints" : "per seed",
+                    pass == 0 ? "first use" : "later use", 1e3 * reset_s / n, ms("load"), ms("load_state"), ms("warmup_steps"), ms("save_state"),
+                    ms("insert_ego"), attempts / n, step_ms, step_ms > 0 ? 1e3 * reset_s / n / step_ms : 0.0);
+        std::fflush(stdout);
+      }
+      std::filesystem::remove_all(cache);
+    }
+    // Reading the world each step: every agent of the network vs those within 250 m of the ego.
+    for (double radius : {0.0, 250.0}) {
+      sim.SetReadRadius(radius);
+      const TimeBudget before = *sim.budget();
+      int n_steps = 0;
+      for (int i = 0; i < std::max(2, n / 4); ++i) {
+        auto r = sim.Reset({dir, static_cast<uint64_t>(100 + i)});
+        if (!r.ok()) return 1;
+        scene::Scene s = r->scene;
+        for (int k = 0; k < 50; ++k, ++n_steps) {
+          auto st = sim.Step(Follow(s.ego, s.route, s.route_mask));
+          if (!st.ok() || st->done) break;
+          s = st->scene;
+        }
+      }
+      const TimeBudget& after = *sim.budget();
+      auto per = [&](const char* ph) { return 1e3 * (after.Seconds(ph) - before.Seconds(ph)) / std::max(1, n_steps); };
+      std::printf("| %.2f | read radius %s | %d steps | read_world %.2f ms/step | sumo_step %.2f ms/step | ratio %.2f |\n", d,
+                  radius > 0 ? "250 m" : "all", n_steps, per("read_world"), per("sumo_step"), per("read_world") / std::max(1e-9, per("sumo_step")));
+    }
+    sim.SetReadRadius(0);
+  }
+  sim.SetStartOnCheckpoints(false);
+  sim.SetWarmupCheckpoints(0, 1);
+  sim.SetStateCacheDir("");
+  return 0;
+}
+
 int main(int argc, char** argv) {
   CLI::App app{"sim_bench: bare SUMO vs SumoSimulator vs sim_worker over DDS vs TraCI; --density: agents in view per town"};
   bool density = false;
   int steps = 250;
   std::vector<double> levels = {0.3, 0.65, 1.05};
   app.add_flag("--density", density, "agents-in-view table per town shape instead of the speed table");
+  int resets = 0;
+  app.add_option("--resets", resets, "episode-start cost table over this many seeds per mode instead of the speed table");
   app.add_option("--steps", steps, "steps per measurement");
   app.add_option("--levels", levels, "town.density of the grid towns of the speed table");
   std::vector<std::string> shapes = {"grid", "spider", "rand"};
@@ -212,6 +292,13 @@ int main(int argc, char** argv) {
   o.events.terminate_on_offroad = false;
   auto sim = std::move(SumoSimulator::Create(o).value());
   if (density) return DensityTable(*sim, 50, shapes);
+  if (resets > 0) {
+    o.start_jitter_s = 30;
+    auto jittered = std::move(sim);
+    jittered.reset();
+    auto sim2 = std::move(SumoSimulator::Create(o).value());
+    return ResetTable(*sim2, levels, resets, 23);
+  }
 
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
   std::printf("| town.density | agents in sim | ≤60 m (uncapped, bare run) | ≤60 m (TraCI peer) | observed (cap 128) | bare SUMO steps/s | ours in-process | "

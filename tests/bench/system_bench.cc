@@ -3,7 +3,10 @@
 // libsumo stepping of the same towns on the same cores, measured in the same run (ratio); the
 // policy-lag distribution seen by the learner (median, max); and the time from a snapshot's
 // publication by the learner to its use in the actor and the evaluator (median, max).
-// Usage: system_bench [seconds per configuration, default 60]
+// Configurations (--configs): A actors × M sim_workers each, evaluator on or off (default 1×2, 1×2 with
+// the evaluator, 2×2); each row also prints the time budget per env step of every role (phases and
+// CPU time, from the processes' own counters: services/monitor/budget_table.h).
+// Usage: system_bench [seconds per configuration, default 60] [--configs 1x2 1x2e 2x2] [--per-seed-starts]
 #include <algorithm>
 #include <chrono>
 #include <csignal>
@@ -16,7 +19,12 @@
 
 #include "common/core/json.h"
 
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+
 #include "common/sim/scenario_gen.h"
+#include "common/sim/sumo_simulator.h"
+#include "services/monitor/budget_table.h"
 #include "common/testing/testing.h"
 
 using namespace rdar;
@@ -93,10 +101,38 @@ double BareSumoStepsPerSecond(const std::vector<std::string>& cfgs, int steps) {
   return total / total_s;
 }
 
+// One measured configuration: actors × sim_workers per actor, evaluator on or off.
+struct Config {
+  int actors = 1, workers = 2;
+  bool evaluator = false;
+  std::string Name() const { return fmt::format("{}×{}{}", actors, workers, evaluator ? " +eval" : ""); }
+};
+
+Config ParseConfig(const std::string& s) {
+  Config c;
+  const auto x = s.find('x');
+  c.actors = std::atoi(s.substr(0, x).c_str());
+  c.workers = x == std::string::npos ? 2 : std::atoi(s.substr(x + 1).c_str());
+  c.evaluator = !s.empty() && s.back() == 'e';
+  if (c.actors < 1 || c.workers < 1) {
+    std::fprintf(stderr, "bad configuration '%s': expected AxM or AxMe (e.g. 1x2, 1x2e, 2x2)\n", s.c_str());
+    std::exit(2);
+  }
+  return c;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  const double secs = argc > 1 ? std::atof(argv[1]) : 60.0;
+  CLI::App app{"system_bench: env steps/s of the deployed system (learner training) against bare SUMO stepping of the same towns, "
+               "measured in one run, with the per-env-step time budget of every role"};
+  double secs = 60;
+  std::vector<std::string> configs = {"1x2", "1x2e", "2x2"};
+  bool per_seed = false;
+  app.add_option("seconds", secs, "measured seconds per configuration (after a warm-up)");
+  app.add_option("--configs", configs, "configurations AxM[e]: A actors with M sim_workers each, e = evaluator on");
+  app.add_flag("--per-seed-starts", per_seed, "per-seed warm-up states instead of starts on the warm-up checkpoints");
+  CLI11_PARSE(app, argc, argv);
   const std::string dir = testing::MakeTempDir("sysbench");
   std::printf("system_bench: towns into %s ...\n", dir.c_str());
   std::fflush(stdout);
@@ -114,24 +150,47 @@ int main(int argc, char** argv) {
   if (!sim::WriteScenarioSets(sets, dir + "/sets.yaml").ok()) return 1;
   std::vector<std::string> cfgs;
   for (auto& d : sets.train) cfgs.push_back(d + "/scenario.sumocfg");
+  // One state cache for every configuration, filled before the first: a training run lasts hours,
+  // its warm-up checkpoints are computed in its first minutes.
+  const std::string cache = dir + "/state_cache";
+  const std::string sumo_yaml = fmt::format("sumo: {{state_cache_dir: {}, warmup_checkpoint_s: 10, warmup_chains: 4, start_on_checkpoints: {}}}\n",
+                                            cache, per_seed ? "false" : "true");
+  {
+    sim::SimOptions so;
+    so.warmup_s = 60;
+    so.start_jitter_s = 20;
+    sim::SumoOptions su;
+    su.state_cache_dir = cache;
+    su.warmup_checkpoint_s = 10;
+    su.warmup_chains = 4;
+    su.start_on_checkpoints = !per_seed;
+    auto sim = sim::SumoSimulator::Create(so, su);
+    if (!sim.ok()) return 1;
+    std::printf("system_bench: filling the warm-up checkpoints ...\n");
+    std::fflush(stdout);
+    for (const auto& d : sets.train)
+      for (uint64_t seed = 0; seed < (per_seed ? 0u : 24u); ++seed) (void)(*sim)->Reset({d, seed});
+  }
 
   struct Row {
-    int workers;
-    double steps_per_s, bare, lag_med, lag_max, actor_ms_med, actor_ms_max, eval_ms_med, eval_ms_max;
+    Config c;
+    double steps_per_s, lag_med, lag_max, actor_ms_med, actor_ms_max, eval_ms_med, eval_ms_max, samples_per_s;
+    std::string budget;
   };
   std::vector<Row> rows;
-  for (int m : {1, 2, 4}) {
-    auto ex = testing::LoopbackExperiment("sysbench" + std::to_string(m));
+  for (const std::string& spec : configs) {
+    const Config c = ParseConfig(spec);
+    auto ex = testing::LoopbackExperiment("sysbench" + std::to_string(rows.size()));
     const std::string cfg = ex.run_dir + "/exp.yaml", jsonl = ex.run_dir + "/monitor.jsonl";
     testing::WriteFile(cfg, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
                                 "\n  run_dir: " + ex.run_dir +
                                 "\nrdar:\n  unroll_length: 16\n  sampling: {k_min: 2, k_max: 12}\n"
                                 "  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, head_hidden: 32}\n"
                                 "learner: {batch_size: 4, learning_rate: 3.0e-4, publish_every: 1, report_period_s: 0.5}\n"
-                                "actor: {max_workers: " + std::to_string(m) + ", report_period_s: 0.5}\n"
-                                "sim_worker: {backend: sumo, scenarios: " + dir + "/sets.yaml, report_period_s: 0.5}\n"
-                                "sim: {warmup_s: 60, start_jitter_s: 20}\n"
-                                "evaluator: {backend: sumo, scenario_sets: " + dir + "/sets.yaml, episodes: 2, k: [6], report_period_s: 0.5}\n");
+                                "actor: {max_workers: " + std::to_string(c.workers) + ", report_period_s: 0.5}\n"
+                                "sim_worker: {scenarios: " + dir + "/sets.yaml, report_period_s: 0.5}\n"
+                                "sim: {backend: sumo, warmup_s: 60, start_jitter_s: 20}\n" + sumo_yaml +
+                                "evaluator: {scenario_sets: " + dir + "/sets.yaml, episodes: 2, k: [6], report_period_s: 0.5}\n");
     std::vector<testing::ChildProcess> procs;
     auto start = [&](const std::string& role, const std::string& id) {
       procs.emplace_back(std::vector<std::string>{testing::BinaryPath(role), "--config=" + cfg, "--id=" + id},
@@ -141,21 +200,23 @@ int main(int argc, char** argv) {
                        ex.run_dir + "/monitor.log");
     start("param_server", "0");
     start("learner", "0");
-    for (int w = 0; w < m; ++w) start("sim_worker", "w" + std::to_string(w));
-    start("actor", "0");
-    start("evaluator", "0");
-    // Warm-up: until the actor has stepped for a while, then the measured window.
+    for (int a = 0; a < c.actors; ++a) {
+      for (int w = 0; w < c.workers; ++w) start("sim_worker", fmt::format("a{}w{}", a, w));
+      start("actor", std::to_string(a));
+    }
+    if (c.evaluator) start("evaluator", "0");
+    // Warm-up: until the actors have stepped for a while, then the measured window.
     const auto t_begin = std::chrono::steady_clock::now();
     double t0 = -1;
     while (std::chrono::steady_clock::now() - t_begin < std::chrono::seconds(180)) {
       std::this_thread::sleep_for(std::chrono::milliseconds(500));
-      if (TotalAt(jsonl, "actor", "env_steps", 1e9) > 50) {
+      if (TotalAt(jsonl, "actor", "env_steps", 1e9) > 100 * c.actors) {
         t0 = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
         break;
       }
     }
     if (t0 < 0) {
-      std::fprintf(stderr, "M=%d: the actor never stepped; see %s\n", m, ex.run_dir.c_str());
+      std::fprintf(stderr, "%s: the actors never stepped; see %s\n", c.Name().c_str(), ex.run_dir.c_str());
       return 1;
     }
     std::this_thread::sleep_for(std::chrono::duration<double>(secs));
@@ -164,7 +225,7 @@ int main(int argc, char** argv) {
     const double t1 = t0 + secs;
     const double steps = TotalAt(jsonl, "actor", "env_steps", t1) - TotalAt(jsonl, "actor", "env_steps", t0);
     Row r;
-    r.workers = m;
+    r.c = c;
     r.steps_per_s = steps / secs;
     auto lag = Collect(jsonl, "learner", "policy_lag", t0, t1);
     auto lagmax = Collect(jsonl, "learner", "policy_lag_max", t0, t1);
@@ -176,17 +237,23 @@ int main(int argc, char** argv) {
     r.actor_ms_max = ad.Max();
     r.eval_ms_med = ed.Median();
     r.eval_ms_max = ed.Max();
+    auto b = monitor::ComputeBudget(jsonl, t0, t1);
+    r.samples_per_s = b.ok() ? b->samples / std::max(1e-9, b->window_s) : 0;
+    r.budget = b.ok() ? monitor::FormatBudget(*b) : b.status().ToString() + "\n";
     rows.push_back(r);
-    std::printf("M=%d: %.1f env steps/s over %.0f s\n", m, r.steps_per_s, secs);
+    std::printf("%s: %.1f env steps/s over %.0f s\n", c.Name().c_str(), r.steps_per_s, secs);
     std::fflush(stdout);
   }
   const double bare = BareSumoStepsPerSecond(cfgs, 300);
-  std::printf("\nRDAR system benchmark (2 SUMO towns, learner training, evaluator running; %.0f s per row)\n\n", secs);
-  std::printf("| sim_workers per actor | env steps/s (system) | bare SUMO steps/s (1 process) | ratio | policy lag median / max | snapshot→actor ms median / max | snapshot→evaluator ms median / max |\n");
-  std::printf("|---|---|---|---|---|---|---|\n");
+  std::printf("\nRDAR system benchmark (2 SUMO towns, learner training, %s starts; %.0f s per row; bare SUMO measured after the rows, same run)\n\n",
+              per_seed ? "per-seed" : "checkpoint", secs);
+  std::printf("| actors × sim_workers | env steps/s (system) | bare SUMO steps/s (1 process) | ratio | learner samples/s | policy lag median / max | snapshot→actor ms median / max | snapshot→evaluator ms median / max |\n");
+  std::printf("|---|---|---|---|---|---|---|---|\n");
   for (const auto& r : rows) {
-    std::printf("| %d | %.1f | %.1f | %.3f | %.1f / %.0f | %.1f / %.1f | %.0f / %.0f |\n", r.workers, r.steps_per_s, bare,
-                r.steps_per_s / bare, r.lag_med, r.lag_max, r.actor_ms_med, r.actor_ms_max, r.eval_ms_med, r.eval_ms_max);
+    std::printf("| %s | %.1f | %.1f | %.3f | %.1f | %.1f / %.0f | %.1f / %.1f | %s |\n", r.c.Name().c_str(), r.steps_per_s, bare,
+                r.steps_per_s / bare, r.samples_per_s, r.lag_med, r.lag_max, r.actor_ms_med, r.actor_ms_max,
+                r.c.evaluator ? fmt::format("{:.0f} / {:.0f}", r.eval_ms_med, r.eval_ms_max).c_str() : "-");
   }
+  for (const auto& r : rows) std::printf("\n### Time budget, %s\n\n%s", r.c.Name().c_str(), r.budget.c_str());
   return 0;
 }
