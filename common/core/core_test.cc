@@ -181,3 +181,25 @@ TEST(TimeBudget, AddsPerPhaseInFirstUseOrderAndScopesStopOnce) {
 }
 }  // namespace
 }  // namespace rdar
+
+#include <thread>
+
+#include "common/core/signal.h"
+
+namespace rdar {
+namespace {
+TEST(WakeSignal, ANotificationBeforeTheWaitIsNotLostAndTimeoutsReturnFalse) {
+  WakeSignal s;
+  EXPECT_FALSE(s.WaitFor(0.001));  // nothing notified
+  s.Notify();                      // e.g. a sample arrived while the loop was polling
+  EXPECT_TRUE(s.WaitFor(10.0));    // returns at once
+  EXPECT_FALSE(s.WaitFor(0.001));  // consumed
+  std::thread t([&s] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    s.Notify();
+  });
+  EXPECT_TRUE(s.WaitFor(30.0));  // woken by the other thread, long before the timeout
+  t.join();
+}
+}  // namespace
+}  // namespace rdar

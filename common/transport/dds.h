@@ -19,12 +19,14 @@
 #include <fastdds/dds/publisher/DataWriter.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/DataReaderListener.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
 #include <fmt/format.h>
 
+#include "common/core/signal.h"
 #include "common/core/status.h"
 #include "common/transport/experiment.h"
 
@@ -138,8 +140,15 @@ class Reader {
   Reader(std::shared_ptr<detail::ParticipantCore> core, eprosima::fastdds::dds::DataReader* r, std::string topic)
       : core_(std::move(core)), r_(r), topic_(std::move(topic)) {}
   ~Reader() {
+    if (listener_) r_->set_listener(nullptr);
     std::lock_guard<std::mutex> lock(core_->mu);
     core_->subscriber->delete_datareader(r_);
+  }
+  // From now on every arriving sample also notifies `signal` (from a DDS thread), so a loop that
+  // polls several readers can sleep in signal->WaitFor() while none has data.
+  void NotifyOnData(std::shared_ptr<WakeSignal> signal) {
+    listener_ = std::make_unique<SignalListener>(std::move(signal));
+    r_->set_listener(listener_.get(), eprosima::fastdds::dds::StatusMask::data_available());
   }
   Reader(const Reader&) = delete;
   Reader& operator=(const Reader&) = delete;
@@ -165,9 +174,15 @@ class Reader {
   const std::string& topic() const { return topic_; }
 
  private:
+  struct SignalListener final : eprosima::fastdds::dds::DataReaderListener {
+    explicit SignalListener(std::shared_ptr<WakeSignal> s) : signal(std::move(s)) {}
+    void on_data_available(eprosima::fastdds::dds::DataReader*) override { signal->Notify(); }
+    std::shared_ptr<WakeSignal> signal;
+  };
   std::shared_ptr<detail::ParticipantCore> core_;
   eprosima::fastdds::dds::DataReader* r_;
   std::string topic_;
+  std::unique_ptr<SignalListener> listener_;
 };
 
 class Participant {

@@ -40,6 +40,7 @@ class ActorService final : public service::Service {
                                                                               transport::profiles::kTrajectoryWriter));
     RDAR_ASSIGN_OR_RETURN(svc->weights_, p.MakeReader<msg::WeightSnapshotPubSubType>(transport::topics::kWeights,
                                                                                     transport::profiles::kWeightsReader));
+    svc->weights_->NotifyOnData(svc->wake_);
     RDAR_ASSIGN_OR_RETURN(svc->health_, p.MakeReader<msg::HealthPubSubType>(transport::topics::kHealth,
                                                                            transport::profiles::kStatsReader));
     RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(p, ctx.role, ctx.id));
@@ -90,8 +91,9 @@ class ActorService final : public service::Service {
                                         core_->has_weights() ? "" : "waiting for weights from the param server");
       if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
       if (answered == 0 && unrolls.empty()) {
+        // Asleep until an answer or a snapshot arrives (at most 5 ms: discovery and reports go on).
         auto idle = budget.Time("idle");
-        std::this_thread::sleep_for(std::chrono::microseconds(300));
+        wake_->WaitFor(0.005);
       }
     }
     return Status::Ok();
@@ -134,7 +136,7 @@ class ActorService final : public service::Service {
       }
       if (mine || h.state() == msg::HEALTH_STOPPING) continue;
       if (static_cast<int>(core_->EndpointIds().size()) >= opt_.max_workers) continue;
-      auto ep = DdsEnvEndpoint::Create(*participant_, id, name_, spec_);
+      auto ep = DdsEnvEndpoint::Create(*participant_, id, name_, spec_, wake_);
       if (!ep.ok()) {
         log::Warn("cannot connect to sim worker '{}': {}", id, ep.status().ToString());
         continue;
@@ -155,6 +157,7 @@ class ActorService final : public service::Service {
   std::unique_ptr<transport::Participant> participant_;
   std::unique_ptr<transport::Writer<msg::TrajectoryPubSubType>> traj_;
   std::unique_ptr<transport::Reader<msg::WeightSnapshotPubSubType>> weights_;
+  std::shared_ptr<WakeSignal> wake_ = std::make_shared<WakeSignal>();  // answers and snapshots wake the loop
   std::unique_ptr<transport::Reader<msg::HealthPubSubType>> health_;
   std::unique_ptr<service::Reporter> reporter_;
 };

@@ -8,7 +8,7 @@ namespace rdar::actor {
 
 Result<std::unique_ptr<DdsEnvEndpoint>> DdsEnvEndpoint::Create(transport::Participant& p, const std::string& worker_id,
                                                                const std::string& actor_id, const scene::SceneSpec& spec,
-                                                               const Clock& clock) {
+                                                               std::shared_ptr<WakeSignal> on_answer, const Clock& clock) {
   std::unique_ptr<DdsEnvEndpoint> e(new DdsEnvEndpoint());
   e->worker_ = worker_id;
   e->actor_ = actor_id;
@@ -21,6 +21,7 @@ Result<std::unique_ptr<DdsEnvEndpoint>> DdsEnvEndpoint::Create(transport::Partic
                                                                            transport::profiles::kCommandWriter));
   RDAR_ASSIGN_OR_RETURN(e->obs_, p.MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation(worker_id),
                                                                           transport::profiles::kCommandReader));
+  if (on_answer) e->obs_->NotifyOnData(std::move(on_answer));
   return e;
 }
 

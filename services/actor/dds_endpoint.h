@@ -21,6 +21,7 @@ class DdsEnvEndpoint final : public EnvEndpoint {
  public:
   static Result<std::unique_ptr<DdsEnvEndpoint>> Create(transport::Participant& p, const std::string& worker_id,
                                                         const std::string& actor_id, const scene::SceneSpec& spec,
+                                                        std::shared_ptr<WakeSignal> on_answer = nullptr,
                                                         const Clock& clock = SystemClock::Get());
   ~DdsEnvEndpoint() override;
 
