@@ -18,6 +18,36 @@ MultiHeadAttention::MultiHeadAttention(ParamLayout* layout, const std::string& n
   o_ = Linear(layout, name + ".o", d_model_, d_model_);
 }
 
+namespace {
+// [W_0 | W_1 | ...] and [b_0 | b_1 | ...] of Linear layers with the same input width.
+template <typename T>
+void StackLinears(const Params<T>& p, std::initializer_list<const Linear*> ls, Mat<T>* W, RowVec<T>* b) {
+  Eigen::Index cols = 0;
+  const Eigen::Index in = (*ls.begin())->in();
+  for (const Linear* l : ls) cols += l->out();
+  W->resize(in, cols);
+  b->resize(cols);
+  Eigen::Index off = 0;
+  for (const Linear* l : ls) {
+    W->middleCols(off, l->out()) = p[l->weight()];
+    b->segment(off, l->out()) = p[l->bias()].row(0);
+    off += l->out();
+  }
+}
+// Adds x^T·dY and colsum(dY) into the stacked layers' gradients.
+template <typename T>
+void StackedGrads(const Mat<T>& x, const Mat<T>& dY, std::initializer_list<const Linear*> ls, Params<T>* grads) {
+  const Mat<T> gW = x.transpose() * dY;
+  const RowVec<T> gb = dY.colwise().sum();
+  Eigen::Index off = 0;
+  for (const Linear* l : ls) {
+    (*grads)[l->weight()] += gW.middleCols(off, l->out());
+    (*grads)[l->bias()].row(0) += gb.segment(off, l->out());
+    off += l->out();
+  }
+}
+}  // namespace
+
 template <typename T>
 void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq, const Mat<T>& xkv,
                                  const Mask& key_mask, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
@@ -27,15 +57,33 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
   assert(MaskFits(key_mask, batch, tk));
   Cache<T> local;
   Cache<T>* c = cache ? cache : &local;
+  const bool self = &xq == &xkv && d_kv_ == d_model_;
   c->batch = batch;
   c->tq = tq;
   c->tk = tk;
+  c->self = self;
   c->key_mask = key_mask;
-  q_.Forward(p, xq, &c->Q, cache ? &c->q : nullptr);
-  k_.Forward(p, xkv, &c->K, cache ? &c->k : nullptr);
-  v_.Forward(p, xkv, &c->V, cache ? &c->v : nullptr);
-
-  const int dh = d_model_ / heads_;
+  Mat<T> W;
+  RowVec<T> bias_w;
+  if (self) {
+    StackLinears<T>(p, {&q_, &k_, &v_}, &W, &bias_w);
+    c->P.noalias() = xq * W;
+    c->P.rowwise() += bias_w;
+    c->KV.resize(0, 0);
+  } else {
+    q_.Forward(p, xq, &c->P, nullptr);
+    StackLinears<T>(p, {&k_, &v_}, &W, &bias_w);
+    c->KV.noalias() = xkv * W;
+    c->KV.rowwise() += bias_w;
+  }
+  if (cache) {
+    c->xq = xq;
+    if (self) c->xkv.resize(0, 0);
+    else c->xkv = xkv;
+  }
+  const int d = d_model_, dh = d / heads_;
+  const Mat<T>& KVm = self ? c->P : c->KV;
+  const int koff = self ? d : 0, voff = koff + d;
   const T scale = T(1) / std::sqrt(T(dh));
   // Training keeps every head's weights for Backward; inference reuses one Tq × Tk scratch
   // (stays in cache instead of streaming B·H·Tq·Tk weights through memory).
@@ -66,43 +114,44 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
         Ob.setZero();
         continue;
       }
-      const auto Qb = c->Q.block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
-      const auto Kb = c->K.block(static_cast<Eigen::Index>(b) * tk, h * dh, tk, dh);
-      const auto Vb = c->V.block(static_cast<Eigen::Index>(b) * tk, h * dh, tk, dh);
-      Ab.noalias() = (Qb * scale) * Kb.transpose();
-      if (present < tk) Ab.rowwise() += bias;
-      const Eigen::Matrix<T, Eigen::Dynamic, 1> mx = Ab.rowwise().maxCoeff();
-      Ab.colwise() -= mx;
-      Ab = Ab.array().exp().matrix();
-      if (present < tk) Ab.array().rowwise() *= keep.array();
-      const Eigen::Matrix<T, Eigen::Dynamic, 1> inv = Ab.rowwise().sum().cwiseInverse();
-      Ab.array().colwise() *= inv.array();
+      const auto Qb = c->P.block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
+      const auto Kb = KVm.block(static_cast<Eigen::Index>(b) * tk, koff + h * dh, tk, dh);
+      const auto Vb = KVm.block(static_cast<Eigen::Index>(b) * tk, voff + h * dh, tk, dh);
+      Ab.noalias() = Qb * Kb.transpose();
+      // Row by row (stays in L1): softmax of scale·s over the present keys.
+      for (int i = 0; i < tq; ++i) {
+        auto r = Ab.row(i).array();
+        if (present < tk) {
+          const T mx = (r + bias.array()).maxCoeff();
+          r = ((r + bias.array() - mx) * scale).exp() * keep.array();
+        } else {
+          const T mx = r.maxCoeff();
+          r = ((r - mx) * scale).exp();
+        }
+        r *= T(1) / r.sum();
+      }
       Ob.noalias() = Ab * Vb;
     }
   }
-  o_.Forward(p, c->O, y, cache ? &c->o : nullptr);
+  o_.Forward(p, c->O, y, nullptr);
 }
 
 template <typename T>
-void MultiHeadAttention::Backward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dy, Params<T>* grads,
-                                  NoDeduce<Mat<T>>* dxq, NoDeduce<Mat<T>>* dxkv) const {
+void MultiHeadAttention::HeadsBackward(const Cache<T>& c, const Mat<T>& dO, Mat<T>* dP, Mat<T>* dKV) const {
   const int batch = c.batch, tq = c.tq, tk = c.tk;
-  const int dh = d_model_ / heads_;
+  const int d = d_model_, dh = d / heads_;
   const T scale = T(1) / std::sqrt(T(dh));
-  Mat<T> dO;
-  o_.Backward(p, c.o, dy, grads, &dO);
-  Mat<T> dQ(static_cast<Eigen::Index>(batch) * tq, d_model_);
-  Mat<T> dK(static_cast<Eigen::Index>(batch) * tk, d_model_);
-  Mat<T> dV(static_cast<Eigen::Index>(batch) * tk, d_model_);
+  const Mat<T>& KVm = c.self ? c.P : c.KV;
+  Mat<T>& dKVm = c.self ? *dP : *dKV;
+  const int koff = c.self ? d : 0, voff = koff + d;
   Mat<T> dA(tq, tk);
-  Eigen::Matrix<T, Eigen::Dynamic, 1> rs(tq);
   for (int b = 0; b < batch; ++b) {
     bool any = false;
     for (int j = 0; j < tk && !any; ++j) any = Present(c.key_mask, b, j);
     for (int h = 0; h < heads_; ++h) {
-      auto dQb = dQ.block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
-      auto dKb = dK.block(static_cast<Eigen::Index>(b) * tk, h * dh, tk, dh);
-      auto dVb = dV.block(static_cast<Eigen::Index>(b) * tk, h * dh, tk, dh);
+      auto dQb = dP->block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
+      auto dKb = dKVm.block(static_cast<Eigen::Index>(b) * tk, koff + h * dh, tk, dh);
+      auto dVb = dKVm.block(static_cast<Eigen::Index>(b) * tk, voff + h * dh, tk, dh);
       if (!any) {
         dQb.setZero();
         dKb.setZero();
@@ -111,28 +160,67 @@ void MultiHeadAttention::Backward(const Params<T>& p, const Cache<T>& c, const M
       }
       const auto Ab = c.A.middleRows((static_cast<Eigen::Index>(b) * heads_ + h) * tq, tq);
       const auto dOb = dO.block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
-      const auto Qb = c.Q.block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
-      const auto Kb = c.K.block(static_cast<Eigen::Index>(b) * tk, h * dh, tk, dh);
-      const auto Vb = c.V.block(static_cast<Eigen::Index>(b) * tk, h * dh, tk, dh);
+      const auto Qb = c.P.block(static_cast<Eigen::Index>(b) * tq, h * dh, tq, dh);
+      const auto Kb = KVm.block(static_cast<Eigen::Index>(b) * tk, koff + h * dh, tk, dh);
+      const auto Vb = KVm.block(static_cast<Eigen::Index>(b) * tk, voff + h * dh, tk, dh);
       dVb.noalias() = Ab.transpose() * dOb;
       dA.noalias() = dOb * Vb.transpose();
-      rs = (dA.array() * Ab.array()).rowwise().sum();
-      dA.colwise() -= rs;
-      dA.array() *= Ab.array() * scale;  // dS, already scaled
+      for (int i = 0; i < tq; ++i) {  // dS = A ⊙ (dA − rowsum(dA ⊙ A)), scaled; row by row
+        auto r = dA.row(i).array();
+        const auto a = Ab.row(i).array();
+        const T rs = (r * a).sum();
+        r = (r - rs) * a * scale;
+      }
       dQb.noalias() = dA * Kb;
       dKb.noalias() = dA.transpose() * Qb;
     }
   }
-  q_.Backward(p, c.q, dQ, grads, dxq);
-  if (dxkv) {
-    Mat<T> tmp;
-    k_.Backward(p, c.k, dK, grads, dxkv);
-    v_.Backward(p, c.v, dV, grads, &tmp);
-    *dxkv += tmp;
-  } else {
-    k_.Backward(p, c.k, dK, grads, static_cast<Mat<T>*>(nullptr));
-    v_.Backward(p, c.v, dV, grads, static_cast<Mat<T>*>(nullptr));
+}
+
+template <typename T>
+void MultiHeadAttention::ProjectionsBackward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dP, const Mat<T>& dKV,
+                                             Params<T>* grads, Mat<T>* dxq, Mat<T>* dxkv, Mat<T>* dx_self) const {
+  const int d = d_model_;
+  Mat<T> W;
+  RowVec<T> unused;
+  if (c.self) {
+    StackedGrads<T>(c.xq, dP, {&q_, &k_, &v_}, grads);
+    if (dx_self) {
+      StackLinears<T>(p, {&q_, &k_, &v_}, &W, &unused);
+      dx_self->noalias() = dP * W.transpose();
+    }
+    if (dxq) dxq->noalias() = dP.leftCols(d) * p[q_.weight()].transpose();
+    if (dxkv) {
+      StackLinears<T>(p, {&k_, &v_}, &W, &unused);
+      dxkv->noalias() = dP.rightCols(2 * d) * W.transpose();
+    }
+    return;
   }
+  q_.BackwardFromInput(p, c.xq, dP, grads, dxq);
+  StackedGrads<T>(c.xkv, dKV, {&k_, &v_}, grads);
+  if (dxkv) {
+    StackLinears<T>(p, {&k_, &v_}, &W, &unused);
+    dxkv->noalias() = dKV * W.transpose();
+  }
+}
+
+template <typename T>
+void MultiHeadAttention::Backward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dy, Params<T>* grads,
+                                  NoDeduce<Mat<T>>* dxq, NoDeduce<Mat<T>>* dxkv) const {
+  Mat<T> dO, dP(c.P.rows(), c.P.cols()), dKV(c.KV.rows(), c.KV.cols());
+  o_.BackwardFromInput(p, c.O, dy, grads, &dO);
+  HeadsBackward<T>(c, dO, &dP, &dKV);
+  ProjectionsBackward<T>(p, c, dP, dKV, grads, dxq, dxkv, nullptr);
+}
+
+template <typename T>
+void MultiHeadAttention::BackwardSelf(const Params<T>& p, const Cache<T>& c, const Mat<T>& dy, Params<T>* grads,
+                                      NoDeduce<Mat<T>>* dx) const {
+  if (!c.self) throw std::logic_error("MultiHeadAttention::BackwardSelf after a cross-attention forward");
+  Mat<T> dO, dP(c.P.rows(), c.P.cols()), dKV;
+  o_.BackwardFromInput(p, c.O, dy, grads, &dO);
+  HeadsBackward<T>(c, dO, &dP, &dKV);
+  ProjectionsBackward<T>(p, c, dP, dKV, grads, nullptr, nullptr, dx);
 }
 
 // ---- TransformerBlock ----------------------------------------------------------------------
@@ -225,8 +313,7 @@ void TransformerBlock::Backward(const Params<T>& p, const Cache<T>& c, const Mat
     attn_.Backward(p, c.attn, dh, grads, &t1, &t2);
     lnc_.Backward(p, c.lnc, t2, grads, dctx);
   } else {
-    attn_.Backward(p, c.attn, dh, grads, &t1, &t2);
-    t1 += t2;
+    attn_.BackwardSelf(p, c.attn, dh, grads, &t1);
   }
   if (dx) {
     ln1_.Backward(p, c.ln1, t1, grads, dx);
@@ -241,6 +328,8 @@ void TransformerBlock::Backward(const Params<T>& p, const Cache<T>& c, const Mat
                                                const Mask&, Mat<T>*, Cache<T>*) const;                       \
   template void MultiHeadAttention::Backward<T>(const Params<T>&, const Cache<T>&, const Mat<T>&, Params<T>*, \
                                                 Mat<T>*, Mat<T>*) const;                                     \
+  template void MultiHeadAttention::BackwardSelf<T>(const Params<T>&, const Cache<T>&, const Mat<T>&,         \
+                                                    Params<T>*, Mat<T>*) const;                              \
   template void TransformerBlock::Forward<T>(const Params<T>&, int, const Mat<T>&, const Mask&, Mat<T>*,      \
                                              Cache<T>*) const;                                               \
   template void TransformerBlock::Forward<T>(const Params<T>&, int, const Mat<T>&, const Mat<T>&,             \

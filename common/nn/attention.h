@@ -21,14 +21,20 @@ class MultiHeadAttention {
   // d_kv = 0 means d_kv = d_model. d_model must be divisible by heads (else invalid_argument).
   MultiHeadAttention(ParamLayout* layout, const std::string& name, int d_model, int heads, int d_kv = 0);
 
+  // Self-attention (the same matrix object passed as xq and xkv) projects Q, K and V with ONE
+  // product x·[Wq|Wk|Wv] into P = [Q|K|V]; cross-attention projects P = Q and KV = [K|V]. The
+  // backward pass mirrors this (one product per input for the weights and for the input
+  // gradient), so the heads read strided column blocks of P / KV.
   template <typename T>
   struct Cache {
-    typename Linear::template Cache<T> q, k, v, o;
-    Mat<T> Q, K, V;  // projected, (B*Tq|Tk) × d_model
+    Mat<T> xq, xkv;  // the inputs (xkv empty for self-attention: it is xq)
+    Mat<T> P;        // self: (B*T) × 3·d_model = [Q|K|V]; cross: (B*Tq) × d_model = Q
+    Mat<T> KV;       // cross only: (B*Tk) × 2·d_model = [K|V]
     Mat<T> A;        // attention weights, (B*H*Tq) × Tk: row (b*H + h)*Tq + i (only with a cache)
     Mat<T> O;        // concatenated head outputs, (B*Tq) × d_model
     Mask key_mask;
     int batch = 0, tq = 0, tk = 0;
+    bool self = false;
   };
 
   template <typename T>
@@ -38,12 +44,25 @@ class MultiHeadAttention {
   template <typename T>
   void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
                 NoDeduce<Mat<T>>* dxq, NoDeduce<Mat<T>>* dxkv) const;
+  // Backward of a self-attention forward: *dx = dxq + dxkv, computed as one product.
+  template <typename T>
+  void BackwardSelf(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
+                    NoDeduce<Mat<T>>* dx) const;
 
   int d_model() const { return d_model_; }
   int heads() const { return heads_; }
   int d_kv() const { return d_kv_; }
 
  private:
+  // The head loops over P / KV given dP / dKV (same shapes) to fill; *dx* are the gradients
+  // w.r.t. the projections' outputs.
+  template <typename T>
+  void HeadsBackward(const Cache<T>& c, const Mat<T>& dO, Mat<T>* dP, Mat<T>* dKV) const;
+  // dP / dKV → parameter gradients and the input gradients (null = not needed).
+  template <typename T>
+  void ProjectionsBackward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dP, const Mat<T>& dKV,
+                           Params<T>* grads, Mat<T>* dxq, Mat<T>* dxkv, Mat<T>* dx_self) const;
+
   int d_model_ = 0, heads_ = 1, d_kv_ = 0;
   Linear q_, k_, v_, o_;
 };

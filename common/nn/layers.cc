@@ -25,7 +25,13 @@ void Linear::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Ca
 template <typename T>
 void Linear::Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
                       NoDeduce<Mat<T>>* dx) const {
-  (*grads)[w_].noalias() += cache.x.transpose() * dy;
+  BackwardFromInput(p, cache.x, dy, grads, dx);
+}
+
+template <typename T>
+void Linear::BackwardFromInput(const Params<T>& p, const Mat<T>& x, const Mat<T>& dy, Params<T>* grads,
+                               NoDeduce<Mat<T>>* dx) const {
+  (*grads)[w_].noalias() += x.transpose() * dy;
   if (b_.valid()) (*grads)[b_].row(0) += dy.colwise().sum();
   if (dx) dx->noalias() = dy * p[w_].transpose();
 }
@@ -132,7 +138,9 @@ void MLP::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache
     const bool activated = i + 1 < n || activate_last_;
     const Mat<T>& in = i == 0 ? x : h;
     Mat<T>* out = activated ? &z : y;
-    layers_[i].Forward(p, in, out, cache ? &cache->lin[i] : nullptr);
+    // The first layer's cache copies the caller's input; the hidden inputs are moved in.
+    layers_[i].Forward(p, in, out, cache && i == 0 ? &cache->lin[0] : nullptr);
+    if (cache && i > 0) cache->lin[i].x = std::move(h);
     if (activated) {
       ActivationForward(act_, z, i + 1 < n ? &h : y);
       if (cache) cache->pre[i] = std::move(z);
@@ -359,6 +367,8 @@ void SplitTokens(const Mat<T>& dy, int batch, const std::vector<int>& tokens, co
   template void Linear::Forward<T>(const Params<T>&, const Mat<T>&, Mat<T>*, Cache<T>*) const;                \
   template void Linear::Backward<T>(const Params<T>&, const Cache<T>&, const Mat<T>&, Params<T>*, Mat<T>*)    \
       const;                                                                                                  \
+  template void Linear::BackwardFromInput<T>(const Params<T>&, const Mat<T>&, const Mat<T>&, Params<T>*,      \
+                                             Mat<T>*) const;                                                  \
   template void LayerNorm::Forward<T>(const Params<T>&, const Mat<T>&, Mat<T>*, Cache<T>*) const;             \
   template void LayerNorm::Backward<T>(const Params<T>&, const Cache<T>&, const Mat<T>&, Params<T>*,          \
                                        Mat<T>*) const;                                                        \

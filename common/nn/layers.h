@@ -44,6 +44,11 @@ class Linear {
   template <typename T>
   void Backward(const Params<T>& p, const Cache<T>& cache, const Mat<T>& dy, Params<T>* grads,
                 NoDeduce<Mat<T>>* dx) const;
+  // Backward given the forward input x itself (for callers that keep x anyway and so need no
+  // Cache copy of it).
+  template <typename T>
+  void BackwardFromInput(const Params<T>& p, const Mat<T>& x, const Mat<T>& dy, Params<T>* grads,
+                         NoDeduce<Mat<T>>* dx) const;
 
   int in() const { return in_; }
   int out() const { return out_; }

@@ -39,6 +39,9 @@ Result<std::unique_ptr<Learner>> Learner::Create(const LearnerOptions& options, 
                                                  const scene::SceneSpec& spec) {
   RDAR_RETURN_IF_ERROR(options.Validate());
   RDAR_ASSIGN_OR_RETURN(std::shared_ptr<const RdarModel> model, RdarModel::Create(model_options, spec));
+  // A process that trains keeps its large per-update temporaries in the heap (no page faults on
+  // every update's activations; see nn::TuneAllocatorForLargeTensors).
+  nn::TuneAllocatorForLargeTensors();
   return std::unique_ptr<Learner>(new Learner(options, std::move(model)));
 }
 
@@ -107,29 +110,34 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
   }
   chunks.emplace_back(begin, B);
   const int num_chunks = static_cast<int>(chunks.size());
-  // With at most one chunk per worker the caches of the scoring pass are kept for the backward
-  // pass; otherwise each chunk is recomputed with its cache right before its backward pass.
-  const bool keep = grads && num_chunks <= pool_->size();
-  std::vector<typename RdarModel::template Cache<T>> caches(keep ? num_chunks : 0);
-  std::vector<UnrollForward> fwd(B);
+  // V-trace targets and the loss are per unroll (the batch means' denominators are known up
+  // front), so each chunk runs forward with its cache, its loss part and its backward pass in one
+  // go: nothing is recomputed and only one chunk's activations per worker are alive at a time.
+  const LossNormalisers norm = BatchNormalisers(batch);
+  std::vector<LossTerms> part_loss(num_chunks);
+  std::vector<UnrollTargets> targets(B);
+  std::vector<nn::Params<T>> worker_grads;
+  if (grads)
+    for (int w = 0; w < pool_->size(); ++w) worker_grads.emplace_back(params.layout_ptr());
 
-  auto pack = [&](int c) {
-    std::vector<const scene::Scene*> sc;
-    for (int u = chunks[c].first; u < chunks[c].second; ++u) {
-      for (const auto& s : batch[u]->scenes) sc.push_back(&s);
-      for (const auto& s : batch[u]->final_scenes) sc.push_back(&s);
-    }
-    return PackScenes<T>(m.spec(), sc);
-  };
-  pool_->ParallelFor(num_chunks, [&](int, int cb, int ce) {
+  pool_->ParallelFor(num_chunks, [&](int w, int cb, int ce) {
+    typename RdarModel::template Cache<T> cache;
     for (int c = cb; c < ce; ++c) {
-      SceneBatch<T> in = pack(c);
+      const int u0 = chunks[c].first, u1 = chunks[c].second;
+      std::vector<const scene::Scene*> sc;
+      for (int u = u0; u < u1; ++u) {
+        for (const auto& s : batch[u]->scenes) sc.push_back(&s);
+        for (const auto& s : batch[u]->final_scenes) sc.push_back(&s);
+      }
+      const SceneBatch<T> in = PackScenes<T>(m.spec(), sc);
       nn::Mat<T> logits, values;
-      m.Forward(params, in, &logits, &values, keep ? &caches[c] : nullptr, true);
+      m.Forward(params, in, &logits, &values, grads ? &cache : nullptr, true);
+      const std::vector<const Unroll*> part(batch.begin() + u0, batch.begin() + u1);
+      std::vector<UnrollForward> fwd(u1 - u0);
       int row = 0;
-      for (int u = chunks[c].first; u < chunks[c].second; ++u) {
+      for (int u = u0; u < u1; ++u) {
         const int T1 = batch[u]->T() + 1;
-        UnrollForward& f = fwd[u];
+        UnrollForward& f = fwd[u - u0];
         f.logits.resize(N, T1 - 1);
         f.values.resize(T1);
         for (int t = 0; t < T1; ++t, ++row) {
@@ -141,41 +149,33 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
         f.final_values.resize(F);
         for (int j = 0; j < F; ++j, ++row) f.final_values[j] = static_cast<double>(values(row, 0));
       }
-    }
-  });
-  LossGradients lg;
-  std::vector<UnrollTargets> targets = fixed_targets ? *fixed_targets : ComputeTargets(batch, fwd, options_.loss);
-  LossTerms L = ComputeRdarLossWithTargets(batch, fwd, targets, options_.loss, grads ? &lg : nullptr);
-  if (targets_used) *targets_used = std::move(targets);
-  if (!grads) return L;
-
-  std::vector<nn::Params<T>> worker_grads;
-  for (int w = 0; w < pool_->size(); ++w) worker_grads.emplace_back(params.layout_ptr());
-  pool_->ParallelFor(num_chunks, [&](int w, int cb, int ce) {
-    for (int c = cb; c < ce; ++c) {
-      typename RdarModel::template Cache<T> local;
-      typename RdarModel::template Cache<T>* cache = keep ? &caches[c] : &local;
-      if (!keep) {
-        SceneBatch<T> in = pack(c);
-        nn::Mat<T> logits, values;
-        m.Forward(params, in, &logits, &values, &local, true);
-      }
-      int S = 0;
-      for (int u = chunks[c].first; u < chunks[c].second; ++u) S += rows_of(u);
-      nn::Mat<T> dlogits = nn::Mat<T>::Zero(S, N), dvalues = nn::Mat<T>::Zero(S, 1);
-      int row = 0;
-      for (int u = chunks[c].first; u < chunks[c].second; ++u) {
+      std::vector<UnrollTargets> tg;
+      if (fixed_targets) tg.assign(fixed_targets->begin() + u0, fixed_targets->begin() + u1);
+      else tg = ComputeTargets(part, fwd, options_.loss);
+      LossGradients lg;
+      part_loss[c] = ComputeRdarLossWithTargets(part, fwd, tg, options_.loss, grads ? &lg : nullptr, &norm);
+      for (int u = u0; u < u1; ++u) targets[u] = std::move(tg[u - u0]);
+      if (!grads) continue;
+      nn::Mat<T> dlogits = nn::Mat<T>::Zero(row, N), dvalues = nn::Mat<T>::Zero(row, 1);
+      row = 0;
+      for (int u = u0; u < u1; ++u) {
         const int T1 = batch[u]->T() + 1;
+        const bool has = lg.logits[u - u0].size() > 0;  // empty when the loss had no steps
         for (int t = 0; t < T1; ++t, ++row) {
+          if (!has) continue;
           if (t + 1 < T1)
-            for (int i = 0; i < N; ++i) dlogits(row, i) = static_cast<T>(lg.logits[u](i, t));
-          dvalues(row, 0) = static_cast<T>(lg.values[u][t]);
+            for (int i = 0; i < N; ++i) dlogits(row, i) = static_cast<T>(lg.logits[u - u0](i, t));
+          dvalues(row, 0) = static_cast<T>(lg.values[u - u0][t]);
         }
         row += static_cast<int>(batch[u]->final_scenes.size());  // targets only: zero gradient
       }
-      m.Backward(params, *cache, dlogits, dvalues, &worker_grads[w]);
+      m.Backward(params, cache, dlogits, dvalues, &worker_grads[w]);
     }
   });
+  LossTerms L;
+  for (const LossTerms& p : part_loss) AddLossTerms(p, &L);
+  if (targets_used) *targets_used = std::move(targets);
+  if (!grads) return L;
   grads->SetZero();
   for (const auto& g : worker_grads) grads->AddFrom(g);
   return L;

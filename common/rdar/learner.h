@@ -51,6 +51,7 @@ struct LearnerStats {
 class Learner {
  public:
   // Builds the model, initialises its parameters from model_options.init_seed and the optimiser.
+  // Also tunes the process's allocator for large tensors (nn::TuneAllocatorForLargeTensors).
   static Result<std::unique_ptr<Learner>> Create(const LearnerOptions& options, const ModelOptions& model_options,
                                                  const scene::SceneSpec& spec);
 

@@ -42,22 +42,46 @@ std::vector<UnrollTargets> ComputeTargets(const std::vector<const Unroll*>& batc
   return out;
 }
 
-LossTerms ComputeRdarLossWithTargets(const std::vector<const Unroll*>& batch, const std::vector<UnrollForward>& fwd,
-                                     const std::vector<UnrollTargets>& targets, const LossOptions& opt,
-                                     LossGradients* grads) {
-  assert(batch.size() == fwd.size() && batch.size() == targets.size());
-  LossTerms L;
-  for (const Unroll* u : batch) L.steps += u->T();
+LossNormalisers BatchNormalisers(const std::vector<const Unroll*>& batch) {
+  LossNormalisers n;
+  for (const Unroll* u : batch) n.steps += u->T();
   // Smoothing pairs: consecutive steps of one episode (no done between them).
   for (const Unroll* u : batch)
-    for (int t = 1; t < u->T(); ++t) L.smooth_pairs += u->done[t - 1] ? 0 : 1;
+    for (int t = 1; t < u->T(); ++t) n.smooth_pairs += u->done[t - 1] ? 0 : 1;
+  return n;
+}
+
+void AddLossTerms(const LossTerms& p, LossTerms* s) {
+  s->total += p.total;
+  s->policy += p.policy;
+  s->critic += p.critic;
+  s->entropy += p.entropy;
+  s->smooth += p.smooth;
+  s->mean_entropy += p.mean_entropy;
+  s->mean_rho += p.mean_rho;
+  s->mean_advantage += p.mean_advantage;
+  s->mean_vs += p.mean_vs;
+  s->mean_log_ratio += p.mean_log_ratio;
+  s->steps += p.steps;
+  s->smooth_pairs += p.smooth_pairs;
+}
+
+LossTerms ComputeRdarLossWithTargets(const std::vector<const Unroll*>& batch, const std::vector<UnrollForward>& fwd,
+                                     const std::vector<UnrollTargets>& targets, const LossOptions& opt,
+                                     LossGradients* grads, const LossNormalisers* norm) {
+  assert(batch.size() == fwd.size() && batch.size() == targets.size());
+  LossTerms L;
+  const LossNormalisers own = BatchNormalisers(batch);
+  L.steps = own.steps;
+  L.smooth_pairs = own.smooth_pairs;
+  const LossNormalisers& n = norm ? *norm : own;
   if (grads) {
     grads->logits.resize(batch.size());
     grads->values.resize(batch.size());
   }
-  if (L.steps == 0) return L;
-  const double inv_steps = 1.0 / static_cast<double>(L.steps);
-  const double inv_pairs = L.smooth_pairs > 0 ? 1.0 / static_cast<double>(L.smooth_pairs) : 0.0;
+  if (L.steps == 0 || n.steps == 0) return L;
+  const double inv_steps = 1.0 / static_cast<double>(n.steps);
+  const double inv_pairs = n.smooth_pairs > 0 ? 1.0 / static_cast<double>(n.smooth_pairs) : 0.0;
 
   Eigen::VectorXd dlogp;
   for (size_t b = 0; b < batch.size(); ++b) {

@@ -61,11 +61,24 @@ struct UnrollTargets {
 std::vector<UnrollTargets> ComputeTargets(const std::vector<const Unroll*>& batch, const std::vector<UnrollForward>& fwd,
                                           const LossOptions& opt);
 
+// The denominators of the batch means: Σ T over the batch and the number of step pairs that can
+// enter L_smooth. Computed from the unrolls alone (no model output), so a batch can be processed
+// in parts: each part's loss and gradients with the WHOLE batch's normalisers are additive.
+struct LossNormalisers {
+  long steps = 0;
+  long smooth_pairs = 0;
+};
+LossNormalisers BatchNormalisers(const std::vector<const Unroll*>& batch);
+
 // The loss as a smooth function of (φ, V) with the targets held fixed — the stop-gradient
-// semantics of the paper; finite differences of it check the gradients.
+// semantics of the paper; finite differences of it check the gradients. With `norm` the means
+// divide by its counts instead of the batch's own (batch is then a part of a larger batch; the
+// reported steps and smooth_pairs stay this part's, so parts' LossTerms add up field by field).
 LossTerms ComputeRdarLossWithTargets(const std::vector<const Unroll*>& batch, const std::vector<UnrollForward>& fwd,
                                      const std::vector<UnrollTargets>& targets, const LossOptions& opt,
-                                     LossGradients* grads);
+                                     LossGradients* grads, const LossNormalisers* norm = nullptr);
+// Field-by-field sum (LossTerms of parts of one batch computed with its normalisers).
+void AddLossTerms(const LossTerms& part, LossTerms* sum);
 
 // ComputeTargets then ComputeRdarLossWithTargets. `batch[b]` must have passed ValidateUnroll and
 // `fwd[b]` hold its model outputs. `grads` may be null.

@@ -119,7 +119,7 @@ TEST_P(PerArch, FullLossGradientMatchesFiniteDifferencesInDouble) {
 TEST_P(PerArch, ChunkedAndThreadedGradientEqualsSinglePass) {
   auto spec = testing::SmallSpec(6);
   LearnerOptions one, chunked;
-  chunked.max_scenes_per_chunk = 4;  // every unroll (5 scenes) its own chunk → recompute path
+  chunked.max_scenes_per_chunk = 4;  // every unroll (5 scenes) its own chunk, loss in parts
   chunked.threads = 2;
   auto a = Learner::Create(one, TinyModel(GetParam()), spec);
   auto b = Learner::Create(chunked, TinyModel(GetParam()), spec);

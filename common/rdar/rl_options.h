@@ -46,9 +46,9 @@ struct LearnerOptions {
   int64_t max_policy_lag = 0;      // reject unrolls older than this many versions; 0 = any age
   int unroll_length = 0;           // required T of every unroll; 0 = any
   int threads = 1;                 // batch-parallel forward/backward workers (1 = caller only)
-  int max_scenes_per_chunk = 64;   // scenes per forward/backward pass: bounds activation memory;
-                                   // a batch of more scenes is scored first, then recomputed per
-                                   // chunk with caches for the backward pass
+  int max_scenes_per_chunk = 64;   // scenes per forward/backward pass (whole unrolls, at least
+                                   // one): bounds activation memory; each chunk runs forward,
+                                   // loss and backward in turn, nothing is recomputed
   LossOptions loss;                // section "loss"
 
   Status LoadFrom(ConfigSection& s);
