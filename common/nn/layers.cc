@@ -46,31 +46,49 @@ LayerNorm::LayerNorm(ParamLayout* layout, const std::string& name, int dim, floa
 template <typename T>
 void LayerNorm::Forward(const Params<T>& p, const Mat<T>& x, Mat<T>* y, NoDeduce<Cache<T>>* cache) const {
   assert(x.cols() == dim_);
-  Cache<T> local;
-  Cache<T>* c = cache ? cache : &local;
-  const Eigen::Matrix<T, Eigen::Dynamic, 1> mean = x.rowwise().mean();
-  c->xhat = x.colwise() - mean;
-  c->rstd = (c->xhat.array().square().rowwise().mean() + T(eps_)).rsqrt();
-  c->xhat.array().colwise() *= c->rstd.array();
-  *y = c->xhat;
-  y->array().rowwise() *= p[g_].array().row(0);
-  y->rowwise() += p[b_].row(0);
+  // One pass per row (a row stays in L1): mean, variance, x̂, y.
+  const Eigen::Index n = x.rows(), D = x.cols();
+  const auto g = p[g_].row(0).array();
+  const auto b = p[b_].row(0).array();
+  y->resize(n, D);
+  Mat<T> local;
+  Mat<T>* xhat = cache ? &cache->xhat : &local;
+  xhat->resize(n, D);
+  if (cache) cache->rstd.resize(n);
+  const T inv_d = T(1) / T(D);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const auto xr = x.row(i).array();
+    const T mean = xr.sum() * inv_d;
+    auto xh = xhat->row(i).array();
+    xh = xr - mean;
+    const T rstd = T(1) / std::sqrt(xh.square().sum() * inv_d + T(eps_));
+    xh *= rstd;
+    y->row(i).array() = xh * g + b;
+    if (cache) cache->rstd(i) = rstd;
+  }
 }
 
 template <typename T>
 void LayerNorm::Backward(const Params<T>& p, const Cache<T>& c, const Mat<T>& dy, Params<T>* grads,
                          NoDeduce<Mat<T>>* dx) const {
-  (*grads)[g_].row(0) += (dy.array() * c.xhat.array()).matrix().colwise().sum();
-  (*grads)[b_].row(0) += dy.colwise().sum();
-  if (!dx) return;
-  Mat<T> dxhat = dy;
-  dxhat.array().rowwise() *= p[g_].array().row(0);
-  const Eigen::Matrix<T, Eigen::Dynamic, 1> m1 = dxhat.rowwise().mean();
-  const Eigen::Matrix<T, Eigen::Dynamic, 1> m2 = (dxhat.array() * c.xhat.array()).rowwise().mean();
-  *dx = dxhat;
-  dx->colwise() -= m1;
-  dx->array() -= c.xhat.array().colwise() * m2.array();
-  dx->array().colwise() *= c.rstd.array();
+  const Eigen::Index n = dy.rows(), D = dy.cols();
+  const auto g = p[g_].row(0).array();
+  RowVec<T> gg = RowVec<T>::Zero(D), gb = RowVec<T>::Zero(D), dxhat(D);
+  if (dx) dx->resize(n, D);
+  const T inv_d = T(1) / T(D);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const auto dyr = dy.row(i).array();
+    const auto xh = c.xhat.row(i).array();
+    gg.array() += dyr * xh;
+    gb.array() += dyr;
+    if (!dx) continue;
+    dxhat.array() = dyr * g;
+    const T m1 = dxhat.sum() * inv_d;
+    const T m2 = (dxhat.array() * xh).sum() * inv_d;
+    dx->row(i).array() = (dxhat.array() - m1 - xh * m2) * c.rstd(i);
+  }
+  (*grads)[g_].row(0) += gg;
+  (*grads)[b_].row(0) += gb;
 }
 
 // ---- Activations ---------------------------------------------------------------------------

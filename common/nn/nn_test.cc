@@ -108,6 +108,104 @@ TEST(GradCheck, LayerNorm) {
   CheckGrad("layernorm dx", &x, dx, loss);
 }
 
+// ---- Optimised layers against straightforward references ------------------------------------
+
+// Multi-head attention written out from its definition: separate Q, K, V projections, one head
+// and one query at a time, softmax over the present keys by explicit sums.
+MatD ReferenceAttention(const Params<double>& p, const ParamLayout& L, const std::string& name, int heads, int batch,
+                        const MatD& xq, const MatD& xkv, const Mask& mask) {
+  auto P = [&](const std::string& n) { return p[L.Find(name + "." + n).value()]; };
+  const MatD Q = (xq * P("q.w")).rowwise() + P("q.b").row(0);
+  const MatD K = (xkv * P("k.w")).rowwise() + P("k.b").row(0);
+  const MatD V = (xkv * P("v.w")).rowwise() + P("v.b").row(0);
+  const int d = static_cast<int>(Q.cols()), dh = d / heads;
+  const int tq = static_cast<int>(xq.rows() / batch), tk = static_cast<int>(xkv.rows() / batch);
+  MatD O = MatD::Zero(xq.rows(), d);
+  for (int b = 0; b < batch; ++b)
+    for (int h = 0; h < heads; ++h)
+      for (int i = 0; i < tq; ++i) {
+        std::vector<double> s(tk, 0.0);
+        double mx = -1e300, sum = 0;
+        bool any = false;
+        for (int j = 0; j < tk; ++j) {
+          if (!Present(mask, b, j)) continue;
+          for (int c = 0; c < dh; ++c) s[j] += Q(b * tq + i, h * dh + c) * K(b * tk + j, h * dh + c);
+          s[j] /= std::sqrt(static_cast<double>(dh));
+          mx = std::max(mx, s[j]);
+          any = true;
+        }
+        if (!any) continue;
+        for (int j = 0; j < tk; ++j) sum += Present(mask, b, j) ? std::exp(s[j] - mx) : 0.0;
+        for (int j = 0; j < tk; ++j) {
+          if (!Present(mask, b, j)) continue;
+          const double a = std::exp(s[j] - mx) / sum;
+          for (int c = 0; c < dh; ++c) O(b * tq + i, h * dh + c) += a * V(b * tk + j, h * dh + c);
+        }
+      }
+  return (O * P("o.w")).rowwise() + P("o.b").row(0);
+}
+
+TEST(Reference, FusedAttentionMatchesTheDefinitionInFloatAndDouble) {
+  std::mt19937 rng(31);
+  const Mask m = MakeMask({{1, 0, 1, 1, 0}, {1, 1, 1, 1, 1}, {0, 0, 0, 0, 0}});
+  auto layout = std::make_shared<ParamLayout>("t");
+  MultiHeadAttention self(layout.get(), "s", 8, 2), cross(layout.get(), "c", 8, 4, /*d_kv=*/6);
+  Params<double> p(layout);
+  Randomise(&p, &rng);
+  const MatD x = Rand<double>(15, 8, &rng), xq = Rand<double>(6, 8, &rng), ctx = Rand<double>(15, 6, &rng);
+  MatD y;
+  self.Forward(p, 3, x, x, m, &y, nullptr);  // self path (one [Q|K|V] product)
+  EXPECT_LT((y - ReferenceAttention(p, *layout, "s", 2, 3, x, x, m)).cwiseAbs().maxCoeff(), 1e-12);
+  const MatD xcopy = x;  // same values, another object: the cross path
+  self.Forward(p, 3, x, xcopy, m, &y, nullptr);
+  EXPECT_LT((y - ReferenceAttention(p, *layout, "s", 2, 3, x, x, m)).cwiseAbs().maxCoeff(), 1e-12);
+  cross.Forward(p, 3, xq, ctx, m, &y, nullptr);
+  EXPECT_LT((y - ReferenceAttention(p, *layout, "c", 4, 3, xq, ctx, m)).cwiseAbs().maxCoeff(), 1e-12);
+  // Float agrees with the double reference to float precision.
+  const Params<float> pf = p.Cast<float>();
+  MatF yf;
+  const MatF xf = x.cast<float>();
+  self.Forward(pf, 3, xf, xf, m, &yf, nullptr);
+  EXPECT_LT((yf.cast<double>() - ReferenceAttention(p, *layout, "s", 2, 3, x, x, m)).cwiseAbs().maxCoeff(), 1e-4);
+  // Self-attention's one-product input gradient equals dxq + dxkv of the general backward.
+  MatD R = Rand<double>(15, 8, &rng), dx, dxq, dxkv;
+  Params<double> g1(layout), g2(layout);
+  MultiHeadAttention::Cache<double> c;
+  self.Forward(p, 3, x, x, m, &y, &c);
+  self.BackwardSelf(p, c, R, &g1, &dx);
+  self.Backward(p, c, R, &g2, &dxq, &dxkv);
+  EXPECT_LT((dx - dxq - dxkv).cwiseAbs().maxCoeff(), 1e-12);
+  double gd = 0;
+  for (size_t i = 0; i < g1.size(); ++i) gd = std::max(gd, std::abs(g1.values()[i] - g2.values()[i]));
+  EXPECT_LT(gd, 1e-12);
+  auto loss = [&] { MatD yy; self.Forward(p, 3, x, x, m, &yy, nullptr); return Dot(yy, R); };
+  MatD xv = x;
+  auto loss_x = [&] { MatD yy; self.Forward(p, 3, xv, xv, m, &yy, nullptr); return Dot(yy, R); };
+  CheckParamGrads("self-attn (BackwardSelf)", &p, g1, loss);
+  CheckGrad("self-attn (BackwardSelf) dx", &xv, dx, loss_x);
+}
+
+TEST(Reference, LayerNormMatchesTheDefinition) {
+  std::mt19937 rng(32);
+  auto layout = std::make_shared<ParamLayout>("t");
+  LayerNorm ln(layout.get(), "ln", 64);
+  Params<double> p(layout);
+  Randomise(&p, &rng);
+  const MatD x = Rand<double>(37, 64, &rng, 3.0);
+  MatD y;
+  ln.Forward(p, x, &y, nullptr);
+  const auto g = p[layout->Find("ln.g").value()], b = p[layout->Find("ln.b").value()];
+  double worst = 0;
+  for (int i = 0; i < x.rows(); ++i) {
+    double mean = 0, var = 0;
+    for (int j = 0; j < 64; ++j) mean += x(i, j) / 64;
+    for (int j = 0; j < 64; ++j) var += (x(i, j) - mean) * (x(i, j) - mean) / 64;
+    for (int j = 0; j < 64; ++j)
+      worst = std::max(worst, std::abs(y(i, j) - ((x(i, j) - mean) / std::sqrt(var + 1e-5) * g(0, j) + b(0, j))));
+  }
+  EXPECT_LT(worst, 1e-12);
+}
+
 class MlpGrad : public ::testing::TestWithParam<std::tuple<Activation, bool>> {};
 
 TEST_P(MlpGrad, MatchesFiniteDifferences) {

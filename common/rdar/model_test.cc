@@ -136,6 +136,72 @@ TEST_P(PerArch, ChunkedAndThreadedGradientEqualsSinglePass) {
   EXPECT_LT(diff, 1e-12);
 }
 
+// The learner's per-chunk forward → loss part → backward against the straightforward scheme:
+// one forward pass over every scene of the batch, the loss of the whole batch, one backward pass.
+TEST_P(PerArch, ChunkedLossAndGradientEqualWholeBatchReference) {
+  auto spec = testing::SmallSpec(6);
+  LearnerOptions lo;
+  lo.max_scenes_per_chunk = 6;  // one unroll (5 scenes, + a final scene at times) per chunk
+  auto learner = Learner::Create(lo, TinyModel(GetParam()), spec);
+  ASSERT_TRUE(learner.ok());
+  const Learner& L = **learner;
+  const RdarModel& m = L.model();
+  auto batch = RandomBatch(spec, m.arch_hash(), 4, 4, 70);
+  auto ptrs = Ptrs(batch);
+  const nn::Params<double> p = L.params().Cast<double>();
+  nn::Params<double> g(p.layout_ptr()), gr(p.layout_ptr());
+  const LossTerms lc = L.LossAndGradient<double>(p, ptrs, &g);
+
+  std::vector<const scene::Scene*> sc;
+  for (const auto& u : batch) {
+    for (const auto& s : u.scenes) sc.push_back(&s);
+    for (const auto& s : u.final_scenes) sc.push_back(&s);
+  }
+  const auto in = PackScenes<double>(spec, sc);
+  nn::MatD logits, values;
+  RdarModel::Cache<double> cache;
+  m.Forward<double>(p, in, &logits, &values, &cache, true);
+  std::vector<UnrollForward> fwd(batch.size());
+  int row = 0;
+  for (size_t u = 0; u < batch.size(); ++u) {
+    const int T = batch[u].T();
+    fwd[u].logits.resize(6, T);
+    fwd[u].values.resize(T + 1);
+    for (int t = 0; t <= T; ++t, ++row) {
+      if (t < T) fwd[u].logits.col(t) = logits.row(row).transpose();
+      fwd[u].values[t] = values(row, 0);
+    }
+    fwd[u].final_values.resize(static_cast<Eigen::Index>(batch[u].final_scenes.size()));
+    for (auto& v : fwd[u].final_values) v = values(row++, 0);
+  }
+  LossGradients lg;
+  const LossTerms lr = ComputeRdarLoss(ptrs, fwd, lo.loss, &lg);
+  nn::MatD dlogits = nn::MatD::Zero(logits.rows(), 6), dvalues = nn::MatD::Zero(values.rows(), 1);
+  row = 0;
+  for (size_t u = 0; u < batch.size(); ++u) {
+    const int T = batch[u].T();
+    for (int t = 0; t <= T; ++t, ++row) {
+      if (t < T) dlogits.row(row) = lg.logits[u].col(t).transpose();
+      dvalues(row, 0) = lg.values[u][t];
+    }
+    row += static_cast<int>(batch[u].final_scenes.size());
+  }
+  m.Backward<double>(p, cache, dlogits, dvalues, &gr);
+
+  for (auto [a, b] : {std::pair{lc.total, lr.total}, {lc.policy, lr.policy}, {lc.critic, lr.critic},
+                      {lc.entropy, lr.entropy}, {lc.smooth, lr.smooth}, {lc.mean_vs, lr.mean_vs}})
+    EXPECT_NEAR(a, b, 1e-12 * std::max(1.0, std::abs(b)));
+  EXPECT_EQ(lc.steps, lr.steps);
+  EXPECT_EQ(lc.smooth_pairs, lr.smooth_pairs);
+  double diff = 0, scale = 0;
+  for (size_t i = 0; i < g.size(); ++i) {
+    diff = std::max(diff, std::abs(g.values()[i] - gr.values()[i]));
+    scale = std::max(scale, std::abs(gr.values()[i]));
+  }
+  EXPECT_GT(scale, 0.0);
+  EXPECT_LT(diff, 1e-12 * std::max(1.0, scale));
+}
+
 INSTANTIATE_TEST_SUITE_P(Archs, PerArch, ::testing::Values("agent_features", "agent_encoder", "full_scene"));
 
 TEST(RdarModel, ArchitecturesHaveDistinctHashesAndBadOptionsFail) {

@@ -139,6 +139,16 @@ RouteFrame::RouteFrame(const Scene& sc) : n_(RoutePointCount(sc)) {
     }
   }
   d.insert(d.end(), {sc.route[2 * (n - 1)], sc.route[2 * (n - 1) + 1]});
+  // Segment directions and lengths once per scene (Project runs once per agent).
+  const int np = static_cast<int>(d.size() / 2);
+  seg_.reserve(static_cast<size_t>(4 * (np - 1)));
+  double s_acc = 0;
+  for (int k = 0; k + 1 < np; ++k) {
+    const double ex = d[2 * k + 2] - d[2 * k], ey = d[2 * k + 3] - d[2 * k + 1];
+    const double len = std::max(1e-6, std::hypot(ex, ey));
+    seg_.insert(seg_.end(), {ex / len, ey / len, len, s_acc});
+    s_acc += len;
+  }
 }
 
 RouteProj RouteFrame::Project(double px, double py) const {
@@ -155,25 +165,23 @@ RouteProj RouteFrame::Project(double px, double py) const {
     best.lat = py - pts[1];
     return best;
   }
-  double best_d = 1e18, s_acc = 0;
+  double best_d2 = 1e36;
   for (int k = 0; k + 1 < n; ++k) {
     const double ax = pts[2 * k], ay = pts[2 * k + 1];
-    const double bx = pts[2 * k + 2], by = pts[2 * k + 3];
-    const double ex = bx - ax, ey = by - ay, len = std::max(1e-6, std::hypot(ex, ey));
-    const double ux = ex / len, uy = ey / len;
+    const double* sg = &seg_[4 * static_cast<size_t>(k)];
+    const double ux = sg[0], uy = sg[1], len = sg[2];
     double t = (px - ax) * ux + (py - ay) * uy;
     if (k > 0) t = std::max(0.0, t);
     if (k + 2 < n) t = std::min(len, t);
     const double qx = ax + ux * t, qy = ay + uy * t;
-    const double d = std::hypot(px - qx, py - qy);
-    if (d < best_d) {
-      best_d = d;
-      best.s = s_acc + t;
+    const double d2 = (px - qx) * (px - qx) + (py - qy) * (py - qy);  // squared distance orders as the distance
+    if (d2 < best_d2) {
+      best_d2 = d2;
+      best.s = sg[3] + t;
       best.lat = ux * (py - ay) - uy * (px - ax);
       best.dx = ux;
       best.dy = uy;
     }
-    s_acc += len;
   }
   return best;
 }

@@ -79,6 +79,7 @@ class RouteFrame {
 
  private:
   std::vector<double> pts_;
+  std::vector<double> seg_;  // per polyline segment: unit direction x, y, length, arc length at its start
   int n_ = 0;
 };
 
