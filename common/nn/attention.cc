@@ -118,12 +118,13 @@ void MultiHeadAttention::Forward(const Params<T>& p, int batch, const Mat<T>& xq
       const auto Kb = KVm.block(static_cast<Eigen::Index>(b) * tk, koff + h * dh, tk, dh);
       const auto Vb = KVm.block(static_cast<Eigen::Index>(b) * tk, voff + h * dh, tk, dh);
       Ab.noalias() = Qb * Kb.transpose();
-      // Row by row (stays in L1): softmax of scale·s over the present keys.
+      // Row by row (stays in L1): softmax of scale·s over the present keys. Absent keys' scores
+      // are clamped to the row maximum before exp (no overflow) and then zeroed.
       for (int i = 0; i < tq; ++i) {
-        auto r = Ab.row(i).array();
+        Eigen::Map<Eigen::Array<T, 1, Eigen::Dynamic>> r(Ab.row(i).data(), tk);
         if (present < tk) {
           const T mx = (r + bias.array()).maxCoeff();
-          r = ((r + bias.array() - mx) * scale).exp() * keep.array();
+          r = ((r - mx).min(T(0)) * scale).exp() * keep.array();
         } else {
           const T mx = r.maxCoeff();
           r = ((r - mx) * scale).exp();
@@ -166,8 +167,8 @@ void MultiHeadAttention::HeadsBackward(const Cache<T>& c, const Mat<T>& dO, Mat<
       dVb.noalias() = Ab.transpose() * dOb;
       dA.noalias() = dOb * Vb.transpose();
       for (int i = 0; i < tq; ++i) {  // dS = A ⊙ (dA − rowsum(dA ⊙ A)), scaled; row by row
-        auto r = dA.row(i).array();
-        const auto a = Ab.row(i).array();
+        Eigen::Map<Eigen::Array<T, 1, Eigen::Dynamic>> r(dA.row(i).data(), tk);
+        const Eigen::Map<const Eigen::Array<T, 1, Eigen::Dynamic>> a(Ab.row(i).data(), tk);
         const T rs = (r * a).sum();
         r = (r - rs) * a * scale;
       }
