@@ -4,6 +4,9 @@ experiment:
   domain_id: 61              # DDS domain of this experiment (0..232)
   topic_prefix: quick        # topics are rdar/quick/*: two experiments never mix
   run_dir: runs/quick        # logs, checkpoints, results (relative to the repository)
+  # DDS Security (README "DDS Security and hostile participants"): certificates, signed governance and
+  # permissions per role, encryption. Keystore: deploy/rdar keystore CONFIG (or made by deploy/rdar start).
+  security: {enabled: false}   # keystore: "" (= <run_dir>/keystore)
 
 scene:
   max_agents: 128            # N_max agent slots

@@ -7,6 +7,9 @@ experiment:
   domain_id: 62
   topic_prefix: train
   run_dir: runs/train        # weights/ (the param server's snapshots), learner/ checkpoints, logs, results
+  # DDS Security (README "DDS Security and hostile participants"): certificates, signed governance and
+  # permissions per role, encryption. Keystore: deploy/rdar keystore CONFIG (or made by deploy/rdar start).
+  security: {enabled: false}   # keystore: "" (= <run_dir>/keystore)
 scene:
   max_agents: 128
   agent_radius_m: 60

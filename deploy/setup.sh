@@ -17,6 +17,7 @@ PACKAGES=(
   libcpp-httplib-dev prometheus
   cyclonedds-dev cyclonedds-tools
   slurmctld slurmd slurm-client munge util-linux
+  openssl tcpdump
 )
 
 # One dpkg query for every package (fast when everything is there).

@@ -104,4 +104,12 @@ Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
   return s;
 }
 
+const char* SnapshotRefusalReason(const Status& refusal, size_t got_params, size_t expected_params) {
+  if (expected_params > 0 && got_params != expected_params) return "size";
+  if (refusal.IsCorruption()) return "checksum";
+  if (refusal.IsOutOfRange()) return "version";
+  if (refusal.IsMismatch()) return "arch";
+  return "other";
+}
+
 }  // namespace rdar

@@ -27,6 +27,12 @@ struct WeightSnapshotData {
   Status Verify() const;
 };
 
+// Named reason of a refused snapshot, for refusal counters ("refused_<reason>"): "size" when it
+// holds another number of parameters than `expected_params` (a truncated payload), else "checksum"
+// (Corruption), "version" (OutOfRange: older than the one in use or served), "arch" (Mismatch:
+// another model name or architecture), "other".
+const char* SnapshotRefusalReason(const Status& refusal, size_t got_params, size_t expected_params);
+
 // File layout (little-endian): "RDARWTS1", u32 format 1, u32 len + model_name, u64 arch_hash,
 // u64 version, i64 created_unix_ns, u32 len + producer, u64 n_params, u64 params checksum,
 // n_params × f32, u64 Checksum64 of every preceding byte.

@@ -50,6 +50,25 @@ UnrollVerdict Learner::Submit(Unroll u) {
   e.max_policy_lag = options_.max_policy_lag;
   e.expected_length = options_.unroll_length;
   UnrollVerdict v = ValidateUnroll(u, e);
+  if (v.ok()) {
+    auto& seen = accepted_seqs_[u.actor_id];
+    if (seen.count(u.trajectory_seq)) {
+      v = UnrollVerdict{UnrollDefect::kDuplicate,
+                        Status::Aborted(fmt::format("unroll {}#{}: sequence number already accepted (a replay)",
+                                                          u.actor_id, u.trajectory_seq))};
+    } else {
+      seen.insert(u.trajectory_seq);
+      if (seen.size() > kSeqWindow) seen.erase(seen.begin());
+      if (accepted_seqs_.size() > kMaxActors) {
+        // Forget the actor id that is not this one with the fewest remembered numbers.
+        auto victim = accepted_seqs_.end();
+        for (auto it = accepted_seqs_.begin(); it != accepted_seqs_.end(); ++it) {
+          if (it->first != u.actor_id && (victim == accepted_seqs_.end() || it->second.size() < victim->second.size())) victim = it;
+        }
+        if (victim != accepted_seqs_.end()) accepted_seqs_.erase(victim);
+      }
+    }
+  }
   if (!v.ok()) {
     ++stats_.rejected;
     ++stats_.rejected_by[static_cast<size_t>(v.defect)];
@@ -59,6 +78,11 @@ UnrollVerdict Learner::Submit(Unroll u) {
   ++stats_.accepted;
   queue_.push_back(std::move(u));
   return v;
+}
+
+void Learner::CountRefusal(UnrollDefect d) {
+  ++stats_.rejected;
+  ++stats_.rejected_by[static_cast<size_t>(d)];
 }
 
 Result<UpdateStats> Learner::Update() {

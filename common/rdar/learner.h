@@ -10,6 +10,9 @@
 #include <array>
 #include <chrono>
 #include <deque>
+#include <map>
+#include <set>
+#include <string>
 #include <memory>
 #include <vector>
 
@@ -54,9 +57,15 @@ class Learner {
   static Result<std::unique_ptr<Learner>> Create(const LearnerOptions& options, const ModelOptions& model_options,
                                                  const scene::SceneSpec& spec);
 
-  // Validates `u` against the spec, the model's arch hash and the current version; queues it if
+  // Validates `u` against the spec, the model's arch hash and the current version, and refuses a
+  // (actor_id, trajectory_seq) pair it accepted before (kDuplicate: the last kSeqWindow sequence
+  // numbers of the last kMaxActors actor ids are remembered; not checkpointed); queues it if
   // well-formed, otherwise counts it under its defect. Never trains on a refused unroll.
   UnrollVerdict Submit(Unroll u);
+  // Counts a refusal decided outside the learner (e.g. kTooLarge by the service).
+  void CountRefusal(UnrollDefect d);
+  static constexpr size_t kSeqWindow = 4096;
+  static constexpr size_t kMaxActors = 1024;
   size_t queued() const { return queue_.size(); }
   // One update on the oldest batch_size queued unrolls; Unavailable if fewer are queued.
   Result<UpdateStats> Update();
@@ -102,6 +111,7 @@ class Learner {
   nn::Adam adam_;
   std::unique_ptr<nn::ThreadPool> pool_;
   std::deque<Unroll> queue_;
+  std::map<std::string, std::set<uint64_t>> accepted_seqs_;  // actor_id → recent accepted seqs
   uint64_t version_ = 0;
   LearnerStats stats_;
 };

@@ -18,6 +18,8 @@ const char* UnrollDefectName(UnrollDefect d) {
     case UnrollDefect::kKMismatch: return "k_mismatch";
     case UnrollDefect::kBadSample: return "bad_sample";
     case UnrollDefect::kBadDone: return "bad_done";
+    case UnrollDefect::kDuplicate: return "duplicate";
+    case UnrollDefect::kTooLarge: return "too_large";
     case UnrollDefect::kNumDefects: break;
   }
   return "unknown";

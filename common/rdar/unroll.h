@@ -50,6 +50,8 @@ enum class UnrollDefect : int {
   kBadSample,    // an index out of range, of an absent agent, or a duplicate; padding not at the end
   kBadDone,      // done/truncated not 0/1, truncated without done, final scenes ≠ truncations,
                  // or the episode id changes without a done
+  kDuplicate,    // (actor_id, trajectory_seq) already accepted: a replay (Learner::Submit)
+  kTooLarge,     // the serialized sample exceeds the receiver's size limit (learner service)
   kNumDefects
 };
 

@@ -22,7 +22,8 @@ const std::vector<std::string>& KnownSections() {
 
 // Launchers (deploy/rdar start --slurm) give one job its own identity without rewriting the
 // config: RDAR_EXPERIMENT_DOMAIN_ID, _TOPIC_PREFIX, _DISCOVERY_SERVER, _QOS_FILE and _NETWORK, when set and
-// non-empty, replace the experiment keys of the same name (validated like them afterwards).
+// non-empty, replace the experiment keys of the same name (validated like them afterwards);
+// RDAR_EXPERIMENT_SECURITY_ENCLAVE replaces experiment.security.enclave (deploy/rdar, hosts mode).
 Status ApplyExperimentEnvironment(transport::ExperimentOptions* ex) {
   if (const char* v = std::getenv("RDAR_EXPERIMENT_DOMAIN_ID"); v && *v) {
     char* end = nullptr;
@@ -36,6 +37,7 @@ Status ApplyExperimentEnvironment(transport::ExperimentOptions* ex) {
   if (const char* v = std::getenv("RDAR_EXPERIMENT_DISCOVERY_SERVER"); v && *v) ex->discovery_server = v;
   if (const char* v = std::getenv("RDAR_EXPERIMENT_QOS_FILE"); v && *v) ex->qos_file = v;
   if (const char* v = std::getenv("RDAR_EXPERIMENT_NETWORK"); v && *v) ex->network = v;
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_SECURITY_ENCLAVE"); v && *v) ex->security.enclave = v;
   return ex->Validate();
 }
 

@@ -7,12 +7,47 @@
 #include <fastrtps/utils/IPLocator.h>
 #include <fastrtps/xmlparser/XMLProfileManager.h>
 
+#include <filesystem>
+
 #include "common/core/log.h"
 
 namespace rdar::transport {
 
 using eprosima::fastdds::dds::DomainParticipantFactory;
 using eprosima::fastrtps::types::ReturnCode_t;
+
+namespace {
+
+// The DDS Security properties of participant `name` (Fast DDS built-in plugins), from its enclave
+// folder in the keystore; NotFound naming the first missing file.
+Status AddSecurityProperties(const ExperimentOptions& options, const std::string& name,
+                             eprosima::fastdds::dds::DomainParticipantQos* qos) {
+  const std::string dir = EnclaveDir(options, name);
+  const std::pair<const char*, const char*> files[] = {
+      {"dds.sec.auth.builtin.PKI-DH.identity_ca", "identity_ca.cert.pem"},
+      {"dds.sec.auth.builtin.PKI-DH.identity_certificate", "cert.pem"},
+      {"dds.sec.auth.builtin.PKI-DH.private_key", "key.pem"},
+      {"dds.sec.access.builtin.Access-Permissions.permissions_ca", "permissions_ca.cert.pem"},
+      {"dds.sec.access.builtin.Access-Permissions.governance", "governance.p7s"},
+      {"dds.sec.access.builtin.Access-Permissions.permissions", "permissions.p7s"},
+  };
+  auto& props = qos->properties().properties();
+  props.emplace_back("dds.sec.auth.plugin", "builtin.PKI-DH");
+  props.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
+  props.emplace_back("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
+  for (const auto& [prop, file] : files) {
+    const std::string path = std::filesystem::absolute(std::filesystem::path(dir) / file).string();
+    if (!std::filesystem::exists(path)) {
+      return Status::NotFound(fmt::format(
+          "experiment.security is on but '{}' does not exist (participant '{}', enclave folder '{}'): "
+          "create the keystore with deploy/rdar keystore CONFIG", path, name, dir));
+    }
+    props.emplace_back(prop, "file:" + path);
+  }
+  return Status::Ok();
+}
+
+}  // namespace
 
 namespace detail {
 
@@ -49,6 +84,7 @@ Result<std::unique_ptr<Participant>> Participant::Create(const ExperimentOptions
     return Status::NotFound(fmt::format("QoS file '{}' has no participant profile '{}'", qos_file, profiles::kParticipant));
   }
   qos.name(name);
+  if (options.security.enabled) RDAR_RETURN_IF_ERROR(AddSecurityProperties(options, name, &qos));
   if (options.network != "loopback") {
     // The profile's UDP transport is the loopback one; the other comes from the same file.
     const std::string id = UdpTransportId(options.network);
@@ -82,8 +118,11 @@ Result<std::unique_ptr<Participant>> Participant::Create(const ExperimentOptions
   core->prefix = options.topic_prefix;
   core->participant = factory->create_participant(options.domain_id, qos);
   if (!core->participant) {
-    return Status::Unavailable(fmt::format("cannot create DDS participant '{}' on domain {} (profile '{}' in '{}')",
-                                           name, options.domain_id, profiles::kParticipant, qos_file));
+    return Status::Unavailable(fmt::format("cannot create DDS participant '{}' on domain {} (profile '{}' in '{}'{})",
+                                           name, options.domain_id, profiles::kParticipant, qos_file,
+                                           options.security.enabled ? ", security from " + EnclaveDir(options, name) +
+                                                                          ": see the Fast DDS log for the refused document"
+                                                                    : ""));
   }
   core->publisher = core->participant->create_publisher(eprosima::fastdds::dds::PUBLISHER_QOS_DEFAULT);
   core->subscriber = core->participant->create_subscriber(eprosima::fastdds::dds::SUBSCRIBER_QOS_DEFAULT);

@@ -1,7 +1,9 @@
 // Small typed wrappers over Fast DDS 2.9: one Participant per process (QoS from the XML profile
 // file, domain id and topic prefix from ExperimentOptions), Writer<T>/Reader<T> per topic with
 // QoS profiles named in configs/qos/rdar_qos.xml (never QoS in code). Failures are Status values;
-// write() is retried until its deadline, never ignored.
+// write() is retried until its deadline, never ignored. With experiment.security.enabled the
+// participant is created with Fast DDS's built-in DDS Security plugins and the documents of its
+// enclave in the keystore (the one place participants are made, so every process gets them).
 // Threading: Participant::MakeWriter/MakeReader are mutex-protected; Writer::Write and
 // Reader::Take may be called from several threads (Fast DDS entities are thread-safe), but one
 // sample object must not be shared by concurrent calls. Writers and readers keep the participant

@@ -18,6 +18,9 @@ Status ExperimentOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("discovery_server", &discovery_server));
   RDAR_RETURN_IF_ERROR(s.Read("network", &network));
   RDAR_RETURN_IF_ERROR(s.Read("run_dir", &run_dir));
+  RDAR_ASSIGN_OR_RETURN(ConfigSection sec, s.Section("security"));
+  RDAR_RETURN_IF_ERROR(security.LoadFrom(sec));
+  RDAR_RETURN_IF_ERROR(sec.Finish());
   if (!qos_file.empty() && std::filesystem::path(qos_file).is_relative()) {
     qos_file = (std::filesystem::path(s.file()).parent_path() / qos_file).lexically_normal().string();
   }
@@ -50,7 +53,41 @@ Status ExperimentOptions::Validate() const {
         "key 'experiment.discovery_server' = '{}': expected IP:PORT", discovery_server));
   }
   RDAR_RETURN_IF_ERROR(CheckNonEmpty("experiment.run_dir", run_dir));
+  return security.Validate();
+}
+
+Status SecurityOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("enabled", &enabled));
+  RDAR_RETURN_IF_ERROR(s.Read("keystore", &keystore));
+  RDAR_RETURN_IF_ERROR(s.Read("enclave", &enclave));
+  if (!keystore.empty() && std::filesystem::path(keystore).is_relative()) {
+    keystore = (std::filesystem::path(s.file()).parent_path() / keystore).lexically_normal().string();
+  }
   return Status::Ok();
+}
+
+Status SecurityOptions::Validate() const {
+  if (enclave.find("..") != std::string::npos) {
+    return Status::InvalidArgument(fmt::format("key 'experiment.security.enclave' = '{}': '..' is not allowed", enclave));
+  }
+  return Status::Ok();
+}
+
+std::string ResolveKeystore(const ExperimentOptions& o) {
+  if (!o.security.keystore.empty()) return o.security.keystore;
+  return (std::filesystem::path(o.run_dir) / "keystore").string();
+}
+
+std::string EnclaveDir(const ExperimentOptions& o, const std::string& name) {
+  std::string enclave = o.security.enclave;
+  if (enclave.empty()) {
+    const auto slash = name.find('/');
+    const std::string role = name.substr(0, slash);
+    const std::string id = slash == std::string::npos ? "0" : name.substr(slash + 1);
+    enclave = o.topic_prefix + "/local/" + role + "/" + id;
+  }
+  while (!enclave.empty() && enclave.front() == '/') enclave.erase(0, 1);
+  return (std::filesystem::path(ResolveKeystore(o)) / "enclaves" / enclave).string();
 }
 
 const char* UdpTransportId(const std::string& network) { return network == "any" ? "rdar_udp_network" : "rdar_udp"; }

@@ -10,6 +10,25 @@
 
 namespace rdar::transport {
 
+// DDS Security (Fast DDS's built-in plugins: PKI-DH authentication, Access-Permissions with a
+// signed governance and permissions document, AES-GCM-GMAC encryption). Off by default. The
+// keystore is the SROS2-like folder `deploy/rdar keystore CONFIG` writes: enclaves/<enclave>/
+// holds each process's cert.pem, key.pem, identity_ca.cert.pem, permissions_ca.cert.pem,
+// governance.p7s and permissions.p7s.
+struct SecurityOptions {
+  bool enabled = false;
+  // Keystore folder; "" = <run_dir>/keystore. A relative path is resolved against the config
+  // file's folder (like qos_file); the default one against the working directory (like run_dir).
+  std::string keystore;
+  // Enclave of this process inside <keystore>/enclaves; "" = "<topic_prefix>/local/<role>/<id>"
+  // from the participant name "role/id" (deploy/rdar sets RDAR_EXPERIMENT_SECURITY_ENCLAVE for
+  // processes on other hosts).
+  std::string enclave;
+
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
 struct ExperimentOptions {
   // DDS domain id, 0..232 (Fast DDS derives UDP ports from it).
   int domain_id = 42;
@@ -26,6 +45,8 @@ struct ExperimentOptions {
   std::string network = "loopback";
   // Folder where processes write logs, checkpoints and results.
   std::string run_dir = "runs/default";
+  // experiment.security: DDS Security, see SecurityOptions.
+  SecurityOptions security;
 
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
@@ -35,5 +56,9 @@ struct ExperimentOptions {
 std::string ResolveQosFile(const ExperimentOptions& options);
 // Transport id (in the QoS file) of the UDP transport for `network` ("loopback" | "any").
 const char* UdpTransportId(const std::string& network);
+// Keystore folder actually used: security.keystore or <run_dir>/keystore.
+std::string ResolveKeystore(const ExperimentOptions& options);
+// The enclave folder of participant `name` ("role/id"): <keystore>/enclaves/<enclave>.
+std::string EnclaveDir(const ExperimentOptions& options, const std::string& name);
 
 }  // namespace rdar::transport

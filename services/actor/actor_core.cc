@@ -19,6 +19,7 @@ Status ActorOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("driving_action", &driving_action));
   RDAR_RETURN_IF_ERROR(s.Read("max_workers", &max_workers));
   RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("sent_log", &sent_log));
   return Status::Ok();
 }
 
@@ -46,9 +47,16 @@ ActorCore::ActorCore(const ActorOptions& options, std::shared_ptr<const rl::Rdar
       actor_id_(std::move(actor_id)),
       clock_(&clock),
       params_(model_->InitParams()),
-      rng_(static_cast<uint64_t>(options.seed) ^ std::hash<std::string>{}(actor_id_)) {}
+      rng_(static_cast<uint64_t>(options.seed) ^ std::hash<std::string>{}(actor_id_)),
+      // Microseconds since the epoch: a restarted actor of the same id never reuses a sequence
+      // number, so the learner can refuse replays (an actor sends far fewer than 10^6 unrolls/s).
+      next_seq_(static_cast<uint64_t>(std::max<int64_t>(0, clock.UnixNanos() / 1000))) {}
 
 Status ActorCore::SetWeights(const WeightSnapshotData& snapshot) {
+  if (has_weights_ && snapshot.version < version_) {
+    ++stats_.snapshots_refused;
+    return Status::OutOfRange(fmt::format("snapshot v{} is older than the weights in use (v{})", snapshot.version, version_));
+  }
   Status st = nn::ImportSnapshot(snapshot, &params_);  // checks everything before it copies
   if (!st.ok()) {
     ++stats_.snapshots_refused;

@@ -33,6 +33,8 @@ struct ActorOptions {
   std::string driving_action = "mode"; // π^D action: "mode" | "sample"
   int max_workers = 8;                 // sim_workers this actor claims at most (M)
   double report_period_s = 1.0;        // s between Throughput/Health reports (service)
+  std::string sent_log;                // "" = none; else "<actor_id> <trajectory_seq>" per published
+                                       // trajectory, one a line (service; audit, tests)
 
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
@@ -54,8 +56,9 @@ class ActorCore {
             std::string actor_id, const Clock& clock = SystemClock::Get());
 
   // New weights (taken before the next inference), checked against the actor's own model: Mismatch
-  // for another model name, architecture hash or size, Corruption for a wrong checksum. A refused
-  // snapshot is counted (stats().snapshots_refused) and the weights in use stay.
+  // for another model name, architecture hash or size, Corruption for a wrong checksum, OutOfRange
+  // for a version older than the one in use (a regression). A refused snapshot is counted
+  // (stats().snapshots_refused) and the weights in use stay.
   Status SetWeights(const WeightSnapshotData& snapshot);
   bool has_weights() const { return has_weights_; }
   uint64_t version() const { return version_; }
@@ -108,7 +111,8 @@ class ActorCore {
   uint64_t version_ = 0;
   std::mt19937_64 rng_;
   std::map<std::string, Slot> slots_;
-  uint64_t next_episode_ = 1, next_seq_ = 0;
+  uint64_t next_episode_ = 1;
+  uint64_t next_seq_ = 0;  // trajectory_seq of the next unroll (starts at the clock's µs)
   ActorStats stats_;
   TimeBudget budget_;
   std::vector<double> returns_;

@@ -3,6 +3,7 @@
 // Trajectories tagged with the behaviour policy version, and swaps in newer weights from the
 // parameter server between steps. A worker that dies or stalls is dropped (its partial unroll
 // discarded) and claimed again when it reports itself free.
+#include <cstdio>
 #include <map>
 #include <thread>
 
@@ -32,6 +33,7 @@ class ActorService final : public service::Service {
     RDAR_ASSIGN_OR_RETURN(auto driver, services::LoadDriver(ctx));
     svc->name_ = ctx.name();
     svc->spec_ = ctx.scene;
+    svc->num_params_ = model->layout()->size();
     svc->core_ = std::make_unique<ActorCore>(svc->opt_, model, driver, rdar.sampling.k_min, rdar.sampling.k_max,
                                              rdar.unroll_length, svc->name_);
     RDAR_ASSIGN_OR_RETURN(svc->participant_, transport::Participant::Create(ctx.experiment, ctx.name()));
@@ -43,6 +45,10 @@ class ActorService final : public service::Service {
     RDAR_ASSIGN_OR_RETURN(svc->health_, p.MakeReader<msg::HealthPubSubType>(transport::topics::kHealth,
                                                                            transport::profiles::kStatsReader));
     RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(p, ctx.role, ctx.id));
+    if (!svc->opt_.sent_log.empty()) {
+      svc->sent_log_ = std::fopen(svc->opt_.sent_log.c_str(), "a");
+      if (!svc->sent_log_) return Status::IoError("cannot open actor.sent_log '" + svc->opt_.sent_log + "'");
+    }
     return std::unique_ptr<service::Service>(std::move(svc));
   }
 
@@ -70,6 +76,10 @@ class ActorService final : public service::Service {
           continue;
         }
         reporter_->Count("trajectories", 1);
+        if (sent_log_) {
+          std::fprintf(sent_log_, "%s %llu\n", u.actor_id.c_str(), static_cast<unsigned long long>(u.trajectory_seq));
+          std::fflush(sent_log_);
+        }
         reporter_->Count("bytes_out", static_cast<double>(transport::TrajectoryBytes(out)));
       }
       publish_timed.Stop();
@@ -99,16 +109,26 @@ class ActorService final : public service::Service {
 
  private:
   ActorService() = default;
+ public:
+  ~ActorService() override {
+    if (sent_log_) std::fclose(sent_log_);
+  }
+
+ private:
 
   void TakeWeights() {
     while (weights_->Take(&snap_)) {
-      latest_seen_ = std::max<uint64_t>(latest_seen_, snap_.version());
+      if (core_->has_weights() && snap_.version() == core_->version()) continue;  // re-delivery of the one in use
       Status v = core_->SetWeights(transport::SnapshotFromMsg(snap_));
       if (!v.ok()) {
-        log::Error("weight snapshot v{} refused: {}", snap_.version(), v.ToString());
+        log::Error("weight snapshot v{} from '{}' refused: {}", snap_.version(), snap_.producer(), v.ToString());
         reporter_->Count("snapshots_refused", 1);
+        reporter_->Count("refused", 1);
+        reporter_->Count(std::string("refused_") +
+                             SnapshotRefusalReason(v, snap_.params().size(), num_params_), 1);
         continue;
       }
+      latest_seen_ = std::max<uint64_t>(latest_seen_, snap_.version());
       // From the learner's publication (created_unix_ns) to its use here.
       reporter_->Set("weights_delay_ms", (SystemClock::Get().UnixNanos() - snap_.created_unix_ns()) / 1e6);
       log::Info("using weights v{}", snap_.version());
@@ -151,6 +171,8 @@ class ActorService final : public service::Service {
   std::unique_ptr<ActorCore> core_;
   msg::WeightSnapshot snap_;
   uint64_t latest_seen_ = 0;
+  size_t num_params_ = 0;
+  std::FILE* sent_log_ = nullptr;  // of this actor's model: a snapshot of another size is refused as "size"
   std::map<std::string, long> claimed_pid_;  // worker id → pid it had when claimed
   std::unique_ptr<transport::Participant> participant_;
   std::unique_ptr<transport::Writer<msg::TrajectoryPubSubType>> traj_;

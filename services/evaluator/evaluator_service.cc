@@ -202,11 +202,16 @@ class EvaluatorService final : public service::Service {
   bool TakeWeights() {
     bool changed = false;
     while (weights_->Take(&snap_)) {
-      if (has_weights_ && snap_.version() <= version_) continue;
-      WeightSnapshotData w = transport::SnapshotFromMsg(snap_);
-      Status st = scorer_->SetWeights(w);
+      if (has_weights_ && snap_.version() == version_) continue;  // re-delivery of the one in use
+      Status st = has_weights_ && snap_.version() < version_
+                      ? Status::OutOfRange(fmt::format("v{} is older than the weights in use (v{})", snap_.version(), version_))
+                      : scorer_->SetWeights(transport::SnapshotFromMsg(snap_));
       if (!st.ok()) {
-        log::Error("weight snapshot v{} refused: {}", snap_.version(), st.ToString());
+        log::Error("weight snapshot v{} from '{}' refused: {}", snap_.version(), snap_.producer(), st.ToString());
+        reporter_->Count("snapshots_refused", 1);
+        reporter_->Count("refused", 1);
+        reporter_->Count(std::string("refused_") +
+                             SnapshotRefusalReason(st, snap_.params().size(), scorer_->model().layout()->size()), 1);
         continue;
       }
       has_weights_ = true;

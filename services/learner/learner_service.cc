@@ -2,6 +2,8 @@
 // V-trace (learner core, common/rdar/learner.h), submits a WeightSnapshot to the parameter server
 // every `publish_every` updates, and checkpoints model + optimizer + counters so that a restart
 // resumes where it stopped. Never waits on actors beyond an empty queue.
+#include <array>
+#include <cstdio>
 #include <filesystem>
 
 #include "common/core/clock.h"
@@ -23,8 +25,15 @@ struct LearnerServiceOptions {
   std::string checkpoint_dir;     // "" = <run_dir>/learner
   int max_queue = 256;            // unrolls held at most; beyond, the oldest arrivals are dropped
   double report_period_s = 1.0;   // s between Throughput/Health reports
+  // Serialized Trajectory size limit, bytes (1 KiB..1 GiB): a larger sample is refused as
+  // "too_large" before it is converted (a genuine 16-step unroll of 128 agents is ~70 KB).
+  double max_trajectory_bytes = 32.0 * 1024 * 1024;
+  // "" = none; else one line "<actor_id> <trajectory_seq>" per accepted trajectory (audit, tests).
+  std::string accepted_log;
 
   Status LoadFrom(ConfigSection& s) {
+    RDAR_RETURN_IF_ERROR(s.Read("max_trajectory_bytes", &max_trajectory_bytes));
+    RDAR_RETURN_IF_ERROR(s.Read("accepted_log", &accepted_log));
     RDAR_RETURN_IF_ERROR(s.Read("publish_every", &publish_every));
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_every", &checkpoint_every));
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_dir", &checkpoint_dir));
@@ -37,6 +46,7 @@ struct LearnerServiceOptions {
     RDAR_RETURN_IF_ERROR(CheckRange("learner.checkpoint_every", checkpoint_every, 1, 1e9));
     RDAR_RETURN_IF_ERROR(CheckRange("learner.max_queue", max_queue, 1, 100000));
     RDAR_RETURN_IF_ERROR(CheckRange("learner.report_period_s", report_period_s, 0.05, 60));
+    RDAR_RETURN_IF_ERROR(CheckRange("learner.max_trajectory_bytes", max_trajectory_bytes, 1024, 1024.0 * 1024 * 1024));
     return Status::Ok();
   }
 };
@@ -70,6 +80,10 @@ class LearnerService final : public service::Service {
     RDAR_ASSIGN_OR_RETURN(svc->submit_, svc->participant_->MakeWriter<msg::WeightSnapshotPubSubType>(
                                             transport::topics::kWeightsSubmit, transport::profiles::kSubmitWriter));
     RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(*svc->participant_, ctx.role, ctx.id));
+    if (!svc->opt_.accepted_log.empty()) {
+      svc->accepted_log_ = std::fopen(svc->opt_.accepted_log.c_str(), "a");
+      if (!svc->accepted_log_) return Status::IoError("cannot open learner.accepted_log '" + svc->opt_.accepted_log + "'");
+    }
     return std::unique_ptr<service::Service>(std::move(svc));
   }
 
@@ -89,15 +103,28 @@ class LearnerService final : public service::Service {
         auto take_timed = budget_.Time("take_validate");
         while (traj_->Take(&in)) {
           any = true;
-          reporter_->Count("bytes_in", static_cast<double>(transport::TrajectoryBytes(in)));
+          const size_t bytes = transport::TrajectoryBytes(in);
+          reporter_->Count("bytes_in", static_cast<double>(bytes));
           reporter_->Count("trajectories", 1);
+          if (static_cast<double>(bytes) > opt_.max_trajectory_bytes) {
+            learner_->CountRefusal(rl::UnrollDefect::kTooLarge);
+            log::Warn("trajectory {} from '{}' refused: {} bytes, limit learner.max_trajectory_bytes = {:.0f}",
+                      in.trajectory_seq(), in.actor_id(), bytes, opt_.max_trajectory_bytes);
+            in = msg::Trajectory();  // let the large buffers go
+            continue;
+          }
           if (learner_->queued() >= static_cast<size_t>(opt_.max_queue)) {
             reporter_->Count("dropped", 1);
             continue;
           }
           transport::UnrollFromMsg(in, &u);
           auto verdict = learner_->Submit(std::move(u));
-          if (!verdict.ok()) log::Warn("trajectory {} from '{}' refused: {}", in.trajectory_seq(), in.actor_id(), verdict.status.ToString());
+          if (!verdict.ok()) {
+            log::Warn("trajectory {} from '{}' refused: {}", in.trajectory_seq(), in.actor_id(), verdict.status.ToString());
+          } else if (accepted_log_) {
+            std::fprintf(accepted_log_, "%s %llu\n", in.actor_id().c_str(), static_cast<unsigned long long>(in.trajectory_seq()));
+            std::fflush(accepted_log_);
+          }
         }
       }
       (void)any;
@@ -124,6 +151,7 @@ class LearnerService final : public service::Service {
       reporter_->Set("version", static_cast<double>(st.version));
       reporter_->Set("queue_depth", static_cast<double>(st.queued));
       reporter_->Set("rejected", static_cast<double>(st.rejected));
+      CountRefusals(st);
       reporter_->Set("policy_lag", last_.mean_policy_lag);
       reporter_->Set("policy_lag_max", static_cast<double>(last_.max_policy_lag));
       reporter_->Set("loss_total", last_.loss.total);
@@ -142,6 +170,12 @@ class LearnerService final : public service::Service {
 
  private:
   LearnerService() = default;
+ public:
+  ~LearnerService() override {
+    if (accepted_log_) std::fclose(accepted_log_);
+  }
+
+ private:
 
   Status Publish() {
     const auto flat = learner_->ExportWeights();
@@ -161,7 +195,20 @@ class LearnerService final : public service::Service {
     return Status::Ok();
   }
 
+  // Counters "refused" and "refused_<defect>" (Throughput: *_total, *_per_s) from the core's tallies.
+  void CountRefusals(const rl::LearnerStats& st) {
+    for (size_t d = 1; d < st.rejected_by.size(); ++d) {
+      const uint64_t n = st.rejected_by[d] - counted_[d];
+      if (n == 0) continue;
+      reporter_->Count("refused", static_cast<double>(n));
+      reporter_->Count(std::string("refused_") + rl::UnrollDefectName(static_cast<rl::UnrollDefect>(d)), static_cast<double>(n));
+      counted_[d] = st.rejected_by[d];
+    }
+  }
+
   LearnerServiceOptions opt_;
+  std::array<uint64_t, static_cast<size_t>(rl::UnrollDefect::kNumDefects)> counted_{};
+  std::FILE* accepted_log_ = nullptr;
   std::string name_;
   std::unique_ptr<rl::Learner> learner_;
   rl::UpdateStats last_;

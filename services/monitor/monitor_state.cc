@@ -183,6 +183,17 @@ std::string MonitorState::Render(double now_s) const {
       detail += fmt::format("loss {:.4g} (pol {:.3g} crit {:.3g} ent {:.3g} smo {:.3g}) ", lt, get(r, "loss_policy"),
                             get(r, "loss_critic"), get(r, "loss_entropy"), get(r, "loss_smooth"));
     }
+    if (const double refused = get(r, "refused_total"); std::isfinite(refused) && refused > 0) {
+      // Refused samples by reason (counters "refused_<reason>"): "refused 12 (owned 10, bad_command 2) ".
+      std::string why;
+      for (const auto& [name, v] : r.last.metrics) {
+        if (name.rfind("refused_", 0) != 0 || name == "refused_total" || name.size() < 15 ||
+            name.compare(name.size() - 6, 6, "_total") != 0 || v <= 0)
+          continue;
+        why += fmt::format("{}{} {:.0f}", why.empty() ? "" : ", ", name.substr(8, name.size() - 14), v);
+      }
+      detail += fmt::format("refused {:.0f} ({}) ", refused, why);
+    }
     if (r.has_health && !r.health.owner.empty()) detail += "owner " + r.health.owner + " ";
     if (r.has_health && !r.health.message.empty()) detail += r.health.message;
     o << fmt::format("{:<18} {:<9} {:>5.1f} {:>9} {:>8} {:>7} {:>8} {:>8} {:>9} {:>7} {:>5} {:>6}  {}\n", key.substr(0, 18),

@@ -8,6 +8,8 @@
 //     env_steps, episodes, trajectories, bytes_out, bytes_in, updates, samples, snapshots_out
 //   gauges: version, policy_lag, queue_depth, loss_total, loss_policy, loss_critic,
 //     loss_entropy, loss_smooth, workers
+//   refusals: counters "refused" and "refused_<reason>" (bad samples refused by a process, by
+//     reason) are summed up in the detail column: "refused 12 (owned 10, bad_command 2)"
 #pragma once
 
 #include <cstdio>

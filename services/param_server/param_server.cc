@@ -46,9 +46,18 @@ class ParamServerService final : public service::Service {
         while (submit_->Take(&in)) {
           WeightSnapshotData s = transport::SnapshotFromMsg(in);
           reporter_->Count("bytes_in", static_cast<double>(s.params.size() * sizeof(float)));
+          const auto before = store_.counters();
           Status st = store_.Submit(s);
           if (!st.ok()) {
             log::Warn("snapshot from '{}' rejected: {}", s.producer, st.ToString());
+            const auto after = store_.counters();
+            const char* reason = after.rejected_checksum > before.rejected_checksum ? "checksum"
+                                 : after.rejected_arch > before.rejected_arch       ? "arch"
+                                 : after.rejected_size > before.rejected_size       ? "size"
+                                 : after.rejected_stale > before.rejected_stale     ? "version"
+                                                                                    : "other";
+            reporter_->Count("refused", 1);
+            reporter_->Count(std::string("refused_") + reason, 1);
             continue;
           }
           RDAR_RETURN_IF_ERROR(Publish(s));
@@ -58,7 +67,7 @@ class ParamServerService final : public service::Service {
       const auto latest = store_.Latest();
       reporter_->Set("version", latest ? static_cast<double>(latest->version) : 0.0);
       reporter_->Set("accepted", static_cast<double>(c.accepted));
-      reporter_->Set("rejected", static_cast<double>(c.rejected_checksum + c.rejected_arch + c.rejected_stale));
+      reporter_->Set("rejected", static_cast<double>(c.rejected_checksum + c.rejected_arch + c.rejected_stale + c.rejected_size));
       reporter_->Set("readers", weights_->matched());
       Status r = reporter_->MaybeReport(store_.options().report_period_s,
                                         c.refused_files ? msg::HEALTH_DEGRADED : msg::HEALTH_OK,

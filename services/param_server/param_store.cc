@@ -95,6 +95,11 @@ Status ParamStore::Submit(const WeightSnapshotData& s) {
     return Status::Mismatch(fmt::format("snapshot '{}' v{} refused: architecture hash {:016x}, expected {:016x}",
                                         s.model_name, s.version, s.arch_hash, arch_));
   }
+  if (latest_ && s.params.size() != latest_->params.size()) {
+    ++counters_.rejected_size;
+    return Status::Mismatch(fmt::format("snapshot '{}' v{} refused: {} parameters, expected {} (truncated?)", s.model_name,
+                                        s.version, s.params.size(), latest_->params.size()));
+  }
   if (latest_ && s.version <= latest_->version) {
     ++counters_.rejected_stale;
     return Status::OutOfRange(fmt::format("snapshot '{}' v{} refused: not newer than v{}", s.model_name, s.version,

@@ -1,6 +1,6 @@
 // The parameter server's core, without DDS: the single source of truth for one model's weights.
-// Accepts submitted snapshots (checksum verified, architecture fixed by the first accepted or
-// restored snapshot, versions strictly increasing), writes each accepted one as a checkpoint
+// Accepts submitted snapshots (checksum verified, architecture and parameter count fixed by the
+// first accepted or restored snapshot, versions strictly increasing), writes each accepted one as a checkpoint
 // file (atomic, checksummed, the last `keep_checkpoints` kept) and restores the newest valid
 // checkpoint on start, refusing corrupted files with a clear reason and falling back to older
 // ones. Thread-safe: every method takes an internal mutex.
@@ -36,7 +36,8 @@ struct ParamStoreCounters {
   uint64_t accepted = 0;
   uint64_t rejected_checksum = 0;
   uint64_t rejected_arch = 0;
-  uint64_t rejected_stale = 0;
+  uint64_t rejected_stale = 0;     // version not newer than the latest
+  uint64_t rejected_size = 0;      // another parameter count than the latest (truncated payload)
   uint64_t checkpoint_errors = 0;
   uint64_t refused_files = 0;      // corrupted checkpoint files met during Restore
   uint64_t restored_version = 0;   // 0 = nothing restored
@@ -50,7 +51,7 @@ class ParamStore {
   // each reason is appended to `*refusals` (if given), counted, and the next older one is tried.
   Status Restore(std::vector<std::string>* refusals = nullptr);
   // Accepts or rejects a submitted snapshot; accepted ones are checkpointed before returning.
-  // Errors: Corruption (checksum), Mismatch (model/architecture), OutOfRange (version not newer),
+  // Errors: Corruption (checksum), Mismatch (model/architecture/size), OutOfRange (version not newer),
   // IoError (checkpoint could not be written; the snapshot is then not accepted).
   Status Submit(const WeightSnapshotData& s);
   std::optional<WeightSnapshotData> Latest() const;

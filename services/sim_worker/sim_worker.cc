@@ -102,6 +102,12 @@ class SimWorkerService final : public service::Service {
           take.Stop();
           if (!got) break;
           core_->Handle(cmd, clock.NowSeconds(), &out);
+          if (out.refusal() != msg::REFUSAL_NONE) {
+            reporter_->Count(out.refusal() == msg::REFUSAL_OWNED         ? "refused_owned"
+                             : out.refusal() == msg::REFUSAL_BAD_COMMAND ? "refused_bad_command"
+                                                                         : "refused_failed",
+                             1);
+          }
           if (!out.error().empty()) log::Debug("refused {} from '{}' (seq {}): {}", static_cast<int>(cmd.kind()), cmd.actor_id(), cmd.request_seq(), out.error());
           auto write = budget.Time("dds_write");
           Status w = obs_->Write(out, 5.0);

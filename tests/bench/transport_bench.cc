@@ -1,6 +1,9 @@
 // Transport benchmark: Trajectory samples/s and MB/s from this process to a reader in
 // another process, and the time to deliver one 8 MB WeightSnapshot to 1 and to 4 reader processes;
-// each next to memcpy of the same bytes measured in the same run (ratio). Prints a table.
+// each next to memcpy of the same bytes measured in the same run (ratio). Then the same
+// measurements with DDS Security on (keystore made by deploy/rdar keystore: authentication,
+// access control, AES-GCM of every RTPS message) and the cost as a same-run ratio. Prints tables.
+// Usage: transport_bench [TRAJECTORIES=600] [plain]   ("plain": skip the security run)
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -77,86 +80,87 @@ msg::Trajectory MakeTrajectory(const scene::SceneSpec& spec, int T) {
   return tr;
 }
 
-}  // namespace
+struct SnapRow {
+  int readers;
+  double median_ms, max_ms;
+};
+struct Figures {
+  double traj_bytes = 0, traj_rate = 0, traj_mbs = 0, send_s = 0, recv_s = 0;
+  int received = 0;
+  std::vector<SnapRow> rows;
+};
 
-int main(int argc, char** argv) {
-  const int kTrajectories = argc > 1 ? std::atoi(argv[1]) : 600;
+// One measurement on `ex` (security as ex.security says). Enclaves, when secure: the trajectory
+// writer is an actor, its sink the learner, the weights writer the param server, its sinks actors.
+Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectories, const std::string& tag) {
   const int kSnapshots = 12;
-  transport::ExperimentOptions ex = testing::LoopbackExperiment("bench");
-  auto part = transport::Participant::Create(ex, "bench");
-  if (!part.ok()) {
-    std::fprintf(stderr, "%s\n", part.status().ToString().c_str());
-    return 1;
-  }
+  const bool sec = ex.security.enabled;
+  const std::string p = ex.topic_prefix + "/local/";
+  auto with_enclave = [&](transport::ExperimentOptions o, const std::string& who) {
+    if (sec) o.security.enclave = p + who;
+    return o;
+  };
+  RDAR_ASSIGN_OR_RETURN(auto tpart, transport::Participant::Create(with_enclave(ex, "actor/0"), "bench"));
+  RDAR_ASSIGN_OR_RETURN(auto wpart, transport::Participant::Create(with_enclave(ex, "param_server/0"), "bench"));
   const std::vector<std::string> base = {testing::BinaryPath("rdar_dds_peer"), "--domain=" + std::to_string(ex.domain_id),
                                          "--prefix=" + ex.topic_prefix};
-  auto with = [&base](std::vector<std::string> extra) {
+  auto with = [&](std::vector<std::string> extra, const std::string& who) {
     auto a = base;
     a.insert(a.end(), extra.begin(), extra.end());
+    if (sec) {
+      a.push_back("--keystore=" + ex.security.keystore);
+      a.push_back("--enclave=" + p + who);
+    }
     return a;
   };
-
+  Figures f;
   // --- Trajectories: 32 steps × 128 agents, the real contract size.
   scene::SceneSpec spec;
   msg::Trajectory tr = MakeTrajectory(spec, 32);
-  const double traj_bytes = msg::Trajectory::getCdrSerializedSize(tr);
-  auto w = (*part)->MakeWriter<msg::TrajectoryPubSubType>(transport::topics::kTrajectory, transport::profiles::kTrajectoryWriter);
-  if (!w.ok()) return 1;
-  testing::ChildProcess sink(with({"--mode=sink-trajectories", "--count=" + std::to_string(kTrajectories), "--timeout-s=120"}),
-                             ex.run_dir + "/sink.log");
-  if (!(*w)->WaitForMatched(1, 20)) {
-    std::fprintf(stderr, "trajectory sink did not match: %s\n", sink.ReadLog().c_str());
-    return 1;
-  }
+  f.traj_bytes = msg::Trajectory::getCdrSerializedSize(tr);
+  RDAR_ASSIGN_OR_RETURN(auto w, tpart->MakeWriter<msg::TrajectoryPubSubType>(transport::topics::kTrajectory,
+                                                                             transport::profiles::kTrajectoryWriter));
+  testing::ChildProcess sink(with({"--mode=sink-trajectories", "--count=" + std::to_string(kTrajectories), "--timeout-s=120"},
+                                  "learner/0"),
+                             ex.run_dir + "/sink_" + tag + ".log");
+  if (!w->WaitForMatched(1, 30)) return Status::Timeout("trajectory sink did not match: " + sink.ReadLog());
   auto t0 = Clk::now();
   for (int i = 0; i < kTrajectories; ++i) {
     tr.trajectory_seq(i);
-    Status st = (*w)->Write(tr, 30);
-    if (!st.ok()) {
-      std::fprintf(stderr, "%s\n", st.ToString().c_str());
-      return 1;
-    }
+    RDAR_RETURN_IF_ERROR(w->Write(tr, 30));
   }
-  (void)(*w)->WaitForAcks(60);
-  const double send_s = std::chrono::duration<double>(Clk::now() - t0).count();
+  (void)w->WaitForAcks(60);
+  f.send_s = std::chrono::duration<double>(Clk::now() - t0).count();
   sink.Wait(60);
   std::smatch m;
   std::string slog = sink.ReadLog();
-  double recv_s = send_s;
-  int received = 0;
+  f.recv_s = f.send_s;
   if (std::regex_search(slog, m, std::regex("received (\\d+) bytes [0-9.]+ seconds ([0-9.]+)"))) {
-    received = std::stoi(m[1]);
-    recv_s = std::max(1e-9, std::stod(m[2]));
+    f.received = std::stoi(m[1]);
+    f.recv_s = std::max(1e-9, std::stod(m[2]));
   }
-  const double traj_rate = received / send_s;
-  const double traj_mbs = traj_rate * traj_bytes / 1e6;
-  const double memcpy_traj = MemcpySeconds(static_cast<size_t>(traj_bytes), 200, true);
-  const double memcpy_traj_rate = 1.0 / memcpy_traj;
+  f.traj_rate = f.received / f.send_s;
+  f.traj_mbs = f.traj_rate * f.traj_bytes / 1e6;
 
   // --- 8 MB snapshots to 1 and 4 readers.
   const size_t kParams = 2 * 1024 * 1024;  // 8 MiB of floats
-  auto ww = (*part)->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights, transport::profiles::kWeightsWriter);
-  if (!ww.ok()) return 1;
+  RDAR_ASSIGN_OR_RETURN(auto ww, wpart->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights,
+                                                                                  transport::profiles::kWeightsWriter));
   std::vector<float> params(kParams, 0.5f);
   msg::WeightSnapshot snap;
-  struct Row {
-    int readers;
-    double median_ms, max_ms;
-  };
-  std::vector<Row> rows;
   for (int readers : {1, 4}) {
     std::vector<testing::ChildProcess> rs;
     for (int r = 0; r < readers; ++r) {
-      rs.emplace_back(with({"--mode=sink-weights", "--count=" + std::to_string(kSnapshots), "--timeout-s=60"}),
-                      ex.run_dir + "/w" + std::to_string(readers) + "_" + std::to_string(r) + ".log");
+      rs.emplace_back(with({"--mode=sink-weights", "--count=" + std::to_string(kSnapshots), "--timeout-s=60"}, "actor/0"),
+                      ex.run_dir + "/w" + tag + std::to_string(readers) + "_" + std::to_string(r) + ".log");
     }
-    if (!(*ww)->WaitForMatched(readers, 20)) return 1;
+    if (!ww->WaitForMatched(readers, 30)) return Status::Timeout("weight sinks did not match");
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
     for (int i = 0; i < kSnapshots; ++i) {
       params[i] = static_cast<float>(i);
       snap = transport::MakeSnapshot("bench", 1, 1000 * readers + i, params, "bench", SystemClock::Get().UnixNanos());
-      if (!(*ww)->Write(snap, 10).ok()) return 1;
-      (void)(*ww)->WaitForAcks(10);
+      RDAR_RETURN_IF_ERROR(ww->Write(snap, 10));
+      (void)ww->WaitForAcks(10);
       std::this_thread::sleep_for(std::chrono::milliseconds(150));
     }
     // Per snapshot: delivery to all readers = the slowest reader's latency.
@@ -171,24 +175,78 @@ int main(int argc, char** argv) {
       }
     }
     per.erase(per.begin());  // the first sample pays page faults of fresh buffers
-    rows.push_back({readers, Median(per), *std::max_element(per.begin(), per.end())});
-    ww.value().reset();  // a fresh writer: the next round starts without TRANSIENT_LOCAL history
-    ww = (*part)->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights, transport::profiles::kWeightsWriter);
+    f.rows.push_back({readers, Median(per), *std::max_element(per.begin(), per.end())});
+    ww.reset();  // a fresh writer: the next round starts without TRANSIENT_LOCAL history
+    RDAR_ASSIGN_OR_RETURN(ww, wpart->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights,
+                                                                               transport::profiles::kWeightsWriter));
   }
+  return f;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const int kTrajectories = argc > 1 ? std::atoi(argv[1]) : 600;
+  const bool with_security = !(argc > 2 && std::string(argv[2]) == "plain");
+  transport::ExperimentOptions ex = testing::LoopbackExperiment("bench");
+  auto plain = Measure(ex, kTrajectories, "plain");
+  if (!plain.ok()) {
+    std::fprintf(stderr, "%s\n", plain.status().ToString().c_str());
+    return 1;
+  }
+  const double traj_bytes = plain->traj_bytes;
+  const double memcpy_traj = MemcpySeconds(static_cast<size_t>(traj_bytes), 200, true);
+  const double memcpy_traj_rate = 1.0 / memcpy_traj;
+  const size_t kParams = 2 * 1024 * 1024;
   const double memcpy8_warm = MemcpySeconds(kParams * 4, 20, true) * 1e3;
   const double memcpy8_cold = MemcpySeconds(kParams * 4, 20, false) * 1e3;
 
   std::printf("\nRDAR transport benchmark (Fast DDS 2.9, SHM 32 MiB + UDP loopback, reader in another process)\n\n");
   std::printf("| what | ours | memcpy of the same bytes | ratio (ours / memcpy) |\n|---|---|---|---|\n");
-  std::printf("| Trajectory 32 steps x 128 agents (%.0f KB): samples/s | %.0f | %.0f | %.4f |\n", traj_bytes / 1e3, traj_rate,
-              memcpy_traj_rate, traj_rate / memcpy_traj_rate);
-  std::printf("| Trajectory MB/s | %.0f | %.0f | %.4f |\n", traj_mbs, memcpy_traj_rate * traj_bytes / 1e6,
-              traj_mbs / (memcpy_traj_rate * traj_bytes / 1e6));
-  for (const auto& r : rows) {
+  std::printf("| Trajectory 32 steps x 128 agents (%.0f KB): samples/s | %.0f | %.0f | %.4f |\n", traj_bytes / 1e3,
+              plain->traj_rate, memcpy_traj_rate, plain->traj_rate / memcpy_traj_rate);
+  std::printf("| Trajectory MB/s | %.0f | %.0f | %.4f |\n", plain->traj_mbs, memcpy_traj_rate * traj_bytes / 1e6,
+              plain->traj_mbs / (memcpy_traj_rate * traj_bytes / 1e6));
+  for (const auto& r : plain->rows) {
     std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.3f warm / %.3f fresh | %.0fx warm |\n",
                 r.readers, r.median_ms, r.max_ms, memcpy8_warm, memcpy8_cold, r.median_ms / memcpy8_warm);
   }
   std::printf("\n(trajectories: %d sent, %d received; receiver-side span %.3f s; writer span %.3f s)\n", kTrajectories,
-              received, recv_s, send_s);
-  return received == kTrajectories ? 0 : 1;
+              plain->received, plain->recv_s, plain->send_s);
+  bool ok = plain->received == kTrajectories;
+  if (!with_security) return ok ? 0 : 1;
+
+  // --- The same with DDS Security, in the same run.
+  transport::ExperimentOptions sx = ex;
+  sx.domain_id = (ex.domain_id + 1) % 233;
+  sx.topic_prefix = ex.topic_prefix + "s";
+  sx.security.enabled = true;
+  sx.security.keystore = sx.run_dir + "/keystore";
+  const std::string cfg = sx.run_dir + "/bench_security.yaml";
+  testing::WriteFile(cfg, "experiment: {domain_id: " + std::to_string(sx.domain_id) + ", topic_prefix: " + sx.topic_prefix +
+                              ", run_dir: " + sx.run_dir + ", security: {enabled: true, keystore: " + sx.security.keystore +
+                              "}}\ndeploy: {actors: 1, workers_per_actor: 0, evaluators: 0}\n");
+  testing::ChildProcess ks({std::string(RDAR_SOURCE_DIR) + "/deploy/rdar", "keystore", cfg}, sx.run_dir + "/keystore.log");
+  if (ks.Wait(300) != 0) {
+    std::fprintf(stderr, "deploy/rdar keystore failed: %s\n", ks.ReadLog().c_str());
+    return 1;
+  }
+  auto secure = Measure(sx, kTrajectories, "secure");
+  if (!secure.ok()) {
+    std::fprintf(stderr, "with security: %s\n", secure.status().ToString().c_str());
+    return 1;
+  }
+  std::printf("\nCost of DDS Security (PKI-DH, Access-Permissions, AES-GCM-GMAC on every RTPS message), same run\n\n");
+  std::printf("| what | plain | security | ratio (security / plain) |\n|---|---|---|---|\n");
+  std::printf("| Trajectory (%.0f KB): samples/s | %.0f | %.0f | %.3f |\n", traj_bytes / 1e3, plain->traj_rate,
+              secure->traj_rate, secure->traj_rate / plain->traj_rate);
+  std::printf("| Trajectory MB/s | %.0f | %.0f | %.3f |\n", plain->traj_mbs, secure->traj_mbs, secure->traj_mbs / plain->traj_mbs);
+  for (size_t i = 0; i < plain->rows.size() && i < secure->rows.size(); ++i) {
+    std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.2f (%.2f) | %.2f |\n",
+                plain->rows[i].readers, plain->rows[i].median_ms, plain->rows[i].max_ms, secure->rows[i].median_ms,
+                secure->rows[i].max_ms, secure->rows[i].median_ms / plain->rows[i].median_ms);
+  }
+  std::printf("\n(with security: %d of %d trajectories received)\n", secure->received, kTrajectories);
+  ok = ok && secure->received == kTrajectories;
+  return ok ? 0 : 1;
 }

@@ -49,6 +49,10 @@ int main(int argc, char** argv) {
   app.add_flag("--submit", submit, "publish-weights: write to the learner→param_server submit topic instead");
   app.add_option("--first-version", first_version, "publish-weights: version of the first snapshot");
   app.add_option("--arch", arch, "publish-weights: architecture hash to stamp");
+  std::string keystore, enclave, model_name = "probe";
+  app.add_option("--model-name", model_name, "publish-weights: model name stamped on the snapshots (a plaintext marker)");
+  app.add_option("--keystore", keystore, "DDS Security keystore (deploy/rdar keystore); none = no security");
+  app.add_option("--enclave", enclave, "with --keystore: enclave inside it, e.g. PREFIX/local/learner/0");
   CLI11_PARSE(app, argc, argv);
   log::InitLogging("dds_peer");
   std::signal(SIGINT, OnSignal);
@@ -58,6 +62,11 @@ int main(int argc, char** argv) {
   ex.domain_id = domain;
   ex.topic_prefix = prefix;
   ex.qos_file = qos;
+  if (!keystore.empty()) {
+    ex.security.enabled = true;
+    ex.security.keystore = keystore;
+    ex.security.enclave = enclave;
+  }
   auto part = Participant::Create(ex, "dds_peer/" + mode);
   if (!part.ok()) {
     std::fprintf(stderr, "dds_peer: %s\n", part.status().ToString().c_str());
@@ -73,7 +82,7 @@ int main(int argc, char** argv) {
     for (int v = first_version; v < first_version + count; ++v) {
       std::vector<float> x(params);
       for (long long i = 0; i < params; ++i) x[i] = static_cast<float>(v) + 1e-6f * static_cast<float>(i % 1000);
-      auto s = MakeSnapshot("probe", arch, v, std::move(x), "dds_peer", NowNs());
+      auto s = MakeSnapshot(model_name, arch, v, std::move(x), "dds_peer", NowNs());
       Status st = (*w)->Write(s);
       if (!st.ok()) { std::fprintf(stderr, "dds_peer: %s\n", st.ToString().c_str()); return 1; }
     }

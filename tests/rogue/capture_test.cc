@@ -1,0 +1,123 @@
+// What DDS Security leaves readable on this machine: a weight snapshot carrying a known plaintext
+// marker (its model name) goes from a publisher process to a reader process, once without and
+// once with security (keystore by deploy/rdar keystore), while tcpdump captures the loopback
+// interface (UDP-only QoS, so that the data crosses it) and, in a second pair of runs with the
+// default SHM + UDP profile, while the shared-memory segments are scanned. Without security the
+// marker and the topic name are found (the check can fail); with security neither is, and the
+// sample still arrives. Skips when tcpdump is not installed (deploy/setup.sh installs it).
+#include <signal.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "common/testing/testing.h"
+
+namespace rdar {
+namespace {
+
+namespace fs = std::filesystem;
+
+bool FileContains(const std::string& path, const std::string& needle) {
+  std::ifstream f(path, std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  return bytes.find(needle) != std::string::npos;
+}
+
+// Whether any Fast DDS shared-memory file holds `needle` now.
+bool ShmContains(const std::string& needle) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator("/dev/shm", ec)) {
+    if (e.path().filename().string().rfind("fastrtps_", 0) == 0 && FileContains(e.path().string(), needle)) return true;
+  }
+  return false;
+}
+
+struct Setup {
+  transport::ExperimentOptions ex;
+  std::string keystore, udp_qos;
+  Setup() : ex(testing::LoopbackExperiment("capture")) {
+    keystore = ex.run_dir + "/keystore";
+    const std::string cfg = ex.run_dir + "/capture.yaml";
+    testing::WriteFile(cfg, "experiment: {domain_id: " + std::to_string(ex.domain_id) + ", topic_prefix: " + ex.topic_prefix +
+                                ", run_dir: " + ex.run_dir + ", security: {enabled: true, keystore: " + keystore +
+                                "}}\ndeploy: {actors: 1, workers_per_actor: 0, evaluators: 0}\n");
+    testing::ChildProcess ks({std::string(RDAR_SOURCE_DIR) + "/deploy/rdar", "keystore", cfg}, ex.run_dir + "/keystore.log");
+    EXPECT_EQ(ks.Wait(240), 0) << ks.ReadLog();
+    // The project's profiles without the SHM transport: every byte goes through loopback UDP.
+    std::string xml = testing::ReadFile(std::string(RDAR_SOURCE_DIR) + "/configs/qos/rdar_qos.xml");
+    const std::string shm = "          <transport_id>rdar_shm</transport_id>\n";
+    const auto at = xml.find(shm);
+    EXPECT_NE(at, std::string::npos);
+    if (at != std::string::npos) xml.erase(at, shm.size());
+    udp_qos = ex.run_dir + "/udp_only.xml";
+    testing::WriteFile(udp_qos, xml);
+  }
+  // One publisher → reader exchange of 3 snapshots named `marker`; returns the reader's log.
+  // `during` runs while the publisher holds its samples.
+  std::string Exchange(bool secure, bool udp_only, const std::string& tag, const std::string& marker,
+                       const std::function<void()>& during) {
+    std::vector<std::string> common = {"--domain=" + std::to_string(ex.domain_id), "--prefix=" + ex.topic_prefix};
+    if (udp_only) common.push_back("--qos=" + udp_qos);
+    auto peer = [&](std::vector<std::string> a, const std::string& enclave) {
+      a.insert(a.begin(), testing::BinaryPath("rdar_dds_peer"));
+      a.insert(a.end(), common.begin(), common.end());
+      if (secure) {
+        a.push_back("--keystore=" + keystore);
+        a.push_back("--enclave=" + ex.topic_prefix + "/local/" + enclave);
+      }
+      return a;
+    };
+    testing::ChildProcess reader(peer({"--mode=sink-weights", "--count=1", "--timeout-s=40"}, "actor/0"),
+                                 ex.run_dir + "/reader_" + tag + ".log");
+    testing::ChildProcess pub(peer({"--mode=publish-weights", "--count=3", "--params=4000", "--readers=1", "--timeout-s=40",
+                                    "--hold-s=4", "--model-name=" + marker},
+                                   "param_server/0"),
+                              ex.run_dir + "/pub_" + tag + ".log");
+    testing::WaitFor([&] { return pub.ReadLog().find("published") != std::string::npos || !pub.Running(); }, 45);
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    during();
+    reader.Wait(45);
+    pub.Stop(SIGTERM, 10);
+    return reader.ReadLog();
+  }
+};
+
+TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
+  if (!fs::exists("/usr/bin/tcpdump") && !fs::exists("/usr/sbin/tcpdump")) GTEST_SKIP() << "tcpdump is not installed";
+  const std::string tcpdump = fs::exists("/usr/bin/tcpdump") ? "/usr/bin/tcpdump" : "/usr/sbin/tcpdump";
+  Setup s;
+  const std::string topic = "rdar/" + s.ex.topic_prefix + "/weights";
+  for (bool secure : {false, true}) {
+    const std::string tag = secure ? "secure" : "plain";
+    const std::string marker = "PLAINTEXT_MARKER_" + tag + "_" + std::to_string(getpid());
+    const std::string pcap = s.ex.run_dir + "/" + tag + ".pcap";
+    testing::ChildProcess dump({tcpdump, "-i", "lo", "-U", "-n", "-s", "0", "-w", pcap, "udp"}, s.ex.run_dir + "/tcpdump_" + tag + ".log");
+    const bool listening = testing::WaitFor(
+        [&] { return testing::ReadFile(dump.log_path()).find("listening on") != std::string::npos || !dump.Running(); }, 10);
+    if (!listening || !dump.Running()) GTEST_SKIP() << "tcpdump cannot capture here: " << dump.ReadLog();
+    const std::string log = s.Exchange(secure, true, tag + "_udp", marker, [] {});
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    dump.Stop(SIGINT, 10);
+    EXPECT_NE(log.find("received 1"), std::string::npos) << tag << ": " << log;
+    const auto bytes = fs::file_size(pcap);
+    EXPECT_GT(bytes, 100000u) << tag << ": the capture holds too little to tell";
+    EXPECT_EQ(FileContains(pcap, marker), !secure) << tag << ": sample data in the loopback capture (" << bytes << " bytes)";
+    EXPECT_EQ(FileContains(pcap, topic), !secure) << tag << ": topic name '" << topic << "' in the loopback capture";
+    std::printf("%s: loopback capture %zu bytes, data marker %s, topic name %s\n", tag.c_str(), static_cast<size_t>(bytes),
+                FileContains(pcap, marker) ? "FOUND" : "absent", FileContains(pcap, topic) ? "FOUND" : "absent");
+    // The same over shared memory (the default profile): the segments hold ciphertext only.
+    const std::string shm_marker = marker + "_shm";
+    bool in_shm = false;
+    const std::string shm_log = s.Exchange(secure, false, tag + "_shm", shm_marker, [&] { in_shm = ShmContains(shm_marker); });
+    EXPECT_NE(shm_log.find("received 1"), std::string::npos) << tag << " (SHM): " << shm_log;
+    EXPECT_EQ(in_shm, !secure) << tag << ": sample data readable in /dev/shm";
+    std::printf("%s: shared-memory segments, data marker %s\n", tag.c_str(), in_shm ? "FOUND" : "absent");
+  }
+}
+
+}  // namespace
+}  // namespace rdar
