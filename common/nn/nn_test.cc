@@ -711,7 +711,7 @@ TrainResult Train(uint64_t seed, int steps) {
   const Batch eval = MakeBatch(1000, 8, &eval_rng);
   TrainResult r;
   r.eval_loss = LossAndGrad(m, p, eval, nullptr, &r.eval_accuracy);
-  r.params = p.values();
+  r.params.assign(p.values().begin(), p.values().end());
   return r;
 }
 

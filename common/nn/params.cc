@@ -176,7 +176,7 @@ FlatParams ExportFlat(const Params<float>& params) {
   FlatParams f;
   f.model_name = params.layout().model_type();
   f.arch_hash = params.layout().ArchHash();
-  f.params = params.values();
+  f.params.assign(params.values().begin(), params.values().end());
   f.checksum = ParamsChecksum(f.params.data(), f.params.size());
   return f;
 }

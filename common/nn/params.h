@@ -78,10 +78,15 @@ class ParamLayout {
   size_t size_ = 0;
 };
 
-// A flat buffer over a layout: parameter values, or gradients (same layout, same offsets).
+// A flat buffer over a layout: parameter values, or gradients (same layout, same offsets). The
+// buffer is allocated at Eigen's maximum alignment, so that every tensor view has the same
+// alignment in every run and process: Eigen's vectorised kernels then add in the same order and
+// training is bit-reproducible whatever else the heap holds (with std::vector's 16-byte alignment
+// the same updates could differ in the last bits, which Adam amplifies).
 template <typename T>
 class Params {
  public:
+  using Buffer = std::vector<T, Eigen::aligned_allocator<T>>;
   Params() = default;
   // Zero-filled buffer of layout->size() scalars.
   explicit Params(std::shared_ptr<const ParamLayout> layout);
@@ -91,8 +96,8 @@ class Params {
   size_t size() const { return data_.size(); }
   T* data() { return data_.data(); }
   const T* data() const { return data_.data(); }
-  std::vector<T>& values() { return data_; }
-  const std::vector<T>& values() const { return data_; }
+  Buffer& values() { return data_; }
+  const Buffer& values() const { return data_; }
 
   // rows × cols row-major view of one tensor.
   Eigen::Map<Mat<T>> operator[](ParamId id) {
@@ -124,7 +129,7 @@ class Params {
 
  private:
   std::shared_ptr<const ParamLayout> layout_;
-  std::vector<T> data_;
+  Buffer data_;
 };
 
 // Scales `grads` so that its global L2 norm is at most max_norm (no-op when max_norm <= 0 or the

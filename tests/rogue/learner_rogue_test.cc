@@ -1,6 +1,7 @@
 // The learner core fed the same genuine stream of unrolls with and without a hostile
 // participant's malformed samples interleaved (every kind rdar_rogue sends, replays included)
-// ends with bit-identical parameters, refusing each bad sample under its named reason.
+// ends with bit-identical parameters, refusing each bad sample under its named reason; and the
+// learner's refusal of replays (same actor and sequence number).
 #include <cstring>
 #include <map>
 
@@ -69,6 +70,8 @@ TEST(LearnerUnderAttack, SameGenuineStreamSameParameters) {
   const auto& pa = A.params();
   const auto& pb = B.params();
   ASSERT_EQ(pa.size(), pb.size());
+  // Bit-identical (nn::Params buffers are aligned: the heap traffic of the refusals cannot change
+  // the order in which Eigen adds).
   EXPECT_EQ(std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(float)), 0) << "parameters differ";
   const auto sa = A.stats(), sb = B.stats();
   EXPECT_EQ(sa.rejected, 0u);
