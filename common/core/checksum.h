@@ -9,6 +9,7 @@
 namespace rdar {
 
 uint64_t Checksum64(const void* data, std::size_t bytes);
-inline uint64_t ChecksumFloats(const std::vector<float>& v) { return Checksum64(v.data(), v.size() * sizeof(float)); }
+template <typename Alloc>
+inline uint64_t ChecksumFloats(const std::vector<float, Alloc>& v) { return Checksum64(v.data(), v.size() * sizeof(float)); }
 
 }  // namespace rdar
