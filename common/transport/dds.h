@@ -156,6 +156,17 @@ class Reader {
     }
     return false;
   }
+  // As Take; *writer receives the GUID of the DataWriter that wrote the sample.
+  bool Take(T* out, eprosima::fastrtps::rtps::GUID_t* writer) {
+    eprosima::fastdds::dds::SampleInfo info;
+    while (r_->take_next_sample(out, &info) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK) {
+      if (info.valid_data) {
+        *writer = info.sample_identity.writer_guid();
+        return true;
+      }
+    }
+    return false;
+  }
   int matched() const {
     eprosima::fastdds::dds::SubscriptionMatchedStatus st;
     r_->get_subscription_matched_status(st);
@@ -176,6 +187,9 @@ class Participant {
  public:
   // Creates the process's participant named `name` (e.g. "learner/0") on the experiment's domain.
   static Result<std::unique_ptr<Participant>> Create(const ExperimentOptions& options, const std::string& name);
+
+  // This participant's GUID (its prefix is shared by every writer it creates).
+  eprosima::fastrtps::rtps::GUID_t guid() const { return core_->participant->guid(); }
 
   // Full DDS topic name of a suffix: "rdar/<prefix>/<suffix>".
   std::string TopicName(const std::string& suffix) const { return "rdar/" + core_->prefix + "/" + suffix; }

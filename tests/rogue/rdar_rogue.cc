@@ -163,22 +163,31 @@ int main(int argc, char** argv) {
   bool have_traj = false, have_snap = false;
   msg::Health h;
   msg::Throughput tput;
-  // Reads everything it can; returns when stop() holds.
+  // Reads everything others wrote (its own samples come back to its readers: skipped).
+  const auto self = r.part->guid().guidPrefix;
+  eprosima::fastrtps::rtps::GUID_t from;
   auto drain = [&] {
-    if (traj_in) while (traj_in->Take(&tin)) {
+    if (traj_in) while (traj_in->Take(&tin, &from)) {
+      if (from.guidPrefix == self) continue;
       r.Received(traj_in->topic());
       if (!have_traj || tin.trajectory_seq() > base_traj.trajectory_seq()) base_traj = tin, have_traj = true;
     }
-    if (weights_in) while (weights_in->Take(&win)) {
+    if (weights_in) while (weights_in->Take(&win, &from)) {
+      if (from.guidPrefix == self) continue;
       r.Received(weights_in->topic());
-      if (win.producer() != "rogue/0" && win.version() >= 1 && (!have_snap || win.version() > base_snap.version())) base_snap = win, have_snap = true;
+      if (win.version() >= 1 && (!have_snap || win.version() > base_snap.version())) base_snap = win, have_snap = true;
     }
-    if (submit_in) while (submit_in->Take(&win)) r.Received(submit_in->topic());
-    if (health_in) while (health_in->Take(&h)) {
+    if (submit_in) while (submit_in->Take(&win, &from)) {
+      if (from.guidPrefix != self) r.Received(submit_in->topic());
+    }
+    if (health_in) while (health_in->Take(&h, &from)) {
+      if (from.guidPrefix == self) continue;
       r.Received(health_in->topic());
       if (h.role() == "sim_worker" && !h.owner().empty() && h.owner() != "rogue/0") owner[h.id()] = h.owner();
     }
-    if (tput_in) while (tput_in->Take(&tput)) r.Received(tput_in->topic());
+    if (tput_in) while (tput_in->Take(&tput, &from)) {
+      if (from.guidPrefix != self) r.Received(tput_in->topic());
+    }
   };
   // Waits for genuine bases (and owned workers when none were given).
   const double until = Now() + wait_s;
