@@ -62,6 +62,12 @@ class Learner {
   // numbers of the last kMaxActors actor ids are remembered; not checkpointed); queues it if
   // well-formed, otherwise counts it under its defect. Never trains on a refused unroll.
   UnrollVerdict Submit(Unroll u);
+  // Drops the oldest queued unrolls until at most `max_queued` remain; returns how many.
+  size_t DropOldest(size_t max_queued) {
+    size_t n = 0;
+    for (; queue_.size() > max_queued; ++n) queue_.pop_front();
+    return n;
+  }
   // Counts a refusal decided outside the learner (e.g. kTooLarge by the service).
   void CountRefusal(UnrollDefect d);
   static constexpr size_t kSeqWindow = 4096;

@@ -42,7 +42,7 @@ Status AddSecurityProperties(const ExperimentOptions& options, const std::string
           "experiment.security is on but '{}' does not exist (participant '{}', enclave folder '{}'): "
           "create the keystore with deploy/rdar keystore CONFIG", path, name, dir));
     }
-    props.emplace_back(prop, "file:" + path);
+    props.emplace_back(prop, "file://" + path);  // Fast DDS takes file:// URIs (then the absolute path)
   }
   return Status::Ok();
 }

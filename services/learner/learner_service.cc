@@ -113,17 +113,18 @@ class LearnerService final : public service::Service {
             in = msg::Trajectory();  // let the large buffers go
             continue;
           }
-          if (learner_->queued() >= static_cast<size_t>(opt_.max_queue)) {
-            reporter_->Count("dropped", 1);
-            continue;
-          }
           transport::UnrollFromMsg(in, &u);
           auto verdict = learner_->Submit(std::move(u));
           if (!verdict.ok()) {
             log::Warn("trajectory {} from '{}' refused: {}", in.trajectory_seq(), in.actor_id(), verdict.status.ToString());
-          } else if (accepted_log_) {
-            std::fprintf(accepted_log_, "%s %llu\n", in.actor_id().c_str(), static_cast<unsigned long long>(in.trajectory_seq()));
-            std::fflush(accepted_log_);
+          } else {
+            if (accepted_log_) {
+              std::fprintf(accepted_log_, "%s %llu\n", in.actor_id().c_str(), static_cast<unsigned long long>(in.trajectory_seq()));
+              std::fflush(accepted_log_);
+            }
+            // Every arrival is validated (and a refusal counted) first; a full queue loses its oldest.
+            const size_t dropped = learner_->DropOldest(static_cast<size_t>(opt_.max_queue));
+            if (dropped) reporter_->Count("dropped", static_cast<double>(dropped));
           }
         }
       }

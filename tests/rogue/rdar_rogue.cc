@@ -107,6 +107,8 @@ int main(int argc, char** argv) {
   ctx.role = "rogue";
   std::unique_ptr<ConfigSection> root, own;
   Status st = service::LoadServiceConfig(config, "rogue", &ctx, &root, &own);
+  ctx.root = root.get();
+  ctx.section = own.get();
   services::RdarSection rdar;
   if (st.ok()) st = services::LoadRdarSection(ctx, &rdar);
   if (!st.ok()) {
@@ -276,11 +278,16 @@ int main(int argc, char** argv) {
     cmd.curvature(0.f);
     r.Send(cmd_out[w].get(), cmd, label, reason);
   };
+  const auto pause = [&] { std::this_thread::sleep_for(std::chrono::duration<double>(spacing_s / 10)); drain(); };
   for (const auto& w : workers) {
     command(w, w, msg::CMD_RESET, "command_reset", "owned");
+    pause();
     command(w, w, msg::CMD_STEP, "command_step", "owned");
+    pause();
     command(w, w, msg::CMD_RELEASE, "command_release", "owned");
+    pause();
     command(w, w + "x", msg::CMD_STEP, "command_misaddressed", "bad_command");
+    pause();
   }
   drain();
   // 4. Flood: a spec-hash-broken trajectory and a command to every worker per round, for flood_s.
@@ -304,9 +311,12 @@ int main(int argc, char** argv) {
   for (auto& [w, cw] : cmd_out) if (cw) (void)cw->WaitForAcks(10.0);
   const double linger_end = Now() + linger_s;
   while (Now() < linger_end) { drain(); std::this_thread::sleep_for(std::chrono::milliseconds(20)); }
-  auto matched = [&](const auto& w) { return w ? w->matched() : -1; };
-  r.report["matched"] = {{"trajectory", matched(traj_out)}, {"weights", matched(weights_out)}, {"weights_submit", matched(submit_out)}};
-  for (auto& [w, cw] : cmd_out) r.report["matched"]["sim/" + w + "/cmd"] = matched(cw);
+  // Readers matched by each writer, its own reader on the same topic not counted (-1: no writer).
+  auto matched = [&](const auto& w, bool own_reader) { return w ? w->matched() - (own_reader ? 1 : 0) : -1; };
+  r.report["matched"] = {{"trajectory", matched(traj_out, traj_in != nullptr)},
+                         {"weights", matched(weights_out, weights_in != nullptr)},
+                         {"weights_submit", matched(submit_out, submit_in != nullptr)}};
+  for (auto& [w, cw] : cmd_out) r.report["matched"]["sim/" + w + "/cmd"] = matched(cw, false);
   r.report["workers"] = workers;
   std::ofstream(report_path) << r.report.dump(1) << "\n";
   std::printf("%s\n", r.report.dump().c_str());

@@ -44,16 +44,22 @@ std::vector<BadUnroll> MalformedUnrolls(const rl::Unroll& base, const scene::Sce
 
 std::vector<BadSnapshot> MalformedSnapshots(const WeightSnapshotData& base) {
   std::vector<BadSnapshot> out;
+  // Versions far ahead (except the regression): only the named defect can be the reason.
+  const uint64_t ahead = base.version + 1'000'000;
   out.push_back({"wrong_arch", "arch", base});
+  out.back().snapshot.version = ahead;
   out.back().snapshot.arch_hash ^= 0x1234ull;
   out.back().snapshot.model_name += "_other";
   out.back().snapshot.Seal();
   out.push_back({"bad_checksum", "checksum", base});
+  out.back().snapshot.version = ahead;
+  out.back().snapshot.Seal();
   out.back().snapshot.checksum ^= 1;
   out.push_back({"version_regression", "version", base});
   out.back().snapshot.version = base.version > 0 ? base.version - 1 : 0;
   out.back().snapshot.Seal();
   out.push_back({"truncated", "size", base});
+  out.back().snapshot.version = ahead;
   out.back().snapshot.params.resize(base.params.size() / 2);
   out.back().snapshot.Seal();  // a consistent checksum: only the size gives it away
   return out;

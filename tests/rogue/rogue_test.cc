@@ -29,7 +29,7 @@ std::string Config(const FakeExperiment& e, bool security) {
   return "experiment:\n  domain_id: " + std::to_string(e.ex.domain_id) + "\n  topic_prefix: " + e.ex.topic_prefix +
          "\n  run_dir: " + e.dir + "\n  security: {enabled: " + (security ? "true" : "false") + "}\n" +
          "rdar:\n  unroll_length: 8\n  model: {arch: agent_features, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n"
-         "learner: {batch_size: 2, publish_every: 1, report_period_s: 0.3, accepted_log: " + e.dir + "/accepted.txt}\n"
+         "learner: {batch_size: 2, publish_every: 4, report_period_s: 0.3, accepted_log: " + e.dir + "/accepted.txt}\n"
          "actor: {max_workers: 2, report_period_s: 0.3, sent_log: " + e.dir + "/sent.txt}\n"
          "sim_worker: {backend: fake, report_period_s: 0.3}\nsim: {episode_steps: 20}\n"
          "param_server: {report_period_s: 0.3}\nmonitor: {refresh_s: 0.5}\n"
@@ -112,7 +112,7 @@ TEST(Rogue, WithoutSecurityEveryBadSampleRefusedAndCountedNoneTrained) {
   a.StartAll();
   ASSERT_TRUE(a.WaitTraining(90)) << a.exp.Logs();
   json rep;
-  ASSERT_EQ(a.RunRogue("rogue", {"--flood-s=3", "--wait-s=30"}, &rep), 0) << a.exp.Logs();
+  ASSERT_EQ(a.RunRogue("rogue", {"--flood-s=3", "--wait-s=30", "--workers=a0w0,a0w1"}, &rep), 0) << a.exp.Logs();
   EXPECT_EQ(rep["base_trajectory"], "genuine");  // the replay is a true replay
   EXPECT_EQ(rep["base_snapshot"], "genuine");
   EXPECT_EQ(rep["workers"].size(), 2u);
@@ -137,11 +137,19 @@ TEST(Rogue, WithoutSecurityEveryBadSampleRefusedAndCountedNoneTrained) {
   auto all_counted = [&] {
     for (const auto& [key, n] : want) {
       const double c = counted(key);
-      if (key.second == "bad_command" ? c < n : c != n) return false;
+      // The learner (KEEP_ALL reader) and the param server see every sample; an actor's weights
+      // reader keeps only the latest and a worker's command reader the last 8, so there samples
+      // overwritten by newer ones before the process took them never reach it: at least one,
+      // at most what was sent (and the process refused at least one of them, checked below).
+      const bool all_arrive = key.first == "learner/0" || key.first == "param_server/0";
+      if (all_arrive ? c != n : c > n) return false;
     }
     return true;
   };
   const bool ok = testing::WaitUntil(all_counted, 30);
+  EXPECT_GE(a.M("actor", "0", "refused_total"), 1);
+  EXPECT_GE(std::max(0.0, a.M("sim_worker", "a0w0", "refused_owned_total")) +
+                std::max(0.0, a.M("sim_worker", "a0w1", "refused_owned_total")), 8);
   std::string table = "consumer        reason        sent  counted\n";
   for (const auto& [key, n] : want) table += fmt::format("{:<15} {:<12} {:>6} {:>8}\n", key.first, key.second, n, counted(key));
   std::printf("%s", table.c_str());
