@@ -1,7 +1,9 @@
 // Small typed wrappers over Fast DDS 2.9: one Participant per process (QoS from the XML profile
 // file, domain id and topic prefix from ExperimentOptions), Writer<T>/Reader<T> per topic with
 // QoS profiles named in configs/qos/rdar_qos.xml (never QoS in code). Failures are Status values;
-// write() is retried until its deadline, never ignored.
+// write() is retried until its deadline, never ignored. With experiment.security.enabled the
+// participant is created with Fast DDS's built-in DDS Security plugins and the documents of its
+// enclave in the keystore (the one place participants are made, so every process gets them).
 // Threading: Participant::MakeWriter/MakeReader are mutex-protected; Writer::Write and
 // Reader::Take may be called from several threads (Fast DDS entities are thread-safe), but one
 // sample object must not be shared by concurrent calls. Writers and readers keep the participant
@@ -163,6 +165,17 @@ class Reader {
     }
     return false;
   }
+  // As Take; *writer receives the GUID of the DataWriter that wrote the sample.
+  bool Take(T* out, eprosima::fastrtps::rtps::GUID_t* writer) {
+    eprosima::fastdds::dds::SampleInfo info;
+    while (r_->take_next_sample(out, &info) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK) {
+      if (info.valid_data) {
+        *writer = info.sample_identity.writer_guid();
+        return true;
+      }
+    }
+    return false;
+  }
   int matched() const {
     eprosima::fastdds::dds::SubscriptionMatchedStatus st;
     r_->get_subscription_matched_status(st);
@@ -189,6 +202,9 @@ class Participant {
  public:
   // Creates the process's participant named `name` (e.g. "learner/0") on the experiment's domain.
   static Result<std::unique_ptr<Participant>> Create(const ExperimentOptions& options, const std::string& name);
+
+  // This participant's GUID (its prefix is shared by every writer it creates).
+  eprosima::fastrtps::rtps::GUID_t guid() const { return core_->participant->guid(); }
 
   // Full DDS topic name of a suffix: "rdar/<prefix>/<suffix>".
   std::string TopicName(const std::string& suffix) const { return "rdar/" + core_->prefix + "/" + suffix; }
