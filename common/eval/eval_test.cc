@@ -3,10 +3,12 @@
 // pictures (contents checked), the rdar_eval command resumed after a kill against an uninterrupted
 // run, and one SUMO episode on the real-city scenario when it is present.
 #include <cairo.h>
+#include <cstdio>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -28,6 +30,7 @@
 #include "common/eval/scorer.h"
 #include "common/eval/scripted_policy.h"
 #include "common/sim/fake_simulator.h"
+#include "common/sim/scenario_files.h"
 #include "common/sim/sumo_simulator.h"
 #include "common/testing/scenes.h"
 
@@ -1004,4 +1007,110 @@ TEST(CommittedConfigs, EvalConfigFitsTheTrainedModels) {
     ASSERT_TRUE(trained.ok()) << trained.status();
     EXPECT_EQ(trained.value()->InitParams().layout().ArchHash(), eval_model.value()->InitParams().layout().ArchHash()) << name;
   }
+}
+
+// ---- Preflight: a bad scenario or missing weights stop the command before any job ----------------
+
+namespace {
+
+// Runs a command line through the shell, returns (exit code, stderr+stdout).
+std::pair<int, std::string> Capture(const std::string& cmd) {
+  std::string out;
+  FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
+  if (!p) return {-1, ""};
+  char buf[4096];
+  size_t n;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+  const int st = ::pclose(p);
+  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
+}
+
+}  // namespace
+
+TEST(Preflight, RefusesAMissingOrBrokenScenarioAndMissingWeights) {
+  const std::string dir = TmpDir("preflight");
+  auto o = EvalOptions::LoadFile(WriteFakeConfig(dir, 2, 10));
+  ASSERT_TRUE(o.ok()) << o.status();
+  const ScenarioProbe probe = [](const std::string& s) { return sim::ProbeSumoScenario(s, 120); };
+  auto check = [&](const std::string& scenario) {
+    EvalOptions x = o.value();
+    x.scenarios = {scenario};
+    return Preflight(x, probe);
+  };
+  // A good scenario: a small generated grid with one car route.
+  ASSERT_EQ(std::system(("netgenerate --grid --grid.number 3 --grid.length 100 --no-turnarounds -o " + dir + "/grid.net.xml >/dev/null 2>&1").c_str()), 0);
+  auto write = [&](const std::string& name, const std::string& text) {
+    std::ofstream(dir + "/" + name) << text;
+    return dir + "/" + name;
+  };
+  const std::string good = write("good.sumocfg", "<configuration><input><net-file value=\"grid.net.xml\"/></input></configuration>\n");
+  Status ok = check(good);
+  EXPECT_TRUE(ok.ok()) << ok;
+  // A scenario that does not exist.
+  Status s = check("/nonexistent.sumocfg");
+  EXPECT_TRUE(s.IsNotFound()) << s;
+  EXPECT_NE(s.message().find("/nonexistent.sumocfg"), std::string::npos) << s;
+  EXPECT_NE(s.message().find("does not exist"), std::string::npos) << s;
+  // Its net file is missing: the message names the net file.
+  s = check(write("nonet.sumocfg", "<configuration><input><net-file value=\"missing.net.xml\"/></input></configuration>\n"));
+  EXPECT_TRUE(s.IsNotFound()) << s;
+  EXPECT_NE(s.message().find("missing.net.xml"), std::string::npos) << s;
+  // Not a SUMO config at all.
+  s = check(write("garbage.sumocfg", "this is not xml\n"));
+  EXPECT_TRUE(s.IsInvalidArgument()) << s;
+  EXPECT_NE(s.message().find("garbage.sumocfg"), std::string::npos) << s;
+  // Files exist but SUMO cannot load them: a route over an edge the net does not have.
+  write("bad.rou.xml", "<routes><vehicle id=\"v\" depart=\"0\"><route edges=\"no_such_edge\"/></vehicle></routes>\n");
+  s = check(write("badroute.sumocfg",
+                  "<configuration><input><net-file value=\"grid.net.xml\"/><route-files value=\"bad.rou.xml\"/></input></configuration>\n"));
+  EXPECT_TRUE(s.IsInvalidArgument()) << s;
+  EXPECT_NE(s.message().find("badroute.sumocfg"), std::string::npos) << s;
+  EXPECT_NE(s.message().find("no_such_edge"), std::string::npos) << s;
+  // A net without car lanes.
+  write("walk.nod.xml", "<nodes><node id=\"a\" x=\"0\" y=\"0\"/><node id=\"b\" x=\"100\" y=\"0\"/></nodes>\n");
+  write("walk.edg.xml", "<edges><edge id=\"ab\" from=\"a\" to=\"b\" allow=\"pedestrian\"/></edges>\n");
+  ASSERT_EQ(std::system(("netconvert -n " + dir + "/walk.nod.xml -e " + dir + "/walk.edg.xml -o " + dir + "/walk.net.xml >/dev/null 2>&1").c_str()), 0);
+  s = check(dir + "/walk.net.xml");
+  EXPECT_TRUE(s.IsInvalidArgument()) << s;
+  EXPECT_NE(s.message().find("passenger"), std::string::npos) << s;
+  // A method whose weights are missing: named with the file.
+  {
+    EvalOptions x = o.value();
+    x.scenarios = {good};
+    x.methods[3].weights = dir + "/no_such_weights.rdarw";
+    s = Preflight(x, probe);
+    EXPECT_FALSE(s.ok());
+    EXPECT_NE(s.message().find("no_such_weights.rdarw"), std::string::npos) << s;
+    EXPECT_NE(s.message().find("rdar_untrained"), std::string::npos) << s;
+  }
+  // π^D's weights missing.
+  {
+    EvalOptions x = o.value();
+    x.scenarios = {good};
+    x.driving.kind = "model";
+    x.driving.model_file = dir + "/no_such_pi_d.bin";
+    s = Preflight(x, probe);
+    EXPECT_FALSE(s.ok());
+    EXPECT_NE(s.message().find("no_such_pi_d.bin"), std::string::npos) << s;
+  }
+  fs::remove_all(dir);
+}
+
+TEST(Command, BadScenarioStopsBeforeAnyJobWithOneLine) {
+  if (!fs::exists(kEvalBin)) GTEST_SKIP() << kEvalBin << " not built (build target rdar_eval)";
+  const std::string dir = TmpDir("badcmd");
+  const std::string cfg = WriteFakeConfig(dir, 3, 10);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto [rc, out] = Capture(kEvalBin + " --config " + cfg + " --out " + dir + "/run --backend sumo --scenario /nonexistent.sumocfg");
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_LT(s, 20.0);
+  // Exactly one line, naming the file and why; no job ran.
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << out;
+  EXPECT_NE(out.find("/nonexistent.sumocfg"), std::string::npos) << out;
+  EXPECT_NE(out.find("does not exist"), std::string::npos) << out;
+  std::ifstream f(dir + "/run/episodes.jsonl");
+  std::string line;
+  EXPECT_FALSE(std::getline(f, line) && !line.empty()) << "a job ran: " << line;
+  fs::remove_all(dir);
 }

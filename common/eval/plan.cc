@@ -197,6 +197,27 @@ Result<std::vector<Job>> BuildJobs(const EvalOptions& o) {
   return jobs;
 }
 
+Status Preflight(const EvalOptions& o, const ScenarioProbe& probe) {
+  RDAR_ASSIGN_OR_RETURN(auto eps, EvalEpisodes(o));
+  if (eps.empty()) return Status::InvalidArgument("the plan has no evaluation episodes");
+  if (probe) {
+    std::set<std::string> seen;
+    for (const auto& [scenario, seed] : eps) {
+      if (!seen.insert(scenario).second) continue;
+      Status s = probe(scenario);
+      if (!s.ok()) return s.message().find(scenario) == std::string::npos ? s.WithContext(fmt::format("scenario '{}'", scenario)) : s;
+    }
+  }
+  double flops = -1;
+  auto policy = MakeDrivingPolicy(o.driving, o.sim.scene, &flops);
+  if (!policy.ok()) return policy.status().WithContext("driving policy (key 'driving')");
+  for (size_t i = 0; i < o.methods.size(); ++i) {
+    auto s = MakeScorer(o.methods[i], o.sim.scene, policy.value(), flops);
+    if (!s.ok()) return s.status().WithContext(fmt::format("methods[{}]", i));
+  }
+  return Status::Ok();
+}
+
 JobExecutor::JobExecutor(const EvalOptions& options, sim::Simulator* sim, std::shared_ptr<const driving::DrivingPolicy> policy,
                          double driving_flops_per_scene)
     : opt_(options), sim_(sim), policy_(std::move(policy)), flops_(driving_flops_per_scene) {}

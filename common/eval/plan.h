@@ -7,6 +7,7 @@
 // Thread-safety: EvalOptions and the job list are plain values; a JobExecutor is single-threaded.
 #pragma once
 
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -84,6 +85,15 @@ Result<std::vector<std::pair<std::string, uint64_t>>> EvalEpisodes(const EvalOpt
 Result<std::vector<EpisodeRecord>> CurveRecords(const EvalOptions& o, const std::vector<EpisodeRecord>& records);
 // Every job, deterministic for given options.
 Result<std::vector<Job>> BuildJobs(const EvalOptions& o);
+
+// Checks, before any job runs, what every job needs: each distinct scenario of the plan (through
+// `probe`, e.g. sim::ProbeSumoScenario for the SUMO backend; null = not checked), π^D's weights
+// (the `driving:` section) and every method's scorer (weight file present and of the configured
+// architecture). Returns the first failure as one line naming the scenario or method, its file
+// and why — so a bad scenario or a missing weight file stops the command at once instead of
+// failing every job.
+using ScenarioProbe = std::function<Status(const std::string& scenario)>;
+Status Preflight(const EvalOptions& o, const ScenarioProbe& probe);
 
 // Runs jobs in one process on one simulator; scorers are built on first use.
 class JobExecutor {

@@ -19,6 +19,7 @@
 
 #include "common/core/hash.h"
 #include "common/core/log.h"
+#include "common/sim/scenario_files.h"
 
 namespace rdar::sim {
 namespace fs = std::filesystem;
@@ -87,41 +88,6 @@ std::string EdgeOfLane(const std::string& lane) {
   return p == std::string::npos ? lane : lane.substr(0, p);
 }
 
-// Scenario spec → SUMO args (without common options) and the files that must exist.
-Status ScenarioArgs(const std::string& scenario, std::vector<std::string>* args) {
-  std::string sc = scenario;
-  if (sc.empty()) return Status::InvalidArgument("empty scenario name");
-  if (fs::is_directory(sc)) sc = (fs::path(sc) / "scenario.sumocfg").string();
-  auto ends = [](const std::string& s, const std::string& e) { return s.size() >= e.size() && s.compare(s.size() - e.size(), e.size(), e) == 0; };
-  if (ends(sc, ".sumocfg")) {
-    if (!fs::exists(sc)) return Status::NotFound(fmt::format("scenario config '{}' does not exist", sc));
-    std::ifstream f(sc);
-    std::stringstream ss;
-    ss << f.rdbuf();
-    std::smatch m;
-    const std::string text = ss.str();
-    if (std::regex_search(text, m, std::regex("<net-file\\s+value=\"([^\"]+)\""))) {
-      fs::path net = fs::path(sc).parent_path() / m[1].str();
-      if (!fs::exists(net)) return Status::NotFound(fmt::format("net file '{}' (from '{}') does not exist", net.string(), sc));
-    }
-    *args = {"-c", sc};
-    return Status::Ok();
-  }
-  std::vector<std::string> parts;
-  std::stringstream ss(sc);
-  for (std::string p; std::getline(ss, p, ',');)
-    if (!p.empty()) parts.push_back(p);
-  for (const auto& p : parts)
-    if (!fs::exists(p)) return Status::NotFound(fmt::format("scenario file '{}' does not exist", p));
-  *args = {"-n", parts[0]};
-  if (parts.size() > 1) {
-    std::string routes = parts[1];
-    for (size_t i = 2; i < parts.size(); ++i) routes += "," + parts[i];
-    args->push_back("-r");
-    args->push_back(routes);
-  }
-  return Status::Ok();
-}
 // An exclusive flock on `path` (created if missing) for the lifetime of the object; closing the
 // descriptor (also by process death) releases it. Serialises cache writers across processes.
 class FileLock {

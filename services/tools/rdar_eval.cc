@@ -29,6 +29,7 @@
 #include "common/eval/plan.h"
 #include "common/eval/report.h"
 #include "common/sim/fake_simulator.h"
+#include "common/sim/scenario_files.h"
 #include "common/sim/sumo_simulator.h"
 
 namespace fs = std::filesystem;
@@ -283,6 +284,16 @@ int MasterMain(const EvalOptions& o, const Cli& cli, const std::vector<std::stri
   for (size_t i = 0; i < jobs->size(); ++i)
     if (!done.count((*jobs)[i].Key(o))) queue.push_back(static_cast<long>(i));
   const size_t total = jobs->size(), already = total - queue.size();
+  if (!cli.report_only && !queue.empty()) {
+    // Refuse a scenario that does not load or a method whose weights are missing before any job
+    // starts (otherwise every job of it fails, one by one).
+    ScenarioProbe probe;
+    if (o.sim.backend == "sumo") probe = [](const std::string& sc) { return sim::ProbeSumoScenario(sc); };
+    if (Status s = Preflight(o, probe); !s.ok()) {
+      fmt::print(stderr, "error: {}\n", s.ToString());
+      return 2;
+    }
+  }
   auto episodes = EvalEpisodes(o);
   fmt::print(stderr, "rdar_eval: {} methods, k in [{}], {} scenario seeds: {} jobs (incl. log runs), {} already done, {} to run on {} workers\n",
              o.methods.size(), fmt::join(o.ks, ","), episodes.ok() ? episodes->size() : 0, total, already, queue.size(),
