@@ -37,6 +37,8 @@ class StaticMap {
   // Adds a lane; car lanes also join the drivable area.
   void AddLane(LaneInfo lane);
   void AddJunction(const std::vector<Vec2>& polygon) { drivable_.AddPolygon(polygon); }
+  // Drivable area only (no road token): e.g. a junction-internal car lane.
+  void AddDrivableLane(const std::vector<Vec2>& centreline, double width_m) { drivable_.AddLane(centreline, width_m); }
   const std::vector<LaneInfo>& lanes() const { return lanes_; }
   const DrivableArea& drivable() const { return drivable_; }
   // Indices of lanes with a segment possibly within r of p (coarse; callers check distance).

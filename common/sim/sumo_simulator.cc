@@ -20,6 +20,7 @@
 #include "common/core/hash.h"
 #include "common/core/log.h"
 #include "common/sim/scenario_files.h"
+#include "common/sim/sumo_road_geometry.h"
 
 namespace rdar::sim {
 namespace fs = std::filesystem;
@@ -398,13 +399,12 @@ Status SumoSimulator::BuildMap() {
     car_edges_.push_back(edge);
   }
   std::sort(car_edges_.begin(), car_edges_.end());
-  std::vector<std::string> junctions = libsumo::Junction::getIDList();
-  std::sort(junctions.begin(), junctions.end());
-  for (const auto& j : junctions)
-    if (j[0] != ':') map_->AddJunction(ToVec(libsumo::Junction::getShape(j)));
+  // Junction shapes and internal car lanes (sumo_road_geometry.h).
+  const RoadGeometryStats geo = AddSumoJunctionGeometry(lanes, map_.get());
   if (car_edges_.empty()) return Status::InvalidArgument("network has no lane that passenger cars may use");
-  log::Debug("sim: map built: {} lanes, {} car edges, {} traffic lights, {} signals", map_->lanes().size(), car_edges_.size(),
-             tls_ids_.size(), signals_.size());
+  log::Debug("sim: map built: {} lanes, {} car edges, {} traffic lights, {} signals; drivable: {} junctions ({} degenerate), {} internal lanes",
+             map_->lanes().size(), car_edges_.size(), tls_ids_.size(), signals_.size(), geo.junctions, geo.degenerate_junctions,
+             geo.internal_lanes);
   return Status::Ok();
 }
 

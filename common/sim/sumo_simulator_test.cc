@@ -636,6 +636,141 @@ TEST(SumoSimulator, RealNetworks) {
   std::printf("DRT osm: %d steps, %s, %d agents at the end\n", s.step, s.done_reason.c_str(), s.scene.num_agents());
 }
 
+// ---- Off-road on real networks -------------------------------------------------------------------
+
+const std::string kDrtOsm = "/usr/share/sumo/tools/game/DRT/osm.net.xml";
+
+std::vector<Vec2> ToPoints(const libsumo::TraCIPositionVector& v) {
+  std::vector<Vec2> out;
+  for (const auto& p : v.value) out.emplace_back(p.x, p.y);
+  return out;
+}
+
+// Brute force over the whole loaded network, independent of StaticMap and its grid: whether p is
+// within half the width (+ tolerance) of a lane passenger cars may use (internal lanes included)
+// or inside a junction polygon.
+bool OnRoadBruteForce(const Vec2& p, double tol) {
+  for (const std::string& id : libsumo::Lane::getIDList()) {
+    const auto allowed = libsumo::Lane::getAllowed(id), disallowed = libsumo::Lane::getDisallowed(id);
+    const bool car = allowed.empty() ? std::find(disallowed.begin(), disallowed.end(), "passenger") == disallowed.end()
+                                     : std::find(allowed.begin(), allowed.end(), "passenger") != allowed.end();
+    if (!car) continue;
+    const auto shape = libsumo::Lane::getShape(id).value;
+    const double hw = libsumo::Lane::getWidth(id) / 2 + tol;
+    for (size_t i = 0; i + 1 < shape.size(); ++i)
+      if (PointSegmentDistance(p, {shape[i].x, shape[i].y}, {shape[i + 1].x, shape[i + 1].y}) <= hw) return true;
+  }
+  for (const std::string& j : libsumo::Junction::getIDList()) {
+    if (j[0] == ':') continue;
+    std::vector<Vec2> poly;
+    for (const auto& q : libsumo::Junction::getShape(j).value) poly.emplace_back(q.x, q.y);
+    if (poly.size() >= 3 && PointInPolygon(p, poly)) return true;
+  }
+  return false;
+}
+
+bool BoxOnRoadBruteForce(const OrientedBox& b, double tol) {
+  Vec2 c[4];
+  b.Corners(c);
+  if (!OnRoadBruteForce(b.centre, tol)) return false;
+  for (const Vec2& p : c)
+    if (!OnRoadBruteForce(p, tol)) return false;
+  return true;
+}
+
+// SUMO's driver on a real OSM network: never flagged off-road. The first episode is the case that
+// was flagged before internal lanes joined the drivable area: a dead end whose junction shape is a
+// line, where the turnaround runs on an internal lane outside every junction polygon.
+TEST(SumoSimulator, LogRunIsNotOffRoadOnARealOsmNetwork) {
+  if (!fs::exists(kDrtOsm)) GTEST_SKIP() << "SKIP: " << kDrtOsm << " not found (install the Debian package sumo-tools)";
+  const double tol = TestOptions().events.offroad_tolerance_m;
+  EpisodeRequest turn{kDrtOsm, 7, EgoMode::kLog, {"-142575677#0", "142575677#0"}, 40, 80};
+  auto r = Sim()->Reset(turn);
+  ASSERT_TRUE(r.ok()) << r.status();
+  StepResult s = *r;
+  bool on_turnaround = false, old_detector_would_flag = false;
+  while (!s.done) {
+    auto n = Sim()->Step({});
+    ASSERT_TRUE(n.ok()) << n.status();
+    s = *n;
+    EXPECT_FALSE(s.events.off_road) << "turnaround, step " << s.step;
+    if (!s.done && libsumo::Vehicle::getLaneID("rdar_ego") == ":2648328514_0_0") on_turnaround = true;
+  }
+  {
+    // The pose at which the evaluation's log run of this net was flagged before (eval.yaml, seed
+    // 1018, step 41: on the turnaround, front-right corner out): on the road now, and off every car
+    // lane and junction polygon, i.e. on the internal lane only.
+    const OrientedBox b{{1806.5, 1340.2}, 63.1 * M_PI / 180, TestOptions().ego.length_m, TestOptions().ego.width_m};
+    EXPECT_TRUE(Sim()->map()->drivable().ContainsBox(b));
+    Vec2 c[4];
+    b.Corners(c);
+    for (const Vec2& p : c) {
+      bool in = false;
+      for (const LaneInfo& L : Sim()->map()->lanes()) {
+        const auto& q = L.centre.points();
+        for (size_t i = 0; L.kind == scene::kLaneCar && i + 1 < q.size(); ++i)
+          if (PointSegmentDistance(p, q[i], q[i + 1]) <= L.width / 2 + tol) in = true;
+      }
+      for (const std::string& j : libsumo::Junction::getIDList()) {
+        std::vector<Vec2> poly;
+        for (const auto& q : libsumo::Junction::getShape(j).value) poly.emplace_back(q.x, q.y);
+        if (j[0] != ':' && poly.size() >= 3 && PointInPolygon(p, poly)) in = true;
+      }
+      old_detector_would_flag |= !in;
+    }
+  }
+  EXPECT_TRUE(on_turnaround) << "the ego did not take the turnaround: " << s.done_reason;
+  EXPECT_TRUE(old_detector_would_flag) << "the case no longer exercises internal lanes";
+  EXPECT_FALSE(Sim()->Summary().off_road);
+  // Random routes, SUMO driving.
+  int flagged = 0;
+  for (uint64_t seed = 1; seed <= 8; ++seed) {
+    auto e = Sim()->Reset({kDrtOsm, seed, EgoMode::kLog, {}, -1, 50});
+    ASSERT_TRUE(e.ok()) << e.status();
+    StepResult t = *e;
+    while (!t.done) {
+      auto n = Sim()->Step({});
+      ASSERT_TRUE(n.ok()) << n.status();
+      t = *n;
+      if (t.events.off_road) std::printf("seed %llu step %d off-road on lane %s\n", static_cast<unsigned long long>(seed), t.step,
+                                         libsumo::Vehicle::getLaneID("rdar_ego").c_str());
+    }
+    flagged += Sim()->Summary().off_road;
+  }
+  EXPECT_EQ(flagged, 0);
+}
+
+// A scripted ego that steers off a real road: flagged at the first step where its box leaves the
+// drivable area by a brute-force test over the whole network, and not before.
+TEST(SumoSimulator, ScriptedEgoLeavingARealRoadIsFlaggedAtTheRightStep) {
+  if (!fs::exists(kDrtOsm)) GTEST_SKIP() << "SKIP: " << kDrtOsm << " not found (install the Debian package sumo-tools)";
+  const SimOptions o = TestOptions();
+  int episodes_off = 0;
+  for (uint64_t seed = 3; seed < 9; ++seed) {
+    auto r = Sim()->Reset({kDrtOsm, seed, EgoMode::kPolicy, {}, -1, 80});
+    ASSERT_TRUE(r.ok()) << r.status();
+    StepResult s = *r;
+    int expected = -1, detected = -1;
+    while (!s.done) {
+      // Follow the expert for 5 steps, then drift right with a constant curvature at 6 m/s.
+      Action a = s.step < 5 ? *Sim()->ExpertAction() : Action{s.ego.kin.speed < 6 ? 1.0 : 0.0, -0.08};
+      auto n = Sim()->Step(a);
+      ASSERT_TRUE(n.ok()) << n.status();
+      s = *n;
+      const OrientedBox b{s.ego.kin.centre.p, s.ego.kin.centre.yaw, o.ego.length_m, o.ego.width_m};
+      if (expected < 0 && !BoxOnRoadBruteForce(b, o.events.offroad_tolerance_m)) expected = s.step;
+      if (detected < 0 && s.events.off_road) detected = s.step;
+      if (expected >= 0 && detected >= 0) break;
+    }
+    EXPECT_EQ(detected, expected) << "seed " << seed;
+    if (detected > 0) {
+      ++episodes_off;
+      EXPECT_EQ(s.done_reason, "off_road");
+    }
+  }
+  EXPECT_GE(episodes_off, 3);
+}
+
 // Agents of type `t` observed over an episode of `steps` steps of the expert (sum over steps), and
 // whether SUMO held any vehicle/person whose id starts with `prefix` at the end.
 int ObservedOfType(const EpisodeRequest& req, scene::AgentType t, const std::string& prefix, bool* in_sim) {

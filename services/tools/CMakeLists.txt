@@ -11,3 +11,7 @@ if(RDAR_WITH_SUMO AND TARGET eval_test)
 endif()
 # rdar_budget: the per-env-step time budget of a run from the monitor's JSON lines.
 rdar_service(rdar_budget SOURCES rdar_budget.cc DEPS rdar_monitor_state CLI11::CLI11)
+# rdar_log_check: SUMO-driven ego episodes against our event detector (off-road diagnosis).
+if(RDAR_WITH_SUMO)
+  rdar_service(rdar_log_check SOURCES rdar_log_check.cc DEPS rdar_eval_plan CLI11::CLI11)
+endif()
