@@ -19,6 +19,7 @@
 
 #include "common/core/hash.h"
 #include "common/core/log.h"
+#include "common/sim/city_demand.h"
 #include "common/sim/scenario_files.h"
 #include "common/sim/sumo_road_geometry.h"
 
@@ -68,20 +69,6 @@ std::string ReadText(const std::string& path) {
   std::stringstream ss;
   ss << f.rdbuf();
   return ss.str();
-}
-
-// Whether a net.xml has crossings, walking areas or non-internal lanes whose allow list names
-// pedestrians (sidewalks, shared paths).
-bool NetHasPedestrianWays(const std::string& net) {
-  if (net.find("function=\"crossing\"") != std::string::npos || net.find("function=\"walkingarea\"") != std::string::npos) return true;
-  for (size_t p = 0; (p = net.find("<lane ", p)) != std::string::npos; ++p) {
-    const std::string tag = net.substr(p, net.find('>', p) - p);
-    const size_t a = tag.find(" allow=\"");
-    if (a == std::string::npos || tag.find("id=\":") != std::string::npos) continue;
-    const size_t b = a + 8, e = tag.find('"', b);
-    if ((" " + tag.substr(b, e - b) + " ").find(" pedestrian ") != std::string::npos) return true;
-  }
-  return false;
 }
 
 std::string EdgeOfLane(const std::string& lane) {
@@ -140,6 +127,9 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("read_radius_m", &read_radius_m));
   RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_car_period_s", &extra_car_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_bus_period_s", &extra_bus_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("add_sidewalks", &add_sidewalks));
   RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_demand_dir", &extra_demand_dir));
   return s.Finish();
@@ -149,7 +139,8 @@ Status SumoOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_checkpoint_s", warmup_checkpoint_s, 0, 86400));
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_chains", warmup_chains, 1, 1000000));
   if (read_radius_m != 0) RDAR_RETURN_IF_ERROR(CheckRange("sumo.read_radius_m", read_radius_m, 200, 1e6));
-  for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s}})
+  for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s},
+                      {"sumo.extra_car_period_s", extra_car_period_s}, {"sumo.extra_bus_period_s", extra_bus_period_s}})
     if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.05, 1e5));
   return CheckRange("sumo.extra_demand_duration_s", extra_demand_duration_s, 1, 7 * 86400);
 }
@@ -211,7 +202,9 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
 }
 
 Status SumoSimulator::AddExtraDemand(const EpisodeRequest& r, std::vector<std::string>* args) {
-  if (sumo_.extra_bike_period_s <= 0 && sumo_.extra_ped_period_s <= 0) return Status::Ok();
+  if (sumo_.extra_bike_period_s <= 0 && sumo_.extra_ped_period_s <= 0 && sumo_.extra_car_period_s <= 0 && sumo_.extra_bus_period_s <= 0 &&
+      !sumo_.add_sidewalks)
+    return Status::Ok();
   // Net file, route files and begin time of the scenario.
   std::string net;
   std::vector<std::string> routes;
@@ -234,16 +227,26 @@ Status SumoSimulator::AddExtraDemand(const EpisodeRequest& r, std::vector<std::s
     net = (*args)[1];
   }
   std::error_code ec;
-  const std::string net_abs = fs::absolute(net, ec).lexically_normal().string();
+  std::string net_abs = fs::absolute(net, ec).lexically_normal().string();
+  const fs::path dir = !sumo_.extra_demand_dir.empty() ? fs::path(sumo_.extra_demand_dir)
+                       : !sumo_.state_cache_dir.empty() ? fs::path(sumo_.state_cache_dir) / "extra_demand"
+                                                        : fs::temp_directory_path() / "rdar_extra_demand";
+  if (sumo_.add_sidewalks) {
+    // Sidewalks, crossings and walking areas where the net has none (city_demand.h), cached.
+    RDAR_ASSIGN_OR_RETURN(std::string sw, NetWithSidewalks(net_abs, (dir / "nets").string()));
+    if (sw != net_abs) {
+      net_abs = sw;
+      if (cfg) args->insert(args->end(), {"-n", net_abs});
+      else (*args)[1] = net_abs;
+    }
+  }
   const auto mtime = fs::last_write_time(net_abs, ec).time_since_epoch().count();
-  const std::string key = fmt::format("x1|{}|{}|{}|{}|{}|{}|{}", net_abs, static_cast<long long>(mtime), r.seed, sumo_.extra_bike_period_s,
-                                      sumo_.extra_ped_period_s, begin, sumo_.extra_demand_duration_s);
+  const std::string key = fmt::format("x2|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}", dir.string(), net_abs, static_cast<long long>(mtime), r.seed, sumo_.extra_bike_period_s,
+                                      sumo_.extra_ped_period_s, sumo_.extra_car_period_s, sumo_.extra_bus_period_s, begin,
+                                      sumo_.extra_demand_duration_s);
   auto it = extra_routes_.find(key);
   if (it == extra_routes_.end()) {
     const uint64_t h = Fnv1a(key);
-    const fs::path dir = !sumo_.extra_demand_dir.empty() ? fs::path(sumo_.extra_demand_dir)
-                         : !sumo_.state_cache_dir.empty() ? fs::path(sumo_.state_cache_dir) / "extra_demand"
-                                                          : fs::temp_directory_path() / "rdar_extra_demand";
     fs::create_directories(dir, ec);
     if (ec) return Status::IoError(fmt::format("extra demand: cannot create '{}': {}", dir.string(), ec.message()));
     std::string stem = fs::path(net_abs).filename().string();
@@ -251,7 +254,9 @@ Status SumoSimulator::AddExtraDemand(const EpisodeRequest& r, std::vector<std::s
     std::vector<std::string> files;
     struct Kind { const char* name; double period; const char* args; int k; };
     for (const Kind& kind : {Kind{"bike", sumo_.extra_bike_period_s, "--vehicle-class bicycle", 1},
-                             Kind{"ped", sumo_.extra_ped_period_s, "--pedestrians --max-distance 600", 2}}) {
+                             Kind{"ped", sumo_.extra_ped_period_s, "--pedestrians --max-distance 600", 2},
+                             Kind{"car", sumo_.extra_car_period_s, "--vehicle-class passenger --min-distance 200 --validate", 3},
+                             Kind{"bus", sumo_.extra_bus_period_s, "--vehicle-class bus --min-distance 300 --validate", 4}}) {
       if (kind.period <= 0) continue;
       const fs::path out = dir / fmt::format("{}_s{}_{:016x}.{}.rou.xml", stem, r.seed, h, kind.name);
       if (!fs::exists(out)) {
@@ -259,12 +264,11 @@ Status SumoSimulator::AddExtraDemand(const EpisodeRequest& r, std::vector<std::s
           // Pedestrians only where the net has room for them: lanes that explicitly allow them
           // (sidewalks, shared paths) or crossings / walking areas. Default-permission lanes
           // would also take them, but that puts people walking on car lanes.
-          if (!NetHasPedestrianWays(ReadText(net_abs))) {
-            log::Info("sim: extra pedestrians skipped for '{}': the net has no lane allowing pedestrians (allow=\"…pedestrian…\") and no "
-                      "crossing or walking area",
-                      net_abs);
-            continue;
-          }
+          if (!NetFileHasPedestrianWays(net_abs))
+            return Status::InvalidArgument(fmt::format(
+                "extra pedestrians (sumo.extra_ped_period_s): net '{}' has no sidewalk, crossing or walking area; set sumo.add_sidewalks: "
+                "true to have netconvert guess them",
+                net_abs));
         }
         const fs::path tmp = dir / fmt::format("tmp-{}-{:016x}-{}", static_cast<long>(::getpid()), h, kind.name);
         fs::create_directories(tmp, ec);
@@ -797,6 +801,8 @@ std::string SumoSimulator::StatePath(const std::string& scenario, const char* ta
   for (const auto& a : sumo_.extra_args) key += "|" + a;
   if (sumo_.extra_bike_period_s > 0 || sumo_.extra_ped_period_s > 0)
     key += fmt::format("|xd{}|{}|{}", sumo_.extra_bike_period_s, sumo_.extra_ped_period_s, sumo_.extra_demand_duration_s);
+  if (sumo_.extra_car_period_s > 0 || sumo_.extra_bus_period_s > 0 || sumo_.add_sidewalks)
+    key += fmt::format("|xc{}|{}|{}|{}", sumo_.extra_car_period_s, sumo_.extra_bus_period_s, sumo_.add_sidewalks, sumo_.extra_demand_duration_s);
   const uint64_t h = Fnv1a(key);  // stable across processes and builds
   return (fs::path(sumo_.state_cache_dir) / fmt::format("{}_{}{}_{:016x}.xml", sc.filename().string(), tag, seed, h)).string();
 }

@@ -61,6 +61,17 @@ struct SumoOptions {
   // processes) and loaded as extra route files. Deterministic per seed.
   double extra_bike_period_s = 0;       // s between extra bicycle departures (0 = off)
   double extra_ped_period_s = 0;        // s between extra pedestrian departures (0 = off)
+  // More city traffic of the same kind (randomTrips.py, same files, seeding and caching): cars
+  // (vClass passenger, trips ≥ 200 m) and buses (vClass bus, ≥ 300 m), one departure every period
+  // over the whole network; unroutable trips are dropped (--validate). 0 = off.
+  double extra_car_period_s = 0;        // s between extra car departures (0 = off)
+  double extra_bus_period_s = 0;        // s between extra bus departures (0 = off)
+  // Sidewalks, crossings and walking areas guessed by netconvert for a net that has none
+  // (city_demand.h NetWithSidewalks; cached in <extra_demand_dir>/nets per net file and mtime) and
+  // loaded instead of the scenario's net. Extra pedestrians on a net without pedestrian ways are an
+  // error unless this is set; a net netconvert cannot rewrite or give sidewalks is an error naming
+  // the net.
+  bool add_sidewalks = false;
   double extra_demand_duration_s = 3600;  // s of extra departures from the scenario begin
   // "" → <state_cache_dir>/extra_demand when the state cache is on, else <tmp>/rdar_extra_demand.
   std::string extra_demand_dir;
@@ -120,6 +131,15 @@ class SumoSimulator final : public Simulator {
     sumo_.extra_bike_period_s = bike_period_s;
     sumo_.extra_ped_period_s = ped_period_s;
     sumo_.extra_demand_duration_s = duration_s;
+  }
+  // Changes SumoOptions::extra_demand_dir for the following Resets.
+  void SetExtraDemandDir(std::string dir) { sumo_.extra_demand_dir = std::move(dir); }
+  // Changes the extra cars/buses and sidewalk guessing (SumoOptions) for the following Resets.
+  void SetCityDemand(double car_period_s, double bus_period_s, bool add_sidewalks) {
+    sumo_.extra_car_period_s = car_period_s;
+    sumo_.extra_bus_period_s = bus_period_s;
+    if (add_sidewalks != sumo_.add_sidewalks) loaded_key_.clear();  // another net: rebuild the map
+    sumo_.add_sidewalks = add_sidewalks;
   }
   // Whether the last Reset started from a cached state file (false: it ran the warm-up).
   bool last_reset_from_cache() const { return last_reset_from_cache_; }

@@ -14,6 +14,8 @@
 #include <gtest/gtest.h>
 #include <libsumo/libsumo.h>
 
+#include "common/sim/city_demand.h"
+#include "common/sim/scenario_files.h"
 #include "common/sim/scenario_gen.h"
 
 namespace rdar::sim {
@@ -851,13 +853,133 @@ TEST(SumoSimulator, ExtraPedestriansWhereTheNetHasSidewalks) {
     const std::string cmd = "netgenerate --grid --grid.number 3 --grid.length 120 -L 1 --no-turnarounds --seed 1 -o " + net + " >/dev/null 2>&1";
     ASSERT_EQ(std::system(cmd.c_str()), 0);
   }
+  // A net without sidewalks or crossings: extra pedestrians are an error naming the net and the
+  // key that adds sidewalks; cyclists alone still come.
   Sim()->SetExtraDemand(0.5, 0.2, 120);
   EpisodeRequest plain{net, 2};
   plain.episode_steps = 10;
-  EXPECT_EQ(ObservedOfType(plain, scene::kTypePedestrian, "rdar_xped", &in_sim), 0);
-  EXPECT_FALSE(in_sim);
+  auto refused = Sim()->Reset(plain);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.status().message().find("add_sidewalks"), std::string::npos) << refused.status();
+  EXPECT_NE(refused.status().message().find("grid.net.xml"), std::string::npos) << refused.status();
+  Sim()->SetExtraDemand(0.5, 0, 120);
   ObservedOfType(plain, scene::kTypeBicycle, "rdar_xbike", &in_sim);
   EXPECT_TRUE(in_sim);
+}
+
+struct CityDemandOff {
+  ~CityDemandOff() {
+    Sim()->SetExtraDemand(0, 0);
+    Sim()->SetCityDemand(0, 0, false);
+    Sim()->SetExtraDemandDir("");
+  }
+};
+
+// The extra route files of one kind generated for (net stem, seed) in `dir`.
+std::string ExtraFile(const std::string& dir, const std::string& stem, uint64_t seed, const std::string& kind) {
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string f = e.path().filename().string();
+    if (f.rfind(stem + "_s" + std::to_string(seed) + "_", 0) == 0 && f.size() > kind.size() + 9 &&
+        f.compare(f.size() - kind.size() - 9, std::string::npos, "." + kind + ".rou.xml") == 0)
+      return e.path().string();
+  }
+  return "";
+}
+
+// The trips of a route file (from <routes on: the header comments name temporary paths and dates).
+std::string Trips(const std::string& f) {
+  const std::string t = ReadTextFile(f);
+  const size_t p = t.find("<routes");
+  return p == std::string::npos ? t : t.substr(p);
+}
+
+// Cars, buses, cyclists and pedestrians added to the OSM net at chosen rates: the requested counts
+// of each kind (what --validate drops aside), identical files for the same seed, other ones for
+// another seed, and all four kinds in the simulation around the ego.
+TEST(SumoSimulator, CityDemandOfEveryKindOnTheOsmNet) {
+  if (!fs::exists(kDrtOsm)) GTEST_SKIP() << "SKIP: " << kDrtOsm << " not found (install the Debian package sumo-tools)";
+  CityDemandOff off;
+  const std::string a = std::string(RDAR_BINARY_DIR) + "/test_scenarios/city_a", b = std::string(RDAR_BINARY_DIR) + "/test_scenarios/city_b";
+  fs::remove_all(a);
+  fs::remove_all(b);
+  const double duration = 120;
+  const std::map<std::string, double> period = {{"car", 1.0}, {"bus", 10.0}, {"bike", 2.0}, {"ped", 1.0}};
+  Sim()->SetExtraDemand(period.at("bike"), period.at("ped"), duration);
+  Sim()->SetCityDemand(period.at("car"), period.at("bus"), false);
+  std::map<std::string, std::string> first;
+  for (const std::string& dir : {a, b}) {
+    Sim()->SetExtraDemandDir(dir);
+    EpisodeRequest req{kDrtOsm, 4};
+    req.episode_steps = 20;
+    auto r = Sim()->Reset(req);
+    ASSERT_TRUE(r.ok()) << r.status();
+    std::map<std::string, int> present;
+    StepResult s = *r;
+    while (!s.done) {
+      auto n = Sim()->Step(*Sim()->ExpertAction());
+      ASSERT_TRUE(n.ok()) << n.status();
+      s = *n;
+    }
+    for (const auto& ids : {libsumo::Vehicle::getIDList(), libsumo::Person::getIDList()})
+      for (const auto& id : ids)
+        for (const auto& [kind, p] : period)
+          if (id.rfind("rdar_x" + kind, 0) == 0) ++present[kind];
+    for (const auto& [kind, p] : period) {
+      const std::string f = ExtraFile(dir, "osm", 4, kind);
+      ASSERT_FALSE(f.empty()) << kind << " file in " << dir;
+      const int n = CountTrips(f, "rdar_x" + kind);
+      const int requested = static_cast<int>(duration / p);
+      EXPECT_LE(n, requested) << kind;
+      EXPECT_GE(n, static_cast<int>(0.8 * requested)) << kind;
+      EXPECT_GT(present[kind], 0) << kind << " not in the simulation";
+      if (dir == a) first[kind] = Trips(f);
+      else EXPECT_TRUE(first[kind] == Trips(f)) << kind << ": same seed, other trips";
+      std::printf("%s: %d of %d requested %s trips, %d in the simulation\n", dir == a ? "a" : "b", n, requested, kind.c_str(), present[kind]);
+    }
+  }
+  // Another seed: other trips.
+  EpisodeRequest other{kDrtOsm, 5};
+  other.episode_steps = 2;
+  ASSERT_TRUE(Sim()->Reset(other).ok());
+  EXPECT_FALSE(first["car"] == Trips(ExtraFile(b, "osm", 5, "car")));
+}
+
+// A net without sidewalks gets them when asked (and pedestrians walk there); a net netconvert
+// cannot rewrite (here: a truncated file) is a clear error naming it.
+TEST(SumoSimulator, SidewalksAddedWhenAskedOrAClearError) {
+  CityDemandOff off;
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/sidewalks";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string net = dir + "/town.net.xml", fast = dir + "/broken.net.xml";
+  ASSERT_EQ(std::system(("netgenerate --grid --grid.number 3 --grid.length 150 -L 1 --no-turnarounds --seed 1 -o " + net + " >/dev/null 2>&1").c_str()), 0);
+  {
+    const std::string text = ReadTextFile(net);
+    std::ofstream(fast) << text.substr(0, text.size() / 2);
+  }
+  ASSERT_FALSE(NetFileHasPedestrianWays(net));
+  Sim()->SetExtraDemandDir(dir + "/demand");
+  Sim()->SetExtraDemand(0, 0.5, 120);
+  Sim()->SetCityDemand(0, 0, true);
+  EpisodeRequest req{net, 3};
+  req.episode_steps = 30;
+  bool in_sim = false;
+  const int seen = ObservedOfType(req, scene::kTypePedestrian, "rdar_xped", &in_sim);
+  EXPECT_TRUE(in_sim);
+  EXPECT_GT(seen, 0);
+  // The guessed net is cached and has sidewalks and crossings.
+  int nets = 0;
+  for (const auto& e : fs::directory_iterator(dir + "/demand/nets")) {
+    ++nets;
+    EXPECT_TRUE(NetFileHasPedestrianWays(e.path().string()));
+    EXPECT_NE(ReadTextFile(e.path().string()).find("function=\"crossing\""), std::string::npos);
+  }
+  EXPECT_EQ(nets, 1);
+  std::printf("netgenerate grid with guessed sidewalks: %d pedestrian observations\n", seen);
+  auto bad = Sim()->Reset({fast, 3});
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("cannot take sidewalks"), std::string::npos) << bad.status();
+  EXPECT_NE(bad.status().message().find("broken.net.xml"), std::string::npos) << bad.status();
 }
 
 }  // namespace
