@@ -18,6 +18,9 @@ sumo:
   # sidewalks/crossings. Generated once per (net, seed, periods) into extra_demand_dir.
   extra_bike_period_s: 0
   extra_ped_period_s: 0
+  extra_car_period_s: 0           # s between extra car departures (randomTrips, vClass passenger), 0 = off
+  extra_bus_period_s: 0           # s between extra bus departures (vClass bus), 0 = off
+  add_sidewalks: false            # netconvert guesses sidewalks/crossings for a net without them (cached)
   extra_demand_duration_s: 3600   # departures in [begin, begin + this)
   extra_demand_dir: ""            # "" → <state_cache_dir>/extra_demand or <tmp>/rdar_extra_demand
 town:                    # rdar_scenarios --config configs/sim.yaml
