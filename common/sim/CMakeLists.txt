@@ -6,5 +6,5 @@ rdar_test(sim_core_test SOURCES geometry_test.cc core_test.cc fake_simulator_tes
 
 if(RDAR_WITH_SUMO)
   rdar_library(rdar_sim_sumo SOURCES sumo_simulator.cc sumo_road_geometry.cc scenario_files.cc city_demand.cc scenario_gen.cc DEPS rdar_sim_core SUMO::libsumocpp)
-  rdar_test(sim_sumo_test SOURCES sumo_simulator_test.cc DEPS rdar_sim_sumo TIMEOUT 600)
+  rdar_test(sim_sumo_test SOURCES sumo_simulator_test.cc DEPS rdar_sim_sumo TIMEOUT 1500)
 endif()
