@@ -4,6 +4,9 @@ project(rdar VERSION 0.1.0 LANGUAGES CXX)
 
 option(RDAR_BUILD_TESTS "Build the GoogleTest suites and benchmarks" ON)
 option(RDAR_WITH_SUMO "Build the SUMO-backed simulator (needs libsumo)" ON)
+# libFuzzer harnesses of every decoder of outside bytes (tests/fuzz; clang only, ASan + UBSan on
+# every library of the tree; build only their targets: deploy/fuzz.sh).
+option(RDAR_FUZZ "Build the libFuzzer harnesses with AddressSanitizer and UBSan (clang)" OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -35,6 +38,17 @@ if(RDAR_SIMD)
     add_compile_options(-mavx2 -mfma)
     message(STATUS "RDAR: AVX2 + FMA enabled")
   endif()
+endif()
+
+if(RDAR_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "RDAR_FUZZ=ON needs clang (e.g. -DCMAKE_CXX_COMPILER=clang++-14)")
+  endif()
+  # Every library is instrumented for coverage and sanitizers; only the harnesses link libFuzzer.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer -gline-tables-only)
+  add_link_options(-fsanitize=address,undefined)
+  set(CMAKE_CXX_FLAGS_RELEASE "-O1")  # assertions on (Eigen's bounds checks included)
 endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
@@ -71,4 +85,7 @@ add_subdirectory(common)
 add_subdirectory(services)
 if(RDAR_BUILD_TESTS)
   add_subdirectory(tests)
+endif()
+if(RDAR_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

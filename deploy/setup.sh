@@ -12,6 +12,7 @@ PACKAGES=(
   sumo sumo-tools
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang-14 libclang-rt-14-dev
   libcairo2-dev libxxhash-dev nlohmann-json3-dev
   iproute2 procps python3 python3-yaml
   libcpp-httplib-dev prometheus

@@ -1,5 +1,7 @@
 #include "common/service/service.h"
 
+#include <unistd.h>
+
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -82,6 +84,9 @@ int ServiceMain(int argc, char** argv, const ServiceSpec& spec) {
                  log_level.c_str());
     return 2;
   }
+
+  // First line of every life of the process (deploy/rdar chaos splits a log into lives by pid).
+  log::Info("{} starting (pid {})", ctx.name(), static_cast<long>(getpid()));
 
   // Block the stop signals in every thread (DDS threads inherit the mask); one thread waits.
   sigset_t set;

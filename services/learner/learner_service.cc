@@ -1,7 +1,10 @@
 // learner: consumes Trajectories from any number of actors, trains the RDAR relevance policy with
 // V-trace (learner core, common/rdar/learner.h), submits a WeightSnapshot to the parameter server
 // every `publish_every` updates, and checkpoints model + optimizer + counters so that a restart
-// resumes where it stopped. Never waits on actors beyond an empty queue.
+// resumes where it stopped. A version is checkpointed before it is submitted
+// (checkpoint_on_publish), so a SIGKILLed learner resumes at a version at least as new as any it
+// published: versions seen by the param server and actors only move forward across restarts.
+// Never waits on actors beyond an empty queue.
 #include <filesystem>
 
 #include "common/core/clock.h"
@@ -20,6 +23,7 @@ namespace {
 struct LearnerServiceOptions {
   int publish_every = 5;          // updates between snapshots submitted to the param server, ≥ 1
   int checkpoint_every = 50;      // updates between learner checkpoints, ≥ 1
+  bool checkpoint_on_publish = true;  // checkpoint each version before submitting it (see above)
   std::string checkpoint_dir;     // "" = <run_dir>/learner
   int max_queue = 256;            // unrolls held at most; beyond, the oldest arrivals are dropped
   double report_period_s = 1.0;   // s between Throughput/Health reports
@@ -27,6 +31,7 @@ struct LearnerServiceOptions {
   Status LoadFrom(ConfigSection& s) {
     RDAR_RETURN_IF_ERROR(s.Read("publish_every", &publish_every));
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_every", &checkpoint_every));
+    RDAR_RETURN_IF_ERROR(s.Read("checkpoint_on_publish", &checkpoint_on_publish));
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_dir", &checkpoint_dir));
     RDAR_RETURN_IF_ERROR(s.Read("max_queue", &max_queue));
     RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
@@ -109,14 +114,16 @@ class LearnerService final : public service::Service {
         reporter_->Count("updates", 1);
         reporter_->Count("samples", static_cast<double>(up->samples));
         last_ = *up;
-        if (learner_->version() % opt_.publish_every == 0) {
+        const bool publish = learner_->version() % opt_.publish_every == 0;
+        if ((publish && opt_.checkpoint_on_publish) ||
+            learner_->version() - last_ckpt >= static_cast<uint64_t>(opt_.checkpoint_every)) {
+          auto timed = budget_.Time("checkpoint");
+          RDAR_RETURN_IF_ERROR(Checkpoint());
+          last_ckpt = learner_->version();
+        }
+        if (publish) {
           auto timed = budget_.Time("publish");
           RDAR_RETURN_IF_ERROR(Publish());
-        }
-        if (learner_->version() - last_ckpt >= static_cast<uint64_t>(opt_.checkpoint_every)) {
-          auto timed = budget_.Time("checkpoint");
-          RDAR_RETURN_IF_ERROR(learner_->SaveCheckpoint(opt_.checkpoint_dir));
-          last_ckpt = learner_->version();
         }
       }
       reporter_->SetBudget(budget_);
@@ -136,12 +143,22 @@ class LearnerService final : public service::Service {
       if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
     }
     // A clean stop keeps every update: checkpoint and publish the final weights.
-    RDAR_RETURN_IF_ERROR(learner_->SaveCheckpoint(opt_.checkpoint_dir));
+    RDAR_RETURN_IF_ERROR(Checkpoint());
     return Publish();
   }
 
  private:
   LearnerService() = default;
+
+  // The counters of the checkpoint are logged with it (deploy/rdar chaos reads them).
+  Status Checkpoint() {
+    RDAR_RETURN_IF_ERROR(learner_->SaveCheckpoint(opt_.checkpoint_dir));
+    const auto st = learner_->stats();
+    log::Info("checkpoint v{}: updates {} accepted {} rejected {} samples_trained {} batch {} unroll {}", st.version,
+              st.updates, st.accepted, st.rejected, st.samples_trained, learner_->options().batch_size,
+              learner_->options().unroll_length);
+    return Status::Ok();
+  }
 
   Status Publish() {
     const auto flat = learner_->ExportWeights();
@@ -157,7 +174,7 @@ class LearnerService final : public service::Service {
     RDAR_RETURN_IF_ERROR(submit_->Write(out_, 10.0));
     reporter_->Count("snapshots_out", 1);
     reporter_->Count("bytes_out", static_cast<double>(s.params.size() * sizeof(float)));
-    log::Debug("submitted v{}", s.version);
+    log::Info("submitted v{}", s.version);
     return Status::Ok();
   }
 

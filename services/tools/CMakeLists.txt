@@ -11,3 +11,5 @@ if(RDAR_WITH_SUMO AND TARGET eval_test)
 endif()
 # rdar_budget: the per-env-step time budget of a run from the monitor's JSON lines.
 rdar_service(rdar_budget SOURCES rdar_budget.cc DEPS rdar_monitor_state CLI11::CLI11)
+# rdar_plot_csv: CSV columns to a PNG (deploy/rdar soak's resource figure).
+rdar_service(rdar_plot_csv SOURCES rdar_plot_csv.cc DEPS rdar_plot CLI11::CLI11)

@@ -12,3 +12,5 @@ endforeach()
 rdar_test(evaluator_hot_reload_test SOURCES evaluator_hot_reload_test.cc DEPS rdar_testing rdar_msgconv rdar_model TIMEOUT 300)
 # Issue 19: Prometheus scraping the monitor's exporter (skips without /usr/bin/prometheus).
 rdar_test(prometheus_test SOURCES prometheus_test.cc DEPS rdar_testing rdar_msgconv PkgConfig::CPPHTTPLIB TIMEOUT 300)
+# deploy/rdar chaos (every role SIGKILLed and restarted, end checks) and soak (short).
+rdar_test(chaos_test SOURCES chaos_test.cc DEPS rdar_testing rdar_msgconv TIMEOUT 600)

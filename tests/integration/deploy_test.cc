@@ -1,5 +1,5 @@
 // deploy/rdar: start a whole experiment from one config (fake simulators), see every
-// process up in `status`, a SIGKILLed sim_worker restarted by the supervisor, and `stop` end
+// process up in `status`, a SIGKILLed sim_worker, learner and param server restarted by the supervisor, and `stop` end
 // everything cleanly with no stray process left.
 #include <signal.h>
 
@@ -56,6 +56,16 @@ TEST(Deploy, StartStatusRestartStop) {
     return std::regex_search(out, std::regex("sim_worker/a0w1\\s+\\d+\\s+up\\s+1\\s"));
   }, 30, 0.2);
   EXPECT_TRUE(restarted) << out;
+  // SIGKILL the learner and the parameter server: both are restarted too (every role is).
+  for (const std::string role : {"learner/0", "param_server/0"}) {
+    ASSERT_TRUE(std::regex_search(out, m, std::regex(role + "\\s+(\\d+)"))) << out;
+    ASSERT_EQ(kill(std::stoi(m[1]), SIGKILL), 0) << role;
+    const bool back = testing::WaitFor([&] {
+      out = RunTool({tool, "status", "--run-dir", dir}, dir + "/status2.log", &code);
+      return std::regex_search(out, std::regex(role + "\\s+\\d+\\s+up\\s+1\\s"));
+    }, 30, 0.2);
+    EXPECT_TRUE(back) << role << "\n" << out;
+  }
   // Stop: every process ends; none is left running.
   out = RunTool({tool, "stop", "--run-dir", dir}, dir + "/stop.log", &code);
   EXPECT_EQ(code, 0) << out;
