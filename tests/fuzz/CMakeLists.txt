@@ -7,7 +7,7 @@ set(RDAR_FUZZERS ${RDAR_FUZZERS} PARENT_SCOPE)
 # The scenario-set reader lives with the SUMO simulator; it does not need libsumo itself.
 add_library(rdar_fuzz_scenario_sets STATIC ${PROJECT_SOURCE_DIR}/common/sim/scenario_gen.cc)
 target_include_directories(rdar_fuzz_scenario_sets PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(rdar_fuzz_scenario_sets PUBLIC rdar_core yaml-cpp)
+target_link_libraries(rdar_fuzz_scenario_sets PUBLIC rdar_core yaml-cpp Eigen3::Eigen)  # Eigen: fuzz_common.h
 
 set(deps_fuzz_trajectory rdar_learner rdar_unroll_msg)
 set(deps_fuzz_snapshot rdar_model rdar_msgconv rdar_param_store)

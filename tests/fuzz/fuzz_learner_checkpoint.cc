@@ -31,7 +31,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     text = text.substr(0, body) + "checksum " + std::to_string(Checksum64(text.data(), body)) + "\n";
   }
   fuzz::WriteScratch("ckpt/learner.ckpt", reinterpret_cast<const uint8_t*>(text.data()), text.size());
-  auto learner = NewLearner();
-  (void)learner->LoadCheckpoint(dir);
+  static std::unique_ptr<rl::Learner> learner = NewLearner();
+  if (learner->LoadCheckpoint(dir).ok()) learner = NewLearner();  // a loaded one starts the next input afresh
   return 0;
 }

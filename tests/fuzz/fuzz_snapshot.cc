@@ -41,8 +41,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (!store.Submit(s).ok()) return 0;
   param_server::ParamStore again(o);
   std::vector<std::string> refusals;
-  if (!again.Restore(&refusals).ok() || !refusals.empty() || !again.Latest()) std::abort();
-  const auto& r = *again.Latest();
+  const auto latest = again.Restore(&refusals).ok() ? again.Latest() : std::nullopt;
+  if (!latest || !refusals.empty()) std::abort();
+  const WeightSnapshotData& r = *latest;
   if (r.version != s.version || r.model_name != s.model_name || r.arch_hash != s.arch_hash || r.params.size() != s.params.size() ||
       std::memcmp(r.params.data(), s.params.data(), s.params.size() * sizeof(float)) != 0) {
     std::fprintf(stderr, "restored snapshot differs from the accepted one\n");

@@ -24,17 +24,23 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   rl::Unroll u;
   transport::UnrollFromMsg(m, &u);
-  rl::LearnerOptions lo;
-  lo.batch_size = 1;
-  lo.unroll_length = fuzz::kUnrollLength;
-  lo.learning_rate = 1e-2;
-  auto learner = rl::Learner::Create(lo, fuzz::TinyRdarModel(), fuzz::Spec());
-  if (!learner.ok()) std::abort();
-  auto verdict = (*learner)->Submit(std::move(u));
+  // A fresh learner for every input that trains (a refused input leaves it untouched).
+  static std::unique_ptr<rl::Learner> learner;
+  if (!learner) {
+    rl::LearnerOptions lo;
+    lo.batch_size = 1;
+    lo.unroll_length = fuzz::kUnrollLength;
+    lo.learning_rate = 1e-2;
+    auto l = rl::Learner::Create(lo, fuzz::TinyRdarModel(), fuzz::Spec());
+    if (!l.ok()) std::abort();
+    learner = std::move(l).value();
+  }
+  auto verdict = learner->Submit(std::move(u));
   if (!verdict.ok()) return 0;
-  auto up = (*learner)->Update();
+  std::unique_ptr<rl::Learner> trained = std::move(learner);
+  auto up = trained->Update();
   if (!up.ok()) std::abort();  // one admitted unroll = one batch
-  for (float v : (*learner)->params().values()) {
+  for (float v : trained->params().values()) {
     if (!std::isfinite(v)) {
       std::fprintf(stderr, "admitted trajectory made a parameter non-finite (loss %g, grad norm %g)\n", up->loss.total,
                    up->grad_norm);
