@@ -8,6 +8,10 @@
 #include "common/core/config.h"
 #include "common/core/hash.h"
 #include "common/core/status.h"
+#include "common/core/checksum.h"
+#include "common/core/weights.h"
+#include <cstring>
+#include <iterator>
 
 namespace rdar {
 namespace {
@@ -179,5 +183,39 @@ TEST(TimeBudget, AddsPerPhaseInFirstUseOrderAndScopesStopOnce) {
   EXPECT_LT(b.Seconds("scoped"), 1.0);
   EXPECT_EQ(b.Seconds("none"), 0.0);
 }
+
+// A checksum-valid snapshot file whose parameter count times 4 wraps around to the real size
+// (regression input of the fuzz_weight_files corpus) is refused, not allocated.
+TEST(WeightsFile, ParameterCountThatWrapsIsRefused) {
+  WeightSnapshotData s;
+  s.model_name = "m";
+  s.params = {1.f, 2.f};
+  s.Seal();
+  const std::string path = ::testing::TempDir() + "/wrap.rdarw";
+  ASSERT_TRUE(WriteSnapshotFile(path, s).ok());
+  std::string b;
+  {
+    std::ifstream f(path, std::ios::binary);
+    b.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  }
+  // Tail of the file: u64 n, u64 params checksum, n floats, u64 file checksum.
+  const size_t n_pos = b.size() - 8 - 2 * sizeof(float) - 8 - 8;
+  uint64_t n = 0;
+  std::memcpy(&n, b.data() + n_pos, 8);
+  ASSERT_EQ(n, 2u);
+  n += 1ull << 62;  // n * 4 wraps to 8
+  std::memcpy(b.data() + n_pos, &n, 8);
+  const uint64_t sum = Checksum64(b.data(), b.size() - 8);
+  std::memcpy(b.data() + b.size() - 8, &sum, 8);
+  {
+    std::ofstream f(path, std::ios::binary | std::ios::trunc);
+    f.write(b.data(), static_cast<std::streamsize>(b.size()));
+  }
+  auto r = ReadSnapshotFile(path);
+  ASSERT_FALSE(r.ok());
+  EXPECT_TRUE(r.status().IsCorruption()) << r.status().ToString();
+  EXPECT_NE(r.status().message().find("do not fit"), std::string::npos) << r.status().ToString();
+}
+
 }  // namespace
 }  // namespace rdar

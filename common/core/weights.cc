@@ -96,7 +96,9 @@ Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
       !c.GetStr(&s.producer) || !c.Get(&n) || !c.Get(&s.checksum)) {
     return bad("truncated header");
   }
-  if (c.pos + n * sizeof(float) + 8 != b.size()) return bad(fmt::format("{} params do not fit the file size", n));
+  // Compared as a count (n * 4 can wrap around for a crafted n and "fit").
+  if (b.size() < c.pos + 8 || n != (b.size() - c.pos - 8) / sizeof(float) || (b.size() - c.pos - 8) % sizeof(float) != 0)
+    return bad(fmt::format("{} params do not fit the file size", n));
   s.params.resize(n);
   c.Get(s.params.data(), n * sizeof(float));
   Status v = s.Verify();
