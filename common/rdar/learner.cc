@@ -1,5 +1,7 @@
 #include "common/rdar/learner.h"
 
+#include <charconv>
+
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -261,15 +263,29 @@ Status Learner::LoadCheckpoint(const std::string& dir) {
     return Status::Mismatch(fmt::format("learner checkpoint '{}' is of architecture {}, this learner is {}", marker,
                                         kv["arch_hash"], model_->arch_hash()));
   }
+  // Every counter present and a plain decimal number; file names inside `dir` only.
+  std::map<std::string, uint64_t> num;
+  for (const char* k : {"version", "updates", "accepted", "rejected", "samples_trained"}) {
+    const std::string& v = kv[k];
+    uint64_t x = 0;
+    const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), x);
+    if (v.empty() || ec != std::errc() || end != v.data() + v.size())
+      return Status::Corruption(fmt::format("learner checkpoint '{}': key '{}' = '{}' is not a count", marker, k, v));
+    num[k] = x;
+  }
+  for (const char* k : {"params", "adam"}) {
+    if (kv[k].empty() || kv[k].find('/') != std::string::npos || kv[k] == "." || kv[k] == "..")
+      return Status::Corruption(fmt::format("learner checkpoint '{}': key '{}' = '{}' is not a file of the folder", marker, k, kv[k]));
+  }
   nn::Params<float> p = model_->InitParams();
   RDAR_RETURN_IF_ERROR(nn::LoadParams(dir + "/" + kv["params"], &p));
   RDAR_RETURN_IF_ERROR(adam_.LoadFromFile(dir + "/" + kv["adam"]));
   params_ = std::move(p);
-  version_ = std::stoull(kv["version"]);
-  stats_.updates = std::stoull(kv["updates"]);
-  stats_.accepted = std::stoull(kv["accepted"]);
-  stats_.rejected = std::stoull(kv["rejected"]);
-  stats_.samples_trained = std::stoull(kv["samples_trained"]);
+  version_ = num["version"];
+  stats_.updates = num["updates"];
+  stats_.accepted = num["accepted"];
+  stats_.rejected = num["rejected"];
+  stats_.samples_trained = num["samples_trained"];
   return Status::Ok();
 }
 

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include "common/core/checksum.h"
 #include "common/rdar/learner.h"
 #include "common/rdar/unroll_testing.h"
 
@@ -50,6 +51,48 @@ TEST(LearnerCheckpoint, RestartResumesWeightsOptimizerAndVersion) {
   // A damaged marker is refused.
   { std::ofstream(Learner::CheckpointMarker(dir), std::ios::app) << "x"; }
   EXPECT_TRUE(b->LoadCheckpoint(dir).IsCorruption());
+}
+
+// A marker whose checksum is right but whose counters are missing or not numbers, or whose file
+// names leave the folder, is Corruption (found by the fuzz_learner_checkpoint harness: an
+// uncaught std::invalid_argument aborted the learner at start).
+TEST(LearnerCheckpoint, MalformedMarkerWithValidChecksumIsCorruption) {
+  scene::SceneSpec spec = testing::SmallSpec(6);
+  ModelOptions mo;
+  mo.arch = "agent_features";
+  mo.d_model = 8;
+  mo.heads = 2;
+  mo.mlp_hidden = 8;
+  mo.head_hidden = 8;
+  LearnerOptions lo;
+  lo.batch_size = 1;
+  auto a = Learner::Create(lo, mo, spec).value();
+  const std::string dir = ::testing::TempDir() + "/learner_marker_" + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  ASSERT_TRUE(a->SaveCheckpoint(dir).ok());
+  std::string text;
+  {
+    std::ifstream f(Learner::CheckpointMarker(dir));
+    text.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  }
+  auto rewrite = [&](const std::string& from, const std::string& to) {
+    std::string t = text.substr(0, text.rfind("checksum "));
+    const auto p = t.find(from);
+    EXPECT_NE(p, std::string::npos) << from;
+    t.replace(p, from.size(), to);
+    t += "checksum " + std::to_string(Checksum64(t.data(), t.size())) + "\n";
+    std::ofstream(Learner::CheckpointMarker(dir), std::ios::trunc) << t;
+  };
+  for (const auto& [from, to] : std::vector<std::pair<std::string, std::string>>{
+           {"updates 0\n", ""}, {"version 0", "version x1"}, {"accepted 0", "accepted -3"},
+           {"params params-v", "params ../params-v"}}) {
+    rewrite(from, to);
+    auto b = Learner::Create(lo, mo, spec).value();
+    const Status st = b->LoadCheckpoint(dir);
+    EXPECT_TRUE(st.IsCorruption()) << from << " -> " << to << ": " << st.ToString();
+    EXPECT_EQ(b->version(), 0u);
+  }
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
