@@ -11,6 +11,7 @@
 #include "common/core/checksum.h"
 #include "common/core/weights.h"
 #include <cstring>
+#include <filesystem>
 #include <iterator>
 
 namespace rdar {
@@ -215,6 +216,16 @@ TEST(WeightsFile, ParameterCountThatWrapsIsRefused) {
   ASSERT_FALSE(r.ok());
   EXPECT_TRUE(r.status().IsCorruption()) << r.status().ToString();
   EXPECT_NE(r.status().message().find("do not fit"), std::string::npos) << r.status().ToString();
+}
+
+// A folder where a checkpoint file is expected is an IoError, not an exception (the stream
+// buffer throws std::ios_failure when it reads a directory; found by fuzz_learner_checkpoint).
+TEST(WeightsFile, FolderIsAnIoError) {
+  const std::string dir = ::testing::TempDir() + "/a_folder.rdarw";
+  std::filesystem::create_directories(dir);
+  auto r = ReadSnapshotFile(dir);
+  ASSERT_FALSE(r.ok());
+  EXPECT_TRUE(r.status().IsIoError() || r.status().IsCorruption() || r.status().IsNotFound()) << r.status().ToString();
 }
 
 }  // namespace

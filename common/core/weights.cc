@@ -81,7 +81,12 @@ Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s) {
 Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   if (!f) return Status::NotFound(fmt::format("checkpoint '{}' cannot be opened", path));
-  std::string b((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  std::string b;
+  try {  // reading a directory throws std::ios_failure from the stream buffer
+    b.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  } catch (const std::exception& e) {
+    return Status::IoError(fmt::format("checkpoint '{}' cannot be read: {}", path, e.what()));
+  }
   auto bad = [&path](const std::string& why) { return Status::Corruption(fmt::format("checkpoint '{}': {}", path, why)); };
   if (b.size() < 8 + 4 + 8 || std::memcmp(b.data(), kMagic, 8) != 0) return bad("not an RDAR weight file (bad magic)");
   uint64_t file_sum = 0;

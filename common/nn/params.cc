@@ -241,9 +241,15 @@ Result<std::vector<uint8_t>> ReadFileBytes(const std::string& path) {
     if (errno == ENOENT) return Status::NotFound("no file '" + path + "'");
     return Status::IoError("cannot open '" + path + "': " + std::strerror(errno));
   }
-  std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-  if (f.bad()) return Status::IoError("read of '" + path + "' failed");
-  return bytes;
+  // A directory opens but its read throws std::ios_failure from the stream buffer (found by
+  // fuzz_learner_checkpoint: a checkpoint naming a folder aborted the learner): an IoError instead.
+  try {
+    std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    if (f.bad()) return Status::IoError("read of '" + path + "' failed");
+    return bytes;
+  } catch (const std::exception& e) {
+    return Status::IoError("read of '" + path + "' failed: " + e.what());
+  }
 }
 
 Status SaveParams(const Params<float>& params, const std::string& path) {
