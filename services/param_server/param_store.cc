@@ -79,8 +79,24 @@ Status ParamStore::Restore(std::vector<std::string>* refusals) {
   return Status::Ok();
 }
 
+namespace {
+// The model name becomes part of the checkpoint file name: letters, digits, '_', '-', '.', not
+// starting with '.', at most 128 (a NUL or '/' in a submitted name made the checkpoint land
+// elsewhere, lost on restart; found by fuzz_snapshot).
+bool FileSafeModelName(const std::string& n) {
+  if (n.empty() || n.size() > 128 || n[0] == '.') return false;
+  return std::all_of(n.begin(), n.end(), [](char c) {
+    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '-' || c == '.';
+  });
+}
+}  // namespace
+
 Status ParamStore::Submit(const WeightSnapshotData& s) {
   std::lock_guard<std::mutex> l(mu_);
+  if (!FileSafeModelName(s.model_name)) {
+    ++counters_.rejected_arch;
+    return Status::Mismatch(fmt::format("snapshot refused: model name of {} bytes is not [A-Za-z0-9_.-]{{1,128}}", s.model_name.size()));
+  }
   Status v = s.Verify();
   if (!v.ok()) {
     ++counters_.rejected_checksum;

@@ -85,6 +85,23 @@ TEST(ParamStore, AcceptsNewerRejectsStaleWrongArchAndBadChecksum) {
   EXPECT_EQ(store.Latest()->version, 2u);
 }
 
+// A model name that cannot be a file name (NUL, '/', leading '.') is refused before anything is
+// written: its checkpoint would land elsewhere and be lost on restart (found by fuzz_snapshot).
+TEST(ParamStore, RefusesModelNamesThatAreNotFileSafe) {
+  const std::string dir = TempDir();
+  ParamStore store(Opts(dir));
+  for (std::string name : {std::string("a\0b", 3), std::string("../x"), std::string(".hidden"), std::string(""),
+                           std::string(200, 'm')}) {
+    auto s = Snap(1);
+    s.model_name = name;
+    s.Seal();
+    EXPECT_TRUE(store.Submit(s).IsMismatch()) << name.size();
+  }
+  EXPECT_EQ(store.counters().accepted, 0u);
+  EXPECT_TRUE(fs::is_empty(dir) || !fs::exists(dir));
+  ASSERT_TRUE(store.Submit(Snap(1)).ok());
+}
+
 TEST(ParamStore, RestoresLatestAndKeepsOnlyNewest) {
   const std::string dir = TempDir();
   {
