@@ -29,7 +29,8 @@ struct Reader {
   const Buf& b;
   size_t pos = 0;
   bool Get(void* out, size_t n) {
-    if (pos + n > b.size()) return false;
+    if (pos > b.size() || n > b.size() - pos) return false;  // no pos + n: a huge n would wrap around
+    if (n == 0) return true;  // memcpy with a null destination (an empty vector's data()) is UB even for 0 bytes
     std::memcpy(out, b.data() + pos, n);
     pos += n;
     return true;
@@ -39,7 +40,7 @@ struct Reader {
   // Strings longer than 1 MiB are refused as corrupt.
   bool GetStr(std::string* s) {
     uint32_t n = 0;
-    if (!Get(&n) || n > (1u << 20) || pos + n > b.size()) return false;
+    if (!Get(&n) || n > (1u << 20) || n > b.size() - pos) return false;
     s->assign(reinterpret_cast<const char*>(b.data() + pos), n);
     pos += n;
     return true;

@@ -129,6 +129,12 @@ TEST(Bytes, RoundTripAndBounds) {
   EXPECT_EQ(s, "hello");
   EXPECT_EQ(f, 1.5f);
   EXPECT_FALSE(r.Get(&v));  // past the end
+  // A length that would wrap pos + n around is refused, and 0 bytes into a null pointer are fine.
+  bytes::Reader<std::vector<uint8_t>> w{b, 4};
+  char one = 0;
+  EXPECT_FALSE(w.Get(&one, SIZE_MAX - 2));
+  EXPECT_TRUE(w.Get(nullptr, 0));
+  EXPECT_EQ(w.pos, 4u);
 }
 
 TEST(Config, Uint64KeysRefuseNegativeValues) {
