@@ -81,7 +81,12 @@ Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s) {
 Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   if (!f) return Status::NotFound(fmt::format("checkpoint '{}' cannot be opened", path));
-  std::string b((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  std::string b;
+  try {  // reading a directory throws std::ios_failure from the stream buffer
+    b.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  } catch (const std::exception& e) {
+    return Status::IoError(fmt::format("checkpoint '{}' cannot be read: {}", path, e.what()));
+  }
   auto bad = [&path](const std::string& why) { return Status::Corruption(fmt::format("checkpoint '{}': {}", path, why)); };
   if (b.size() < 8 + 4 + 8 || std::memcmp(b.data(), kMagic, 8) != 0) return bad("not an RDAR weight file (bad magic)");
   uint64_t file_sum = 0;
@@ -96,7 +101,9 @@ Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
       !c.GetStr(&s.producer) || !c.Get(&n) || !c.Get(&s.checksum)) {
     return bad("truncated header");
   }
-  if (c.pos + n * sizeof(float) + 8 != b.size()) return bad(fmt::format("{} params do not fit the file size", n));
+  // Compared as a count (n * 4 can wrap around for a crafted n and "fit").
+  if (b.size() < c.pos + 8 || n != (b.size() - c.pos - 8) / sizeof(float) || (b.size() - c.pos - 8) % sizeof(float) != 0)
+    return bad(fmt::format("{} params do not fit the file size", n));
   s.params.resize(n);
   c.Get(s.params.data(), n * sizeof(float));
   Status v = s.Verify();

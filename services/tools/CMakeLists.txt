@@ -15,3 +15,5 @@ rdar_service(rdar_budget SOURCES rdar_budget.cc DEPS rdar_monitor_state CLI11::C
 if(RDAR_WITH_SUMO)
   rdar_service(rdar_log_check SOURCES rdar_log_check.cc DEPS rdar_eval_plan CLI11::CLI11)
 endif()
+# rdar_plot_csv: CSV columns to a PNG (deploy/rdar soak's resource figure).
+rdar_service(rdar_plot_csv SOURCES rdar_plot_csv.cc DEPS rdar_plot CLI11::CLI11)
