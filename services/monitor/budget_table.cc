@@ -91,7 +91,9 @@ Result<Budget> ComputeBudget(const std::string& jsonl_path, double t0_s, double 
   if (b.processes == 0) return Status::Unavailable(fmt::format("'{}': no process reported twice in the window", jsonl_path));
   if (b.env_steps <= 0) return Status::Unavailable(fmt::format("'{}': the actors answered no env steps in the window", jsonl_path));
   b.window_s = t_max - t_min;
-  for (const auto& [role, phases] : by_role) {
+  for (const auto& role_phases : by_role) {
+    const std::string& role = role_phases.first;
+    const std::map<std::string, double>& phases = role_phases.second;  // (a named reference: lambdas below capture it)
     // Top-level phases largest first, each followed by its sub-phases (largest first); CPU last.
     auto parent_of = [&phases](const std::string& ph) {
       const auto it = Parents().find(ph);

@@ -25,7 +25,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   WeightSnapshotData s = transport::SnapshotFromMsg(m);
   nn::Params<float> params = (*model)->InitParams();
-  const std::vector<float> before = params.values();
+  const auto before = params.values();  // the same (aligned) buffer type
   Status imp = nn::ImportSnapshot(s, &params);
   if (!imp.ok() && params.values() != before) {
     std::fprintf(stderr, "refused snapshot changed the parameters: %s\n", imp.ToString().c_str());
