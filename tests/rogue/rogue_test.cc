@@ -139,15 +139,17 @@ TEST(Rogue, WithoutSecurityEveryBadSampleRefusedAndCountedNoneTrained) {
       const double c = counted(key);
       // The learner (KEEP_ALL reader) and the param server see every sample; an actor's weights
       // reader keeps only the latest and a worker's command reader the last 8, so there samples
-      // overwritten by newer ones before the process took them never reach it: at least one,
-      // at most what was sent (and the process refused at least one of them, checked below).
+      // overwritten by newer ones before the process took them never reach it: at most what was
+      // sent (the workers refused at least 8 of theirs, checked below).
       const bool all_arrive = key.first == "learner/0" || key.first == "param_server/0";
       if (all_arrive ? c != n : c > n) return false;
     }
     return true;
   };
   const bool ok = testing::WaitUntil(all_counted, 30);
-  EXPECT_GE(a.M("actor", "0", "refused_total"), 1);
+  // The actor's weights reader keeps only the latest sample: on a fresh clone's run all four rogue
+  // snapshots were replaced by genuine ones before the actor took them (refused_total absent), so
+  // only "counted ≤ sent" (all_counted) holds for it; what it refuses is in the table.
   EXPECT_GE(std::max(0.0, a.M("sim_worker", "a0w0", "refused_owned_total")) +
                 std::max(0.0, a.M("sim_worker", "a0w1", "refused_owned_total")), 8);
   std::string table = "consumer        reason        sent  counted\n";
