@@ -249,11 +249,8 @@ TEST(WakeSignal, ANotificationBeforeTheWaitIsNotLostAndTimeoutsReturnFalse) {
   s.Notify();                      // e.g. a sample arrived while the loop was polling
   EXPECT_TRUE(s.WaitFor(10.0));    // returns at once
   EXPECT_FALSE(s.WaitFor(0.001));  // consumed
-  std::thread t([&s] {
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    s.Notify();
-  });
-  EXPECT_TRUE(s.WaitFor(30.0));  // woken by the other thread, long before the timeout
+  std::thread t([&s] { s.Notify(); });  // before or during the wait: sticky either way
+  EXPECT_TRUE(s.WaitFor(30.0));         // woken by the other thread
   t.join();
 }
 }  // namespace

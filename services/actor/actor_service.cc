@@ -54,7 +54,6 @@ class ActorService final : public service::Service {
   }
 
   Status Run(const service::StopFlag& stop) override {
-    const Clock& clock = SystemClock::Get();
     std::vector<rl::Unroll> unrolls;
     msg::Trajectory out;
     uint64_t steps_before = 0, episodes_before = 0;

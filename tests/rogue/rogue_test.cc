@@ -84,7 +84,8 @@ struct Attacked {
   // Stops the actor first so that the learner can take every trajectory it sent, then the rest.
   void StopInOrder() {
     EXPECT_EQ(exp.procs["actor/0"].Stop(SIGTERM, 30), 0) << exp.Logs();
-    std::this_thread::sleep_for(std::chrono::seconds(3));
+    // The actor's list is final: wait until the learner's accepted list is as long (or 30 s).
+    testing::WaitUntil([&] { return Lines(exp.dir + "/accepted.txt").size() >= Lines(exp.dir + "/sent.txt").size(); }, 30);
     const auto bad = exp.Stop();
     EXPECT_TRUE(bad.empty()) << "did not exit with 0: " << ::testing::PrintToString(bad) << "\n" << exp.Logs();
   }
@@ -200,7 +201,9 @@ TEST(Rogue, WithSecurityTheRogueReadsNothingAndNothingItWritesIsReceived) {
       EXPECT_GE(rep["refused_endpoints"].size(), 6u) << rep["refused_endpoints"].dump(1);
     }
   }
-  std::this_thread::sleep_for(std::chrono::seconds(2));
+  // After the rogue: training goes on (one more learner version reported), then every check.
+  const double v_after_rogue = a.M("learner", "0", "version");
+  EXPECT_TRUE(testing::WaitUntil([&] { return a.M("learner", "0", "version") > v_after_rogue; }, 60));
   a.ExpectAllRunning();
   // No process received a single rogue sample: nothing refused anywhere.
   for (const auto& [role, id] : std::vector<std::pair<std::string, std::string>>{
