@@ -1,34 +1,23 @@
 #include "common/core/weights.h"
 
-#include <cstdio>
 #include <cstring>
-#include <filesystem>
 #include <fstream>
 #include <iterator>
 
-#include <fcntl.h>
 #include <fmt/format.h>
-#include <unistd.h>
 
 #include "common/core/bytes.h"
 #include "common/core/checksum.h"
+#include "common/core/files.h"
 
 namespace rdar {
 
 namespace {
 constexpr char kMagic[8] = {'R', 'D', 'A', 'R', 'W', 'T', 'S', '1'};
+constexpr char kLegacyParamMagic[8] = {'R', 'D', 'A', 'R', 'P', 'R', 'M', '1'};
 constexpr uint32_t kFormat = 1;
 
 using Cursor = bytes::Reader<std::string>;
-
-Status FsyncPath(const std::string& path, int flags) {
-  int fd = ::open(path.c_str(), flags);
-  if (fd < 0) return Status::IoError(fmt::format("cannot open '{}' for fsync: {}", path, std::strerror(errno)));
-  int r = ::fsync(fd);
-  ::close(fd);
-  if (r != 0) return Status::IoError(fmt::format("fsync '{}': {}", path, std::strerror(errno)));
-  return Status::Ok();
-}
 }  // namespace
 
 void WeightSnapshotData::Seal() { checksum = ChecksumFloats(params); }
@@ -42,7 +31,7 @@ Status WeightSnapshotData::Verify() const {
   return Status::Ok();
 }
 
-Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s) {
+Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s, Durability durability) {
   std::string b;
   b.reserve(s.params.size() * 4 + 256);
   b.append(kMagic, 8);
@@ -56,27 +45,32 @@ Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s) {
   bytes::Put<uint64_t>(&b, s.checksum);
   b.append(reinterpret_cast<const char*>(s.params.data()), s.params.size() * sizeof(float));
   bytes::Put<uint64_t>(&b, Checksum64(b.data(), b.size()));
-
-  const std::filesystem::path p(path);
-  std::error_code ec;
-  std::filesystem::create_directories(p.parent_path(), ec);
-  const std::string tmp = path + ".tmp";
-  {
-    std::FILE* f = std::fopen(tmp.c_str(), "wb");
-    if (!f) return Status::IoError(fmt::format("cannot create '{}': {}", tmp, std::strerror(errno)));
-    const size_t n = std::fwrite(b.data(), 1, b.size(), f);
-    const bool ok = n == b.size() && std::fflush(f) == 0 && ::fsync(fileno(f)) == 0;
-    std::fclose(f);
-    if (!ok) {
-      std::remove(tmp.c_str());
-      return Status::IoError(fmt::format("cannot write '{}' (disk full?)", tmp));
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    return Status::IoError(fmt::format("cannot rename '{}' to '{}': {}", tmp, path, std::strerror(errno)));
-  }
-  return FsyncPath(p.parent_path().empty() ? "." : p.parent_path().string(), O_RDONLY | O_DIRECTORY);
+  return WriteFileAtomic(path, b, durability);
 }
+
+namespace {
+// The older parameter file (see ReadSnapshotFile), as a version-0 snapshot.
+template <typename Bad>
+Result<WeightSnapshotData> ReadLegacyParams(const std::string& b, const Bad& bad) {
+  if (b.size() < 8 + 4 * sizeof(uint64_t)) return bad("truncated parameter file");
+  uint64_t file_sum = 0;
+  std::memcpy(&file_sum, b.data() + b.size() - 8, 8);
+  if (Checksum64(b.data(), b.size() - 8) != file_sum) return bad("file checksum mismatch (truncated or modified)");
+  const std::string body = b.substr(0, b.size() - 8);  // the cursor must not read the file checksum
+  Cursor c{body, 8};
+  uint64_t name_len = 0, n = 0;
+  WeightSnapshotData s;
+  if (!c.Get(&name_len) || name_len > body.size() - c.pos) return bad("truncated header");
+  s.model_name.resize(name_len);
+  if (!c.Get(s.model_name.data(), name_len) || !c.Get(&s.arch_hash) || !c.Get(&n)) return bad("truncated header");
+  if (n != (body.size() - c.pos) / sizeof(float) || (body.size() - c.pos) % sizeof(float) != 0)
+    return bad(fmt::format("{} params do not fit the file size", n));
+  s.params.resize(n);
+  c.Get(s.params.data(), n * sizeof(float));
+  s.Seal();
+  return s;
+}
+}  // namespace
 
 Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
@@ -88,6 +82,7 @@ Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
     return Status::IoError(fmt::format("checkpoint '{}' cannot be read: {}", path, e.what()));
   }
   auto bad = [&path](const std::string& why) { return Status::Corruption(fmt::format("checkpoint '{}': {}", path, why)); };
+  if (b.size() >= 8 && std::memcmp(b.data(), kLegacyParamMagic, 8) == 0) return ReadLegacyParams(b, bad);
   if (b.size() < 8 + 4 + 8 || std::memcmp(b.data(), kMagic, 8) != 0) return bad("not an RDAR weight file (bad magic)");
   uint64_t file_sum = 0;
   std::memcpy(&file_sum, b.data() + b.size() - 8, 8);
@@ -109,6 +104,22 @@ Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path) {
   Status v = s.Verify();
   if (!v.ok()) return v.WithContext(path);
   return s;
+}
+
+Status CheckSnapshot(const WeightSnapshotData& s, const SnapshotExpectation& e) {
+  const auto who = [&] { return fmt::format("snapshot '{}' v{}", s.model_name, s.version); };
+  if (!e.model_name.empty() && s.model_name != e.model_name)
+    return Status::Mismatch(fmt::format("{} refused: model '{}' expected", who(), e.model_name));
+  if (e.arch_hash != 0 && s.arch_hash != e.arch_hash)
+    return Status::Mismatch(fmt::format("{} refused: architecture {:016x}, expected {:016x}", who(), s.arch_hash, e.arch_hash));
+  if (e.num_params != 0 && s.params.size() != e.num_params)
+    return Status::Mismatch(fmt::format("{} refused: {} parameters, expected {} (truncated?)", who(), s.params.size(), e.num_params));
+  RDAR_RETURN_IF_ERROR(s.Verify());
+  if (e.newer_than && s.version <= *e.newer_than)
+    return Status::OutOfRange(fmt::format("{} refused: not newer than v{}", who(), *e.newer_than));
+  if (e.at_least && s.version < *e.at_least)
+    return Status::OutOfRange(fmt::format("{} refused: older than v{} in use", who(), *e.at_least));
+  return Status::Ok();
 }
 
 const char* SnapshotRefusalReason(const Status& refusal, size_t got_params, size_t expected_params) {

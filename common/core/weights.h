@@ -1,13 +1,18 @@
 // A weight snapshot as a plain value (no DDS): model name, architecture hash, version, flat
-// float parameters and their checksum; and its checkpoint file format, written atomically
-// (temp file, fsync, rename) with a whole-file checksum so that a torn or edited file is refused.
+// float parameters and their checksum — the one in-memory shape of weights outside a model; the
+// one check every receiver applies before it uses one (CheckSnapshot: architecture, size,
+// checksum, version); and the one weight file format (RDARWTS1), written atomically with a
+// whole-file checksum so that a torn or edited file is refused. Files of the older parameter
+// format (RDARPRM1) are still read.
 // Functions are reentrant; concurrent writers of the same path must be serialised by the caller.
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "common/core/files.h"
 #include "common/core/status.h"
 
 namespace rdar {
@@ -27,6 +32,23 @@ struct WeightSnapshotData {
   Status Verify() const;
 };
 
+// What a receiver expects of a snapshot. A field left at its zero value is not checked (a
+// receiver that holds nothing yet pins it from the first snapshot it accepts).
+struct SnapshotExpectation {
+  std::string model_name;        // "" = any
+  uint64_t arch_hash = 0;        // 0 = any
+  size_t num_params = 0;         // 0 = any
+  std::optional<uint64_t> newer_than;  // the version must be greater (a store never goes back or repeats)
+  std::optional<uint64_t> at_least;    // the version must not be smaller (a user may re-apply the one in use)
+};
+
+// The accept path of every receiver (actor, evaluator, parameter server, learner restore,
+// rdar_eval), in this order: Mismatch when the model name or architecture differs or the number
+// of parameters is not the expected one (a truncated payload), Corruption when the checksum does
+// not match the parameters, OutOfRange when the version breaks the version rule. The message
+// names the snapshot and both sides.
+Status CheckSnapshot(const WeightSnapshotData& s, const SnapshotExpectation& expect);
+
 // Named reason of a refused snapshot, for refusal counters ("refused_<reason>"): "size" when it
 // holds another number of parameters than `expected_params` (a truncated payload), else "checksum"
 // (Corruption), "version" (OutOfRange: older than the one in use or served), "arch" (Mismatch:
@@ -36,7 +58,10 @@ const char* SnapshotRefusalReason(const Status& refusal, size_t got_params, size
 // File layout (little-endian): "RDARWTS1", u32 format 1, u32 len + model_name, u64 arch_hash,
 // u64 version, i64 created_unix_ns, u32 len + producer, u64 n_params, u64 params checksum,
 // n_params × f32, u64 Checksum64 of every preceding byte.
-Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s);
+Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s, Durability durability = Durability::kFsync);
+// Reads an RDARWTS1 file, or a parameter file of the older format ("RDARPRM1": u64 len + model
+// name, u64 arch hash, u64 count, count × f32, u64 Checksum64 of every preceding byte; read as
+// version 0). NotFound / IoError / Corruption (bad magic, truncated, either checksum).
 Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path);
 
 }  // namespace rdar

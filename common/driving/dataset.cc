@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 
 #include "common/core/checksum.h"
+#include "common/core/files.h"
 #include "common/nn/params.h"
 
 namespace rdar::driving {
@@ -141,7 +142,7 @@ Status DatasetWriter::Finish() {
 }
 
 Result<std::vector<DrivingSample>> ReadDataset(const std::string& path, const scene::SceneSpec& spec) {
-  RDAR_ASSIGN_OR_RETURN(std::vector<uint8_t> bytes, nn::ReadFileBytes(path));
+  RDAR_ASSIGN_OR_RETURN(std::vector<uint8_t> bytes, ReadFileBytes(path));
   auto bad = [&](const std::string& what) { return Status::Corruption(fmt::format("driving data file '{}': {}", path, what)); };
   const auto h = Header(spec);
   if (bytes.size() < 8 || std::memcmp(bytes.data(), kMagic, 8) != 0) return bad("not a driving data file (bad magic)");

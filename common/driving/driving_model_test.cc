@@ -32,8 +32,9 @@ std::vector<scene::Scene> FakeScenes(int n, uint64_t seed) {
   return out;
 }
 
-std::shared_ptr<const DrivingModel> SmallModel(int blocks = 1) {
+std::shared_ptr<const DrivingModel> SmallModel(int blocks = 1, sim::IdmParams idm = {}) {
   DrivingModelOptions o;
+  o.idm = idm;
   o.d_model = 16;
   o.heads = 2;
   o.mlp_hidden = 24;
@@ -280,6 +281,42 @@ TEST(DrivingModel, InteractionFeaturesSeeOnlyVisibleLeaderAndCrossers) {
   EXPECT_EQ(both.v[7], 1.f);
   EXPECT_NEAR(both.v[8] * 20.f, 22.f - 2.25f, 0.05f);
   EXPECT_NEAR(both.v[9] * 3.f, (6.f - 1.6f - 0.9f) / 3.f, 1e-3f);
+}
+
+// The IDM feature is the shared law (sim/driving_rules.h) under the model's own parameters.
+TEST(DrivingModel, InteractionFeaturesFollowTheModelsIdmParameters) {
+  scene::SceneSpec spec;
+  scene::Scene s = EgoScene(spec, 10.f, true);
+  float* f = s.agent(3, spec.agent_dim());
+  f[scene::kAgX] = 24.25f;  // 20 m gap ahead of the front bumper, standing
+  f[scene::kAgCosH] = 1.f;
+  f[scene::kAgLength] = 4.f;
+  f[scene::kAgWidth] = 1.8f;
+  f[scene::kAgType0] = 1.f;
+  s.agent_mask[3] = 1;
+  sim::IdmParams p;
+  const InteractionFeatures base = ComputeInteractionFeatures(s, {}, p);
+  ASSERT_EQ(base.v[0], 1.f);
+  const double gap = base.v[1] * 20.0, v0 = std::max(1.f, s.ego[scene::kEgoSpeedLimit]);
+  const double want = std::clamp(sim::IdmAccel(p, 10.0, v0, gap, 0.0, p.min_gap_m), -8.0, 2.0) / 3.0;
+  EXPECT_NEAR(base.v[5], want, 1e-3);
+  p.time_headway_s = 0.5;  // a shorter headway brakes less for the same gap
+  EXPECT_GT(ComputeInteractionFeatures(s, {}, p).v[5], base.v[5]);
+}
+
+// The driving rules travel with the model: a file records its IDM parameters and loads them back.
+TEST(DrivingPolicyFile, RecordsItsIdmParameters) {
+  sim::IdmParams idm;
+  idm.time_headway_s = 1.7;
+  idm.min_gap_m = 3.0;
+  auto model = SmallModel(1, idm);
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/driving_model_test";
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "/pi_d_idm.bin";
+  ASSERT_TRUE(SaveDrivingPolicy(*model, model->InitParams(), path).ok());
+  auto loaded = LoadNeuralDrivingPolicy(path);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_TRUE((*loaded)->model().options().idm == idm) << (*loaded)->model().options().idm.ToString();
 }
 
 TEST(DrivingPolicyFile, RoundTripAndRefusals) {

@@ -11,6 +11,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "common/core/checksum.h"
+#include "common/core/files.h"
 #include "common/sim/episode_core.h"
 
 namespace rdar::driving {
@@ -60,6 +61,9 @@ Status DrivingModelOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("decode", &decode));
   RDAR_RETURN_IF_ERROR(s.Read("corridor_vehicle_m", &corridor.vehicle_m));
   RDAR_RETURN_IF_ERROR(s.Read("corridor_pedestrian_m", &corridor.pedestrian_m));
+  RDAR_ASSIGN_OR_RETURN(ConfigSection i, s.Section("idm"));  // absent in files written before it was recorded: the defaults
+  RDAR_RETURN_IF_ERROR(idm.LoadFrom(i));
+  RDAR_RETURN_IF_ERROR(i.Finish());
   RDAR_ASSIGN_OR_RETURN(ConfigSection a, s.Section("actions"));
   RDAR_RETURN_IF_ERROR(actions.LoadFrom(a));
   RDAR_RETURN_IF_ERROR(a.Finish());
@@ -81,6 +85,7 @@ Status DrivingModelOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(actions.Validate().WithContext("actions"));
   RDAR_RETURN_IF_ERROR(CheckRange("corridor_vehicle_m", corridor.vehicle_m, 0.2, 5));
   RDAR_RETURN_IF_ERROR(CheckRange("corridor_pedestrian_m", corridor.pedestrian_m, 0.2, 5));
+  RDAR_RETURN_IF_ERROR(idm.Validate("idm."));
   return Status::Ok();
 }
 
@@ -97,6 +102,9 @@ std::string DrivingModelOptions::ToYaml() const {
   e << YAML::Key << "decode" << YAML::Value << decode;
   e << YAML::Key << "corridor_vehicle_m" << YAML::Value << corridor.vehicle_m;
   e << YAML::Key << "corridor_pedestrian_m" << YAML::Value << corridor.pedestrian_m;
+  e << YAML::Key << "idm" << YAML::Value << YAML::BeginMap;
+  idm.EmitYaml(&e);
+  e << YAML::EndMap;
   e << YAML::Key << "actions" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "accel_bins" << YAML::Value << YAML::Flow << actions.accel_bins;
   e << YAML::Key << "curvature_offsets" << YAML::Value << YAML::Flow << actions.curvature_offsets;
@@ -148,8 +156,9 @@ void TwoHot(const std::vector<double>& bins, double v, int* i0, int* i1, double*
 
 namespace {
 // `route`: the scene's route frame (built once per scene by the caller).
-InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const RouteFrame& route, const scene::CorridorRule& corridor) {
-  constexpr double kMaxGap = 80.0, kAMax = 2.0, kBComf = 3.0, kHeadway = 1.2, kMinGap = 2.5;
+InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const RouteFrame& route, const scene::CorridorRule& corridor,
+                                          const sim::IdmParams& idm_law) {
+  constexpr double kMaxGap = 80.0;
   InteractionFeatures out;
   const int ad = scene::kAgentDim;
   const int N = static_cast<int>(s.agent_mask.size());
@@ -186,12 +195,11 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const RouteFram
       }
     }
   }
-  double idm = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4));
+  // Unclamped IDM, clamped to −8..2 below (the same values as clamping v/v0 first).
+  double idm = sim::IdmFreeAccel(idm_law, v, v0);
   if (gap < 1e8) {
-    const double g = std::max(gap, 0.1);
     const double closing = v - v_lead;
-    const double s_star = kMinGap + std::max(0.0, v * kHeadway + v * closing / (2 * std::sqrt(kAMax * kBComf)));
-    idm -= kAMax * std::pow(s_star / g, 2);
+    idm = sim::IdmAccel(idm_law, v, v0, gap, v_lead, idm_law.min_gap_m);
     out.v[0] = 1.f;
     out.v[1] = static_cast<float>(std::clamp(gap, -2.0, kMaxGap) / 20.0);
     out.v[2] = static_cast<float>(v_lead / 10.0);
@@ -209,17 +217,16 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const RouteFram
   // rule the model braked for red lights by the distance alone, too late at speed.
   const bool red = s.ego[scene::kEgoControl0 + scene::kCtrlRed] > 0.5f, yellow = s.ego[scene::kEgoControl0 + scene::kCtrlYellow] > 0.5f;
   const bool stop_sign = s.ego[scene::kEgoControl0 + scene::kCtrlStopSign] > 0.5f || s.ego[scene::kEgoControl0 + scene::kCtrlAllWayStop] > 0.5f;
-  // A hold at distance d (a standing obstacle for the IDM, s0 0.5 m): flag, deceleration needed to
-  // stop there /5 (≤ 2), IDM acceleration towards it /3, into out.v[i0 … i0 + 2].
+  // A hold at distance d (a standing obstacle for the IDM, s0 sim::kHoldGapM): flag, deceleration
+  // needed to stop there /5 (≤ 2), IDM acceleration towards it /3, into out.v[i0 … i0 + 2].
   auto hold_at = [&](double d, int i0) {
-    const double s_star = 0.5 + v * kHeadway + v * v / (2 * std::sqrt(kAMax * kBComf));
-    const double idm_hold = kAMax * (1.0 - std::pow(std::min(v / v0, 2.0), 4)) - kAMax * std::pow(s_star / d, 2);
+    const double idm_hold = sim::IdmAccel(idm_law, v, v0, d, 0.0, sim::kHoldGapM);
     out.v[i0] = 1.f;
     out.v[i0 + 1] = static_cast<float>(std::min(2.0, v * v / (2 * d) / 5.0));
     out.v[i0 + 2] = static_cast<float>(std::clamp(idm_hold, -8.0, 2.0) / 3.0);
   };
   if (red || yellow || (stop_sign && s.ego[scene::kEgoHasStopped] < 0.5f))
-    hold_at(std::max(0.1, static_cast<double>(s.ego[scene::kEgoStopLineDist]) - 0.5), 10);
+    hold_at(std::max(0.1, static_cast<double>(s.ego[scene::kEgoStopLineDist]) - sim::kHoldGapM), 10);
   // Right of way (the expert's yield, sim/episode_core.cc): a *visible* agent in conflict with
   // the ego's passage through the next junction, and the braking that holding at its entry needs.
   bool conflict = false;
@@ -255,8 +262,8 @@ double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a
   return std::clamp(sim::PursuitCurvature(target), -a.max_abs_curvature, a.max_abs_curvature);
 }
 
-InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s, const scene::CorridorRule& corridor) {
-  return InteractionFeaturesOn(s, RouteFrame(s), corridor);
+InteractionFeatures ComputeInteractionFeatures(const scene::Scene& s, const scene::CorridorRule& corridor, const sim::IdmParams& idm) {
+  return InteractionFeaturesOn(s, RouteFrame(s), corridor, idm);
 }
 
 // ---- Model ---------------------------------------------------------------------------------
@@ -341,7 +348,7 @@ DrivingBatch<T> DrivingModel::Pack(const std::vector<const scene::Scene*>& scene
     out.ego(b, ed + 2) = static_cast<T>(std::min(10.0 * k_far, 5.0));
     out.ego(b, ed + 3) = static_cast<T>(std::min(v * v * std::max(k_near, k_far) / 4.0, 5.0));
     const RouteFrame frame(s);
-    const InteractionFeatures inter = InteractionFeaturesOn(s, frame, opt_.corridor);
+    const InteractionFeatures inter = InteractionFeaturesOn(s, frame, opt_.corridor, opt_.idm);
     for (int k = 0; k < kEgoInteraction; ++k) out.ego(b, ed + 4 + k) = static_cast<T>(inter.v[k]);
     for (int i = 0; i < R; ++i) {
       const bool m = s.route_mask[i] != 0;
@@ -548,11 +555,11 @@ Status SaveDrivingPolicy(const DrivingModel& model, const nn::Params<float>& par
   const auto* pp = reinterpret_cast<const uint8_t*>(params.data());
   b.insert(b.end(), pp, pp + params.size() * sizeof(float));
   Put<uint64_t>(&b, Checksum64(b.data(), b.size()));
-  return nn::WriteFileAtomic(path, b);
+  return WriteFileAtomic(path, b);
 }
 
 Result<std::shared_ptr<const NeuralDrivingPolicy>> LoadNeuralDrivingPolicy(const std::string& path, const scene::SceneSpec& spec) {
-  RDAR_ASSIGN_OR_RETURN(std::vector<uint8_t> b, nn::ReadFileBytes(path));
+  RDAR_ASSIGN_OR_RETURN(std::vector<uint8_t> b, ReadFileBytes(path));
   auto corrupt = [&](const std::string& what) { return Status::Corruption(fmt::format("driving policy file '{}': {}", path, what)); };
   if (b.size() < 8 + 4 + 8 || std::memcmp(b.data(), kMagic, 8) != 0) return corrupt("not a driving policy file (bad magic)");
   uint64_t stored = 0;
@@ -576,12 +583,18 @@ Result<std::shared_ptr<const NeuralDrivingPolicy>> LoadNeuralDrivingPolicy(const
     return corrupt(std::string("embedded options do not parse: ") + e.what());
   }
   RDAR_ASSIGN_OR_RETURN(std::shared_ptr<const DrivingModel> model, DrivingModel::Create(opt, spec));
-  if (model_type != model->layout()->model_type() || arch != model->arch_hash() || n != model->layout()->size())
-    return Status::Mismatch(fmt::format("driving policy file '{}': model '{}' arch {:016x} ({} params) != rebuilt '{}' arch {:016x} ({} params)",
-                                        path, model_type, arch, n, model->layout()->model_type(), model->arch_hash(), model->layout()->size()));
+  // Compared as a count (n * 4 can wrap around for a crafted n and "fit").
+  if (b.size() < r.pos + 8 || n != (b.size() - r.pos - 8) / sizeof(float) || (b.size() - r.pos - 8) % sizeof(float) != 0)
+    return corrupt("parameter block has the wrong length");
+  WeightSnapshotData snap;
+  snap.model_name = model_type;
+  snap.arch_hash = arch;
+  snap.checksum = psum;
+  snap.params.resize(n);
+  r.Get(snap.params.data(), n * sizeof(float));
+  // The one accept path of weights (model, architecture against the model the options rebuild, size, checksum).
   nn::Params<float> params(model->layout());
-  if (!r.Get(params.data(), n * sizeof(float)) || r.pos + 8 != b.size()) return corrupt("parameter block has the wrong length");
-  if (ChecksumFloats(params.values()) != psum) return corrupt("parameter checksum mismatch");
+  if (Status st = nn::ImportSnapshot(snap, &params); !st.ok()) return st.WithContext(fmt::format("driving policy file '{}'", path));
   return NeuralDrivingPolicy::Create(std::move(model), std::move(params));
 }
 

@@ -23,6 +23,7 @@
 #include "common/nn/nn.h"
 #include "common/scene/features.h"
 #include "common/scene/scene_spec.h"
+#include "common/sim/driving_rules.h"
 
 namespace rdar::driving {
 
@@ -59,9 +60,11 @@ struct DrivingModelOptions {
   // offsets are 0.015–0.06 1/m apart: one bin of steering error held through a turn drifts the
   // ego ~0.5 m towards the inside). The distribution itself is the same either way.
   std::string decode = "local_mean";
-  // Which agents are on the ego's path, for the route-relative agent features and the interaction
-  // features (m; the expert's rule; stored in the model file with every other option).
+  // The driving rules of the interaction features, stored in the model file with every other
+  // option: which agents are on the ego's path (m) and the IDM law (map `idm`). rdar_drive_train
+  // copies both from sim.expert, so the features follow the rule the expert's labels follow.
   scene::CorridorRule corridor;
+  sim::IdmParams idm;
   ActionSpaceOptions actions;
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
@@ -99,7 +102,8 @@ struct InteractionFeatures {
   int leader_slot = -1, cross_slot = -1;
   float leader_lat = 0;
 };
-InteractionFeatures ComputeInteractionFeatures(const scene::Scene& scene, const scene::CorridorRule& corridor = {});
+InteractionFeatures ComputeInteractionFeatures(const scene::Scene& scene, const scene::CorridorRule& corridor = {},
+                                               const sim::IdmParams& idm = {});
 
 // A batch of B scenes as network inputs (nn token conventions): present agents / road rows only,
 // padded to the batch maximum (≥ 1), features scaled to O(1).

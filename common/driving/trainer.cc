@@ -208,6 +208,8 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
   };
   eval_point(0, std::numeric_limits<double>::quiet_NaN(), 0);
 
+  // The IDM feature of a scene (interaction feature 5, /3) under the model's own driving rules.
+  auto Idm = [&model](const scene::Scene& sc) { return ComputeInteractionFeatures(sc, model.options().corridor, model.options().idm).v[5]; };
   double lr = 0;
   for (int epoch = 1; epoch <= o.epochs; ++epoch) {
     std::shuffle(train.begin(), train.end(), rng);
@@ -237,7 +239,7 @@ Result<TrainResult> TrainDrivingPolicy(const DrivingModel& model, const std::vec
           masked[i] = ApplyVisibility(s, keep);
           scenes[i] = &masked[i];
           if (o.mask_relabel == "idm") {
-            const double d = 3.0 * (ComputeInteractionFeatures(masked[i]).v[5] - ComputeInteractionFeatures(s).v[5]);
+            const double d = 3.0 * (Idm(masked[i]) - Idm(s));
             if (d > 0) labels[i].accel = std::min(labels[i].accel + d, std::max(labels[i].accel, 2.0));
           }
         } else {

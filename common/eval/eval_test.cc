@@ -288,13 +288,7 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
   // A snapshot file with other weights changes the scores; the same weights in a second scorer agree.
   nn::Params<float> p = model.value()->InitParams();
   p.InitFromSeed(99);
-  const nn::FlatParams flat = nn::ExportFlat(p);
-  WeightSnapshotData snap;
-  snap.model_name = flat.model_name;
-  snap.arch_hash = flat.arch_hash;
-  snap.version = 5;
-  snap.params = flat.params;
-  snap.Seal();
+  WeightSnapshotData snap = nn::ExportSnapshot(p, 5);
   const std::string dir = TmpDir("weights");
   ASSERT_TRUE(WriteSnapshotFile(dir + "/ckpt.bin", snap).ok());
   ASSERT_TRUE(r.LoadWeightsFile(dir + "/ckpt.bin").ok());
@@ -332,11 +326,7 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
   ASSERT_TRUE(WriteSnapshotFile(dir + "/run_weights/rdar_full_scene-v000000000012.rdarw", snap).ok());
   nn::Params<float> q = model.value()->InitParams();
   q.InitFromSeed(5);
-  const nn::FlatParams flat2 = nn::ExportFlat(q);
-  WeightSnapshotData older = snap;
-  older.version = 9;
-  older.params = flat2.params;
-  older.Seal();
+  const WeightSnapshotData older = nn::ExportSnapshot(q, 9);
   ASSERT_TRUE(WriteSnapshotFile(dir + "/run_weights/rdar_full_scene-v000000000009.rdarw", older).ok());
   EXPECT_EQ(ResolveWeightsFile(dir + "/run_weights").value(), dir + "/run_weights/rdar_full_scene-v000000000012.rdarw");
   m.weights = dir + "/run_weights";

@@ -224,32 +224,16 @@ Status RdarScorer::Score(const std::vector<const scene::Scene*>& scenes, std::ve
 }
 
 Status RdarScorer::SetWeights(const WeightSnapshotData& snapshot) {
-  if (snapshot.model_name != params_.layout().model_type())
-    return Status::Mismatch(fmt::format("weights of model '{}', scorer is '{}'", snapshot.model_name, params_.layout().model_type()));
   RDAR_RETURN_IF_ERROR(nn::ImportSnapshot(snapshot, &params_));
   version_ = snapshot.version;
   return Status::Ok();
 }
 
 Status RdarScorer::LoadWeightsFile(const std::string& path) {
-  char magic[8] = {0};
-  {
-    std::ifstream f(path, std::ios::binary);
-    if (!f) return Status::NotFound(fmt::format("{}: cannot open weight file", path));
-    f.read(magic, 8);
-    if (f.gcount() != 8) return Status::Corruption(fmt::format("{}: too short for a weight file", path));
-  }
-  if (std::memcmp(magic, "RDARWTS1", 8) == 0) {
-    auto snap = ReadSnapshotFile(path);
-    if (!snap.ok()) return snap.status().WithContext(path);
-    Status s = SetWeights(snap.value());
-    return s.ok() ? s : s.WithContext(path);
-  }
-  if (std::memcmp(magic, "RDARPRM1", 8) == 0) {
-    Status s = nn::LoadParams(path, &params_);
-    return s.ok() ? s : s.WithContext(path);
-  }
-  return Status::Corruption(fmt::format("{}: not a weight snapshot (RDARWTS1) nor a parameter file (RDARPRM1)", path));
+  auto snap = ReadSnapshotFile(path);
+  if (!snap.ok()) return snap.status();  // names the file
+  Status s = SetWeights(snap.value());
+  return s.ok() ? s : s.WithContext(path);
 }
 
 // ---- Options / factory --------------------------------------------------------------------------

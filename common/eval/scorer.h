@@ -151,11 +151,11 @@ class RdarScorer final : public RelevanceScorer {
   std::string name() const override { return label_; }
   Status Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) override;
   double FlopsPerScene(int present) const override { return model_->ForwardFlopsPerScene(true); }
-  // Hot swap (evaluator): Mismatch when the snapshot's arch hash/size is not this model's,
-  // Corruption on a bad checksum.
+  // Hot swap (evaluator) through the one accept path (nn::ImportSnapshot): Mismatch when the
+  // snapshot's model, arch hash or size is not this model's, Corruption on a bad checksum.
   Status SetWeights(const WeightSnapshotData& snapshot);
-  // Loads a weight file: a WeightSnapshot checkpoint ("RDARWTS1", param_server) or a parameter
-  // file ("RDARPRM1", nn::SaveParams). NotFound / Corruption / Mismatch name the file.
+  // Loads a weight file (ReadSnapshotFile: a parameter server checkpoint, nn::SaveParams output
+  // or an older RDARPRM1 file). NotFound / Corruption / Mismatch name the file.
   Status LoadWeightsFile(const std::string& path);
   uint64_t weights_version() const { return version_; }
   const rl::RdarModel& model() const { return *model_; }

@@ -54,14 +54,11 @@ bool Project(const std::vector<RoutePt>& r, double px, double py, double* s_out,
 Status ScriptedPolicyOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("accels", &accels));
   RDAR_RETURN_IF_ERROR(s.Read("sigma_mps2", &sigma_mps2));
-  RDAR_RETURN_IF_ERROR(s.Read("time_headway_s", &time_headway_s));
-  RDAR_RETURN_IF_ERROR(s.Read("min_gap_m", &min_gap_m));
-  RDAR_RETURN_IF_ERROR(s.Read("max_accel_mps2", &max_accel_mps2));
-  RDAR_RETURN_IF_ERROR(s.Read("comfort_decel_mps2", &comfort_decel_mps2));
-  RDAR_RETURN_IF_ERROR(s.Read("corridor_half_width_m", &corridor_half_width_m));
+  RDAR_RETURN_IF_ERROR(idm.LoadFrom(s));
+  RDAR_RETURN_IF_ERROR(s.Read("corridor_half_width_m", &corridor.vehicle_m));
+  RDAR_RETURN_IF_ERROR(s.Read("pedestrian_corridor_half_width_m", &corridor.pedestrian_m));
   RDAR_RETURN_IF_ERROR(s.Read("horizon_m", &horizon_m));
-  RDAR_RETURN_IF_ERROR(s.Read("lookahead_min_m", &lookahead_min_m));
-  RDAR_RETURN_IF_ERROR(s.Read("lookahead_time_s", &lookahead_time_s));
+  RDAR_RETURN_IF_ERROR(pursuit.LoadFrom(s));
   RDAR_RETURN_IF_ERROR(s.Read("max_abs_curvature", &max_abs_curvature));
   return Status::Ok();
 }
@@ -71,14 +68,11 @@ Status ScriptedPolicyOptions::Validate() const {
   for (size_t i = 0; i < accels.size(); ++i)
     RDAR_RETURN_IF_ERROR(CheckRange(fmt::format("accels[{}]", i), accels[i], -10, 6));
   RDAR_RETURN_IF_ERROR(CheckRange("sigma_mps2", sigma_mps2, 1e-3, 10));
-  RDAR_RETURN_IF_ERROR(CheckRange("time_headway_s", time_headway_s, 0, 10));
-  RDAR_RETURN_IF_ERROR(CheckRange("min_gap_m", min_gap_m, 0, 50));
-  RDAR_RETURN_IF_ERROR(CheckRange("max_accel_mps2", max_accel_mps2, 0.1, 6));
-  RDAR_RETURN_IF_ERROR(CheckRange("comfort_decel_mps2", comfort_decel_mps2, 0.1, 10));
-  RDAR_RETURN_IF_ERROR(CheckRange("corridor_half_width_m", corridor_half_width_m, 0.1, 10));
+  RDAR_RETURN_IF_ERROR(idm.Validate(""));
+  RDAR_RETURN_IF_ERROR(CheckRange("corridor_half_width_m", corridor.vehicle_m, 0.1, 10));
+  RDAR_RETURN_IF_ERROR(CheckRange("pedestrian_corridor_half_width_m", corridor.pedestrian_m, 0.1, 10));
   RDAR_RETURN_IF_ERROR(CheckRange("horizon_m", horizon_m, 1, 500));
-  RDAR_RETURN_IF_ERROR(CheckRange("lookahead_min_m", lookahead_min_m, 0.5, 100));
-  RDAR_RETURN_IF_ERROR(CheckRange("lookahead_time_s", lookahead_time_s, 0, 10));
+  RDAR_RETURN_IF_ERROR(pursuit.Validate(""));
   RDAR_RETURN_IF_ERROR(CheckRange("max_abs_curvature", max_abs_curvature, 0.01, 0.5));
   return Status::Ok();
 }
@@ -90,7 +84,7 @@ double ScriptedDrivingPolicy::TargetAccel(const scene::Scene& sc) const {
   const double v = sc.ego[scene::kEgoSpeed];
   const double v0 = std::max(1.0, static_cast<double>(sc.ego[scene::kEgoSpeedLimit]));
   const std::vector<RoutePt> route = RouteOf(spec_, sc);
-  double gap = 1e9, v_lead = 0, s0 = opt_.min_gap_m;
+  double gap = 1e9, v_lead = 0, s0 = opt_.idm.min_gap_m;
   const int ad = spec_.agent_dim();
   for (int i = 0; i < spec_.max_agents; ++i) {
     if (!sc.agent_mask[i]) continue;
@@ -98,7 +92,7 @@ double ScriptedDrivingPolicy::TargetAccel(const scene::Scene& sc) const {
     double s = 0, lat = 0, hx = 1, hy = 0;
     if (!Project(route, a[scene::kAgX], a[scene::kAgY], &s, &lat, &hx, &hy)) continue;
     if (s < -1.0 || s > opt_.horizon_m) continue;
-    if (lat > opt_.corridor_half_width_m + a[scene::kAgWidth] / 2) continue;
+    if (lat > opt_.corridor.HalfWidth(a)) continue;
     const double g = s - a[scene::kAgLength] / 2;
     if (g < gap) {
       gap = g;
@@ -108,21 +102,16 @@ double ScriptedDrivingPolicy::TargetAccel(const scene::Scene& sc) const {
   const double dist = sc.ego[scene::kEgoStopLineDist];
   bool hold = false;
   if (sc.ego[scene::kEgoControl0 + scene::kCtrlRed] > 0.5) hold = true;
-  if (sc.ego[scene::kEgoControl0 + scene::kCtrlYellow] > 0.5) hold = v * v / (2 * std::max(dist, 0.1)) < opt_.comfort_decel_mps2;
+  if (sc.ego[scene::kEgoControl0 + scene::kCtrlYellow] > 0.5) hold = sim::HoldsAtYellow(opt_.idm, v, dist);
   if ((sc.ego[scene::kEgoControl0 + scene::kCtrlStopSign] > 0.5 || sc.ego[scene::kEgoControl0 + scene::kCtrlAllWayStop] > 0.5) &&
       sc.ego[scene::kEgoHasStopped] < 0.5)
     hold = true;
   if (hold && dist < gap) {
     gap = dist;
     v_lead = 0;
-    s0 = 0.5;
+    s0 = sim::kHoldGapM;
   }
-  double acc = opt_.max_accel_mps2 * (1.0 - std::pow(v / v0, 4));
-  if (gap < 1e8) {
-    const double s_star = s0 + std::max(0.0, v * opt_.time_headway_s +
-                                                 v * (v - v_lead) / (2 * std::sqrt(opt_.max_accel_mps2 * opt_.comfort_decel_mps2)));
-    acc -= opt_.max_accel_mps2 * std::pow(s_star / std::max(gap, 0.1), 2);
-  }
+  double acc = gap < 1e8 ? sim::IdmAccel(opt_.idm, v, v0, gap, v_lead, s0) : sim::IdmFreeAccel(opt_.idm, v, v0);
   if (v < 0.05 && acc < 0) acc = 0;
   return acc;
 }
@@ -161,7 +150,7 @@ sim::Action ScriptedDrivingPolicy::ActionOf(const scene::Scene& sc, int index) c
   // Pure pursuit from the box centre (the frame origin) to the route point one lookahead ahead.
   const std::vector<RoutePt> route = RouteOf(spec_, sc);
   if (route.size() >= 2) {
-    const double ld = std::max(opt_.lookahead_min_m, opt_.lookahead_time_s * v);
+    const double ld = opt_.pursuit.Lookahead(v);
     RoutePt t = route.back();
     for (size_t i = 0; i + 1 < route.size(); ++i) {
       if (route[i + 1].s >= ld) {

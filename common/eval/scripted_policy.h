@@ -12,21 +12,22 @@
 
 #include "common/core/config.h"
 #include "common/driving/driving_policy.h"
+#include "common/scene/features.h"
+#include "common/sim/driving_rules.h"
+#include "common/sim/ego_model.h"
 
 namespace rdar::eval {
 
 struct ScriptedPolicyOptions {
   std::vector<double> accels = {-6, -4, -2.5, -1.25, 0, 1, 2};  // m/s², the discrete actions
   double sigma_mps2 = 0.6;          // softmax width over |a − a_idm|, m/s²
-  double time_headway_s = 1.2;      // IDM
-  double min_gap_m = 2.5;
-  double max_accel_mps2 = 2.0;
-  double comfort_decel_mps2 = 3.0;
-  double corridor_half_width_m = 1.6;  // lateral half-width of the path corridor, m
-  double horizon_m = 60.0;             // leaders considered up to this far along the route, m
-  double lookahead_min_m = 6.0;        // pure pursuit lookahead: max(min, time × speed)
-  double lookahead_time_s = 0.8;
-  double max_abs_curvature = 0.45;     // 1/m
+  sim::IdmParams idm;                // the expert's law and keys (time_headway_s, min_gap_m, ...)
+  // Path corridor: keys corridor_half_width_m (vehicles) and pedestrian_corridor_half_width_m,
+  // both 1.6 m by default (this driver has always used the vehicle width for pedestrians too).
+  scene::CorridorRule corridor{1.6, 1.6};
+  double horizon_m = 60.0;                 // leaders considered up to this far along the route, m
+  sim::PurePursuit pursuit{6.0, 0.8};      // keys lookahead_min_m, lookahead_time_s
+  double max_abs_curvature = 0.45;         // 1/m
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };

@@ -5,6 +5,8 @@
 
 #include <xxhash.h>
 
+#include "common/core/files.h"
+
 namespace rdar::nn {
 namespace {
 
@@ -135,7 +137,7 @@ Status Adam::RestoreState(const std::vector<uint8_t>& s) {
 }
 
 Status Adam::SaveToFile(const std::string& path) const {
-  return WriteFileAtomic(path, SaveState()).WithContext("saving optimizer state");
+  return WriteFileAtomic(path, SaveState(), Durability::kRenameOnly).WithContext("saving optimizer state");
 }
 
 Status Adam::LoadFromFile(const std::string& path) {

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
+#include "common/core/checksum.h"
 #include "common/nn/nn.h"
 
 namespace rdar::nn {
@@ -560,15 +561,21 @@ TEST(Params, SnapshotAndFileRoundTripGiveIdenticalOutputs) {
 
   TinyModel receiver;  // another process building the same architecture
   Params<float> q(receiver.layout);
-  const FlatParams flat = ExportFlat(p);
+  const WeightSnapshotData flat = ExportSnapshot(p, 3);
   EXPECT_EQ(flat.model_name, "tiny");
   EXPECT_EQ(flat.arch_hash, model.layout->ArchHash());
-  ASSERT_TRUE(ImportFlat(flat, &q).ok());
+  EXPECT_EQ(flat.version, 3u);
+  ASSERT_TRUE(ImportSnapshot(flat, &q).ok());
   receiver.Forward(q, 2, x, m, &y1);
   EXPECT_EQ(y0, y1);
 
   const std::string path = ::testing::TempDir() + "/nn_params.bin";
   ASSERT_TRUE(SaveParams(p, path).ok());
+  {  // one weight file format: the snapshot file
+    auto read = ReadSnapshotFile(path);
+    ASSERT_TRUE(read.ok()) << read.status();
+    EXPECT_EQ(read->arch_hash, model.layout->ArchHash());
+  }
   Params<float> r(receiver.layout);
   const Status st = LoadParams(path, &r);
   ASSERT_TRUE(st.ok()) << st;
@@ -582,18 +589,20 @@ TEST(Params, WrongArchitectureIsAMismatch) {
   TinyModel model, wider(16), renamed(8, "other");
   Params<float> p(model.layout), pw(wider.layout), pr(renamed.layout);
   p.InitFromSeed(1);
-  const FlatParams flat = ExportFlat(p);
-  Status s = ImportFlat(flat, &pw);
+  const WeightSnapshotData flat = ExportSnapshot(p);
+  Status s = ImportSnapshot(flat, &pw);
   EXPECT_TRUE(s.IsMismatch()) << s;
   EXPECT_NE(s.message().find("tiny"), std::string::npos) << s;
-  s = ImportFlat(flat, &pr);
+  s = ImportSnapshot(flat, &pr);
   EXPECT_TRUE(s.IsMismatch()) << s;
   EXPECT_NE(s.message().find("other"), std::string::npos) << s;
-  s = ImportFlat(flat.arch_hash ^ 1, flat.params.data(), flat.params.size(), &p);
+  WeightSnapshotData arch = flat;
+  arch.arch_hash ^= 1;
+  s = ImportSnapshot(arch, &p);
   EXPECT_TRUE(s.IsMismatch()) << s;
-  FlatParams bad = flat;
+  WeightSnapshotData bad = flat;
   bad.params[3] += 1.f;
-  EXPECT_TRUE(ImportFlat(bad, &p).IsCorruption());
+  EXPECT_TRUE(ImportSnapshot(bad, &p).IsCorruption());
 
   const std::string path = ::testing::TempDir() + "/nn_params_arch.bin";
   ASSERT_TRUE(SaveParams(p, path).ok());
@@ -611,6 +620,55 @@ TEST(Params, WrongArchitectureIsAMismatch) {
   }
   s = LoadParams(path, &p);
   EXPECT_TRUE(s.IsCorruption()) << s;
+  std::remove(path.c_str());
+}
+
+// The version rule of the accept path: a receiver that holds v5 takes v5 again and v6, not v4;
+// whatever it refuses leaves its parameters untouched.
+TEST(Params, ImportSnapshotVersionRuleAndNoCopyOnRefusal) {
+  TinyModel model;
+  Params<float> p(model.layout), q(model.layout);
+  p.InitFromSeed(1);
+  q.InitFromSeed(2);
+  const auto before = q.values();
+  WeightSnapshotData s = ExportSnapshot(p, 4);
+  Status st = ImportSnapshot(s, &q, 5);
+  EXPECT_TRUE(st.IsOutOfRange()) << st;
+  EXPECT_EQ(q.values(), before);
+  WeightSnapshotData truncated = ExportSnapshot(p, 6);
+  truncated.params.pop_back();
+  truncated.Seal();
+  st = ImportSnapshot(truncated, &q, 5);
+  EXPECT_TRUE(st.IsMismatch()) << st;
+  EXPECT_STREQ(SnapshotRefusalReason(st, truncated.params.size(), q.size()), "size");
+  EXPECT_EQ(q.values(), before);
+  s.version = 5;
+  EXPECT_TRUE(ImportSnapshot(s, &q, 5).ok());
+  EXPECT_EQ(q.values(), p.values());
+}
+
+// Parameter files of the older format (RDARPRM1) still load, as version 0.
+TEST(Params, LegacyParameterFileStillLoads) {
+  TinyModel model;
+  Params<float> p(model.layout), r(model.layout);
+  p.InitFromSeed(9);
+  // RDARPRM1: magic, u64 len + model name, u64 arch hash, u64 count, floats, u64 XXH3 of all before.
+  std::string b = "RDARPRM1";
+  auto put64 = [&b](uint64_t v) { b.append(reinterpret_cast<const char*>(&v), 8); };
+  put64(4);
+  b += "tiny";
+  put64(model.layout->ArchHash());
+  put64(p.size());
+  b.append(reinterpret_cast<const char*>(p.data()), p.size() * sizeof(float));
+  put64(Checksum64(b.data(), b.size()));
+  const std::string path = ::testing::TempDir() + "/nn_params_legacy.rdarp";
+  ASSERT_TRUE(WriteFileAtomic(path, b).ok());
+  const Status st = LoadParams(path, &r);
+  ASSERT_TRUE(st.ok()) << st;
+  EXPECT_EQ(r.values(), p.values());
+  b[20] ^= 1;  // one header byte: the file checksum no longer matches
+  ASSERT_TRUE(WriteFileAtomic(path, b).ok());
+  EXPECT_TRUE(LoadParams(path, &r).IsCorruption());
   std::remove(path.c_str());
 }
 

@@ -7,8 +7,7 @@
 #include <iterator>
 #include <stdexcept>
 
-#include <xxhash.h>
-
+#include "common/core/checksum.h"
 #include "common/core/hash.h"
 
 namespace rdar::nn {
@@ -28,17 +27,6 @@ std::string Hex(uint64_t v) {
   std::snprintf(buf, sizeof(buf), "0x%016llx", static_cast<unsigned long long>(v));
   return buf;
 }
-
-// Little byte writer/reader for the file formats (host byte order: files stay on one platform
-// family; the magic and checksum catch anything else).
-void Put(std::vector<uint8_t>* out, const void* data, size_t n) {
-  const auto* p = static_cast<const uint8_t*>(data);
-  out->insert(out->end(), p, p + n);
-}
-template <typename V>
-void PutPod(std::vector<uint8_t>* out, V v) { Put(out, &v, sizeof(v)); }
-
-constexpr char kParamMagic[8] = {'R', 'D', 'A', 'R', 'P', 'R', 'M', '1'};
 
 }  // namespace
 
@@ -170,130 +158,37 @@ template class Params<double>;
 template float ClipGradNorm<float>(Params<float>*, float);
 template double ClipGradNorm<double>(Params<double>*, double);
 
-uint64_t ParamsChecksum(const float* data, size_t n) { return XXH3_64bits(data, n * sizeof(float)); }
+uint64_t ParamsChecksum(const float* data, size_t n) { return Checksum64(data, n * sizeof(float)); }
 
-FlatParams ExportFlat(const Params<float>& params) {
-  FlatParams f;
-  f.model_name = params.layout().model_type();
-  f.arch_hash = params.layout().ArchHash();
-  f.params.assign(params.values().begin(), params.values().end());
-  f.checksum = ParamsChecksum(f.params.data(), f.params.size());
-  return f;
+WeightSnapshotData ExportSnapshot(const Params<float>& params, uint64_t version) {
+  WeightSnapshotData s;
+  s.model_name = params.layout().model_type();
+  s.arch_hash = params.layout().ArchHash();
+  s.version = version;
+  s.params.assign(params.values().begin(), params.values().end());
+  s.Seal();
+  return s;
 }
 
-Status ImportFlat(uint64_t arch_hash, const float* data, size_t n, Params<float>* params) {
+Status ImportSnapshot(const WeightSnapshotData& s, Params<float>* params, std::optional<uint64_t> at_least) {
   const ParamLayout& l = params->layout();
-  if (arch_hash != l.ArchHash() || n != l.size()) {
-    return Status::Mismatch("weights of architecture " + Hex(arch_hash) + " with " + std::to_string(n) +
-                            " parameters cannot load into model '" + l.model_type() + "' (architecture " +
-                            Hex(l.ArchHash()) + ", " + std::to_string(l.size()) + " parameters)");
-  }
-  std::memcpy(params->data(), data, n * sizeof(float));
+  SnapshotExpectation e;
+  e.model_name = l.model_type();
+  e.arch_hash = l.ArchHash();
+  e.num_params = l.size();
+  e.at_least = at_least;
+  RDAR_RETURN_IF_ERROR(CheckSnapshot(s, e));
+  std::memcpy(params->data(), s.params.data(), s.params.size() * sizeof(float));
   return Status::Ok();
 }
 
-namespace {
-Status ImportChecked(const std::string& model_name, uint64_t arch_hash, const std::vector<float>& values, uint64_t checksum,
-                     Params<float>* params) {
-  const ParamLayout& l = params->layout();
-  if (model_name != l.model_type()) {
-    return Status::Mismatch("weights of model '" + model_name + "' (architecture " + Hex(arch_hash) +
-                            ") cannot load into model '" + l.model_type() + "' (architecture " +
-                            Hex(l.ArchHash()) + ")");
-  }
-  const uint64_t sum = ParamsChecksum(values.data(), values.size());
-  if (sum != checksum) {
-    return Status::Corruption("weights of model '" + model_name + "': checksum " + Hex(sum) +
-                              " != declared " + Hex(checksum));
-  }
-  return ImportFlat(arch_hash, values.data(), values.size(), params);
-}
-}  // namespace
-
-Status ImportFlat(const FlatParams& flat, Params<float>* params) {
-  return ImportChecked(flat.model_name, flat.arch_hash, flat.params, flat.checksum, params);
-}
-
-Status ImportSnapshot(const WeightSnapshotData& s, Params<float>* params) {
-  return ImportChecked(s.model_name, s.arch_hash, s.params, s.checksum, params);
-}
-
-Status WriteFileAtomic(const std::string& path, const std::vector<uint8_t>& bytes) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) return Status::IoError("cannot open '" + tmp + "' for writing: " + std::strerror(errno));
-    f.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-    f.flush();
-    if (!f) return Status::IoError("write to '" + tmp + "' failed: " + std::strerror(errno));
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string err = std::strerror(errno);
-    std::remove(tmp.c_str());
-    return Status::IoError("cannot rename '" + tmp + "' to '" + path + "': " + err);
-  }
-  return Status::Ok();
-}
-
-Result<std::vector<uint8_t>> ReadFileBytes(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) {
-    if (errno == ENOENT) return Status::NotFound("no file '" + path + "'");
-    return Status::IoError("cannot open '" + path + "': " + std::strerror(errno));
-  }
-  // A directory opens but its read throws std::ios_failure from the stream buffer (found by
-  // fuzz_learner_checkpoint: a checkpoint naming a folder aborted the learner): an IoError instead.
-  try {
-    std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-    if (f.bad()) return Status::IoError("read of '" + path + "' failed");
-    return bytes;
-  } catch (const std::exception& e) {
-    return Status::IoError("read of '" + path + "' failed: " + e.what());
-  }
-}
-
-Status SaveParams(const Params<float>& params, const std::string& path) {
-  std::vector<uint8_t> out;
-  Put(&out, kParamMagic, sizeof(kParamMagic));
-  const std::string& name = params.layout().model_type();
-  PutPod<uint64_t>(&out, name.size());
-  Put(&out, name.data(), name.size());
-  PutPod<uint64_t>(&out, params.layout().ArchHash());
-  PutPod<uint64_t>(&out, params.size());
-  Put(&out, params.data(), params.size() * sizeof(float));
-  PutPod<uint64_t>(&out, XXH3_64bits(out.data(), out.size()));
-  return WriteFileAtomic(path, out).WithContext("saving parameters");
+Status SaveParams(const Params<float>& params, const std::string& path, Durability durability) {
+  return WriteSnapshotFile(path, ExportSnapshot(params), durability).WithContext("saving parameters");
 }
 
 Status LoadParams(const std::string& path, Params<float>* params) {
-  RDAR_ASSIGN_OR_RETURN(std::vector<uint8_t> b, ReadFileBytes(path));
-  auto corrupt = [&](const std::string& what) { return Status::Corruption("parameter file '" + path + "': " + what); };
-  if (b.size() < sizeof(kParamMagic) + 4 * sizeof(uint64_t) || std::memcmp(b.data(), kParamMagic, sizeof(kParamMagic)) != 0)
-    return corrupt("not an RDAR parameter file (bad magic or too short)");
-  uint64_t stored_sum;
-  std::memcpy(&stored_sum, b.data() + b.size() - sizeof(uint64_t), sizeof(uint64_t));
-  if (XXH3_64bits(b.data(), b.size() - sizeof(uint64_t)) != stored_sum) return corrupt("checksum mismatch");
-  size_t pos = sizeof(kParamMagic);
-  auto get = [&](void* dst, size_t n) {
-    if (pos + n > b.size() - sizeof(uint64_t)) return false;
-    std::memcpy(dst, b.data() + pos, n);
-    pos += n;
-    return true;
-  };
-  uint64_t name_len = 0, hash = 0, count = 0;
-  if (!get(&name_len, sizeof(name_len)) || name_len > b.size()) return corrupt("truncated header");
-  std::string name(name_len, '\0');
-  if (!get(name.data(), name_len) || !get(&hash, sizeof(hash)) || !get(&count, sizeof(count)))
-    return corrupt("truncated header");
-  if (count > (b.size() - pos) / sizeof(float)) return corrupt("truncated parameters");
-  std::vector<float> values(count);
-  if (!get(values.data(), count * sizeof(float))) return corrupt("truncated parameters");
-  if (pos != b.size() - sizeof(uint64_t)) return corrupt("trailing bytes");
-  if (name != params->layout().model_type())
-    return Status::Mismatch("parameter file '" + path + "' holds model '" + name + "' (architecture " + Hex(hash) +
-                            "), expected '" + params->layout().model_type() + "' (architecture " +
-                            Hex(params->layout().ArchHash()) + ")");
-  return ImportFlat(hash, values.data(), values.size(), params).WithContext("parameter file '" + path + "'");
+  RDAR_ASSIGN_OR_RETURN(WeightSnapshotData s, ReadSnapshotFile(path));
+  return ImportSnapshot(s, params).WithContext("parameter file '" + path + "'");
 }
 
 }  // namespace rdar::nn

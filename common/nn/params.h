@@ -1,8 +1,8 @@
 // Parameters of a model as ONE flat buffer with a stable layout: a ParamLayout lists named
 // tensors in registration order (fixed offsets), and hashes model type + names + shapes into an
 // architecture hash; Params<T> is the flat buffer (values, or gradients of the same layout).
-// Flat export/import (for WeightSnapshot: model_name, arch_hash, params, checksum) and file
-// save/load fail with Status::Mismatch when the architecture differs.
+// Export to and import from WeightSnapshotData (common/core/weights.h) and the weight file, which
+// refuse weights of another architecture with Status::Mismatch.
 // Thread-safety: ParamLayout is immutable once the model is built and may then be shared by any
 // number of threads; Params<T> is a plain value (concurrent reads are fine, writes need external
 // synchronisation). Free functions are re-entrant.
@@ -140,31 +140,17 @@ T ClipGradNorm(Params<T>* grads, T max_norm);
 // XXH3-64 of the parameters' bytes (the WeightSnapshot checksum).
 uint64_t ParamsChecksum(const float* data, size_t n);
 
-// What a WeightSnapshot carries about the weights (the transport adds version, time, producer).
-struct FlatParams {
-  std::string model_name;  // = layout.model_type()
-  uint64_t arch_hash = 0;
-  std::vector<float> params;
-  uint64_t checksum = 0;  // ParamsChecksum(params)
-};
+// The weights of `params` as a sealed snapshot of `version` (model name = the layout's model type).
+WeightSnapshotData ExportSnapshot(const Params<float>& params, uint64_t version = 0);
+// The accept path of weights into a model: CheckSnapshot (common/core/weights.h) against the
+// layout's model type, architecture hash and size, the checksum and, when given, the version
+// rule "not older than `at_least`"; then the copy. *params is unchanged on refusal.
+Status ImportSnapshot(const WeightSnapshotData& snapshot, Params<float>* params, std::optional<uint64_t> at_least = std::nullopt);
 
-FlatParams ExportFlat(const Params<float>& params);
-// Copies `flat` into *params. Mismatch when the model name, arch hash or size differs from the
-// layout of *params (the message names both sides); Corruption when the checksum is wrong.
-Status ImportFlat(const FlatParams& flat, Params<float>* params);
-// The accept path of a weight snapshot (actor, evaluator, rdar_eval): the same checks, no copy
-// before them; *params is unchanged on refusal.
-Status ImportSnapshot(const WeightSnapshotData& snapshot, Params<float>* params);
-// Same without a checksum (e.g. data already verified by the transport).
-Status ImportFlat(uint64_t arch_hash, const float* data, size_t n, Params<float>* params);
-
-// Binary file: magic "RDARPRM1", model name, arch hash, count, floats, XXH3 checksum. Written to
-// "<path>.tmp" then renamed (atomic on POSIX). Load: NotFound / IoError / Corruption / Mismatch.
-Status SaveParams(const Params<float>& params, const std::string& path);
+// The weight file (RDARWTS1, WriteSnapshotFile) of `params` as version 0; LoadParams reads it (or
+// an older RDARPRM1 parameter file) through ImportSnapshot. NotFound / IoError / Corruption /
+// Mismatch name the file.
+Status SaveParams(const Params<float>& params, const std::string& path, Durability durability = Durability::kFsync);
 Status LoadParams(const std::string& path, Params<float>* params);
-
-// Whole-file helpers shared by the param and optimizer files (atomic tmp + rename on write).
-Status WriteFileAtomic(const std::string& path, const std::vector<uint8_t>& bytes);
-Result<std::vector<uint8_t>> ReadFileBytes(const std::string& path);
 
 }  // namespace rdar::nn

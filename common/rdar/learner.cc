@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "common/core/files.h"
 #include "common/core/log.h"
 
 namespace rdar::rl {
@@ -236,8 +237,8 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
   return st;
 }
 
-Status Learner::ImportWeights(const nn::FlatParams& flat, uint64_t version) {
-  RDAR_RETURN_IF_ERROR(nn::ImportFlat(flat, &params_));
+Status Learner::ImportWeights(const WeightSnapshotData& snapshot, uint64_t version) {
+  RDAR_RETURN_IF_ERROR(nn::ImportSnapshot(snapshot, &params_));
   version_ = version;
   return Status::Ok();
 }
@@ -249,7 +250,7 @@ Status Learner::SaveCheckpoint(const std::string& dir) const {
   if (ec) return Status::IoError(fmt::format("cannot create checkpoint folder '{}': {}", dir, ec.message()));
   const std::string params_file = fmt::format("params-v{:012d}.rdarp", version_);
   const std::string adam_file = fmt::format("adam-v{:012d}.state", version_);
-  RDAR_RETURN_IF_ERROR(nn::SaveParams(params_, dir + "/" + params_file));
+  RDAR_RETURN_IF_ERROR(nn::SaveParams(params_, dir + "/" + params_file, Durability::kRenameOnly));
   RDAR_RETURN_IF_ERROR(adam_.SaveToFile(dir + "/" + adam_file));
   std::string body = fmt::format(
       "rdar_learner_checkpoint 1\nversion {}\nupdates {}\naccepted {}\nrejected {}\nsamples_trained {}\n"
@@ -257,7 +258,7 @@ Status Learner::SaveCheckpoint(const std::string& dir) const {
       version_, stats_.updates, stats_.accepted, stats_.rejected, stats_.samples_trained, model_->arch_hash(),
       params_file, adam_file);
   body += fmt::format("checksum {}\n", Checksum64(body.data(), body.size()));
-  RDAR_RETURN_IF_ERROR(nn::WriteFileAtomic(CheckpointMarker(dir), std::vector<uint8_t>(body.begin(), body.end())));
+  RDAR_RETURN_IF_ERROR(WriteFileAtomic(CheckpointMarker(dir), body, Durability::kRenameOnly));
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     const std::string n = e.path().filename().string();
     if ((n.rfind("params-v", 0) == 0 || n.rfind("adam-v", 0) == 0) && n != params_file && n != adam_file) {

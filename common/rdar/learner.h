@@ -89,10 +89,10 @@ class Learner {
                             std::vector<UnrollTargets>* targets_used = nullptr) const;
 
   uint64_t version() const { return version_; }
-  // Weights for a WeightSnapshot (model name, arch hash, params, checksum); pair with version().
-  nn::FlatParams ExportWeights() const { return nn::ExportFlat(params_); }
+  // The weights as a sealed snapshot of version() (model name, arch hash, params, checksum).
+  WeightSnapshotData ExportWeights() const { return nn::ExportSnapshot(params_, version_); }
   // Restores weights (e.g. from the param server after a restart) and sets the version.
-  Status ImportWeights(const nn::FlatParams& flat, uint64_t version);
+  Status ImportWeights(const WeightSnapshotData& snapshot, uint64_t version);
 
   // Checkpoint of model + optimizer + counters in `dir`: versioned parameter and Adam files, then
   // a marker file naming them, renamed into place last (a crash mid-write leaves the previous

@@ -265,7 +265,7 @@ TEST(Learner, RejectsAndCountsMalformedAndTrainsOnGoodOnes) {
   EXPECT_EQ(s.rejected_by[static_cast<size_t>(UnrollDefect::kArchHash)], 1u);
   EXPECT_GT(s.samples_per_s, 0);
   // Export → import into a fresh learner reproduces the weights.
-  nn::FlatParams flat = L.ExportWeights();
+  WeightSnapshotData flat = L.ExportWeights();
   EXPECT_EQ(flat.arch_hash, L.model().arch_hash());
   auto fresh = Learner::Create(lo, TinyModel("c"), spec);
   ASSERT_TRUE(fresh.ok());

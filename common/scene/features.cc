@@ -103,7 +103,7 @@ uint64_t FeatureTableHash() {
 }
 
 double CorridorRule::HalfWidth(const float* agent) const {
-  return (agent[kAgType0 + kTypePedestrian] > 0.5f ? pedestrian_m : vehicle_m) + agent[kAgWidth] / 2;
+  return HalfWidthFor(agent[kAgType0 + kTypePedestrian] > 0.5f, agent[kAgWidth]);
 }
 
 int RoutePointCount(const Scene& s) {

@@ -49,12 +49,14 @@ uint64_t FeatureTableHash();
 
 // Half width of the ego's path corridor for an agent: a vehicle (or cyclist) is in the corridor
 // within vehicle_m + its half width of the route centreline, a pedestrian within pedestrian_m +
-// its half width. The expert controller's defaults (sim.expert.corridor_half_width_m and
-// pedestrian_corridor_half_width_m).
+// its half width. The one corridor rule of every driver and feature (the expert reads it as
+// sim.expert.corridor_half_width_m and pedestrian_corridor_half_width_m).
 struct CorridorRule {
   double vehicle_m = 1.6;
   double pedestrian_m = 1.1;
   double HalfWidth(const float* agent) const;  // agent: one row of Scene::agents
+  double HalfWidthFor(bool pedestrian, double width_m) const { return (pedestrian ? pedestrian_m : vehicle_m) + width_m / 2; }
+  bool operator==(const CorridorRule& o) const { return vehicle_m == o.vehicle_m && pedestrian_m == o.pedestrian_m; }
 };
 
 // Projection of a point (ego frame) onto the route: arc length from the front bumper (negative

@@ -275,5 +275,52 @@ TEST(EpisodeCore, ExpertBrakesToAStandstillInsteadOfCreeping) {
   EXPECT_EQ(core.Expert(world).accel, 0.0) << "standing: the label is 0, not a brake";
 }
 
+// The IDM law shared by the expert, the scripted driver and the driving policy's features.
+TEST(DrivingRules, IdmEquilibriaAndHeadway) {
+  IdmParams p;
+  EXPECT_DOUBLE_EQ(IdmFreeAccel(p, 0.0, 10.0), p.max_accel_mps2);  // standing start: full acceleration
+  EXPECT_DOUBLE_EQ(IdmFreeAccel(p, 10.0, 10.0), 0.0);              // at the desired speed
+  EXPECT_LT(IdmFreeAccel(p, 12.0, 10.0), 0.0);                     // above it: slows down
+  // Standing at the standstill gap behind a standing obstacle is an equilibrium.
+  EXPECT_NEAR(IdmAccel(p, 0.0, 10.0, p.min_gap_m, 0.0, p.min_gap_m), 0.0, 1e-12);
+  // Far behind a leader as fast as the ego: almost the free-road value.
+  EXPECT_NEAR(IdmAccel(p, 8.0, 10.0, 1e4, 8.0, p.min_gap_m), IdmFreeAccel(p, 8.0, 10.0), 1e-3);
+  // A longer desired headway brakes harder for the same gap; closing in brakes harder than following.
+  IdmParams slow = p;
+  slow.time_headway_s = 2.5;
+  EXPECT_LT(IdmAccel(slow, 8.0, 10.0, 20.0, 8.0, p.min_gap_m), IdmAccel(p, 8.0, 10.0, 20.0, 8.0, p.min_gap_m));
+  EXPECT_LT(IdmAccel(p, 8.0, 10.0, 20.0, 0.0, p.min_gap_m), IdmAccel(p, 8.0, 10.0, 20.0, 8.0, p.min_gap_m));
+  // Yellow: hold when stopping needs less than the comfortable deceleration (10 m/s: 100/(2·20) = 2.5 < 3).
+  EXPECT_TRUE(HoldsAtYellow(p, 10.0, 20.0));
+  EXPECT_FALSE(HoldsAtYellow(p, 10.0, 10.0));
+  EXPECT_TRUE(p.Validate("sim.expert.").ok());
+  slow.time_headway_s = 0.0;
+  const Status bad = slow.Validate("sim.expert.");
+  EXPECT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find("sim.expert.time_headway_s"), std::string::npos) << bad;
+}
+
+// The expert follows sim.expert's IDM parameters: a longer headway brakes harder behind a slower car.
+TEST(EpisodeCore, ExpertReadsItsIdmParameters) {
+  RouteInfo route = StraightRoute();
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(2.75, 0), 0.0};
+  ego.speed = 8.0;
+  WorldState world;
+  AgentState car;  // 15 m ahead of the front bumper, at 4 m/s
+  car.key = "car";
+  car.centre = Pose{Vec2(5.0 + 15.0 + 2.25, 0), 0.0};
+  car.speed = 4.0;
+  world.agents.push_back(car);
+  auto accel = [&](double headway) {
+    SimOptions o;
+    o.expert.idm.time_headway_s = headway;
+    EpisodeCore core(o);
+    core.Begin(nullptr, route, ego, world, 100, 0.0);
+    return core.Expert(world).accel;
+  };
+  EXPECT_LT(accel(2.0), accel(1.0));
+}
+
 }  // namespace
 }  // namespace rdar::sim

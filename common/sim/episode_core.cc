@@ -401,13 +401,12 @@ Action EpisodeCore::Expert(const WorldState& world) const {
   const double v = ego_.speed;
   const double v0 = std::max(1.0, route_.SpeedLimitAt(s_front_));
   // Nearest obstacle ahead along the route: (gap from the front, its speed along the route).
-  double gap = 1e9, v_lead = 0, s0 = e.min_gap_m;
+  double gap = 1e9, v_lead = 0, s0 = e.idm.min_gap_m;
   const double horizon = 80.0;
   for (const AgentState& a : world.agents) {
     if ((a.centre.p - ego_.centre.p).norm() > horizon) continue;
     const auto pr = route_.line.Project(a.centre.p, s_front_ - 2.0, s_front_ + horizon);
-    const double corridor = a.type == scene::kTypePedestrian ? e.pedestrian_corridor_half_width_m : e.corridor_half_width_m;
-    if (pr.s <= s_front_ - 1.0 || std::abs(pr.lateral) > corridor + a.width / 2) continue;
+    if (pr.s <= s_front_ - 1.0 || std::abs(pr.lateral) > e.corridor.HalfWidthFor(a.type == scene::kTypePedestrian, a.width)) continue;
     const double g = pr.s - a.length / 2 - s_front_;
     if (g < gap) {
       gap = g;
@@ -421,33 +420,29 @@ Action EpisodeCore::Expert(const WorldState& world) const {
     const double g = sl.s - s_front_;
     bool hold = false;
     if (c == scene::kCtrlRed) hold = true;
-    if (c == scene::kCtrlYellow) hold = v * v / (2 * std::max(g, 0.1)) < e.comfort_decel_mps2;
+    if (c == scene::kCtrlYellow) hold = HoldsAtYellow(e.idm, v, g);
     if (c == scene::kCtrlStopSign || c == scene::kCtrlAllWayStop) hold = min_speed_in_zone_[ns] >= opt_.events.stop_speed_mps;
     if (hold && g < gap) {
       gap = g;
       v_lead = 0;
-      s0 = 0.5;
+      s0 = kHoldGapM;
     }
   }
   // Right of way: the next junction the front has not entered yet.
   if (const int jn = NextJunctionIndex(); jn >= 0 && e.yield_horizon_s > 0) {
     const JunctionPass& j = route_.junctions[jn];
     const double g = j.s_begin - s_front_;
-    const bool can_stop = v * v / (2 * 1.5 * e.comfort_decel_mps2) <= g + 0.5;
+    const bool can_stop = v * v / (2 * 1.5 * e.idm.comfort_decel_mps2) <= g + 0.5;
     if (g <= kYieldRangeM && can_stop && g < gap &&
         std::any_of(world.agents.begin(), world.agents.end(), [&](const AgentState& a) { return Conflicts(j, a); })) {
       gap = g;
       v_lead = 0;
-      s0 = 0.5;
+      s0 = kHoldGapM;
     }
   }
-  double acc = e.max_accel_mps2 * (1.0 - std::pow(v / v0, 4));
-  if (gap < 1e8) {
-    const double s_star = s0 + std::max(0.0, v * e.time_headway_s + v * (v - v_lead) / (2 * std::sqrt(e.max_accel_mps2 * e.comfort_decel_mps2)));
-    acc -= e.max_accel_mps2 * std::pow(s_star / std::max(gap, 0.1), 2);
-  }
+  const double acc = gap < 1e8 ? IdmAccel(e.idm, v, v0, gap, v_lead, s0) : IdmFreeAccel(e.idm, v, v0);
   Action a;
-  a.accel = std::clamp(acc, std::max(-e.max_decel_mps2, opt_.ego.accel_min_mps2), std::min(e.max_accel_mps2, opt_.ego.accel_max_mps2));
+  a.accel = std::clamp(acc, std::max(-e.max_decel_mps2, opt_.ego.accel_min_mps2), std::min(e.idm.max_accel_mps2, opt_.ego.accel_max_mps2));
   // Near standstill brake exactly to 0 (a label of 0 there let the ego creep on at a few cm/s,
   // e.g. 0.5 m past a red light's line in 12 s, or into the car ahead).
   if (v < 0.5 && a.accel < 0) a.accel = std::max(a.accel, -v / opt_.step_s);

@@ -73,26 +73,20 @@ Status RewardOptions::Validate() const {
 }
 
 Status ExpertOptions::LoadFrom(ConfigSection& s) {
-  RDAR_RETURN_IF_ERROR(s.Read("time_headway_s", &time_headway_s));
-  RDAR_RETURN_IF_ERROR(s.Read("min_gap_m", &min_gap_m));
-  RDAR_RETURN_IF_ERROR(s.Read("max_accel_mps2", &max_accel_mps2));
-  RDAR_RETURN_IF_ERROR(s.Read("comfort_decel_mps2", &comfort_decel_mps2));
+  RDAR_RETURN_IF_ERROR(idm.LoadFrom(s));
   RDAR_RETURN_IF_ERROR(s.Read("max_decel_mps2", &max_decel_mps2));
-  RDAR_RETURN_IF_ERROR(s.Read("corridor_half_width_m", &corridor_half_width_m));
-  RDAR_RETURN_IF_ERROR(s.Read("pedestrian_corridor_half_width_m", &pedestrian_corridor_half_width_m));
+  RDAR_RETURN_IF_ERROR(s.Read("corridor_half_width_m", &corridor.vehicle_m));
+  RDAR_RETURN_IF_ERROR(s.Read("pedestrian_corridor_half_width_m", &corridor.pedestrian_m));
   RDAR_RETURN_IF_ERROR(s.Read("yield_horizon_s", &yield_horizon_s));
   RDAR_RETURN_IF_ERROR(s.Read("yield_min_speed_mps", &yield_min_speed_mps));
   RDAR_RETURN_IF_ERROR(pursuit.LoadFrom(s));
   return s.Finish();
 }
 Status ExpertOptions::Validate() const {
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.time_headway_s", time_headway_s, 0.1, 10));
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.min_gap_m", min_gap_m, 0, 20));
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.max_accel_mps2", max_accel_mps2, 0.1, 10));
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.comfort_decel_mps2", comfort_decel_mps2, 0.1, 10));
+  RDAR_RETURN_IF_ERROR(idm.Validate("sim.expert."));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.max_decel_mps2", max_decel_mps2, 0.1, 15));
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.corridor_half_width_m", corridor_half_width_m, 0.2, 5));
-  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.pedestrian_corridor_half_width_m", pedestrian_corridor_half_width_m, 0.2, 5));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.corridor_half_width_m", corridor.vehicle_m, 0.2, 5));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.pedestrian_corridor_half_width_m", corridor.pedestrian_m, 0.2, 5));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.yield_horizon_s", yield_horizon_s, 0, 20));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.yield_min_speed_mps", yield_min_speed_mps, 0, 20));
   RDAR_RETURN_IF_ERROR(pursuit.Validate("sim.expert."));

@@ -7,7 +7,9 @@
 
 #include "common/core/config.h"
 #include "common/core/status.h"
+#include "common/scene/features.h"
 #include "common/scene/scene_spec.h"
+#include "common/sim/driving_rules.h"
 #include "common/sim/ego_model.h"
 
 namespace rdar::sim {
@@ -62,16 +64,13 @@ struct RewardOptions {
 // longitudinally (towards the speed limit, a leader in the route corridor, and a virtual obstacle at
 // a red/yellow light or an un-served stop line), pure pursuit (PurePursuit) laterally on the route centreline.
 struct ExpertOptions {
-  double time_headway_s = 1.2;
-  double min_gap_m = 2.5;
-  double max_accel_mps2 = 2.0;
-  double comfort_decel_mps2 = 3.0;
+  IdmParams idm;  // keys time_headway_s, min_gap_m, max_accel_mps2, comfort_decel_mps2 of this section
   double max_decel_mps2 = 6.0;
-  double corridor_half_width_m = 1.6;
-  // Pedestrians count as an obstacle only this close to the route (m, + half their width): the
-  // ego's half width plus a margin. The wide car corridor made a pedestrian waiting at a corner of
-  // a tight turn a "leader" (SUMO's driver passes it), and the ego then deadlocked there.
-  double pedestrian_corridor_half_width_m = 1.1;
+  // The path corridor (keys corridor_half_width_m for vehicles, pedestrian_corridor_half_width_m).
+  // Pedestrians count as an obstacle only this close to the route (pedestrian_m + half their
+  // width): the ego's half width plus a margin. The wide car corridor made a pedestrian waiting at
+  // a corner of a tight turn a "leader" (SUMO's driver passes it), and the ego then deadlocked there.
+  scene::CorridorRule corridor;
   // Right of way at junctions (routes with JunctionPass data): before entering a junction the
   // ego yields (stops at its entry) while a vehicle moving faster than yield_min_speed_mps is on
   // an internal lane that crosses or merges with its own, or will enter one within

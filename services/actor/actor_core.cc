@@ -53,11 +53,8 @@ ActorCore::ActorCore(const ActorOptions& options, std::shared_ptr<const rl::Rdar
       next_seq_(static_cast<uint64_t>(std::max<int64_t>(0, clock.UnixNanos() / 1000))) {}
 
 Status ActorCore::SetWeights(const WeightSnapshotData& snapshot) {
-  if (has_weights_ && snapshot.version < version_) {
-    ++stats_.snapshots_refused;
-    return Status::OutOfRange(fmt::format("snapshot v{} is older than the weights in use (v{})", snapshot.version, version_));
-  }
-  Status st = nn::ImportSnapshot(snapshot, &params_);  // checks everything before it copies
+  // Checks everything (architecture, size, checksum, not older than the weights in use) before it copies.
+  Status st = nn::ImportSnapshot(snapshot, &params_, has_weights_ ? std::optional<uint64_t>(version_) : std::nullopt);
   if (!st.ok()) {
     ++stats_.snapshots_refused;
     return st.WithContext(fmt::format("snapshot v{}", snapshot.version));

@@ -54,14 +54,7 @@ class SilentEndpoint final : public EnvEndpoint {
 
 // A sealed snapshot of `p` as the param server would publish it.
 WeightSnapshotData Snap(const nn::Params<float>& p, uint64_t version) {
-  const nn::FlatParams f = nn::ExportFlat(p);
-  WeightSnapshotData s;
-  s.model_name = f.model_name;
-  s.arch_hash = f.arch_hash;
-  s.version = version;
-  s.params = f.params;
-  s.checksum = f.checksum;
-  return s;
+  return nn::ExportSnapshot(p, version);
 }
 
 // Refuses every reset with `refusal` (the kind the DDS endpoint gives a sim_worker's refusal code).

@@ -196,15 +196,9 @@ class LearnerService final : public service::Service {
   }
 
   Status Publish() {
-    const auto flat = learner_->ExportWeights();
-    WeightSnapshotData s;
-    s.model_name = flat.model_name;  // the layout's model type, e.g. "rdar_full_scene"
-    s.arch_hash = flat.arch_hash;
-    s.version = learner_->version();
-    s.params = flat.params;
+    WeightSnapshotData s = learner_->ExportWeights();  // sealed, of the learner's version
     s.producer = name_;
     s.created_unix_ns = SystemClock::Get().UnixNanos();
-    s.Seal();
     transport::SnapshotToMsg(s, &out_);
     RDAR_RETURN_IF_ERROR(submit_->Write(out_, 10.0));
     reporter_->Count("snapshots_out", 1);

@@ -62,9 +62,11 @@ Status ParamStore::Restore(std::vector<std::string>* refusals) {
       if (refusals) refusals->push_back(why);
       continue;
     }
-    if (!model_.empty() && r->model_name != model_) {
+    SnapshotExpectation expect;
+    expect.model_name = model_;
+    if (Status c = CheckSnapshot(*r, expect); !c.ok()) {
       ++counters_.refused_files;
-      const std::string why = fmt::format("refused checkpoint '{}': model '{}' is not '{}'", path, r->model_name, model_);
+      const std::string why = fmt::format("refused checkpoint '{}': {}", path, c.ToString());
       log::Error("{}", why);
       if (refusals) refusals->push_back(why);
       continue;
@@ -97,29 +99,21 @@ Status ParamStore::Submit(const WeightSnapshotData& s) {
     ++counters_.rejected_arch;
     return Status::Mismatch(fmt::format("snapshot refused: model name of {} bytes is not [A-Za-z0-9_.-]{{1,128}}", s.model_name.size()));
   }
-  Status v = s.Verify();
+  // The first snapshot pins the model, architecture and size; each later one must be newer.
+  SnapshotExpectation expect;
+  expect.model_name = model_;
+  if (latest_) {
+    expect.arch_hash = arch_;
+    expect.num_params = latest_->params.size();
+    expect.newer_than = latest_->version;
+  }
+  Status v = CheckSnapshot(s, expect);
   if (!v.ok()) {
-    ++counters_.rejected_checksum;
+    const std::string reason = SnapshotRefusalReason(v, s.params.size(), expect.num_params);
+    ++(reason == "size" ? counters_.rejected_size : reason == "checksum" ? counters_.rejected_checksum
+                                                  : reason == "version"  ? counters_.rejected_stale
+                                                                         : counters_.rejected_arch);
     return v;
-  }
-  if (!model_.empty() && s.model_name != model_) {
-    ++counters_.rejected_arch;
-    return Status::Mismatch(fmt::format("snapshot of model '{}' refused: this server holds '{}'", s.model_name, model_));
-  }
-  if (latest_ && s.arch_hash != arch_) {
-    ++counters_.rejected_arch;
-    return Status::Mismatch(fmt::format("snapshot '{}' v{} refused: architecture hash {:016x}, expected {:016x}",
-                                        s.model_name, s.version, s.arch_hash, arch_));
-  }
-  if (latest_ && s.params.size() != latest_->params.size()) {
-    ++counters_.rejected_size;
-    return Status::Mismatch(fmt::format("snapshot '{}' v{} refused: {} parameters, expected {} (truncated?)", s.model_name,
-                                        s.version, s.params.size(), latest_->params.size()));
-  }
-  if (latest_ && s.version <= latest_->version) {
-    ++counters_.rejected_stale;
-    return Status::OutOfRange(fmt::format("snapshot '{}' v{} refused: not newer than v{}", s.model_name, s.version,
-                                          latest_->version));
   }
   Status w = WriteSnapshotFile(CheckpointPath(s.model_name, s.version), s);
   if (!w.ok()) {

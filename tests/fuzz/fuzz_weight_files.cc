@@ -1,5 +1,5 @@
 // Fuzz target: the weight files read from disk — the parameter server's checkpoints (RDARWTS1,
-// ReadSnapshotFile), parameter files (RDARPRM1, nn::LoadParams), the learner's Adam state, and
+// ReadSnapshotFile), parameter files (nn::LoadParams: RDARWTS1 or the older RDARPRM1), the learner's Adam state, and
 // the RDAR model file loader of rdar_eval / the evaluator (RdarScorer::LoadWeightsFile, both
 // formats). Byte 0: odd = repair the trailing checksum, (byte 0 / 2) % 4 picks the decoder.
 #include "common/eval/scorer.h"

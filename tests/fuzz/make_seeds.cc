@@ -5,6 +5,7 @@
 
 #include <fastdds/rtps/common/SerializedPayload.h>
 
+#include "common/core/files.h"
 #include "common/core/weights.h"
 #include "common/driving/dataset.h"
 #include "common/driving/policy_model.h"
@@ -32,7 +33,7 @@ void Put(const std::string& harness, const std::string& name, const std::vector<
   f.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
 }
 std::vector<uint8_t> FileBytes(const std::string& p) {
-  auto b = nn::ReadFileBytes(p);
+  auto b = ReadFileBytes(p);
   if (!b.ok()) std::abort();
   return *b;
 }
@@ -79,12 +80,8 @@ int main(int argc, char** argv) {
     Put("fuzz_trajectory", "genuine_" + std::to_string(seed), Cdr<msg::TrajectoryPubSubType>(m));
   }
   // Snapshots: the learner's weights, sealed; and one with a wrong checksum.
-  const auto flat = (*learner)->ExportWeights();
-  WeightSnapshotData s;
-  s.model_name = flat.model_name;
-  s.arch_hash = flat.arch_hash;
+  WeightSnapshotData s = (*learner)->ExportWeights();
   s.version = 7;
-  s.params = flat.params;
   s.producer = "learner/0";
   s.Seal();
   msg::WeightSnapshot sm;

@@ -58,7 +58,7 @@ TEST(EvaluatorHotReload, NewSnapshotIsUsedFromTheNextEpisodeNeverMidEpisode) {
   auto part = transport::Participant::Create(ex, "test").value();
   auto w = part->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights, transport::profiles::kWeightsWriter).value();
   auto publish = [&](uint64_t v) {
-    auto flat = nn::ExportFlat(model->InitParams());
+    auto flat = nn::ExportSnapshot(model->InitParams());
     for (auto& x : flat.params) x *= 1.0f + 0.01f * v;  // distinct weights per version
     auto s = transport::MakeSnapshot(flat.model_name, flat.arch_hash, v, flat.params, "test", SystemClock::Get().UnixNanos());
     ASSERT_TRUE(w->Write(s).ok());

@@ -219,13 +219,8 @@ int main(int argc, char** argv) {
   if (have_snap) {
     snap = transport::SnapshotFromMsg(base_snap);
   } else {
-    const auto flat = nn::ExportFlat((*model)->InitParams());
-    snap.model_name = flat.model_name;
-    snap.arch_hash = flat.arch_hash;
-    snap.params = flat.params;
-    snap.version = 1;
+    snap = nn::ExportSnapshot((*model)->InitParams(), 1);
     snap.producer = "learner/0";
-    snap.Seal();
   }
 
   msg::Trajectory out;

@@ -32,11 +32,21 @@ int main(int argc, char** argv) {
   tools::DieIf(tools::LoadToolConfig(config, {"sim", "model", "train"},
                                      [&](const std::string& n, ConfigSection& s) -> Status {
                                        if (n == "sim") return LoadAndValidate(s, &so);
-                                       if (n == "model") return LoadAndValidate(s, &mo);
+                                       if (n == "model") {
+                                         // One place for the driving rules: sim.expert (the labels' rule).
+                                         for (const char* k : {"idm", "corridor_vehicle_m", "corridor_pedestrian_m"})
+                                           if (s.Has(k))
+                                             return s.Invalid(k, "the driving rules come from sim.expert (time_headway_s, min_gap_m, "
+                                                                 "max_accel_mps2, comfort_decel_mps2, corridor_half_width_m, "
+                                                                 "pedestrian_corridor_half_width_m); set them there");
+                                         return LoadAndValidate(s, &mo);
+                                       }
                                        return LoadAndValidate(s, &to);
                                      }),
                "config");
   if (epochs > 0) to.epochs = epochs;
+  mo.idm = so.expert.idm;
+  mo.corridor = so.expert.corridor;
   tools::DieIf(to.Validate(), "options");
   nn::TuneAllocatorForLargeTensors();
 
@@ -59,7 +69,14 @@ int main(int argc, char** argv) {
     auto p = LoadNeuralDrivingPolicy(init_path, so.scene);
     tools::DieIf(p.status(), "init model");
     init = (*p)->params();
-    auto m = DrivingModel::Create((*p)->model().options(), so.scene);
+    const DrivingModelOptions& io = (*p)->model().options();
+    if (!(io.idm == so.expert.idm) || !(io.corridor == so.expert.corridor))
+      tools::DieIf(Status::Mismatch(fmt::format("--init {}: its driving rules ({}; corridor {} / {} m) differ from sim.expert's "
+                                                "({}; corridor {} / {} m): the features would follow another rule than the labels",
+                                                init_path, io.idm.ToString(), io.corridor.vehicle_m, io.corridor.pedestrian_m,
+                                                so.expert.idm.ToString(), so.expert.corridor.vehicle_m, so.expert.corridor.pedestrian_m)),
+                   "init model");
+    auto m = DrivingModel::Create(io, so.scene);
     tools::DieIf(m.status(), "model");
     model = *m;
   } else {
