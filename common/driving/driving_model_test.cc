@@ -1,7 +1,7 @@
 // π^D model: masked agents have no influence (bit-identical outputs), visible agents do, gradients
 // match finite differences, the action space encodes/decodes labels, the frozen file round-trips
 // and damaged files are refused.
-#include "common/driving/policy_model.h"
+#include "common/driving/policy_file.h"
 
 #include <cmath>
 #include <cstring>

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "common/driving/policy_file.h"
 #include "common/driving/rollout.h"
 #include "common/sim/fake_simulator.h"
 

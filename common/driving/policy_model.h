@@ -1,4 +1,4 @@
-// The learned frozen driving policy π^D (issue 5): a token transformer over ego, agent, road and
+// The learned frozen driving policy π^D: a token transformer over ego, agent, road and
 // route tokens that outputs a categorical distribution over (acceleration bin × curvature-offset
 // bin) actions. The curvature of an action is relative to a pure-pursuit reference curvature
 // computed from the scene's route ahead (ReferenceCurvature), so "follow the lane" is one action.
@@ -17,93 +17,19 @@
 #include <string>
 #include <vector>
 
-#include "common/core/config.h"
 #include "common/core/status.h"
 #include "common/driving/driving_policy.h"
+#include "common/driving/interaction_features.h"
+#include "common/driving/model_options.h"
 #include "common/nn/nn.h"
 #include "common/scene/features.h"
 #include "common/scene/scene_spec.h"
-#include "common/sim/driving_rules.h"
 
 namespace rdar::driving {
-
-// The discrete action set and the label encoding. Units: m/s², 1/m.
-struct ActionSpaceOptions {
-  std::vector<double> accel_bins = {-7.0, -4.5, -3.0, -2.0, -1.2, -0.6, 0.0, 0.4, 0.8, 1.3, 1.9, 2.6};  // m/s², increasing
-  std::vector<double> curvature_offsets = {-0.1, -0.04, -0.015, 0.0, 0.015, 0.04, 0.1};  // 1/m added to κ_ref, increasing
-  // The reference curvature's lateral law (common/sim/ego_model.h): the same as the expert's, so
-  // "follow the lane" is the zero offset. Keys lookahead_min_m, lookahead_time_s in this section.
-  sim::PurePursuit pursuit;
-  double max_abs_curvature = 0.45;   // |κ| of an action is clipped to this (1/m; ego limit is 0.5)
-  Status LoadFrom(ConfigSection& s);
-  Status Validate() const;
-};
-
-// Pure-pursuit curvature (1/m, sim::PurePursuit) from the box centre to the point one lookahead
-// ahead of the centre on the scene's route (ego frame; route point 0 is at the front bumper, the
-// route is Catmull-Rom densified), clipped to max_abs_curvature; 0 without route.
-double ReferenceCurvature(const scene::Scene& scene, const ActionSpaceOptions& a);
-
-// Architecture and behaviour options of the network.
-struct DrivingModelOptions {
-  int d_model = 48;        // token width
-  int heads = 4;           // attention heads; must divide d_model
-  int mlp_hidden = 96;     // hidden width of the transformer MLPs
-  int self_blocks = 1;     // self-attention blocks over [ego | agents | road | route]
-  int head_hidden = 96;    // hidden width of the action head
-  uint64_t init_seed = 1;  // parameter initialisation seed
-  std::string choice = "mode";  // "mode" | "sample": how a driver turns the distribution into an action
-  // How the chosen bin becomes an action: "bin" = its accel and curvature offset; "local_mean" =
-  // the probability-weighted mean of the accel bins and of the curvature offsets in the 3×3
-  // neighbourhood of the chosen bin. Labels are two-hot encoded between neighbouring bins, so a
-  // sharp distribution recovers the continuous label instead of snapping to a bin (the curvature
-  // offsets are 0.015–0.06 1/m apart: one bin of steering error held through a turn drifts the
-  // ego ~0.5 m towards the inside). The distribution itself is the same either way.
-  std::string decode = "local_mean";
-  // The driving rules of the interaction features, stored in the model file with every other
-  // option: which agents are on the ego's path (m) and the IDM law (map `idm`). rdar_drive_train
-  // copies both from sim.expert, so the features follow the rule the expert's labels follow.
-  scene::CorridorRule corridor;
-  sim::IdmParams idm;
-  ActionSpaceOptions actions;
-  Status LoadFrom(ConfigSection& s);
-  Status Validate() const;
-  // YAML text of every field (stored in the model file; LoadFrom of it gives the same options).
-  std::string ToYaml() const;
-};
-
-// Largest |curvature| (1/m) of the scene's route between s0 and s1 m ahead of the front bumper
-// (turning angle between consecutive route segments / their spacing).
-double RouteCurvatureAhead(const scene::Scene& scene, double s0, double s1);
 
 // Extra per-agent features appended to the scene's: the route-relative features of the scene's
 // feature table (scene::AgentRouteFeature), scaled as the table says.
 constexpr int kAgentExtra = scene::kAgentRouteDim;
-
-// Extra ego features describing the interaction with the VISIBLE agents only (absent slots are
-// never read, so masking semantics stay exact), mirroring the expert's leader search:
-//  leader = nearest visible agent in the route corridor ahead (arc length > −1 m, |lateral| <
-//  1.6 m + half its width): has-leader flag, gap along the route /20 (capped at 80 m), its speed
-//  along the route /10, closing speed /10, inverse time-to-collision (1/s, ≤ 2), the IDM
-//  acceleration towards it /3 (speed limit as desired speed; free-road value without leader),
-//  the deceleration needed to match its speed before the gap closes /5 (≤ 2);
-//  crossing = nearest visible agent 0–40 m ahead outside the corridor whose lateral motion
-//  brings it into the corridor within 3 s: flag, arc length /20, time to enter /3;
-//  stop line = the next line the expert would hold at (red, yellow, or a stop sign the ego has
-//  not yet stopped for; from the ego features, not agents): flag, deceleration needed to stop
-//  0.5 m before it /5 (≤ 2), the IDM acceleration towards it as a standing obstacle /3;
-//  right of way = a visible agent flagged kAgConflict while the next junction's entry is within
-//  sim::kYieldRangeM (40 m) ahead: flag, deceleration needed to stop at the entry /5 (≤ 2), IDM towards the entry /3.
-constexpr int kEgoInteraction = 16;
-struct InteractionFeatures {
-  float v[kEgoInteraction] = {};
-  // Diagnostics (not model inputs): slots of the leader / crossing agent (-1: none) and the
-  // leader's signed lateral offset from the route, m.
-  int leader_slot = -1, cross_slot = -1;
-  float leader_lat = 0;
-};
-InteractionFeatures ComputeInteractionFeatures(const scene::Scene& scene, const scene::CorridorRule& corridor = {},
-                                               const sim::IdmParams& idm = {});
 
 // A batch of B scenes as network inputs (nn token conventions): present agents / road rows only,
 // padded to the batch maximum (≥ 1), features scaled to O(1).
@@ -205,18 +131,5 @@ class NeuralDrivingPolicy final : public DrivingPolicy {
   std::shared_ptr<const DrivingModel> model_;
   nn::Params<float> params_;
 };
-
-// Frozen model file (little-endian): "RDARPID1", u32 format 1, u32 len + options YAML
-// (DrivingModelOptions::ToYaml), u64 scene-spec hash, then a WeightSnapshotData body as in
-// common/core/weights.h (model name "driving_policy", arch hash, params, params checksum), and a
-// final u64 Checksum64 of every preceding byte. Written atomically (tmp + rename).
-Status SaveDrivingPolicy(const DrivingModel& model, const nn::Params<float>& params, const std::string& path);
-// NotFound / IoError / Corruption (bad magic, truncated, checksum) / Mismatch (scene spec or
-// architecture differs from the options stored in the file). `spec` is the spec the caller
-// will feed (default spec when omitted).
-Result<std::shared_ptr<const NeuralDrivingPolicy>> LoadNeuralDrivingPolicy(const std::string& path,
-                                                                          const scene::SceneSpec& spec = {});
-// The seam-level loader the actor, evaluator and tools use.
-Result<std::shared_ptr<const DrivingPolicy>> LoadDrivingPolicy(const std::string& path, const scene::SceneSpec& spec = {});
 
 }  // namespace rdar::driving

@@ -4,7 +4,7 @@
 
 #include <fmt/format.h>
 
-#include "common/driving/policy_model.h"
+#include "common/driving/policy_file.h"
 
 namespace rdar::eval {
 

@@ -1,6 +1,6 @@
 // Fuzz target: the frozen π^D model file (RDARPID1, LoadDrivingPolicy) the actor, evaluator and
 // tools load, including its embedded options YAML. Byte 0: odd = repair the trailing checksum.
-#include "common/driving/policy_model.h"
+#include "common/driving/policy_file.h"
 #include "tests/fuzz/fuzz_common.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

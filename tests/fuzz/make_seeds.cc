@@ -8,7 +8,7 @@
 #include "common/core/files.h"
 #include "common/core/weights.h"
 #include "common/driving/dataset.h"
-#include "common/driving/policy_model.h"
+#include "common/driving/policy_file.h"
 #include "common/eval/runner.h"
 #include "common/nn/adam.h"
 #include "common/nn/params.h"

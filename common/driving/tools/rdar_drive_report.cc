@@ -17,7 +17,7 @@
 #include <fmt/format.h>
 
 #include "common/core/log.h"
-#include "common/driving/policy_model.h"
+#include "common/driving/policy_file.h"
 #include "common/driving/rollout.h"
 #include "common/driving/tools/tool_util.h"
 #include "common/sim/scenario_gen.h"

@@ -8,7 +8,7 @@
 
 #include "common/core/config.h"
 #include "common/core/status.h"
-#include "common/driving/policy_model.h"
+#include "common/driving/policy_file.h"
 #include "common/driving/trainer.h"
 #include "common/sim/sim_options.h"
 
