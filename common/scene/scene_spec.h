@@ -1,4 +1,4 @@
-// The one scene specification (DESIGN.md §3): tensor sizes and feature layouts shared by the IDL
+// The one scene specification: tensor sizes and feature layouts shared by the IDL
 // messages, the simulator's observation extraction and every model's input dimensions. A Scene
 // is one step's fixed-size, masked tensors, stored row-major in flat float vectors so that IDL
 // conversion is a copy and models can Eigen::Map it. Plain values; no internal synchronisation.

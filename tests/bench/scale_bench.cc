@@ -1,4 +1,4 @@
-// Scale benchmark (issue 19, docs/scale_plan.md): what one parameter server and one learner cost as
+// Scale benchmark (docs/scale_plan.md): what one parameter server and one learner cost as
 // readers are added, measured on this machine in one run. For 2, 8, 16 and 32 reader participants
 // (rdar_dds_peer processes on loopback) it measures the discovery traffic until every reader
 // matched the snapshot writer, the steady background traffic (participant announcements,

@@ -1,4 +1,4 @@
-// Prometheus (issue 19): a real Prometheus server (Debian's `prometheus`) on loopback scrapes the
+// Prometheus: a real Prometheus server (Debian's `prometheus`) on loopback scrapes the
 // monitor's /metrics endpoint while an experiment with fake simulators runs; its HTTP API must
 // return env_steps_total > 0 for every sim_worker and process_uptime_seconds / health_state for
 // every process, labelled role/id/host. Skips when /usr/bin/prometheus is absent.

@@ -1,4 +1,4 @@
-// Cyclone DDS reads our topics (issue 19): while an experiment with fake simulators runs (Fast DDS),
+// Cyclone DDS reads our topics: while an experiment with fake simulators runs (Fast DDS),
 // rdar_cyclone_reader — Eclipse Cyclone DDS with types from its own idlc and the same
 // idl/rdar.idl — must decode Throughput and Health from every process and an EvalReport, with
 // field values that only a correct decoding gives (each sample's pid is the real pid of the

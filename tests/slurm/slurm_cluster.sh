@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A throwaway Slurm cluster on this machine for tests (issue 19): munged, slurmctld and N slurmd,
+# A throwaway Slurm cluster on this machine for tests: munged, slurmctld and N slurmd,
 # each slurmd in its own network namespace ("host") with its own address on a private bridge that
 # lives in a hub namespace the script also creates; nothing is added to the root namespace's
 # network. Follows ../shared/notes/slurm.md (nsenter, not `ip netns exec`; bf_interval=1; one

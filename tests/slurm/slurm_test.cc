@@ -1,4 +1,4 @@
-// deploy/rdar start --slurm on a real, throwaway Slurm cluster (issue 19): slurm_cluster.sh brings
+// deploy/rdar start --slurm on a real, throwaway Slurm cluster: slurm_cluster.sh brings
 // up munged, slurmctld and three slurmd, each in its own network namespace ("host") with its own
 // address; the experiment (fake simulators) is submitted as one heterogeneous job from one command.
 // The test sees the learner's updates advance and every actor and sim_worker step, SIGKILLs a

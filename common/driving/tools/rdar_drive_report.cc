@@ -1,7 +1,9 @@
 // rdar_drive_report: closed-loop quality report of π^D on the EVAL scenario seeds: every eval
 // (scenario, seed) is run three times — the log (SUMO's driver), π^D with every agent visible, and
 // π^D with a random k agents visible each step — and the paper's Table 1 metrics are reported with counts
-// and 95 % intervals (all episodes and the dense subset), with the issue-5 acceptance checks.
+// and 95 % intervals (all episodes and the dense subset), with acceptance checks of a
+// usable π^D (collisions and violations within 2 points of the log, progress within 15 %, hiding
+// agents at random costs collisions).
 // Writes <out>/report.md, <out>/episodes.csv. Thin main over common/driving/rollout.h.
 #include <algorithm>
 #include <chrono>
