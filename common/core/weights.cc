@@ -1,6 +1,8 @@
 #include "common/core/weights.h"
 
+#include <algorithm>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <iterator>
 
@@ -120,6 +122,26 @@ Status CheckSnapshot(const WeightSnapshotData& s, const SnapshotExpectation& e) 
   if (e.at_least && s.version < *e.at_least)
     return Status::OutOfRange(fmt::format("{} refused: older than v{} in use", who(), *e.at_least));
   return Status::Ok();
+}
+
+std::string SnapshotFileName(const std::string& model, uint64_t version) { return fmt::format("{}-v{:012d}.rdarw", model, version); }
+
+std::vector<SnapshotFile> ListSnapshotFiles(const std::string& dir, const std::string& model) {
+  std::vector<SnapshotFile> out;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    const auto v = name.rfind("-v");
+    if (e.path().extension() != ".rdarw" || v == std::string::npos || v == 0) continue;
+    const std::string digits = name.substr(v + 2, name.size() - v - 2 - 6);  // between "-v" and ".rdarw"
+    if (digits.empty() || digits.size() > 19 || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    SnapshotFile f{name.substr(0, v), std::stoull(digits), e.path().string()};
+    if (model.empty() || f.model == model) out.push_back(std::move(f));
+  }
+  std::sort(out.begin(), out.end(), [](const SnapshotFile& a, const SnapshotFile& b) {
+    return a.version != b.version ? a.version > b.version : a.path < b.path;
+  });
+  return out;
 }
 
 const char* SnapshotRefusalReason(const Status& refusal, size_t got_params, size_t expected_params) {

@@ -64,4 +64,16 @@ Status WriteSnapshotFile(const std::string& path, const WeightSnapshotData& s, D
 // version 0). NotFound / IoError / Corruption (bad magic, truncated, either checksum).
 Result<WeightSnapshotData> ReadSnapshotFile(const std::string& path);
 
+// A snapshot file in a folder of them (the parameter server's checkpoints, a run's weights):
+// "<model>-v<version, 12 digits>.rdarw".
+struct SnapshotFile {
+  std::string model;
+  uint64_t version = 0;
+  std::string path;
+};
+std::string SnapshotFileName(const std::string& model, uint64_t version);
+// The snapshot files of `dir` (only those of `model` when it is not empty), newest version
+// first. Names that do not parse are skipped; a missing folder has none. Contents are not read.
+std::vector<SnapshotFile> ListSnapshotFiles(const std::string& dir, const std::string& model = "");
+
 }  // namespace rdar

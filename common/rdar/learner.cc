@@ -237,6 +237,15 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
   return st;
 }
 
+Status Learner::CheckNotBehind(const std::string& dir, const std::string& served_dir) const {
+  const auto served = ListSnapshotFiles(served_dir, model_->layout()->model_type());
+  if (served.empty() || served.front().version <= version_) return Status::Ok();
+  return Status::Aborted(fmt::format(
+      "the learner's checkpoint folder '{}' resumes '{}' at v{}, but the parameter server's folder '{}' already serves v{} ({}): "
+      "restore the learner's checkpoint of that run, or move '{}' away to train anew",
+      dir, model_->layout()->model_type(), version_, served_dir, served.front().version, served.front().path, served_dir));
+}
+
 Status Learner::ImportWeights(const WeightSnapshotData& snapshot, uint64_t version) {
   RDAR_RETURN_IF_ERROR(nn::ImportSnapshot(snapshot, &params_));
   version_ = version;

@@ -102,6 +102,12 @@ class Learner {
   // damaged file, NotFound when there is no checkpoint.
   Status LoadCheckpoint(const std::string& dir);
   static std::string CheckpointMarker(const std::string& dir) { return dir + "/learner.ckpt"; }
+  // Refuses to train from a resume point behind the weights already served: Aborted when the
+  // snapshot folder `served_dir` (the parameter server's checkpoints) holds this model at a
+  // version newer than the learner's (its own checkpoint in `dir` was lost or replaced while the
+  // parameter server kept its own). Every actor would refuse its snapshots as regressions and it
+  // every trajectory as "from the future"; the message names both folders and the two ways out.
+  Status CheckNotBehind(const std::string& dir, const std::string& served_dir) const;
 
   const RdarModel& model() const { return *model_; }
   std::shared_ptr<const RdarModel> model_ptr() const { return model_; }

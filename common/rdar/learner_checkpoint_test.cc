@@ -56,6 +56,36 @@ TEST(LearnerCheckpoint, RestartResumesWeightsOptimizerAndVersion) {
 // A marker whose checksum is right but whose counters are missing or not numbers, or whose file
 // names leave the folder, is Corruption (found by the fuzz_learner_checkpoint harness: an
 // uncaught std::invalid_argument aborted the learner at start).
+// A learner that lost its checkpoint while the parameter server kept newer snapshots refuses to
+// start behind them; at or ahead of them, or with another model's snapshots there, it starts.
+TEST(LearnerCheckpoint, RefusesToResumeBehindTheServedWeights) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  ModelOptions mo;
+  mo.arch = "agent_encoder";
+  mo.d_model = 16;
+  mo.heads = 2;
+  mo.mlp_hidden = 16;
+  mo.head_hidden = 16;
+  auto l = Learner::Create(LearnerOptions{}, mo, spec).value();
+  const std::string dir = ::testing::TempDir() + "/learner_behind_" + std::to_string(::getpid());
+  const std::string served = dir + "/weights";
+  std::filesystem::remove_all(dir);
+  EXPECT_TRUE(l->CheckNotBehind(dir + "/learner", served).ok()) << "no folder: nothing served";
+  WeightSnapshotData s = l->ExportWeights();
+  s.version = 57;
+  ASSERT_TRUE(WriteSnapshotFile(served + "/" + SnapshotFileName("other_model", 99), s).ok());
+  EXPECT_TRUE(l->CheckNotBehind(dir + "/learner", served).ok()) << "another model's snapshots do not count";
+  ASSERT_TRUE(WriteSnapshotFile(served + "/" + SnapshotFileName(s.model_name, 57), s).ok());
+  const Status st = l->CheckNotBehind(dir + "/learner", served);
+  EXPECT_TRUE(st.IsAborted()) << st;
+  EXPECT_NE(st.message().find(dir + "/learner"), std::string::npos) << st;
+  EXPECT_NE(st.message().find(served), std::string::npos) << st;
+  EXPECT_NE(st.message().find("v57"), std::string::npos) << st;
+  ASSERT_TRUE(l->ImportWeights(s, 57).ok());
+  EXPECT_TRUE(l->CheckNotBehind(dir + "/learner", served).ok()) << "at the served version";
+  std::filesystem::remove_all(dir);
+}
+
 TEST(LearnerCheckpoint, MalformedMarkerWithValidChecksumIsCorruption) {
   scene::SceneSpec spec = testing::SmallSpec(6);
   ModelOptions mo;

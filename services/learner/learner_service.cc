@@ -74,9 +74,22 @@ class LearnerService final : public service::Service {
       svc->opt_.checkpoint_dir = (std::filesystem::path(ctx.experiment.run_dir) / "learner").string();
     }
     RDAR_ASSIGN_OR_RETURN(svc->learner_, rl::Learner::Create(core, rdar.model, ctx.scene));
-    if (std::filesystem::exists(rl::Learner::CheckpointMarker(svc->opt_.checkpoint_dir))) {
+    const bool resumed = std::filesystem::exists(rl::Learner::CheckpointMarker(svc->opt_.checkpoint_dir));
+    if (resumed) {
       RDAR_RETURN_IF_ERROR(svc->learner_->LoadCheckpoint(svc->opt_.checkpoint_dir));
       log::Info("resumed from checkpoint '{}' at version {}", svc->opt_.checkpoint_dir, svc->learner_->version());
+    }
+    // The parameter server's folder, as it resolves it (a folder on another host is not seen).
+    std::string served_dir = (std::filesystem::path(ctx.experiment.run_dir) / "weights").string();
+    if (ctx.root && ctx.root->Has("param_server")) {
+      RDAR_ASSIGN_OR_RETURN(ConfigSection ps, ctx.root->Section("param_server"));
+      RDAR_RETURN_IF_ERROR(ps.Read("checkpoint_dir", &served_dir));
+    }
+    // Behind the served weights is an operator error (a lost or replaced learner folder) unless
+    // versions were published without a checkpoint (checkpoint_on_publish off: a kill loses them).
+    if (Status behind = svc->learner_->CheckNotBehind(svc->opt_.checkpoint_dir, served_dir); !behind.ok()) {
+      if (resumed && !svc->opt_.checkpoint_on_publish) log::Warn("{} (versions published after the last checkpoint were lost)", behind.ToString());
+      else return behind;
     }
     svc->name_ = ctx.name();
     RDAR_ASSIGN_OR_RETURN(svc->participant_, transport::Participant::Create(ctx.experiment, ctx.name()));

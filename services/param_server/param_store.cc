@@ -29,31 +29,13 @@ Status ParamStoreOptions::Validate() const {
 ParamStore::ParamStore(ParamStoreOptions options) : options_(std::move(options)), model_(options_.model_name) {}
 
 std::string ParamStore::CheckpointPath(const std::string& model, uint64_t version) const {
-  return (fs::path(options_.checkpoint_dir) / fmt::format("{}-v{:012d}.rdarw", model, version)).string();
+  return (fs::path(options_.checkpoint_dir) / SnapshotFileName(model, version)).string();
 }
-
-namespace {
-// (version, path) of the checkpoint files in `dir`, newest first.
-std::vector<std::pair<uint64_t, std::string>> ListCheckpoints(const std::string& dir) {
-  std::vector<std::pair<uint64_t, std::string>> out;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(dir, ec)) {
-    const std::string name = e.path().filename().string();
-    const auto v = name.rfind("-v");
-    if (e.path().extension() != ".rdarw" || v == std::string::npos) continue;
-    try {
-      out.emplace_back(std::stoull(name.substr(v + 2)), e.path().string());
-    } catch (...) {
-    }
-  }
-  std::sort(out.begin(), out.end(), [](auto& a, auto& b) { return a.first > b.first; });
-  return out;
-}
-}  // namespace
 
 Status ParamStore::Restore(std::vector<std::string>* refusals) {
   std::lock_guard<std::mutex> l(mu_);
-  for (const auto& [version, path] : ListCheckpoints(options_.checkpoint_dir)) {
+  for (const SnapshotFile& file : ListSnapshotFiles(options_.checkpoint_dir)) {
+    const std::string& path = file.path;
     auto r = ReadSnapshotFile(path);
     if (!r.ok()) {
       ++counters_.refused_files;
@@ -130,11 +112,11 @@ Status ParamStore::Submit(const WeightSnapshotData& s) {
 }
 
 Status ParamStore::Prune() {
-  auto files = ListCheckpoints(options_.checkpoint_dir);
+  const auto files = ListSnapshotFiles(options_.checkpoint_dir);
   for (size_t i = options_.keep_checkpoints; i < files.size(); ++i) {
     std::error_code ec;
-    fs::remove(files[i].second, ec);
-    if (ec) return Status::IoError(fmt::format("cannot remove old checkpoint '{}': {}", files[i].second, ec.message()));
+    fs::remove(files[i].path, ec);
+    if (ec) return Status::IoError(fmt::format("cannot remove old checkpoint '{}': {}", files[i].path, ec.message()));
   }
   return Status::Ok();
 }
