@@ -5,6 +5,11 @@ rdar_library(rdar_sim_core
 rdar_test(sim_core_test SOURCES geometry_test.cc core_test.cc fake_simulator_test.cc DEPS rdar_sim_core)
 
 if(RDAR_WITH_SUMO)
-  rdar_library(rdar_sim_sumo SOURCES sumo_simulator.cc sumo_road_geometry.cc scenario_files.cc city_demand.cc scenario_gen.cc DEPS rdar_sim_core SUMO::libsumocpp)
+  rdar_library(rdar_sim_sumo
+    SOURCES sumo_simulator.cc sumo_options.cc sumo_home.cc state_store.cc warm_start.cc command_runner.cc extra_demand.cc
+            sumo_road_geometry.cc scenario_files.cc city_demand.cc scenario_gen.cc
+    DEPS rdar_sim_core SUMO::libsumocpp)
   rdar_test(sim_sumo_test SOURCES sumo_simulator_test.cc DEPS rdar_sim_sumo TIMEOUT 1500)
+  # The warm-start cache and the extra-demand generation through their seams (fakes, no SUMO run).
+  rdar_test(sim_seams_test SOURCES warm_start_test.cc extra_demand_test.cc DEPS rdar_sim_sumo)
 endif()

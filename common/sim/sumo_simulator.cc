@@ -5,23 +5,16 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
-#include <regex>
-#include <sstream>
 
-#include <cerrno>
-#include <fcntl.h>
-#include <sys/file.h>
-#include <unistd.h>
 
 #include <fmt/format.h>
 #include <libsumo/libsumo.h>
 
-#include "common/core/hash.h"
 #include "common/core/log.h"
-#include "common/sim/city_demand.h"
 #include "common/sim/scenario_files.h"
+#include "common/sim/sumo_home.h"
 #include "common/sim/sumo_road_geometry.h"
+#include "common/sim/warm_start.h"
 
 namespace rdar::sim {
 namespace fs = std::filesystem;
@@ -64,86 +57,12 @@ scene::AgentType ClassToType(const std::string& vclass) {
   return scene::kTypeCar;
 }
 
-std::string ReadText(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
-
 std::string EdgeOfLane(const std::string& lane) {
   const auto p = lane.rfind('_');
   return p == std::string::npos ? lane : lane.substr(0, p);
 }
 
-// An exclusive flock on `path` (created if missing) for the lifetime of the object; closing the
-// descriptor (also by process death) releases it. Serialises cache writers across processes.
-class FileLock {
- public:
-  static Result<std::unique_ptr<FileLock>> Acquire(const std::string& path) {
-    std::error_code ec;
-    fs::create_directories(fs::path(path).parent_path(), ec);
-    const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-    if (fd < 0) return Status::IoError(fmt::format("state cache: cannot open lock file '{}'", path));
-    auto lock = std::unique_ptr<FileLock>(new FileLock(fd));
-    while (::flock(fd, LOCK_EX) != 0)
-      if (errno != EINTR) return Status::IoError(fmt::format("state cache: cannot lock '{}'", path));
-    return lock;
-  }
-  ~FileLock() { ::close(fd_); }
-  FileLock(const FileLock&) = delete;
-  FileLock& operator=(const FileLock&) = delete;
-
- private:
-  explicit FileLock(int fd) : fd_(fd) {}
-  int fd_;
-};
-
-// saveState into `file` atomically: a temporary name, then rename (readers never see a partial file).
-Status SaveStateFile(const std::string& file) {
-  std::error_code ec;
-  fs::create_directories(fs::path(file).parent_path(), ec);
-  const std::string tmp = fmt::format("{}.tmp-{}", file, static_cast<long>(::getpid()));
-  libsumo::Simulation::saveState(tmp);
-  fs::rename(tmp, file, ec);
-  if (ec) return Status::IoError(fmt::format("state cache: rename '{}' → '{}': {}", tmp, file, ec.message()));
-  return Status::Ok();
-}
-
 }  // namespace
-
-void SumoOptions::DefaultStateCacheDir(const std::string& folder) {
-  if (state_cache_dir.empty()) state_cache_dir = (fs::absolute(folder) / "state_cache").string();
-}
-
-Status SumoOptions::LoadFrom(ConfigSection& s) {
-  RDAR_RETURN_IF_ERROR(s.Read("time_to_teleport_s", &time_to_teleport_s));
-  RDAR_RETURN_IF_ERROR(s.Read("extra_args", &extra_args));
-  RDAR_RETURN_IF_ERROR(s.Read("quiet", &quiet));
-  RDAR_RETURN_IF_ERROR(s.Read("state_cache_dir", &state_cache_dir));
-  RDAR_RETURN_IF_ERROR(s.Read("warmup_checkpoint_s", &warmup_checkpoint_s));
-  RDAR_RETURN_IF_ERROR(s.Read("warmup_chains", &warmup_chains));
-  RDAR_RETURN_IF_ERROR(s.Read("start_on_checkpoints", &start_on_checkpoints));
-  RDAR_RETURN_IF_ERROR(s.Read("read_radius_m", &read_radius_m));
-  RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
-  RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
-  RDAR_RETURN_IF_ERROR(s.Read("extra_car_period_s", &extra_car_period_s));
-  RDAR_RETURN_IF_ERROR(s.Read("extra_bus_period_s", &extra_bus_period_s));
-  RDAR_RETURN_IF_ERROR(s.Read("add_sidewalks", &add_sidewalks));
-  RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
-  RDAR_RETURN_IF_ERROR(s.Read("extra_demand_dir", &extra_demand_dir));
-  return s.Finish();
-}
-Status SumoOptions::Validate() const {
-  RDAR_RETURN_IF_ERROR(CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6));
-  RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_checkpoint_s", warmup_checkpoint_s, 0, 86400));
-  RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_chains", warmup_chains, 1, 1000000));
-  if (read_radius_m != 0) RDAR_RETURN_IF_ERROR(CheckRange("sumo.read_radius_m", read_radius_m, 200, 1e6));
-  for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s},
-                      {"sumo.extra_car_period_s", extra_car_period_s}, {"sumo.extra_bus_period_s", extra_bus_period_s}})
-    if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.05, 1e5));
-  return CheckRange("sumo.extra_demand_duration_s", extra_demand_duration_s, 1, 7 * 86400);
-}
 
 Result<std::unique_ptr<SumoSimulator>> SumoSimulator::Create(const SimOptions& options, const SumoOptions& sumo) {
   RDAR_RETURN_IF_ERROR(options.Validate());
@@ -151,11 +70,18 @@ Result<std::unique_ptr<SumoSimulator>> SumoSimulator::Create(const SimOptions& o
   bool expected = false;
   if (!g_instance.compare_exchange_strong(expected, true))
     return Status::Unavailable("a SumoSimulator already exists in this process (libsumo runs one simulation per process)");
-  if (!getenv("SUMO_HOME")) setenv("SUMO_HOME", "/usr/share/sumo", 0);
-  return std::unique_ptr<SumoSimulator>(new SumoSimulator(options, sumo));
+  // libsumo finds SUMO's schemas through SUMO_HOME, and randomTrips.py lives there. The library
+  // does not set it (setenv races with getenv in other threads): mains call SettleSumoHome().
+  auto home = SumoHome();
+  if (!home.ok()) {
+    g_instance = false;
+    return home.status();
+  }
+  return std::unique_ptr<SumoSimulator>(new SumoSimulator(options, sumo, std::move(home).value()));
 }
 
-SumoSimulator::SumoSimulator(const SimOptions& options, const SumoOptions& sumo) : opt_(options), sumo_(sumo), core_(options) {}
+SumoSimulator::SumoSimulator(const SimOptions& options, const SumoOptions& sumo, std::string sumo_home)
+    : opt_(options), sumo_(sumo), core_(options), runner_(std::make_unique<ProcessRunner>()), extra_demand_(runner_.get(), std::move(sumo_home)) {}
 
 SumoSimulator::~SumoSimulator() {
   if (loaded_) {
@@ -167,11 +93,46 @@ SumoSimulator::~SumoSimulator() {
   g_instance = false;
 }
 
+// The warm start's view of libsumo: loads of the episode's scenario and its state files, timed
+// into the budget.
+class SumoSimulator::Engine final : public WarmupEngine {
+ public:
+  Engine(SumoSimulator* sim, const EpisodeRequest& req) : sim_(sim), req_(req) {}
+  Status Load(uint64_t seed) override {
+    EpisodeRequest r = req_;
+    r.seed = seed;
+    return sim_->LoadScenario(r);
+  }
+  void LoadState(const std::string& file) override {
+    auto timed = sim_->budget_.Time("load_state");
+    libsumo::Simulation::loadState(file);
+  }
+  void Steps(int n) override {
+    sim_->DefineEgoType();
+    auto timed = sim_->budget_.Time("warmup_steps");
+    for (int i = 0; i < n; ++i) libsumo::Simulation::step();
+  }
+  void SaveState(const std::string& file) override {
+    auto timed = sim_->budget_.Time("save_state");
+    libsumo::Simulation::saveState(file);
+  }
+
+ private:
+  SumoSimulator* sim_;
+  const EpisodeRequest& req_;
+};
+
+StateStore* SumoSimulator::Store() {
+  if (sumo_.state_cache_dir.empty()) return nullptr;
+  if (!store_ || store_->dir() != sumo_.state_cache_dir) store_ = std::make_unique<DirectoryStateStore>(sumo_.state_cache_dir);
+  return store_.get();
+}
+
 Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
   auto timed = budget_.Time("load");
   std::vector<std::string> args;
   RDAR_RETURN_IF_ERROR(ScenarioArgs(r.scenario, &args));
-  RDAR_RETURN_IF_ERROR(AddExtraDemand(r, &args));
+  RDAR_RETURN_IF_ERROR(extra_demand_.AddTo(sumo_, r.scenario, r.seed, &args));
   const std::vector<std::string> common = {
       "--step-length", fmt::format("{}", opt_.step_s), "--seed", std::to_string(r.seed % 2147483647),
       "--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor", "0",
@@ -197,118 +158,6 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
       return Status::Internal(fmt::format("reading network of '{}': {}", r.scenario, e.what()));
     }
     loaded_key_ = r.scenario;
-  }
-  return Status::Ok();
-}
-
-Status SumoSimulator::AddExtraDemand(const EpisodeRequest& r, std::vector<std::string>* args) {
-  if (sumo_.extra_bike_period_s <= 0 && sumo_.extra_ped_period_s <= 0 && sumo_.extra_car_period_s <= 0 && sumo_.extra_bus_period_s <= 0 &&
-      !sumo_.add_sidewalks)
-    return Status::Ok();
-  // Net file, route files and begin time of the scenario.
-  std::string net;
-  std::vector<std::string> routes;
-  double begin = 0;
-  const bool cfg = (*args)[0] == "-c";
-  if (cfg) {
-    const fs::path dir = fs::path((*args)[1]).parent_path();
-    const std::string text = ReadText((*args)[1]);
-    auto resolve = [&dir](const std::string& f) { return fs::path(f).is_absolute() ? f : (dir / f).string(); };
-    std::smatch m;
-    if (!std::regex_search(text, m, std::regex("<net-file\\s+value=\"([^\"]+)\""))) return Status::InvalidArgument(fmt::format("extra demand: no <net-file> in '{}'", (*args)[1]));
-    net = resolve(m[1].str());
-    if (std::regex_search(text, m, std::regex("<route-files\\s+value=\"([^\"]*)\""))) {
-      std::stringstream ss(m[1].str());
-      for (std::string p; std::getline(ss, p, ',');)
-        if (!p.empty()) routes.push_back(resolve(p));
-    }
-    if (std::regex_search(text, m, std::regex("<begin\\s+value=\"([^\"]+)\""))) begin = std::atof(m[1].str().c_str());
-  } else {
-    net = (*args)[1];
-  }
-  std::error_code ec;
-  std::string net_abs = fs::absolute(net, ec).lexically_normal().string();
-  const fs::path dir = !sumo_.extra_demand_dir.empty() ? fs::path(sumo_.extra_demand_dir)
-                       : !sumo_.state_cache_dir.empty() ? fs::path(sumo_.state_cache_dir) / "extra_demand"
-                                                        : fs::temp_directory_path() / "rdar_extra_demand";
-  if (sumo_.add_sidewalks) {
-    // Sidewalks, crossings and walking areas where the net has none (city_demand.h), cached.
-    RDAR_ASSIGN_OR_RETURN(std::string sw, NetWithSidewalks(net_abs, (dir / "nets").string()));
-    if (sw != net_abs) {
-      net_abs = sw;
-      if (cfg) args->insert(args->end(), {"-n", net_abs});
-      else (*args)[1] = net_abs;
-    }
-  }
-  const auto mtime = fs::last_write_time(net_abs, ec).time_since_epoch().count();
-  const std::string key = fmt::format("x2|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}", dir.string(), net_abs, static_cast<long long>(mtime), r.seed, sumo_.extra_bike_period_s,
-                                      sumo_.extra_ped_period_s, sumo_.extra_car_period_s, sumo_.extra_bus_period_s, begin,
-                                      sumo_.extra_demand_duration_s);
-  auto it = extra_routes_.find(key);
-  if (it == extra_routes_.end()) {
-    const uint64_t h = Fnv1a(key);
-    fs::create_directories(dir, ec);
-    if (ec) return Status::IoError(fmt::format("extra demand: cannot create '{}': {}", dir.string(), ec.message()));
-    std::string stem = fs::path(net_abs).filename().string();
-    stem = stem.substr(0, stem.find('.'));
-    std::vector<std::string> files;
-    struct Kind { const char* name; double period; const char* args; int k; };
-    for (const Kind& kind : {Kind{"bike", sumo_.extra_bike_period_s, "--vehicle-class bicycle", 1},
-                             Kind{"ped", sumo_.extra_ped_period_s, "--pedestrians --max-distance 600", 2},
-                             Kind{"car", sumo_.extra_car_period_s, "--vehicle-class passenger --min-distance 200 --validate", 3},
-                             Kind{"bus", sumo_.extra_bus_period_s, "--vehicle-class bus --min-distance 300 --validate", 4}}) {
-      if (kind.period <= 0) continue;
-      const fs::path out = dir / fmt::format("{}_s{}_{:016x}.{}.rou.xml", stem, r.seed, h, kind.name);
-      if (!fs::exists(out)) {
-        if (kind.k == 2) {
-          // Pedestrians only where the net has room for them: lanes that explicitly allow them
-          // (sidewalks, shared paths) or crossings / walking areas. Default-permission lanes
-          // would also take them, but that puts people walking on car lanes.
-          if (!NetFileHasPedestrianWays(net_abs))
-            return Status::InvalidArgument(fmt::format(
-                "extra pedestrians (sumo.extra_ped_period_s): net '{}' has no sidewalk, crossing or walking area; set sumo.add_sidewalks: "
-                "true to have netconvert guess them",
-                net_abs));
-        }
-        const fs::path tmp = dir / fmt::format("tmp-{}-{:016x}-{}", static_cast<long>(::getpid()), h, kind.name);
-        fs::create_directories(tmp, ec);
-        const char* home = getenv("SUMO_HOME");
-        const std::string sumo_home = home ? home : "/usr/share/sumo";
-        const std::string cmd = fmt::format(
-            "SUMO_HOME='{}' python3 '{}/tools/randomTrips.py' -n '{}' -o '{}/trips.xml' -r '{}/routes.rou.xml' -b {} -e {} -p {} "
-            "--prefix rdar_x{} --seed {} {} >'{}/log' 2>&1",
-            sumo_home, sumo_home, net_abs, tmp.string(), tmp.string(), begin, begin + sumo_.extra_demand_duration_s, kind.period, kind.name,
-            (r.seed * 31 + kind.k) % 2147483647, kind.args, tmp.string());
-        const auto t0 = std::chrono::steady_clock::now();
-        const int rc = std::system(cmd.c_str());
-        if (rc != 0 || !fs::exists(tmp / "routes.rou.xml")) {
-          std::string tail = ReadText((tmp / "log").string());
-          if (tail.size() > 600) tail = tail.substr(tail.size() - 600);
-          fs::remove_all(tmp, ec);
-          return Status::Internal(fmt::format("extra demand: randomTrips.py failed (rc {}): {}\n{}", rc, cmd, tail));
-        }
-        fs::rename(tmp / "routes.rou.xml", out, ec);
-        if (ec) return Status::IoError(fmt::format("extra demand: rename → '{}': {}", out.string(), ec.message()));
-        fs::remove_all(tmp, ec);
-        log::Info("sim: extra {} demand for '{}' (seed {}, every {} s) → {} in {:.1f} s", kind.name, net_abs, r.seed, kind.period, out.string(),
-                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-      }
-      files.push_back(out.string());
-    }
-    it = extra_routes_.emplace(key, std::move(files)).first;
-  }
-  if (it->second.empty()) return Status::Ok();
-  std::string extra;
-  for (const auto& f : it->second) extra += (extra.empty() ? "" : ",") + f;
-  if (cfg) {
-    // "-r" on the command line replaces the config's route files: list them all.
-    std::string all;
-    for (const auto& f : routes) all += f + ",";
-    args->insert(args->end(), {"-r", all + extra});
-  } else if (auto r_it = std::find(args->begin(), args->end(), "-r"); r_it != args->end()) {
-    *(r_it + 1) += "," + extra;
-  } else {
-    args->insert(args->end(), {"-r", extra});
   }
   return Status::Ok();
 }
@@ -606,51 +455,6 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
   return Status::Unavailable(fmt::format("could not insert the ego in scenario '{}' after {} attempts", req.scenario, opt_.ego_insert_attempts));
 }
 
-// The per-seed start: the state after this seed's own warm-up (cached per seed), loaded after a
-// fresh load with the episode's seed.
-Status SumoSimulator::StartFromSeedState(const EpisodeRequest& req, int base_steps, int warm) {
-  const std::string state = StatePath(req.scenario, "s", req.seed, warm);
-  // A missing state is computed by one process at a time (the others wait, then load it): every
-  // episode of this seed, in any process, starts from the same file. (SUMO's warm-up from a fresh
-  // load is not reproducible across a process's history; continuing from a state file is.)
-  std::unique_ptr<FileLock> lock;
-  if (!state.empty() && !fs::exists(state)) {
-    RDAR_ASSIGN_OR_RETURN(lock, FileLock::Acquire(state + ".lock"));
-  }
-  bool cached = !state.empty() && fs::exists(state);
-  if (cached) {
-    try {
-      LoadState(state);
-      last_reset_from_cache_ = true;
-    } catch (const std::exception& e) {
-      // Not written by a crashed run (files appear only by rename), but e.g. by another SUMO
-      // version: replace it with a fresh warm-up.
-      log::Warn("sim: cached state '{}' could not be loaded ({}): warming up again", state, e.what());
-      std::error_code ec;
-      fs::remove(state, ec);
-      cached = false;
-      RDAR_RETURN_IF_ERROR(LoadScenario(req));
-    }
-  }
-  if (!cached) {
-    if (!state.empty() && sumo_.warmup_checkpoint_s > 0) {
-      RDAR_RETURN_IF_ERROR(WarmFromCheckpoints(req, base_steps, warm));
-    } else {
-      DefineEgoType();
-      WarmSteps(warm);
-      last_reset_warmup_steps_ += warm;
-    }
-    if (!state.empty()) {
-      // Save, then start from the file like every later episode will (a continuation after
-      // saveState is not bit-identical to a loadState of it).
-      RDAR_RETURN_IF_ERROR(SaveState(state));
-      RDAR_RETURN_IF_ERROR(LoadScenario(req));
-      LoadState(state);
-    }
-  }
-  return Status::Ok();
-}
-
 Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   if (req.episode_steps == 0 || req.episode_steps < -1)
     return Status::InvalidArgument(fmt::format("episode_steps = {}: expected > 0 or -1 (default)", req.episode_steps));
@@ -665,20 +469,13 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     const int jitter_steps = static_cast<int>(opt_.start_jitter_s / opt_.step_s);
     const uint64_t mix = req.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E5ull;
     const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
+    // From a cached state or a warm-up (warm_start.h), through this process's libsumo.
     last_reset_from_cache_ = false;
     last_reset_warmup_steps_ = 0;
-    const int base_steps = static_cast<int>(opt_.warmup_s / opt_.step_s);
-    if (sumo_.start_on_checkpoints && sumo_.warmup_checkpoint_s > 0 && !sumo_.state_cache_dir.empty()) {
-      // The episode starts on its chain's newest checkpoint at or before its warm-up time:
-      // load (episode seed) + loadState of that file, no per-seed steps or state file.
-      bool computed = false;
-      RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(req, base_steps, warm, &computed));
-      if (computed) RDAR_RETURN_IF_ERROR(LoadScenario(req));
-      LoadState(ck);
-      last_reset_from_cache_ = !computed;
-    } else {
-      RDAR_RETURN_IF_ERROR(StartFromSeedState(req, base_steps, warm));
-    }
+    Engine engine(this, req);
+    RDAR_ASSIGN_OR_RETURN(const WarmStartResult started, WarmStart(opt_, sumo_, Store(), &engine).Run(req.scenario, req.seed, warm));
+    last_reset_from_cache_ = started.from_cache;
+    last_reset_warmup_steps_ = started.warmup_steps;
     DefineEgoType();
     std::mt19937_64 rng(req.seed ^ 0xA5A5A5A5ull);
     auto timed = budget_.Time("insert_ego");
@@ -703,108 +500,6 @@ void SumoSimulator::DefineEgoType() {
   libsumo::VehicleType::setImperfection(kEgoType, 0.0);
   libsumo::VehicleType::setSpeedFactor(kEgoType, 1.0);
   libsumo::VehicleType::setSpeedDeviation(kEgoType, 0.0);
-}
-
-void SumoSimulator::LoadState(const std::string& file) {
-  auto timed = budget_.Time("load_state");
-  libsumo::Simulation::loadState(file);
-}
-
-void SumoSimulator::WarmSteps(int n) {
-  auto timed = budget_.Time("warmup_steps");
-  for (int i = 0; i < n; ++i) libsumo::Simulation::step();
-}
-
-Status SumoSimulator::SaveState(const std::string& file) {
-  auto timed = budget_.Time("save_state");
-  return SaveStateFile(file);
-}
-
-Result<std::string> SumoSimulator::EnsureCheckpoint(const EpisodeRequest& req, int base_steps, int warm, bool* computed) {
-  const int every = std::max(1, static_cast<int>(std::lround(sumo_.warmup_checkpoint_s / opt_.step_s)));
-  const uint64_t chain = req.seed % static_cast<uint64_t>(sumo_.warmup_chains);
-  const int target = std::max(0, warm - base_steps) / every;  // newest checkpoint at or before `warm`
-  auto path = [&](int c) { return StatePath(req.scenario, "c", chain, base_steps + c * every); };
-  *computed = false;
-  if (fs::exists(path(target))) return path(target);
-  EpisodeRequest chain_req = req;  // the chain's SUMO --seed (RNG states come with every loadState)
-  chain_req.seed = chain;
-  // One process extends a chain at a time; the others wait and then find the files.
-  RDAR_ASSIGN_OR_RETURN(auto lock, FileLock::Acquire(StatePath(req.scenario, "lock", chain, base_steps) + ".lock"));
-  int have = target;
-  while (have >= 0 && !fs::exists(path(have))) --have;
-  if (have == target) return path(target);  // another process computed it while we waited
-  *computed = true;
-  if (have < 0) {
-    log::Debug("sim: warm-up chain {} of '{}': first checkpoint ({} steps)", chain, req.scenario, base_steps);
-    RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
-    DefineEgoType();
-    WarmSteps(base_steps);
-    last_reset_warmup_steps_ += base_steps;
-    RDAR_RETURN_IF_ERROR(SaveState(path(0)));
-    have = 0;
-  }
-  for (int c = have + 1; c <= target; ++c) {
-    // From a fresh load + loadState of the previous file, like every later user of that file.
-    RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
-    LoadState(path(c - 1));
-    DefineEgoType();
-    WarmSteps(every);
-    last_reset_warmup_steps_ += every;
-    RDAR_RETURN_IF_ERROR(SaveState(path(c)));
-  }
-  return path(target);
-}
-
-Status SumoSimulator::WarmFromCheckpoints(const EpisodeRequest& req, int base_steps, int warm) {
-  const int every = std::max(1, static_cast<int>(std::lround(sumo_.warmup_checkpoint_s / opt_.step_s)));
-  const int target = std::max(0, warm - base_steps) / every;
-  bool computed = false;
-  RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(req, base_steps, warm, &computed));
-  EpisodeRequest chain_req = req;
-  chain_req.seed = req.seed % static_cast<uint64_t>(sumo_.warmup_chains);
-  RDAR_RETURN_IF_ERROR(LoadScenario(chain_req));
-  LoadState(ck);
-  DefineEgoType();
-  WarmSteps(warm - base_steps - target * every);
-  last_reset_warmup_steps_ += std::max(0, warm - base_steps - target * every);
-  return Status::Ok();
-}
-
-std::string SumoSimulator::StatePath(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps) const {
-  if (sumo_.state_cache_dir.empty()) return "";
-  std::error_code ec;
-  const fs::path sc = fs::absolute(scenario, ec);
-  // Invalidation: the newest mtime of the scenario's files (a scenario folder's own mtime does not
-  // change when a file inside is rewritten in place); "net,routes" lists are checked part by part.
-  long long mtime = 0;
-  auto note = [&mtime](const fs::path& p) {
-    std::error_code e;
-    const auto t = fs::last_write_time(p, e);
-    if (!e) mtime = std::max<long long>(mtime, t.time_since_epoch().count());
-  };
-  if (fs::is_directory(sc, ec)) {
-    for (const auto& entry : fs::directory_iterator(sc, ec))
-      if (entry.is_regular_file(ec)) note(entry.path());
-  } else {
-    std::stringstream parts(scenario);
-    for (std::string part; std::getline(parts, part, ',');)
-      if (!part.empty()) note(part);
-  }
-  // "v2": states written with persons (--save-state.transportables); older files lack them.
-  std::string key = fmt::format("v2|{}|{}|{}|{}|{}|{}|{}", sc.string(), mtime, seed, opt_.step_s, warm_steps,
-                                sumo_.time_to_teleport_s, sumo_.quiet);
-  // Episode states from checkpoint chains are other states than full warm-ups of the same seed.
-  if (sumo_.warmup_checkpoint_s > 0)
-    key += fmt::format("|ck{}|{}|{}", std::lround(sumo_.warmup_checkpoint_s / opt_.step_s), sumo_.warmup_chains,
-                       static_cast<int>(opt_.warmup_s / opt_.step_s));
-  for (const auto& a : sumo_.extra_args) key += "|" + a;
-  if (sumo_.extra_bike_period_s > 0 || sumo_.extra_ped_period_s > 0)
-    key += fmt::format("|xd{}|{}|{}", sumo_.extra_bike_period_s, sumo_.extra_ped_period_s, sumo_.extra_demand_duration_s);
-  if (sumo_.extra_car_period_s > 0 || sumo_.extra_bus_period_s > 0 || sumo_.add_sidewalks)
-    key += fmt::format("|xc{}|{}|{}|{}", sumo_.extra_car_period_s, sumo_.extra_bus_period_s, sumo_.add_sidewalks, sumo_.extra_demand_duration_s);
-  const uint64_t h = Fnv1a(key);  // stable across processes and builds
-  return (fs::path(sumo_.state_cache_dir) / fmt::format("{}_{}{}_{:016x}.xml", sc.filename().string(), tag, seed, h)).string();
 }
 
 EgoKinematics SumoSimulator::ReadSumoEgo(const EgoKinematics* prev) const {

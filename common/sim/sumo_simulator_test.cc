@@ -22,6 +22,12 @@ namespace rdar::sim {
 namespace {
 namespace fs = std::filesystem;
 
+// SUMO_HOME settled as the programs do, before any test (or thread) runs.
+const bool kSumoHomeSettled = [] {
+  (void)SettleSumoHome();
+  return true;
+}();
+
 SimOptions TestOptions() {
   SimOptions o;
   o.warmup_s = 40;

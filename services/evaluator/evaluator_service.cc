@@ -287,6 +287,7 @@ class EvaluatorService final : public service::Service {
 }  // namespace rdar::evaluator
 
 int main(int argc, char** argv) {
+  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
   return rdar::service::ServiceMain(
       argc, argv,
       {"evaluator",

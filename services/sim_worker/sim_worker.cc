@@ -158,6 +158,7 @@ class SimWorkerService final : public service::Service {
 }  // namespace rdar::sim_worker
 
 int main(int argc, char** argv) {
+  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
   return rdar::service::ServiceMain(
       argc, argv,
       {"sim_worker",

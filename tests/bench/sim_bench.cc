@@ -285,7 +285,7 @@ int main(int argc, char** argv) {
   std::vector<std::string> shapes = {"grid", "spider", "rand"};
   app.add_option("--shapes", shapes, "town shapes of the --density table");
   CLI11_PARSE(app, argc, argv);
-  setenv("SUMO_HOME", "/usr/share/sumo", 0);
+  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
   SimOptions o;
   o.start_jitter_s = 0;  // warm-up = warmup_s exactly, so every peer starts from the same state
   o.events.terminate_on_collision = false;

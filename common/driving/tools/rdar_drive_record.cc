@@ -59,6 +59,7 @@ struct RecordOptions {
 }  // namespace
 
 int main(int argc, char** argv) {
+  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
   CLI::App app{"Record pi^D behaviour-cloning data on the train scenario seeds (SUMO)"};
   std::string config, sets_path, out, model_path, driver;
   int episodes = -1;

@@ -1,0 +1,41 @@
+#include "common/sim/sumo_options.h"
+
+#include <filesystem>
+
+namespace rdar::sim {
+namespace fs = std::filesystem;
+
+void SumoOptions::DefaultStateCacheDir(const std::string& folder) {
+  if (state_cache_dir.empty()) state_cache_dir = (fs::absolute(folder) / "state_cache").string();
+}
+
+Status SumoOptions::LoadFrom(ConfigSection& s) {
+  RDAR_RETURN_IF_ERROR(s.Read("time_to_teleport_s", &time_to_teleport_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_args", &extra_args));
+  RDAR_RETURN_IF_ERROR(s.Read("quiet", &quiet));
+  RDAR_RETURN_IF_ERROR(s.Read("state_cache_dir", &state_cache_dir));
+  RDAR_RETURN_IF_ERROR(s.Read("warmup_checkpoint_s", &warmup_checkpoint_s));
+  RDAR_RETURN_IF_ERROR(s.Read("warmup_chains", &warmup_chains));
+  RDAR_RETURN_IF_ERROR(s.Read("start_on_checkpoints", &start_on_checkpoints));
+  RDAR_RETURN_IF_ERROR(s.Read("read_radius_m", &read_radius_m));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_car_period_s", &extra_car_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_bus_period_s", &extra_bus_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("add_sidewalks", &add_sidewalks));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_demand_dir", &extra_demand_dir));
+  return s.Finish();
+}
+Status SumoOptions::Validate() const {
+  RDAR_RETURN_IF_ERROR(CheckRange("sumo.time_to_teleport_s", time_to_teleport_s, -1, 1e6));
+  RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_checkpoint_s", warmup_checkpoint_s, 0, 86400));
+  RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_chains", warmup_chains, 1, 1000000));
+  if (read_radius_m != 0) RDAR_RETURN_IF_ERROR(CheckRange("sumo.read_radius_m", read_radius_m, 200, 1e6));
+  for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s},
+                      {"sumo.extra_car_period_s", extra_car_period_s}, {"sumo.extra_bus_period_s", extra_bus_period_s}})
+    if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.05, 1e5));
+  return CheckRange("sumo.extra_demand_duration_s", extra_demand_duration_s, 1, 7 * 86400);
+}
+
+}  // namespace rdar::sim

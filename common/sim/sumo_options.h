@@ -1,0 +1,76 @@
+// SumoOptions: how the SUMO backend runs (command line, warm-start cache and checkpoints, read
+// radius, extra road users), read from a config's sumo: section. A plain value type.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "common/core/config.h"
+#include "common/core/status.h"
+
+namespace rdar::sim {
+
+struct SumoOptions {
+  double time_to_teleport_s = 120;       // SUMO --time-to-teleport (s; <0 disables)
+  std::vector<std::string> extra_args;   // appended to the SUMO command line
+  bool quiet = true;                     // --no-warnings, --no-step-log
+  // Warm-start cache: when non-empty, the state after the warm-up of each (scenario, seed, step
+  // length, warm-up steps, SUMO args) is saved there once (saveState, written to a temporary file
+  // and renamed, so several processes may share the folder) and every episode — the first one
+  // included — starts from load + loadState of it: reproducible and ~50 ms instead of the warm-up.
+  std::string state_cache_dir;
+  // Warm-up checkpoints (only with state_cache_dir): > 0 makes the warm-ups of one scenario share
+  // their work. The traffic an episode starts in then depends on (scenario, seed % warmup_chains)
+  // and the start time, not on the whole episode seed: per chain, a saved state every
+  // warmup_checkpoint_s of simulated time from sim.warmup_s on, each computed from the previous
+  // one (load + loadState + steps, under a file lock, so processes sharing the folder compute each
+  // checkpoint once and every process gets the same files). An episode's warm-up then costs at
+  // most one interval of steps instead of warmup_s + jitter. Episodes of one chain differ by their
+  // start time (warmup_s + the seed's jitter in [0, sim.start_jitter_s)) and the ego's random
+  // route. 0 = off: a full warm-up per (scenario, seed), with SUMO --seed = the episode seed.
+  double warmup_checkpoint_s = 0;
+  int warmup_chains = 1;                 // traffic realisations per scenario (≥ 1)
+  // With warm-up checkpoints: true makes an episode start on its chain's newest checkpoint at or
+  // before its warm-up time (load with the episode's SUMO --seed + loadState of the checkpoint):
+  // no per-seed warm-up steps and no per-seed state file, so a seed's first episode costs what
+  // every later one does. Starts per scenario: warmup_chains × (1 + start_jitter_s /
+  // warmup_checkpoint_s); episodes from one start differ by the SUMO seed and the ego's route.
+  // Changes which traffic a seed starts in (deterministically); false = the per-seed warm-up above.
+  bool start_on_checkpoints = false;
+  // Agents whose position is farther than this from the ego's centre are not read each step (m;
+  // 0 = read every agent of the network). What an episode uses reaches ~180 m at most: the scene
+  // radius, the expert's 80 m look-ahead, and agents within their 2.5 s yield horizon of a
+  // junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are the same either way (test).
+  double read_radius_m = 0;
+  // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
+  // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,
+  // randomTrips.py adds one departure every extra_bike_period_s (bicycles, vClass bicycle, on any
+  // lane that allows them — car lanes included) / extra_ped_period_s (pedestrians, only when the net
+  // has lanes explicitly allowing pedestrians or crossings/walking areas; else skipped with a log
+  // line) seconds over the whole network, departing in [begin, begin + extra_demand_duration_s)
+  // (begin: the .sumocfg's <begin>, else 0). Generated once per (net file and its mtime, episode
+  // seed, periods, begin, duration) into extra_demand_dir (temporary name + rename; shareable by
+  // processes) and loaded as extra route files. Deterministic per seed.
+  double extra_bike_period_s = 0;       // s between extra bicycle departures (0 = off)
+  double extra_ped_period_s = 0;        // s between extra pedestrian departures (0 = off)
+  // More city traffic of the same kind (randomTrips.py, same files, seeding and caching): cars
+  // (vClass passenger, trips ≥ 200 m) and buses (vClass bus, ≥ 300 m), one departure every period
+  // over the whole network; unroutable trips are dropped (--validate). 0 = off.
+  double extra_car_period_s = 0;        // s between extra car departures (0 = off)
+  double extra_bus_period_s = 0;        // s between extra bus departures (0 = off)
+  // Sidewalks, crossings and walking areas guessed by netconvert for a net that has none
+  // (city_demand.h NetWithSidewalks; cached in <extra_demand_dir>/nets per net file and mtime) and
+  // loaded instead of the scenario's net. Extra pedestrians on a net without pedestrian ways are an
+  // error unless this is set; a net netconvert cannot rewrite or give sidewalks is an error naming
+  // the net.
+  bool add_sidewalks = false;
+  double extra_demand_duration_s = 3600;  // s of extra departures from the scenario begin
+  // "" → <state_cache_dir>/extra_demand when the state cache is on, else <tmp>/rdar_extra_demand.
+  std::string extra_demand_dir;
+  // Sets state_cache_dir to <folder>/state_cache (absolute) unless one is configured.
+  void DefaultStateCacheDir(const std::string& folder);
+  Status LoadFrom(ConfigSection& s);
+  Status Validate() const;
+};
+
+}  // namespace rdar::sim

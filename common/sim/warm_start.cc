@@ -1,0 +1,167 @@
+#include "common/sim/warm_start.h"
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <filesystem>
+#include <memory>
+#include <sstream>
+
+#include <fmt/format.h>
+
+#include "common/core/hash.h"
+#include "common/core/log.h"
+
+namespace rdar::sim {
+namespace fs = std::filesystem;
+
+std::string StateName(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps, const SimOptions& opt,
+                      const SumoOptions& sumo) {
+  std::error_code ec;
+  const fs::path sc = fs::absolute(scenario, ec);
+  // Invalidation: the newest mtime of the scenario's files (a scenario folder's own mtime does not
+  // change when a file inside is rewritten in place); "net,routes" lists are checked part by part.
+  long long mtime = 0;
+  auto note = [&mtime](const fs::path& p) {
+    std::error_code e;
+    const auto t = fs::last_write_time(p, e);
+    if (!e) mtime = std::max<long long>(mtime, t.time_since_epoch().count());
+  };
+  if (fs::is_directory(sc, ec)) {
+    for (const auto& entry : fs::directory_iterator(sc, ec))
+      if (entry.is_regular_file(ec)) note(entry.path());
+  } else {
+    std::stringstream parts(scenario);
+    for (std::string part; std::getline(parts, part, ',');)
+      if (!part.empty()) note(part);
+  }
+  // "v2": states written with persons (--save-state.transportables); older files lack them.
+  std::string key = fmt::format("v2|{}|{}|{}|{}|{}|{}|{}", sc.string(), mtime, seed, opt.step_s, warm_steps, sumo.time_to_teleport_s,
+                                sumo.quiet);
+  // Episode states from checkpoint chains are other states than full warm-ups of the same seed.
+  if (sumo.warmup_checkpoint_s > 0)
+    key += fmt::format("|ck{}|{}|{}", std::lround(sumo.warmup_checkpoint_s / opt.step_s), sumo.warmup_chains,
+                       static_cast<int>(opt.warmup_s / opt.step_s));
+  for (const auto& a : sumo.extra_args) key += "|" + a;
+  if (sumo.extra_bike_period_s > 0 || sumo.extra_ped_period_s > 0)
+    key += fmt::format("|xd{}|{}|{}", sumo.extra_bike_period_s, sumo.extra_ped_period_s, sumo.extra_demand_duration_s);
+  if (sumo.extra_car_period_s > 0 || sumo.extra_bus_period_s > 0 || sumo.add_sidewalks)
+    key += fmt::format("|xc{}|{}|{}|{}", sumo.extra_car_period_s, sumo.extra_bus_period_s, sumo.add_sidewalks, sumo.extra_demand_duration_s);
+  const uint64_t h = Fnv1a(key);  // stable across processes and builds
+  return fmt::format("{}_{}{}_{:016x}.xml", sc.filename().string(), tag, seed, h);
+}
+
+int WarmStart::CheckpointEvery() const { return std::max(1, static_cast<int>(std::lround(sumo_.warmup_checkpoint_s / opt_.step_s))); }
+
+Status WarmStart::Save(const std::string& name) {
+  return store_->Publish(name, [this](const std::string& tmp) { engine_->SaveState(tmp); });
+}
+
+Result<WarmStartResult> WarmStart::Run(const std::string& scenario, uint64_t seed, int warm) {
+  result_ = {};
+  if (sumo_.start_on_checkpoints && sumo_.warmup_checkpoint_s > 0 && store_) {
+    // The episode starts on its chain's newest checkpoint at or before its warm-up time:
+    // load (episode seed) + loadState of that file, no per-seed steps or state file.
+    bool computed = false;
+    RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(scenario, seed, warm, &computed));
+    if (computed) RDAR_RETURN_IF_ERROR(engine_->Load(seed));
+    engine_->LoadState(ck);
+    result_.from_cache = !computed;
+  } else {
+    RDAR_RETURN_IF_ERROR(StartFromSeedState(scenario, seed, warm));
+  }
+  return result_;
+}
+
+// The per-seed start: the state after this seed's own warm-up (cached per seed), loaded after a
+// fresh load with the episode's seed.
+Status WarmStart::StartFromSeedState(const std::string& scenario, uint64_t seed, int warm) {
+  const std::string state = store_ ? Name(scenario, "s", seed, warm) : "";
+  // A missing state is computed by one process at a time (the others wait, then load it): every
+  // episode of this seed, in any process, starts from the same file. (SUMO's warm-up from a fresh
+  // load is not reproducible across a process's history; continuing from a state file is.)
+  std::unique_ptr<StateStore::Claim> claim;
+  if (store_ && !store_->Exists(state)) {
+    RDAR_ASSIGN_OR_RETURN(claim, store_->Acquire(state));
+  }
+  bool cached = store_ && store_->Exists(state);
+  if (cached) {
+    try {
+      engine_->LoadState(store_->PathOf(state));
+      result_.from_cache = true;
+    } catch (const std::exception& e) {
+      // Not written by a crashed run (files appear only by rename), but e.g. by another SUMO
+      // version: replace it with a fresh warm-up.
+      log::Warn("sim: cached state '{}' could not be loaded ({}): warming up again", store_->PathOf(state), e.what());
+      store_->Remove(state);
+      cached = false;
+      RDAR_RETURN_IF_ERROR(engine_->Load(seed));
+    }
+  }
+  if (!cached) {
+    if (store_ && sumo_.warmup_checkpoint_s > 0) {
+      RDAR_RETURN_IF_ERROR(WarmFromCheckpoints(scenario, seed, warm));
+    } else {
+      engine_->Steps(warm);
+      result_.warmup_steps += warm;
+    }
+    if (store_) {
+      // Save, then start from the file like every later episode will (a continuation after
+      // saveState is not bit-identical to a loadState of it).
+      RDAR_RETURN_IF_ERROR(Save(state));
+      RDAR_RETURN_IF_ERROR(engine_->Load(seed));
+      engine_->LoadState(store_->PathOf(state));
+    }
+  }
+  return Status::Ok();
+}
+
+Result<std::string> WarmStart::EnsureCheckpoint(const std::string& scenario, uint64_t seed, int warm, bool* computed) {
+  const int base_steps = BaseSteps();
+  const int every = CheckpointEvery();
+  const uint64_t chain = seed % static_cast<uint64_t>(sumo_.warmup_chains);
+  const int target = std::max(0, warm - base_steps) / every;  // newest checkpoint at or before `warm`
+  auto name = [&](int c) { return Name(scenario, "c", chain, base_steps + c * every); };
+  *computed = false;
+  if (store_->Exists(name(target))) return store_->PathOf(name(target));
+  // The chain's SUMO --seed is the chain number (RNG states come with every loadState). One
+  // process extends a chain at a time; the others wait and then find the files.
+  RDAR_ASSIGN_OR_RETURN(auto claim, store_->Acquire(Name(scenario, "lock", chain, base_steps)));
+  int have = target;
+  while (have >= 0 && !store_->Exists(name(have))) --have;
+  if (have == target) return store_->PathOf(name(target));  // another process computed it while we waited
+  *computed = true;
+  if (have < 0) {
+    log::Debug("sim: warm-up chain {} of '{}': first checkpoint ({} steps)", chain, scenario, base_steps);
+    RDAR_RETURN_IF_ERROR(engine_->Load(chain));
+    engine_->Steps(base_steps);
+    result_.warmup_steps += base_steps;
+    RDAR_RETURN_IF_ERROR(Save(name(0)));
+    have = 0;
+  }
+  for (int c = have + 1; c <= target; ++c) {
+    // From a fresh load + loadState of the previous file, like every later user of that file.
+    RDAR_RETURN_IF_ERROR(engine_->Load(chain));
+    engine_->LoadState(store_->PathOf(name(c - 1)));
+    engine_->Steps(every);
+    result_.warmup_steps += every;
+    RDAR_RETURN_IF_ERROR(Save(name(c)));
+  }
+  return store_->PathOf(name(target));
+}
+
+Status WarmStart::WarmFromCheckpoints(const std::string& scenario, uint64_t seed, int warm) {
+  const int base_steps = BaseSteps();
+  const int every = CheckpointEvery();
+  const int target = std::max(0, warm - base_steps) / every;
+  bool computed = false;
+  RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(scenario, seed, warm, &computed));
+  RDAR_RETURN_IF_ERROR(engine_->Load(seed % static_cast<uint64_t>(sumo_.warmup_chains)));
+  engine_->LoadState(ck);
+  const int rest = std::max(0, warm - base_steps - target * every);
+  engine_->Steps(rest);
+  result_.warmup_steps += rest;
+  return Status::Ok();
+}
+
+}  // namespace rdar::sim

@@ -1,0 +1,82 @@
+// How a SUMO episode gets to its start state: a warm-up from the fresh load, or a saved state from
+// the warm-start cache (SumoOptions::state_cache_dir) — per seed, or on the shared checkpoint
+// chains of warmup_checkpoint_s / start_on_checkpoints — computing and publishing missing states
+// under the store's claims so that processes sharing a cache compute each state once and all use
+// the same files. The simulation is reached through WarmupEngine and the files through
+// StateStore, the two seams tests fake. Not thread-safe: one thread runs a WarmStart.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "common/core/status.h"
+#include "common/sim/sim_options.h"
+#include "common/sim/state_store.h"
+#include "common/sim/sumo_options.h"
+
+namespace rdar::sim {
+
+// The simulation a WarmStart drives: the episode's scenario, reloaded with a given SUMO seed.
+// Methods other than Load report SUMO errors as exceptions (libsumo's way), which WarmStart
+// lets through except where a cached state fails to load.
+class WarmupEngine {
+ public:
+  virtual ~WarmupEngine() = default;
+  // A fresh load of the episode's scenario with SUMO --seed `seed`.
+  virtual Status Load(uint64_t seed) = 0;
+  // Replaces the simulation state by the one saved in `file`.
+  virtual void LoadState(const std::string& file) = 0;
+  // Defines the ego's vehicle type, then simulates `n` steps (n ≥ 0).
+  virtual void Steps(int n) = 0;
+  // Saves the simulation state into `file`.
+  virtual void SaveState(const std::string& file) = 0;
+};
+
+struct WarmStartResult {
+  bool from_cache = false;  // the start state came from a cached state file
+  int warmup_steps = 0;     // steps simulated for it (warm-up and checkpoints)
+};
+
+// Name of the cache file of the state after `warm_steps` of warm-up of `scenario` (`tag` "s": per
+// episode seed, "c": per checkpoint chain, "lock": a chain's claim): <scenario file name>_<tag>
+// <seed>_<hash>.xml, the hash over the scenario's path and its files' newest mtime, the options
+// that change the state, and the format version. Stable across processes and builds.
+std::string StateName(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps, const SimOptions& opt,
+                      const SumoOptions& sumo);
+
+class WarmStart {
+ public:
+  // `store` null: no cache (every episode warms up from its load). Neither is owned.
+  WarmStart(const SimOptions& opt, const SumoOptions& sumo, StateStore* store, WarmupEngine* engine)
+      : opt_(opt), sumo_(sumo), store_(store), engine_(engine) {}
+
+  // Leaves the engine at the start state of an episode of `scenario` with `seed` whose warm-up is
+  // `warm` steps; the engine must be freshly loaded with `seed`. Errors from the engine's Load and
+  // the store; SUMO errors as exceptions.
+  Result<WarmStartResult> Run(const std::string& scenario, uint64_t seed, int warm);
+
+ private:
+  std::string Name(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps) const {
+    return StateName(scenario, tag, seed, warm_steps, opt_, sumo_);
+  }
+  int BaseSteps() const { return static_cast<int>(opt_.warmup_s / opt_.step_s); }
+  int CheckpointEvery() const;
+  Status Save(const std::string& name);
+  // The seed's own warm-up state (cached per seed when there is a store).
+  Status StartFromSeedState(const std::string& scenario, uint64_t seed, int warm);
+  // Leaves the simulation `warm` steps into chain `seed % warmup_chains`, loaded from the newest
+  // checkpoint at or before it (computing missing checkpoints first) plus the remaining steps.
+  Status WarmFromCheckpoints(const std::string& scenario, uint64_t seed, int warm);
+  // Path of the newest checkpoint at or before `warm` of the seed's chain, computing missing ones
+  // first under the chain's claim (*computed: whether this call ran the simulation for it, which
+  // leaves the engine in another state).
+  Result<std::string> EnsureCheckpoint(const std::string& scenario, uint64_t seed, int warm, bool* computed);
+
+  const SimOptions& opt_;
+  const SumoOptions& sumo_;
+  StateStore* store_;
+  WarmupEngine* engine_;
+  WarmStartResult result_;
+};
+
+}  // namespace rdar::sim
