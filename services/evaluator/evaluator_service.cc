@@ -287,7 +287,7 @@ class EvaluatorService final : public service::Service {
 }  // namespace rdar::evaluator
 
 int main(int argc, char** argv) {
-  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
+  (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   return rdar::service::ServiceMain(
       argc, argv,
       {"evaluator",

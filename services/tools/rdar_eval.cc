@@ -452,7 +452,7 @@ int MasterMain(const EvalOptions& o, const Cli& cli, const std::vector<std::stri
 }  // namespace
 
 int main(int argc, char** argv) {
-  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
+  (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   CLI::App app{
       "Closed-loop evaluation of relevance methods (RDAR, closest-k, random-k, attribution, no filter) over k values and "
       "evaluation scenario seeds, in parallel worker processes, resumable; writes <out>/episodes.jsonl and <out>/report/ "

@@ -30,7 +30,7 @@ struct Counts {
 }  // namespace
 
 int main(int argc, char** argv) {
-  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
+  (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   CLI::App app{
       "Runs SUMO-driven ('log') ego episodes on scenarios and reports how many our detector flags off-road (it should be "
       "none unless SUMO itself left the road), with a diagnosis of each off-road step, plus collisions and red lights."};

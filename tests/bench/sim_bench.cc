@@ -285,7 +285,7 @@ int main(int argc, char** argv) {
   std::vector<std::string> shapes = {"grid", "spider", "rand"};
   app.add_option("--shapes", shapes, "town shapes of the --density table");
   CLI11_PARSE(app, argc, argv);
-  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
+  (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   SimOptions o;
   o.start_jitter_s = 0;  // warm-up = warmup_s exactly, so every peer starts from the same state
   o.events.terminate_on_collision = false;

@@ -124,7 +124,7 @@ Config ParseConfig(const std::string& s) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
+  (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   CLI::App app{"system_bench: env steps/s of the deployed system (learner training) against bare SUMO stepping of the same towns, "
                "measured in one run, with the per-env-step time budget of every role"};
   double secs = 60;

@@ -59,7 +59,7 @@ struct RecordOptions {
 }  // namespace
 
 int main(int argc, char** argv) {
-  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
+  (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   CLI::App app{"Record pi^D behaviour-cloning data on the train scenario seeds (SUMO)"};
   std::string config, sets_path, out, model_path, driver;
   int episodes = -1;

@@ -125,7 +125,7 @@ int RunPairIsolated(F&& run, EpisodeOutcome* oc, FILE* trace) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  (void)rdar::sim::SettleSumoHome();  // SUMO_HOME before any thread starts (common/sim/sumo_home.h); unset → the Debian default
+  (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   CLI::App app{"Closed-loop quality report of pi^D vs the log on the eval scenario seeds (SUMO)"};
   std::string config, sets_path, model_path, out = "driving_report";
   int max_episodes = -1;
