@@ -6,7 +6,10 @@
 // marker is found (the check can fail); with security it is not, and the sample still arrives.
 // (Topic names remain visible with security: the permissions document listing them is sent in
 // clear during authentication, as the DDS Security specification has it.) Skips when tcpdump is not installed (deploy/setup.sh installs it).
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -36,6 +39,19 @@ bool ShmContains(const std::string& needle) {
     if (e.path().filename().string().rfind("fastrtps_", 0) == 0 && FileContains(e.path().string(), needle)) return true;
   }
   return false;
+}
+
+// Sends one UDP datagram holding `text` to the discard port on loopback. Captured after every
+// packet sent before it, it tells when a capture has caught up (no waiting by the clock).
+void SendCanary(const std::string& text) {
+  const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
+  ASSERT_GE(fd, 0);
+  sockaddr_in to{};
+  to.sin_family = AF_INET;
+  to.sin_port = htons(9);
+  to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ::sendto(fd, text.data(), text.size(), 0, reinterpret_cast<const sockaddr*>(&to), sizeof to);
+  ::close(fd);
 }
 
 struct CaptureSetup {
@@ -80,9 +96,10 @@ struct CaptureSetup {
                                    "param_server/0"),
                               ex.run_dir + "/pub_" + tag + ".log");
     testing::WaitFor([&] { return pub.ReadLog().find("published") != std::string::npos || !pub.Running(); }, 45);
-    std::this_thread::sleep_for(std::chrono::milliseconds(500));
-    during();
+    // The reader has the sample before `during` looks for it (the publisher keeps its samples,
+    // and so its segments, for --hold-s after publishing).
     reader.Wait(45);
+    during();
     pub.Stop(SIGTERM, 10);
     return reader.ReadLog();
   }
@@ -102,7 +119,13 @@ TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
         [&] { return testing::ReadFile(dump.log_path()).find("listening on") != std::string::npos || !dump.Running(); }, 10);
     if (!listening || !dump.Running()) GTEST_SKIP() << "tcpdump cannot capture here: " << dump.ReadLog();
     const std::string log = s.Exchange(secure, true, tag + "_udp", marker, [] {});
-    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    // Every packet of the exchange is in the file once the canary sent after it is.
+    const std::string canary = "CAPTURE_CANARY_" + tag + "_" + std::to_string(getpid());
+    const bool caught_up = testing::WaitFor([&] {
+      SendCanary(canary);
+      return FileContains(pcap, canary);
+    }, 20);
+    EXPECT_TRUE(caught_up) << tag << ": the capture never showed the canary datagram";
     dump.Stop(SIGINT, 10);
     EXPECT_NE(log.find(" ok 1 "), std::string::npos) << tag << ": " << log;
     const auto bytes = fs::file_size(pcap);
@@ -111,7 +134,9 @@ TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
     // Topic names stay readable with security: the signed permissions document, which lists them,
     // travels in clear in the authentication handshake (DDS Security specification). Sample data
     // and discovery data do not.
-    if (!secure) EXPECT_TRUE(FileContains(pcap, topic)) << "topic name '" << topic << "' not in the plain capture";
+    if (!secure) {
+      EXPECT_TRUE(FileContains(pcap, topic)) << "topic name '" << topic << "' not in the plain capture";
+    }
     std::printf("%s: loopback capture %zu bytes, data marker %s, topic name %s\n", tag.c_str(), static_cast<size_t>(bytes),
                 FileContains(pcap, marker) ? "FOUND" : "absent", FileContains(pcap, topic) ? "FOUND" : "absent");
     // The same over shared memory (the default profile): the segments hold ciphertext only.
@@ -121,7 +146,9 @@ TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
     EXPECT_NE(shm_log.find(" ok 1 "), std::string::npos) << tag << " (SHM): " << shm_log;
     // Plain: the marker is usually still in the writer's segment when scanned (not asserted: the
     // segment may already be released); secure: never.
-    if (secure) EXPECT_FALSE(in_shm) << "sample data readable in /dev/shm with security";
+    if (secure) {
+      EXPECT_FALSE(in_shm) << "sample data readable in /dev/shm with security";
+    }
     std::printf("%s: shared-memory segments, data marker %s\n", tag.c_str(), in_shm ? "FOUND" : "absent");
   }
 }
