@@ -120,6 +120,10 @@ Result<ConfigSection> ConfigSection::Section(const std::string& key) {
 Status ConfigSection::Finish() const {
   if (!node_.IsMap()) return Status::Ok();
   for (auto it = node_.begin(); it != node_.end(); ++it) {
+    // A complex key ("? [a, b]: c" in YAML) is no setting name (as<std::string> would throw).
+    if (!it->first.IsScalar())
+      return Status::InvalidArgument(fmt::format("{}: {}: a key that is {}, not a setting name", file_,
+                                                 path_.empty() ? std::string("top level") : "section '" + path_ + "'", Describe(it->first)));
     std::string k = it->first.as<std::string>();
     if (!read_.count(k)) {
       std::ostringstream known;

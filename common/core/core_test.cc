@@ -82,6 +82,16 @@ TEST(Config, UnknownKeyNamesFileAndKey) {
   EXPECT_NE(s.message().find(".yaml"), std::string::npos) << s;
 }
 
+// A YAML complex key ("? [a, b]") is refused with a message, not an exception (found by fuzz_config:
+// the unknown-key check converted every key to a string and aborted the process).
+TEST(Config, ComplexKeyIsAnErrorNotACrash) {
+  DemoOptions o;
+  Status s = LoadDemo("demo:\n  ? [a, b]\n  : 16\n", &o);
+  ASSERT_TRUE(s.IsInvalidArgument()) << s;
+  EXPECT_NE(s.message().find("section 'demo'"), std::string::npos) << s;
+  EXPECT_NE(s.message().find("not a setting name"), std::string::npos) << s;
+}
+
 TEST(Config, WrongTypeNamesExpectation) {
   DemoOptions o;
   Status s = LoadDemo("demo:\n  batch: many\n", &o);
