@@ -1,7 +1,7 @@
 # Closed-loop evaluation: relevance scorers (RDAR + baselines), a scripted π^D stand-in,
 # the episode runner and metrics, the report (Table 1, Fig. 4, complexity) and scene pictures.
-# No DDS and no process management in any of these targets.
-rdar_library(rdar_eval_core SOURCES scorer.cc scripted_policy.cc runner.cc metrics.cc
+# No DDS and no process management in any of these targets but rdar_worker_pool.
+rdar_library(rdar_eval_core SOURCES scorer.cc method_registry.cc scripted_policy.cc runner.cc metrics.cc
   DEPS rdar_model rdar_driving_api rdar_sim_core)
 rdar_library(rdar_eval_report SOURCES report.cc scene_picture.cc DEPS rdar_eval_core rdar_plot rdar_test_scenes PkgConfig::CAIRO)
 
@@ -17,3 +17,7 @@ endif()
 if(RDAR_WITH_SUMO)
   rdar_test(eval_test SOURCES eval_test.cc DEPS rdar_eval_plan TIMEOUT 900)
 endif()
+
+# The process pool of the rdar_eval command (fork, pipes, a line protocol); nothing of evaluation.
+rdar_library(rdar_worker_pool SOURCES worker_pool.cc DEPS rdar_core)
+rdar_test(worker_pool_test SOURCES worker_pool_test.cc DEPS rdar_worker_pool)

@@ -18,10 +18,12 @@
 #include <sstream>
 #include <thread>
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include "common/driving/rollout.h"
 #include "common/eval/driving_factory.h"
+#include "common/eval/method_registry.h"
 #include "common/eval/metrics.h"
 #include "common/eval/plan.h"
 #include "common/eval/report.h"
@@ -338,6 +340,96 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
   fs::remove_all(dir);
 }
 
+// ---- Method registry ---------------------------------------------------------------------------
+
+TEST(MethodRegistry, EveryKindBuildsItsScorerAndUnknownKindsAreNamed) {
+  const auto spec = SmallSpec();
+  auto policy = std::make_shared<ScriptedDrivingPolicy>(spec);
+  std::set<std::string> kinds;
+  for (const MethodInfo& info : Methods()) {
+    EXPECT_TRUE(kinds.insert(info.kind).second) << "duplicate kind " << info.kind;
+    EXPECT_TRUE(info.complexity == "O(1)" || info.complexity == "O(N)" || info.complexity == "-") << info.kind;
+    EXPECT_EQ(FindMethod(info.kind), &info);
+    MethodOptions m;
+    m.kind = info.kind;
+    auto s = MakeScorer(m, spec, policy);
+    ASSERT_TRUE(s.ok()) << info.kind << ": " << s.status();
+    EXPECT_EQ(s.value()->shows_all(), !info.sweeps_k) << info.kind;
+    if (!info.learned) EXPECT_EQ(s.value()->name(), info.kind);
+  }
+  EXPECT_EQ(FindMethod("nope"), nullptr);
+  MethodOptions bad;
+  bad.kind = "nope";
+  const Status st = bad.Validate();
+  EXPECT_EQ(st.kind(), ErrorKind::kInvalidArgument);
+  EXPECT_NE(st.message().find("'nope': expected " + MethodKindList()), std::string::npos) << st.message();
+  EXPECT_NE(MethodKindList().find("attribution"), std::string::npos);
+  // Attribution needs π^D; the registry's factory says which method lacks it.
+  MethodOptions attr;
+  attr.kind = "attribution";
+  attr.name = "attr_b64";
+  auto a = MakeScorer(attr, spec, nullptr);
+  ASSERT_FALSE(a.ok());
+  EXPECT_NE(a.status().message().find("attr_b64"), std::string::npos);
+}
+
+// A renamed attribution method and no timing: the CSV and the Markdown both give O(N), the
+// registry's class of its kind (the CSV used to say O(1) and the Markdown nothing).
+TEST(MethodRegistry, ReportComplexityClassComesFromTheKind) {
+  const std::string dir = TmpDir("registry");
+  ReportInputs in;
+  in.table_k = 4;
+  for (const char* label : {"attr_b64", "near", "no_filter"}) {
+    MethodStats m;
+    m.method = label;
+    m.k = std::string(label) == "no_filter" ? kAllAgents : 4;
+    m.episodes = 1;
+    in.stats.push_back(m);
+  }
+  in.method_kinds = {{"attr_b64", "attribution"}, {"near", "closest"}};  // no_filter: its label is its kind
+  ASSERT_TRUE(WriteTable1Csv(in, dir + "/t.csv").ok());
+  ASSERT_TRUE(WriteTable1Markdown(in, dir + "/t.md").ok());
+  const auto rows = ReadCsv(dir + "/t.csv");
+  ASSERT_EQ(rows.size(), 4u);
+  std::map<std::string, std::string> csv;
+  for (size_t i = 1; i < rows.size(); ++i) csv[rows[i][0]] = rows[i].back();
+  EXPECT_EQ(csv, (std::map<std::string, std::string>{{"attr_b64", "O(N)"}, {"near", "O(1)"}, {"no_filter", "-"}}));
+  std::ifstream md(dir + "/t.md");
+  const std::string text((std::istreambuf_iterator<char>(md)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("| attr_b64 | 4 |"), std::string::npos) << text;
+  EXPECT_NE(text.find("| O(N) |\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("| O(1) |\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("| - |\n"), std::string::npos) << text;
+  fs::remove_all(dir);
+}
+
+// The plan asks the registry: a config without `methods:` gets its default kinds, a method that
+// does not sweep k runs once per scenario seed at k = all.
+TEST(MethodRegistry, PlanDefaultsAndKSweepFollowTheTable) {
+  const std::string dir = TmpDir("regplan");
+  {
+    std::ofstream f(dir + "/a.yaml");
+    f << "eval: {scenarios: [x], seeds_per_scenario: 2, ks: [1, 3]}\nsim: {backend: fake}\nscene: {max_agents: 32}\n";
+  }
+  auto o = EvalOptions::LoadFile(dir + "/a.yaml");
+  ASSERT_TRUE(o.ok()) << o.status();
+  std::vector<std::string> want;
+  for (const MethodInfo& info : Methods())
+    if (info.in_default_plan) want.push_back(info.kind);
+  std::vector<std::string> got;
+  for (const MethodOptions& m : o->methods) got.push_back(m.kind);
+  EXPECT_EQ(got, want);
+  EXPECT_EQ(got, (std::vector<std::string>{"closest", "random", "attribution", "no_filter"}));
+  auto jobs = BuildJobs(o.value());
+  ASSERT_TRUE(jobs.ok()) << jobs.status();
+  std::map<std::string, std::set<int>> ks;
+  for (const Job& j : jobs.value())
+    if (j.kind == Job::kPolicy) ks[o->methods[j.method].kind].insert(j.k);
+  for (const MethodOptions& m : o->methods)
+    EXPECT_EQ(ks[m.kind], (FindMethod(m.kind)->sweeps_k ? std::set<int>{1, 3} : std::set<int>{kAllAgents})) << m.kind;
+  fs::remove_all(dir);
+}
+
 // ---- Metrics and result files -------------------------------------------------------------------
 
 TEST(Metrics, WilsonAndStudentIntervals) {
@@ -633,9 +725,14 @@ TEST(TinyEvaluation, FakeSimulatorGivesAWellFormedReport) {
   ReportInputs in;
   in.stats = Aggregate(recs);
   in.table_k = 10;
+  for (const MethodOptions& m : o->methods) in.method_kinds[m.Label()] = m.kind;
   std::vector<std::unique_ptr<RelevanceScorer>> owned;
-  for (int m : {2, 3}) owned.push_back(MakeScorer(o->methods[m], o->sim.scene, policy.value(), flops).value());
-  auto cx = MeasureComplexity({owned[0].get(), owned[1].get()}, o->sim.scene, o->complexity_ns, 2);
+  std::vector<TimedMethod> timed;
+  for (int m : {2, 3}) {
+    owned.push_back(MakeScorer(o->methods[m], o->sim.scene, policy.value(), flops).value());
+    timed.push_back({o->methods[m].Label(), o->methods[m].kind, owned.back().get()});
+  }
+  auto cx = MeasureComplexity(timed, o->sim.scene, o->complexity_ns, 2);
   ASSERT_TRUE(cx.ok()) << cx.status();
   in.complexity = cx.value();
   ASSERT_TRUE(WriteTable1Csv(in, dir + "/table1.csv").ok());
@@ -679,6 +776,16 @@ TEST(TinyEvaluation, FakeSimulatorGivesAWellFormedReport) {
   std::ifstream md(dir + "/table1.md");
   std::string md_text((std::istreambuf_iterator<char>(md)), std::istreambuf_iterator<char>());
   EXPECT_NE(md_text.find("| attribution | 10 | 2 |"), std::string::npos) << md_text;
+  // The Markdown's complexity cell starts with the CSV's class, for every row (closest and random
+  // were not timed: the class is the registry's, not the timing's).
+  for (size_t i = 1; i < rows.size(); ++i) {
+    const std::string row_start = fmt::format("| {} | {} |", rows[i][0], rows[i][col("k")]);
+    const size_t at = md_text.find(row_start);
+    ASSERT_NE(at, std::string::npos) << row_start;
+    const std::string line = md_text.substr(at, md_text.find('\n', at) - at);
+    const std::string cell = line.substr(line.rfind('|', line.size() - 2) + 2);
+    EXPECT_EQ(cell.rfind(rows[i][col("complexity")], 0), 0u) << line;
+  }
   // Figures: the right size and actually drawn (many coloured, non-white pixels).
   const Png fig = ReadPng(dir + "/fig4.png");
   EXPECT_EQ(fig.w, 3 * 460);

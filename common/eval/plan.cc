@@ -6,9 +6,19 @@
 #include <fmt/format.h>
 
 #include "common/driving/policy_model.h"
+#include "common/eval/method_registry.h"
 #include "common/sim/scenario_gen.h"
 
 namespace rdar::eval {
+namespace {
+
+Result<const MethodInfo*> InfoOf(const MethodOptions& m) {
+  const MethodInfo* info = FindMethod(m.kind);
+  if (!info) return Status::InvalidArgument(fmt::format("method '{}': unknown kind '{}'", m.Label(), m.kind));
+  return info;
+}
+
+}  // namespace
 
 Status PictureJobOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("method", &method));
@@ -82,9 +92,10 @@ Result<EvalOptions> EvalOptions::LoadFile(const std::string& path) {
       o.methods.push_back(mo);
     }
   } else {
-    for (const char* k : {"closest", "random", "attribution", "no_filter"}) {
+    for (const MethodInfo& info : Methods()) {
+      if (!info.in_default_plan) continue;
       MethodOptions mo;
-      mo.kind = k;
+      mo.kind = info.kind;
       o.methods.push_back(mo);
     }
   }
@@ -183,7 +194,8 @@ Result<std::vector<Job>> BuildJobs(const EvalOptions& o) {
       j.method = static_cast<int>(m);
       j.scenario = sc;
       j.seed = seed;
-      if (o.methods[m].kind == "no_filter") {
+      RDAR_ASSIGN_OR_RETURN(const MethodInfo* info, InfoOf(o.methods[m]));
+      if (!info->sweeps_k) {
         jobs.push_back(j);
         continue;
       }
@@ -255,7 +267,8 @@ Result<int> JobExecutor::RunPictures(const std::string& dir) {
   int method = -1;
   for (size_t m = 0; m < opt_.methods.size(); ++m) {
     const std::string label = opt_.methods[m].Label();
-    if (opt_.pictures.method.empty() ? opt_.methods[m].kind != "no_filter" : label == opt_.pictures.method) {
+    RDAR_ASSIGN_OR_RETURN(const MethodInfo* info, InfoOf(opt_.methods[m]));
+    if (opt_.pictures.method.empty() ? info->sweeps_k : label == opt_.pictures.method) {
       method = static_cast<int>(m);
       break;
     }

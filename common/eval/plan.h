@@ -29,7 +29,7 @@ namespace rdar::eval {
 
 // The episode frames of `pictures:` (one episode drawn step by step).
 struct PictureJobOptions {
-  std::string method;    // method label ("" = the first method that is not no_filter)
+  std::string method;    // method label ("" = the first method that sweeps k, i.e. filters)
   int k = 10;
   int episode = 0;       // index into the evaluation scenario seeds
   int frames = 25;       // first this many steps are drawn
@@ -59,7 +59,7 @@ struct EvalOptions {
   // `sumo:` section names a folder: the warm-up of a scenario seed runs once for all methods and k.
   bool state_cache = true;
   PictureJobOptions pictures;
-  std::vector<MethodOptions> methods;          // `methods:` list; default closest, random, attribution, no_filter
+  std::vector<MethodOptions> methods;          // `methods:` list; default: the registry's in_default_plan kinds
   DrivingOptions driving;                      // `driving:` section
   sim::SimOptions sim;                         // `sim:` section (+ top-level `scene:`)
   YAML::Node sumo_node, fake_node;             // `sumo:` / `fake:` sections, read by the command

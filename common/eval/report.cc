@@ -11,6 +11,7 @@
 
 #include <fmt/format.h>
 
+#include "common/eval/method_registry.h"
 #include "common/plot/plot.h"
 #include "common/testing/scenes.h"
 
@@ -35,16 +36,16 @@ std::vector<const MethodStats*> TableRows(const ReportInputs& in) {
   return rows;
 }
 
-// Class and measured cost of a method at its mean N (interpolating the complexity points).
+// The registry's complexity class of a table row's method ("" when its kind is unknown).
+std::string ComplexityClass(const ReportInputs& in, const std::string& method) {
+  const auto it = in.method_kinds.find(method);
+  const MethodInfo* info = FindMethod(it != in.method_kinds.end() ? it->second : method);
+  return info ? info->complexity : "";
+}
+
+// Class and measured scoring cost of a method.
 std::string ComplexityCell(const ReportInputs& in, const MethodStats& m) {
-  std::string cls;
-  std::vector<std::pair<int, double>> pts;
-  for (const ComplexityPoint& c : in.complexity)
-    if (c.method == m.method) {
-      cls = c.complexity_class;
-      pts.emplace_back(c.n, c.seconds);
-    }
-  if (m.method == "no_filter") cls = "-";
+  const std::string cls = ComplexityClass(in, m.method);
   std::string measured = m.score_ms_per_step > 0 ? fmt::format("{:.3f} ms/step", m.score_ms_per_step) : "";
   if (cls.empty()) return measured.empty() ? "-" : measured;
   return measured.empty() ? cls : fmt::format("{}, {}", cls, measured);
@@ -58,15 +59,18 @@ Status OpenOut(const std::string& path, std::ofstream* f) {
 
 }  // namespace
 
-Result<std::vector<ComplexityPoint>> MeasureComplexity(const std::vector<RelevanceScorer*>& scorers, const scene::SceneSpec& spec,
+Result<std::vector<ComplexityPoint>> MeasureComplexity(const std::vector<TimedMethod>& methods, const scene::SceneSpec& spec,
                                                        const std::vector<int>& ns, int reps, uint64_t seed) {
+  for (const TimedMethod& m : methods)
+    if (!FindMethod(m.kind)) return Status::InvalidArgument(fmt::format("complexity: method '{}' of unknown kind '{}'", m.label, m.kind));
   std::vector<ComplexityPoint> out;
   std::mt19937_64 rng(seed);
   for (int n : ns) {
     if (n < 0 || n > spec.max_agents)
       return Status::OutOfRange(fmt::format("complexity N = {}: expected 0..{}", n, spec.max_agents));
     const scene::Scene sc = testing::RandomScene(spec, n, rng);
-    for (RelevanceScorer* s : scorers) {
+    for (const TimedMethod& m : methods) {
+      RelevanceScorer* s = m.scorer;
       std::vector<SlotScores> tmp;
       RDAR_RETURN_IF_ERROR(s->Score({&sc}, &tmp));  // warm-up
       std::vector<double> t;
@@ -76,7 +80,7 @@ Result<std::vector<ComplexityPoint>> MeasureComplexity(const std::vector<Relevan
         t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       }
       std::nth_element(t.begin(), t.begin() + t.size() / 2, t.end());
-      out.push_back({s->name(), n, t[t.size() / 2], s->FlopsPerScene(n), s->complexity_class()});
+      out.push_back({m.label, n, t[t.size() / 2], s->FlopsPerScene(n), FindMethod(m.kind)->complexity});
     }
   }
   return out;
@@ -131,12 +135,7 @@ Status WriteTable1Csv(const ReportInputs& in, const std::string& path) {
     f << fmt::format(",{:.5f},{:.5f},{:.5f},{:.5f},{:.5f},{:.5f},{},{:.2f},{:.5f},", m->comfort.value, m->comfort.low, m->comfort.high,
                      m->progress_ratio.value, m->progress_ratio.low, m->progress_ratio.high, m->progress_n, m->mean_present,
                      m->score_ms_per_step);
-    std::string cls = "O(1)";
-    for (const ComplexityPoint& c : in.complexity)
-      if (c.method == m->method) cls = c.complexity_class;
-    if (m->method == "no_filter") cls = "-";
-    else if (m->method == "attribution") cls = "O(N)";
-    f << cls << "\n";
+    f << ComplexityClass(in, m->method) << "\n";
   }
   if (!f) return Status::IoError(fmt::format("{}: write failed", path));
   return Status::Ok();

@@ -4,6 +4,7 @@
 // (measured time per step and FLOPs) as CSV and PNG. Free functions; thread-safe on distinct files.
 #pragma once
 
+#include <map>
 #include <string>
 #include <vector>
 
@@ -18,13 +19,20 @@ struct ComplexityPoint {
   int n = 0;                 // agents present in the scene
   double seconds = 0;        // median wall time of Score() on one scene, s
   double flops = -1;         // FlopsPerScene(n), -1 if unknown
-  std::string complexity_class;
+  std::string complexity_class;  // the method registry's class of its kind
 };
 
-// Times every scorer on synthetic scenes of spec's sizes with n ∈ ns present agents (positions
-// uniform in the agent radius, a straight route and road, seeded), `reps` repetitions each after
-// one warm-up; the median time is kept.
-Result<std::vector<ComplexityPoint>> MeasureComplexity(const std::vector<RelevanceScorer*>& scorers, const scene::SceneSpec& spec,
+// One method to time: its label (the `method` of its points), its registry kind and its scorer.
+struct TimedMethod {
+  std::string label;
+  std::string kind;
+  RelevanceScorer* scorer = nullptr;
+};
+
+// Times every method's scorer on synthetic scenes of spec's sizes with n ∈ ns present agents
+// (positions uniform in the agent radius, a straight route and road, seeded), `reps` repetitions
+// each after one warm-up; the median time is kept. InvalidArgument for an unknown kind.
+Result<std::vector<ComplexityPoint>> MeasureComplexity(const std::vector<TimedMethod>& methods, const scene::SceneSpec& spec,
                                                        const std::vector<int>& ns, int reps, uint64_t seed = 1);
 
 struct ReportInputs {
@@ -32,15 +40,20 @@ struct ReportInputs {
   std::vector<MethodStats> curve_stats;      // Fig. 4 and its CSV, if the curves use a subset; empty: stats
   std::vector<ComplexityPoint> complexity;   // may be empty
   std::vector<PairedStat> paired;            // PairedCollisions at table_k; may be empty
+  // Method label → registry kind, for the complexity column; a label missing here is looked up as
+  // a kind itself (the default labels are the kinds), and has no class when that fails.
+  std::map<std::string, std::string> method_kinds;
   int table_k = 10;                          // Table 1's k
   std::string title = "RDAR closed-loop evaluation";
 };
 
 // Table 1 rows: every method at table_k, plus no-filter rows (k = kAllAgents). Columns: method,
 // episodes, collisions %, off-road %, traffic light %, stop line % (each "p [lo, hi] (count)"),
-// comfort, relative progress (mean [lo, hi]), complexity (class and measured ms/step at the mean N).
+// comfort, relative progress (mean [lo, hi]), complexity (the registry's class and the measured
+// scoring ms/step of the episodes).
 Status WriteTable1Markdown(const ReportInputs& in, const std::string& path);
-// Same as CSV with one numeric column per value (…_pct, …_lo, …_hi, …_count).
+// Same as CSV with one numeric column per value (…_pct, …_lo, …_hi, …_count); its complexity
+// column is the class of the Markdown's.
 Status WriteTable1Csv(const ReportInputs& in, const std::string& path);
 // The paired comparison alone (in.paired) as CSV.
 Status WritePairedCsv(const ReportInputs& in, const std::string& path);

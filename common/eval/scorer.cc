@@ -8,6 +8,8 @@
 
 #include <fmt/format.h>
 
+#include "common/eval/method_registry.h"
+
 namespace rdar::eval {
 namespace {
 
@@ -265,10 +267,9 @@ Status MethodOptions::LoadFrom(ConfigSection& s) {
 }
 
 Status MethodOptions::Validate() const {
-  static const std::vector<std::string> kinds = {"rdar", "closest", "random", "attribution", "no_filter", "path"};
-  if (std::find(kinds.begin(), kinds.end(), kind) == kinds.end())
-    return Status::InvalidArgument(fmt::format("key 'kind' = '{}': expected rdar | closest | random | attribution | no_filter | path", kind));
-  if (kind == "rdar") {
+  const MethodInfo* info = FindMethod(kind);
+  if (!info) return Status::InvalidArgument(fmt::format("key 'kind' = '{}': expected {}", kind, MethodKindList()));
+  if (info->learned) {
     Status m = model.Validate();
     if (!m.ok()) return m.WithContext("model");
   }
@@ -280,7 +281,8 @@ Status MethodOptions::Validate() const {
 
 std::string MethodOptions::Label() const {
   if (!name.empty()) return name;
-  if (kind == "rdar") {
+  const MethodInfo* info = FindMethod(kind);
+  if (info && info->learned) {
     auto a = rl::ParseScorerArch(model.arch);
     return std::string("rdar_") + (a.ok() ? rl::ScorerArchName(a.value()) : model.arch);
   }
@@ -291,26 +293,19 @@ Result<std::unique_ptr<RelevanceScorer>> MakeScorer(const MethodOptions& m, cons
                                                     std::shared_ptr<const driving::DrivingPolicy> policy,
                                                     double driving_flops_per_scene) {
   RDAR_RETURN_IF_ERROR(m.Validate());
-  std::unique_ptr<RelevanceScorer> out;
-  if (m.kind == "closest") out = std::make_unique<ClosestScorer>();
-  else if (m.kind == "random") out = std::make_unique<RandomScorer>(m.seed);
-  else if (m.kind == "no_filter") out = std::make_unique<NoFilterScorer>();
-  else if (m.kind == "path") out = std::make_unique<PathScorer>();
-  else if (m.kind == "attribution") {
-    if (!policy) return Status::InvalidArgument(fmt::format("method '{}': attribution needs a driving policy", m.Label()));
-    out = std::make_unique<AttributionScorer>(std::move(policy), m.attribution_batch, driving_flops_per_scene);
-  } else {
-    RDAR_ASSIGN_OR_RETURN(std::shared_ptr<const rl::RdarModel> model, rl::RdarModel::Create(m.model, spec));
-    auto r = std::make_unique<RdarScorer>(model, m.Label());
-    if (!m.weights.empty()) {
-      auto file = ResolveWeightsFile(m.weights);
-      if (!file.ok()) return file.status().WithContext(fmt::format("method '{}'", m.Label()));
-      Status s = r->LoadWeightsFile(file.value());
-      if (!s.ok()) return s.WithContext(fmt::format("method '{}'", m.Label()));
-    }
-    out = std::move(r);
+  return FindMethod(m.kind)->make(m, spec, std::move(policy), driving_flops_per_scene);
+}
+
+Result<std::unique_ptr<RelevanceScorer>> MakeRdarScorer(const MethodOptions& m, const scene::SceneSpec& spec) {
+  RDAR_ASSIGN_OR_RETURN(std::shared_ptr<const rl::RdarModel> model, rl::RdarModel::Create(m.model, spec));
+  auto r = std::make_unique<RdarScorer>(model, m.Label());
+  if (!m.weights.empty()) {
+    auto file = ResolveWeightsFile(m.weights);
+    if (!file.ok()) return file.status().WithContext(fmt::format("method '{}'", m.Label()));
+    Status s = r->LoadWeightsFile(file.value());
+    if (!s.ok()) return s.WithContext(fmt::format("method '{}'", m.Label()));
   }
-  return out;
+  return std::unique_ptr<RelevanceScorer>(std::move(r));
 }
 
 }  // namespace rdar::eval

@@ -48,10 +48,9 @@ class RelevanceScorer {
   // True for the no-filter baseline: every present agent is shown, whatever k.
   virtual bool shows_all() const { return false; }
   // Model FLOPs to score one scene with `present` agents (multiply-adds × 2), or -1 if not known.
-  // Closest/random count their few arithmetic operations per agent.
+  // Closest/random count their few arithmetic operations per agent. (The complexity class of a
+  // method is the method registry's, method_registry.h.)
   virtual double FlopsPerScene(int present) const = 0;
-  // "O(1)" (one pass, independent of N) or "O(N)".
-  virtual std::string complexity_class() const { return "O(1)"; }
 };
 
 // Greedy top-k of `scores` among present slots (mask != 0), highest first, ties by lower slot;
@@ -114,7 +113,6 @@ class NoFilterScorer final : public RelevanceScorer {
   Status Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) override;
   bool shows_all() const override { return true; }
   double FlopsPerScene(int present) const override { return 0; }
-  std::string complexity_class() const override { return "-"; }
 };
 
 // Attribution (Cusumano-Towner et al. 2025): π^D is evaluated on the full scene and on the scene
@@ -132,7 +130,6 @@ class AttributionScorer final : public RelevanceScorer {
     const double pass = flops_ > 0 ? flops_ : policy_ ? policy_->FlopsPerScene(present) : -1;
     return pass < 0 ? -1 : pass * (present + 1);
   }
-  std::string complexity_class() const override { return "O(N)"; }
   // π^D passes made by the last Score call (N+1 per scene), for tests and benchmarks.
   int last_passes() const { return last_passes_; }
 
@@ -173,7 +170,7 @@ class RdarScorer final : public RelevanceScorer {
 // One evaluation method of a config file's `methods:` list.
 struct MethodOptions {
   std::string name;          // label in results and reports (unique); default: from kind/arch
-  std::string kind;          // "rdar" | "closest" | "random" | "attribution" | "no_filter" | "path"
+  std::string kind;          // a kind of the method registry (method_registry.h): rdar, closest, …
   std::string weights;       // rdar: weight file (snapshot or params file), or a folder of snapshots
                              // (a run's <run_dir>/weights: the newest); "" = untrained init
   rl::ModelOptions model;    // rdar: architecture (model.arch, d_model, …) matching the weights
@@ -181,15 +178,19 @@ struct MethodOptions {
   int attribution_batch = 256;  // attribution: scenes per π^D call
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
-  // The label: name, or "rdar_<arch>" / kind.
+  // The label: name, or "rdar_<arch>" (a learned kind) / kind.
   std::string Label() const;
 };
 
-// Builds a scorer. `policy` is needed by attribution (may be null otherwise).
 // `path` itself, or for a folder its newest .rdarw snapshot (NotFound when it has none).
 Result<std::string> ResolveWeightsFile(const std::string& path);
+// Builds a scorer through the method registry's factory of m.kind. `policy` is needed by
+// attribution (may be null otherwise).
 Result<std::unique_ptr<RelevanceScorer>> MakeScorer(const MethodOptions& m, const scene::SceneSpec& spec,
                                                     std::shared_ptr<const driving::DrivingPolicy> policy,
                                                     double driving_flops_per_scene = -1);
+// The RDAR scorer of a learned method: its architecture, and its weights when `weights` is set
+// (the registry's factory of "rdar").
+Result<std::unique_ptr<RelevanceScorer>> MakeRdarScorer(const MethodOptions& m, const scene::SceneSpec& spec);
 
 }  // namespace rdar::eval

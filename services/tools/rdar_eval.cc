@@ -3,20 +3,14 @@
 // process, so the command re-executes itself with --worker, N times, and hands out jobs over pipes),
 // resumable (finished episodes are lines of <out>/episodes.jsonl and are never redone), and the
 // report folder <out>/report: Table 1 (Markdown + CSV), metrics against k, complexity, pictures.
-// Thin main over common/eval (plan.h, runner.h, report.h).
-#include <fcntl.h>
-#include <poll.h>
-#include <signal.h>
-#include <sys/prctl.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
+// Thin main over common/eval (plan.h, runner.h, report.h, worker_pool.h, method_registry.h).
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <deque>
 #include <filesystem>
 #include <fstream>
-#include <map>
 #include <set>
 #include <string>
 #include <vector>
@@ -25,9 +19,11 @@
 #include <fmt/format.h>
 
 #include "common/core/log.h"
+#include "common/eval/method_registry.h"
 #include "common/eval/metrics.h"
 #include "common/eval/plan.h"
 #include "common/eval/report.h"
+#include "common/eval/worker_pool.h"
 #include "common/sim/fake_simulator.h"
 #include "common/sim/scenario_files.h"
 #include "common/sim/sumo_simulator.h"
@@ -37,9 +33,6 @@ using namespace rdar;
 using namespace rdar::eval;
 
 namespace {
-
-volatile sig_atomic_t g_stop = 0;
-void OnSignal(int) { g_stop = 1; }
 
 struct Cli {
   std::string config, out;
@@ -85,124 +78,42 @@ Result<std::unique_ptr<sim::Simulator>> MakeSimulator(const EvalOptions& o) {
   return std::unique_ptr<sim::Simulator>(std::move(s));
 }
 
-bool WriteAll(int fd, const std::string& s) {
-  size_t off = 0;
-  while (off < s.size()) {
-    const ssize_t n = ::write(fd, s.data() + off, s.size() - off);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      return false;
-    }
-    off += static_cast<size_t>(n);
-  }
-  return true;
-}
+// ---- Worker: the jobs' payloads are "<job index>" or "pictures <dir>" ------------------------------
 
-// ---- Worker: jobs in on stdin ("J <index>" | "P <dir>"), results out on the original stdout ------
+constexpr const char* kPicturesJob = "pictures ";
 
 int WorkerMain(const EvalOptions& o) {
-  const int out = ::dup(1);
-  ::dup2(2, 1);  // SUMO and anything else printing to stdout must not corrupt the protocol
-  auto say = [&](const std::string& line) { return WriteAll(out, line + "\n"); };
+  PoolWorker worker = PoolWorker::FromStdio();  // SUMO printing to stdout must not corrupt the protocol
   auto sim = MakeSimulator(o);
   if (!sim.ok()) {
-    say("F " + sim.status().ToString());
+    worker.Fatal(sim.status());
     return 1;
   }
   double flops = -1;
   auto policy = MakeDrivingPolicy(o.driving, o.sim.scene, &flops);
   if (!policy.ok()) {
-    say("F " + policy.status().ToString());
+    worker.Fatal(policy.status());
     return 1;
   }
   auto jobs = BuildJobs(o);
   if (!jobs.ok()) {
-    say("F " + jobs.status().ToString());
+    worker.Fatal(jobs.status());
     return 1;
   }
   JobExecutor exec(o, sim.value().get(), policy.value(), flops);
-  std::string line;
-  char buf[4096];
-  std::string pending;
-  for (;;) {
-    const size_t nl = pending.find('\n');
-    if (nl == std::string::npos) {
-      const ssize_t n = ::read(0, buf, sizeof buf);
-      if (n < 0 && errno == EINTR) continue;
-      if (n <= 0) return 0;  // master gone or done
-      pending.append(buf, static_cast<size_t>(n));
-      continue;
+  return worker.Serve([&](const std::string& payload) -> Result<std::string> {
+    if (payload.rfind(kPicturesJob, 0) == 0) {
+      RDAR_ASSIGN_OR_RETURN(int frames, exec.RunPictures(payload.substr(std::strlen(kPicturesJob))));
+      return std::to_string(frames);
     }
-    line = pending.substr(0, nl);
-    pending.erase(0, nl + 1);
-    if (line.rfind("J ", 0) == 0) {
-      const long idx = std::strtol(line.c_str() + 2, nullptr, 10);
-      if (idx < 0 || static_cast<size_t>(idx) >= jobs->size()) {
-        say(fmt::format("E job index {} out of range", idx));
-        continue;
-      }
-      const Job& job = (*jobs)[static_cast<size_t>(idx)];
-      auto r = exec.Run(job);
-      if (r.ok()) say("R " + ToJsonLine(r.value()));
-      else say("E " + r.status().ToString());
-    } else if (line.rfind("P ", 0) == 0) {
-      auto n = exec.RunPictures(line.substr(2));
-      if (n.ok()) say(fmt::format("D {}", n.value()));
-      else say("E " + n.status().ToString());
-    } else {
-      say("E unknown command '" + line + "'");
-    }
-  }
+    const long idx = std::strtol(payload.c_str(), nullptr, 10);
+    if (idx < 0 || static_cast<size_t>(idx) >= jobs->size()) return Status::OutOfRange(fmt::format("job index {} out of range", idx));
+    RDAR_ASSIGN_OR_RETURN(EpisodeRecord r, exec.Run((*jobs)[static_cast<size_t>(idx)]));
+    return ToJsonLine(r);
+  });
 }
 
 // ---- Master ---------------------------------------------------------------------------------------
-
-struct Worker {
-  pid_t pid = -1;
-  int in = -1, out = -1;  // our ends: write jobs to in, read results from out
-  std::string buf;
-  long job = -1;          // job index in flight (-1 idle, -2 pictures)
-  int id = 0;
-};
-
-Result<Worker> Spawn(const std::vector<std::string>& args, int id) {
-  int to_child[2], from_child[2];
-  if (::pipe2(to_child, O_CLOEXEC) != 0 || ::pipe2(from_child, O_CLOEXEC) != 0)
-    return Status::IoError(fmt::format("pipe: {}", std::strerror(errno)));
-  const pid_t parent = ::getpid();
-  const pid_t pid = ::fork();
-  if (pid < 0) return Status::IoError(fmt::format("fork: {}", std::strerror(errno)));
-  if (pid == 0) {
-    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
-    if (::getppid() != parent) ::_exit(1);
-    ::dup2(to_child[0], 0);
-    ::dup2(from_child[1], 1);
-    std::vector<char*> argv;
-    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    ::execv("/proc/self/exe", argv.data());
-    ::_exit(127);
-  }
-  ::close(to_child[0]);
-  ::close(from_child[1]);
-  Worker w;
-  w.pid = pid;
-  w.in = to_child[1];
-  w.out = from_child[0];
-  w.id = id;
-  return w;
-}
-
-void Retire(Worker* w) {
-  if (w->in >= 0) ::close(w->in);
-  if (w->out >= 0) ::close(w->out);
-  w->in = w->out = -1;
-  if (w->pid > 0) {
-    int st = 0;
-    ::waitpid(w->pid, &st, 0);
-  }
-  w->pid = -1;
-}
 
 std::string Eta(double s) {
   if (!(s >= 0) || s > 1e7) return "?";
@@ -218,7 +129,16 @@ Status WriteReport(const EvalOptions& o, const std::vector<EpisodeRecord>& recor
   ReportInputs in;
   in.stats = Aggregate(records);
   in.table_k = o.table_k;
-  in.paired = PairedCollisions(records, o.table_k, {"no_filter", "closest"});
+  // The paired comparison's references: the methods the registry ranks as references, in its order.
+  std::vector<std::pair<int, std::string>> refs;
+  for (const MethodOptions& m : o.methods) {
+    in.method_kinds[m.Label()] = m.kind;
+    if (const MethodInfo* info = FindMethod(m.kind); info && info->paired_reference > 0) refs.emplace_back(info->paired_reference, m.Label());
+  }
+  std::stable_sort(refs.begin(), refs.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::vector<std::string> references;
+  for (const auto& r : refs) references.push_back(r.second);
+  in.paired = PairedCollisions(records, o.table_k, references);
   if (o.curve_episodes >= 0) {
     RDAR_ASSIGN_OR_RETURN(auto subset, CurveRecords(o, records));
     in.curve_stats = Aggregate(subset);
@@ -227,11 +147,12 @@ Status WriteReport(const EvalOptions& o, const std::vector<EpisodeRecord>& recor
     double flops = -1;
     RDAR_ASSIGN_OR_RETURN(auto policy, MakeDrivingPolicy(o.driving, o.sim.scene, &flops));
     std::vector<std::unique_ptr<RelevanceScorer>> owned;
-    std::vector<RelevanceScorer*> scorers;
+    std::vector<TimedMethod> scorers;
     for (const MethodOptions& m : o.methods) {
-      if (m.kind == "no_filter") continue;
+      const MethodInfo* info = FindMethod(m.kind);
+      if (!info || !info->sweeps_k) continue;  // shows every agent: nothing to time
       RDAR_ASSIGN_OR_RETURN(auto s, MakeScorer(m, o.sim.scene, policy, flops));
-      scorers.push_back(s.get());
+      scorers.push_back({m.Label(), m.kind, s.get()});
       owned.push_back(std::move(s));
     }
     if (!scorers.empty()) {
@@ -304,35 +225,30 @@ int MasterMain(const EvalOptions& o, const Cli& cli, const std::vector<std::stri
     queue.clear();
     want_pictures = false;
   }
-  const int fd = ::open(results_path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd < 0) {
+  // One fflush per record: the line reaches the file in one write, so a killed run leaves at most
+  // a torn last line (dropped when resumed).
+  std::FILE* results = std::fopen(results_path.c_str(), "ae");
+  if (!results) {
     fmt::print(stderr, "error: {}: cannot open for appending: {}\n", results_path, std::strerror(errno));
     return 1;
   }
-  signal(SIGINT, OnSignal);
-  signal(SIGTERM, OnSignal);
-  signal(SIGPIPE, SIG_IGN);
-  std::vector<Worker> workers;
-  const int n_workers = static_cast<int>(std::min<size_t>(static_cast<size_t>(o.workers), queue.size() + (want_pictures ? 1 : 0)));
-  for (int i = 0; i < n_workers; ++i) {
-    auto w = Spawn(worker_args, i);
-    if (!w.ok()) {
-      fmt::print(stderr, "error: {}\n", w.status().ToString());
-      return 1;
-    }
-    workers.push_back(w.value());
-  }
-  std::map<long, int> attempts;
+  std::setvbuf(results, nullptr, _IOFBF, 1 << 20);
+  InstallStopSignals();
+  // The pool's job list: the episodes left, then the picture episode.
+  std::vector<PoolJob> pool_jobs;
+  for (long idx : queue) pool_jobs.push_back({std::to_string(idx), o.retries});
+  if (want_pictures) pool_jobs.push_back({kPicturesJob + pic_dir, 0});
   size_t finished = 0, failed = 0;
-  int exit_code = 0;
   const auto t0 = std::chrono::steady_clock::now();
+  WorkerPool pool({"/proc/self/exe", worker_args, o.workers});
   auto record = [&](const EpisodeRecord& r) {
-    WriteAll(fd, ToJsonLine(r) + "\n");
+    std::fputs((ToJsonLine(r) + "\n").c_str(), results);
+    std::fflush(results);
     records.push_back(r);
     ++finished;
     if (r.failed()) ++failed;
     const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const size_t left = queue.size() + std::count_if(workers.begin(), workers.end(), [](const Worker& w) { return w.job >= 0; });
+    const size_t left = pool.unanswered() - (want_pictures ? 1 : 0);
     fmt::print(stderr, "[{}/{}] {} k={} {} seed {}: {} steps, {}{}{}{}progress {:.0f} m, comfort {:.2f} ({:.1f} s) — {} failed, ETA {}\n",
                already + finished, total, r.method, r.k == kAllAgents ? std::string("all") : std::to_string(r.k),
                fs::path(r.scenario).filename().string(), r.seed, r.steps, r.collision ? "COLLISION " : "", r.off_road ? "OFF-ROAD " : "",
@@ -349,95 +265,29 @@ int MasterMain(const EvalOptions& o, const Cli& cli, const std::vector<std::stri
     r.done_reason = "sim_error: " + why;
     return r;
   };
-  auto dispatch = [&](Worker& w) {
-    if (w.pid < 0 || w.job != -1) return;
-    if (!queue.empty()) {
-      w.job = queue.front();
-      queue.pop_front();
-      WriteAll(w.in, fmt::format("J {}\n", w.job));
-    } else if (want_pictures) {
+  auto on_event = [&](const PoolEvent& e) {
+    if (want_pictures && e.job + 1 == pool_jobs.size()) {  // the picture episode
       want_pictures = false;
-      w.job = -2;
-      WriteAll(w.in, fmt::format("P {}\n", pic_dir));
+      if (e.kind == PoolEvent::kDone) fmt::print(stderr, "pictures: {} frames in {}\n", e.text, pic_dir);
+      else if (e.kind == PoolEvent::kFailed) log::Warn("pictures: {}", e.text);
+      return;
     }
+    const long idx = queue[e.job];
+    if (e.kind == PoolEvent::kDone) {
+      auto rec = FromJsonLine(e.text);
+      if (rec.ok()) record(rec.value());
+      else log::Warn("worker {}: bad result line: {}", e.worker, rec.status().ToString());
+      return;
+    }
+    if (e.kind == PoolEvent::kFailed) log::Warn("job {} ({}): {}", idx, (*jobs)[static_cast<size_t>(idx)].Key(o), e.text);
+    record(failed_record(idx, e.text));
   };
-  for (Worker& w : workers) dispatch(w);
-  while (!g_stop) {
-    std::vector<pollfd> pfds;
-    std::vector<Worker*> who;
-    for (Worker& w : workers)
-      if (w.pid > 0 && w.job != -1) {
-        pfds.push_back({w.out, POLLIN, 0});
-        who.push_back(&w);
-      }
-    if (pfds.empty()) break;
-    const int n = ::poll(pfds.data(), pfds.size(), 1000);
-    if (n < 0 && errno == EINTR) continue;
-    for (size_t i = 0; i < pfds.size(); ++i) {
-      if (!(pfds[i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
-      Worker& w = *who[i];
-      char buf[65536];
-      const ssize_t r = ::read(w.out, buf, sizeof buf);
-      if (r <= 0) {  // worker died (e.g. a SUMO assertion abort): retry its job on a fresh worker
-        int st = 0;
-        ::waitpid(w.pid, &st, 0);
-        w.pid = -1;
-        Retire(&w);
-        const std::string why = WIFSIGNALED(st) ? fmt::format("worker died (signal {})", WTERMSIG(st)) : fmt::format("worker exited ({})", WEXITSTATUS(st));
-        log::Warn("worker {}: {}{}", w.id, why, w.buf.empty() ? "" : ": " + w.buf);
-        if (w.job >= 0) {
-          if (++attempts[w.job] > o.retries) record(failed_record(w.job, why));
-          else queue.push_front(w.job);
-        }
-        w.job = -1;
-        w.buf.clear();
-        if (!queue.empty()) {
-          auto nw = Spawn(worker_args, w.id);
-          if (nw.ok()) {
-            w = nw.value();
-            dispatch(w);
-          }
-        }
-        continue;
-      }
-      w.buf.append(buf, static_cast<size_t>(r));
-      size_t nl;
-      while ((nl = w.buf.find('\n')) != std::string::npos) {
-        const std::string line = w.buf.substr(0, nl);
-        w.buf.erase(0, nl + 1);
-        if (line.rfind("R ", 0) == 0) {
-          auto rec = FromJsonLine(line.substr(2));
-          if (rec.ok()) record(rec.value());
-          else log::Warn("worker {}: bad result line: {}", w.id, rec.status().ToString());
-        } else if (line.rfind("D ", 0) == 0) {
-          fmt::print(stderr, "pictures: {} frames in {}\n", line.substr(2), pic_dir);
-        } else if (line.rfind("E ", 0) == 0) {
-          if (w.job >= 0) {
-            log::Warn("job {} ({}): {}", w.job, (*jobs)[static_cast<size_t>(w.job)].Key(o), line.substr(2));
-            record(failed_record(w.job, line.substr(2)));
-          } else {
-            log::Warn("pictures: {}", line.substr(2));
-          }
-        } else if (line.rfind("F ", 0) == 0) {
-          fmt::print(stderr, "error: worker {} cannot start: {}\n", w.id, line.substr(2));
-          g_stop = 1;
-          exit_code = 1;
-        }
-        if (line.rfind("R ", 0) == 0 || line.rfind("D ", 0) == 0 || line.rfind("E ", 0) == 0) {
-          w.job = -1;
-          dispatch(w);
-        }
-      }
-    }
-  }
-  for (Worker& w : workers) {
-    if (g_stop && w.pid > 0) ::kill(w.pid, SIGTERM);
-    Retire(&w);
-  }
-  ::close(fd);
-  if (g_stop) {
+  const Status run = pool.Run(pool_jobs, on_event, [] { return StopSignalled(); });
+  std::fclose(results);
+  if (!run.ok()) {
+    if (run.kind() != ErrorKind::kAborted) fmt::print(stderr, "error: {}\n", run.message());
     fmt::print(stderr, "rdar_eval: stopped; {} episodes recorded in {} (run again to resume)\n", already + finished, results_path);
-    return exit_code ? exit_code : 130;
+    return run.kind() == ErrorKind::kAborted ? 130 : 1;
   }
   Status rep = WriteReport(o, records, true);
   if (!rep.ok()) {
