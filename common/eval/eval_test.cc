@@ -420,6 +420,11 @@ TEST(MethodRegistry, PlanDefaultsAndKSweepFollowTheTable) {
   for (const MethodOptions& m : o->methods) got.push_back(m.kind);
   EXPECT_EQ(got, want);
   EXPECT_EQ(got, (std::vector<std::string>{"closest", "random", "attribution", "no_filter"}));
+  // The paired comparison's references, in the registry's rank order (not the config's).
+  EXPECT_EQ(PairedReferences(o.value()), (std::vector<std::string>{"no_filter", "closest"}));
+  o->methods[0].name = "near";
+  EXPECT_EQ(PairedReferences(o.value()), (std::vector<std::string>{"no_filter", "near"}));
+  o->methods[0].name.clear();
   auto jobs = BuildJobs(o.value());
   ASSERT_TRUE(jobs.ok()) << jobs.status();
   std::map<std::string, std::set<int>> ks;

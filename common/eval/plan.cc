@@ -1,13 +1,19 @@
 #include "common/eval/plan.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <set>
 
 #include <fmt/format.h>
 
 #include "common/driving/policy_model.h"
+#include "common/core/log.h"
 #include "common/eval/method_registry.h"
+#include "common/eval/metrics.h"
+#include "common/eval/report.h"
+#include "common/sim/fake_simulator.h"
 #include "common/sim/scenario_gen.h"
+#include "common/sim/sumo_simulator.h"
 
 namespace rdar::eval {
 namespace {
@@ -299,6 +305,77 @@ Result<int> JobExecutor::RunPictures(const std::string& dir) {
   RDAR_RETURN_IF_ERROR(draw_status);
   (void)r;
   return frames;
+}
+
+Result<std::unique_ptr<sim::Simulator>> MakeEvalSimulator(const EvalOptions& o) {
+  if (o.sim.backend == "fake") {
+    sim::FakeOptions fo;
+    if (o.fake_node) {
+      ConfigSection s(o.fake_node, "config", "fake");
+      RDAR_RETURN_IF_ERROR(LoadAndValidate(s, &fo));
+    }
+    RDAR_ASSIGN_OR_RETURN(auto f, sim::FakeSimulator::Create(o.sim, fo));
+    return std::unique_ptr<sim::Simulator>(std::move(f));
+  }
+  sim::SumoOptions so;
+  if (o.sumo_node) {
+    ConfigSection s(o.sumo_node, "config", "sumo");
+    RDAR_RETURN_IF_ERROR(LoadAndValidate(s, &so));
+  }
+  if (o.state_cache) so.DefaultStateCacheDir(o.out_dir);
+  RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(o.sim, so));
+  return std::unique_ptr<sim::Simulator>(std::move(s));
+}
+
+std::vector<std::string> PairedReferences(const EvalOptions& o) {
+  std::vector<std::pair<int, std::string>> refs;
+  for (const MethodOptions& m : o.methods)
+    if (const MethodInfo* info = FindMethod(m.kind); info && info->paired_reference > 0) refs.emplace_back(info->paired_reference, m.Label());
+  std::stable_sort(refs.begin(), refs.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::vector<std::string> out;
+  for (const auto& r : refs) out.push_back(r.second);
+  return out;
+}
+
+Status WriteReportFolder(const EvalOptions& o, const std::vector<EpisodeRecord>& records) {
+  const std::string dir = o.out_dir + "/report";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) return Status::IoError(fmt::format("{}: {}", dir, ec.message()));
+  ReportInputs in;
+  in.stats = Aggregate(records);
+  in.table_k = o.table_k;
+  for (const MethodOptions& m : o.methods) in.method_kinds[m.Label()] = m.kind;
+  in.paired = PairedCollisions(records, o.table_k, PairedReferences(o));
+  if (o.curve_episodes >= 0) {
+    RDAR_ASSIGN_OR_RETURN(auto subset, CurveRecords(o, records));
+    in.curve_stats = Aggregate(subset);
+  }
+  if (!o.complexity_ns.empty()) {
+    double flops = -1;
+    RDAR_ASSIGN_OR_RETURN(auto policy, MakeDrivingPolicy(o.driving, o.sim.scene, &flops));
+    std::vector<std::unique_ptr<RelevanceScorer>> owned;
+    std::vector<TimedMethod> scorers;
+    for (const MethodOptions& m : o.methods) {
+      const MethodInfo* info = FindMethod(m.kind);
+      if (!info || !info->sweeps_k) continue;  // shows every agent: nothing to time
+      RDAR_ASSIGN_OR_RETURN(auto s, MakeScorer(m, o.sim.scene, policy, flops));
+      scorers.push_back({m.Label(), m.kind, s.get()});
+      owned.push_back(std::move(s));
+    }
+    if (!scorers.empty()) {
+      RDAR_ASSIGN_OR_RETURN(in.complexity, MeasureComplexity(scorers, o.sim.scene, o.complexity_ns, o.complexity_reps));
+      RDAR_RETURN_IF_ERROR(WriteComplexityCsv(in.complexity, dir + "/complexity.csv"));
+      RDAR_RETURN_IF_ERROR(WriteComplexityPlot(in.complexity, dir + "/complexity.png"));
+    }
+  }
+  RDAR_RETURN_IF_ERROR(WriteTable1Markdown(in, dir + "/table1.md"));
+  RDAR_RETURN_IF_ERROR(WriteTable1Csv(in, dir + "/table1.csv"));
+  RDAR_RETURN_IF_ERROR(WritePairedCsv(in, dir + "/paired.csv"));
+  RDAR_RETURN_IF_ERROR(WriteAllStatsCsv(in, dir + "/metrics_vs_k.csv"));
+  Status fig = WriteMetricsVsK(in, dir + "/metrics_vs_k.png");
+  if (!fig.ok()) log::Warn("metrics-vs-k figure not written: {}", fig.ToString());
+  return Status::Ok();
 }
 
 }  // namespace rdar::eval

@@ -1,9 +1,9 @@
-// The evaluation plan of the rdar_eval command (issue 8): its options (methods × k values ×
+// The evaluation plan of the rdar_eval command: its options (methods × k values ×
 // evaluation scenario seeds, report and picture settings), the deterministic job list derived from
 // them (the log run of every scenario seed, then every method at every k, interleaved by seed so a
 // partial run covers whole seeds), and the per-process executor that runs one job on a Simulator
-// (building each scorer once). Processes, pipes and files are the command's business; this file
-// has none of them, so tests run jobs in process.
+// (building each scorer once), and the report folder. Processes and pipes are the command's
+// business (worker_pool.h); this file has none of them, so tests run jobs in process.
 // Thread-safety: EvalOptions and the job list are plain values; a JobExecutor is single-threaded.
 #pragma once
 
@@ -94,6 +94,19 @@ Result<std::vector<Job>> BuildJobs(const EvalOptions& o);
 // failing every job.
 using ScenarioProbe = std::function<Status(const std::string& scenario)>;
 Status Preflight(const EvalOptions& o, const ScenarioProbe& probe);
+
+// The simulator of one worker process: sim.backend with the `fake:` or `sumo:` section (SUMO's
+// warm-start states in <out_dir>/state_cache when state_cache is set).
+Result<std::unique_ptr<sim::Simulator>> MakeEvalSimulator(const EvalOptions& o);
+
+// The labels of the paired comparison's references: the configured methods whose kind the method
+// registry ranks as a reference, in the registry's rank order.
+std::vector<std::string> PairedReferences(const EvalOptions& o);
+
+// Writes <out_dir>/report from the records: Table 1 (table1.md, table1.csv), paired.csv,
+// metrics_vs_k.csv/.png (a figure that cannot be drawn is a warning) and, when complexity_ns is
+// set, complexity.csv/.png timing every method that sweeps k.
+Status WriteReportFolder(const EvalOptions& o, const std::vector<EpisodeRecord>& records);
 
 // Runs jobs in one process on one simulator; scorers are built on first use.
 class JobExecutor {

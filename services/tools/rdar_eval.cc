@@ -3,7 +3,7 @@
 // process, so the command re-executes itself with --worker, N times, and hands out jobs over pipes),
 // resumable (finished episodes are lines of <out>/episodes.jsonl and are never redone), and the
 // report folder <out>/report: Table 1 (Markdown + CSV), metrics against k, complexity, pictures.
-// Thin main over common/eval (plan.h, runner.h, report.h, worker_pool.h, method_registry.h).
+// Thin main over common/eval (plan.h, runner.h, worker_pool.h).
 #include <cerrno>
 #include <chrono>
 #include <cstdio>
@@ -19,14 +19,10 @@
 #include <fmt/format.h>
 
 #include "common/core/log.h"
-#include "common/eval/method_registry.h"
-#include "common/eval/metrics.h"
 #include "common/eval/plan.h"
-#include "common/eval/report.h"
 #include "common/eval/worker_pool.h"
-#include "common/sim/fake_simulator.h"
 #include "common/sim/scenario_files.h"
-#include "common/sim/sumo_simulator.h"
+#include "common/sim/sumo_home.h"
 
 namespace fs = std::filesystem;
 using namespace rdar;
@@ -58,33 +54,13 @@ Status ApplyOverrides(const Cli& c, EvalOptions* o) {
   return o->Validate();
 }
 
-Result<std::unique_ptr<sim::Simulator>> MakeSimulator(const EvalOptions& o) {
-  if (o.sim.backend == "fake") {
-    sim::FakeOptions fo;
-    if (o.fake_node) {
-      ConfigSection s(o.fake_node, "config", "fake");
-      RDAR_RETURN_IF_ERROR(LoadAndValidate(s, &fo));
-    }
-    RDAR_ASSIGN_OR_RETURN(auto f, sim::FakeSimulator::Create(o.sim, fo));
-    return std::unique_ptr<sim::Simulator>(std::move(f));
-  }
-  sim::SumoOptions so;
-  if (o.sumo_node) {
-    ConfigSection s(o.sumo_node, "config", "sumo");
-    RDAR_RETURN_IF_ERROR(LoadAndValidate(s, &so));
-  }
-  if (o.state_cache) so.DefaultStateCacheDir(o.out_dir);
-  RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(o.sim, so));
-  return std::unique_ptr<sim::Simulator>(std::move(s));
-}
-
 // ---- Worker: the jobs' payloads are "<job index>" or "pictures <dir>" ------------------------------
 
 constexpr const char* kPicturesJob = "pictures ";
 
 int WorkerMain(const EvalOptions& o) {
   PoolWorker worker = PoolWorker::FromStdio();  // SUMO printing to stdout must not corrupt the protocol
-  auto sim = MakeSimulator(o);
+  auto sim = MakeEvalSimulator(o);
   if (!sim.ok()) {
     worker.Fatal(sim.status());
     return 1;
@@ -119,55 +95,6 @@ std::string Eta(double s) {
   if (!(s >= 0) || s > 1e7) return "?";
   const int t = static_cast<int>(s);
   return t >= 3600 ? fmt::format("{}h{:02d}m", t / 3600, t / 60 % 60) : fmt::format("{}m{:02d}s", t / 60, t % 60);
-}
-
-Status WriteReport(const EvalOptions& o, const std::vector<EpisodeRecord>& records, bool measure_complexity) {
-  const std::string dir = o.out_dir + "/report";
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) return Status::IoError(fmt::format("{}: {}", dir, ec.message()));
-  ReportInputs in;
-  in.stats = Aggregate(records);
-  in.table_k = o.table_k;
-  // The paired comparison's references: the methods the registry ranks as references, in its order.
-  std::vector<std::pair<int, std::string>> refs;
-  for (const MethodOptions& m : o.methods) {
-    in.method_kinds[m.Label()] = m.kind;
-    if (const MethodInfo* info = FindMethod(m.kind); info && info->paired_reference > 0) refs.emplace_back(info->paired_reference, m.Label());
-  }
-  std::stable_sort(refs.begin(), refs.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
-  std::vector<std::string> references;
-  for (const auto& r : refs) references.push_back(r.second);
-  in.paired = PairedCollisions(records, o.table_k, references);
-  if (o.curve_episodes >= 0) {
-    RDAR_ASSIGN_OR_RETURN(auto subset, CurveRecords(o, records));
-    in.curve_stats = Aggregate(subset);
-  }
-  if (measure_complexity && !o.complexity_ns.empty()) {
-    double flops = -1;
-    RDAR_ASSIGN_OR_RETURN(auto policy, MakeDrivingPolicy(o.driving, o.sim.scene, &flops));
-    std::vector<std::unique_ptr<RelevanceScorer>> owned;
-    std::vector<TimedMethod> scorers;
-    for (const MethodOptions& m : o.methods) {
-      const MethodInfo* info = FindMethod(m.kind);
-      if (!info || !info->sweeps_k) continue;  // shows every agent: nothing to time
-      RDAR_ASSIGN_OR_RETURN(auto s, MakeScorer(m, o.sim.scene, policy, flops));
-      scorers.push_back({m.Label(), m.kind, s.get()});
-      owned.push_back(std::move(s));
-    }
-    if (!scorers.empty()) {
-      RDAR_ASSIGN_OR_RETURN(in.complexity, MeasureComplexity(scorers, o.sim.scene, o.complexity_ns, o.complexity_reps));
-      RDAR_RETURN_IF_ERROR(WriteComplexityCsv(in.complexity, dir + "/complexity.csv"));
-      RDAR_RETURN_IF_ERROR(WriteComplexityPlot(in.complexity, dir + "/complexity.png"));
-    }
-  }
-  RDAR_RETURN_IF_ERROR(WriteTable1Markdown(in, dir + "/table1.md"));
-  RDAR_RETURN_IF_ERROR(WriteTable1Csv(in, dir + "/table1.csv"));
-  RDAR_RETURN_IF_ERROR(WritePairedCsv(in, dir + "/paired.csv"));
-  RDAR_RETURN_IF_ERROR(WriteAllStatsCsv(in, dir + "/metrics_vs_k.csv"));
-  Status fig = WriteMetricsVsK(in, dir + "/metrics_vs_k.png");
-  if (!fig.ok()) log::Warn("metrics-vs-k figure not written: {}", fig.ToString());
-  return Status::Ok();
 }
 
 int MasterMain(const EvalOptions& o, const Cli& cli, const std::vector<std::string>& worker_args) {
@@ -289,7 +216,7 @@ int MasterMain(const EvalOptions& o, const Cli& cli, const std::vector<std::stri
     fmt::print(stderr, "rdar_eval: stopped; {} episodes recorded in {} (run again to resume)\n", already + finished, results_path);
     return run.kind() == ErrorKind::kAborted ? 130 : 1;
   }
-  Status rep = WriteReport(o, records, true);
+  Status rep = WriteReportFolder(o, records);
   if (!rep.ok()) {
     fmt::print(stderr, "error: report: {}\n", rep.ToString());
     return 1;
