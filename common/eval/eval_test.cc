@@ -409,7 +409,7 @@ TEST(MethodRegistry, PlanDefaultsAndKSweepFollowTheTable) {
   const std::string dir = TmpDir("regplan");
   {
     std::ofstream f(dir + "/a.yaml");
-    f << "eval: {scenarios: [x], seeds_per_scenario: 2, ks: [1, 3]}\nsim: {backend: fake}\nscene: {max_agents: 32}\n";
+    f << "eval: {scenarios: [x], seeds_per_scenario: 2, ks: [1, 3], complexity_ns: [8]}\nsim: {backend: fake}\nscene: {max_agents: 32}\n";
   }
   auto o = EvalOptions::LoadFile(dir + "/a.yaml");
   ASSERT_TRUE(o.ok()) << o.status();
