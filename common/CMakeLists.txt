@@ -7,7 +7,7 @@ rdar_library(rdar_scene SOURCES scene/scene_spec.cc scene/features.cc DEPS rdar_
 rdar_test(scene_test SOURCES scene/scene_test.cc DEPS rdar_scene)
 
 # Each component adds itself here when it exists.
-foreach(sub plot nn rdar sim driving transport testing service eval)
+foreach(sub plot nn rl sim driving transport testing service eval)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()

@@ -225,8 +225,8 @@ Status RdarScorer::Score(const std::vector<const scene::Scene*>& scenes, std::ve
   return Status::Ok();
 }
 
-Status RdarScorer::SetWeights(const WeightSnapshotData& snapshot) {
-  RDAR_RETURN_IF_ERROR(nn::ImportSnapshot(snapshot, &params_));
+Status RdarScorer::SetWeights(const WeightSnapshotData& snapshot, std::optional<uint64_t> at_least) {
+  RDAR_RETURN_IF_ERROR(nn::ImportSnapshot(snapshot, &params_, at_least));
   version_ = snapshot.version;
   return Status::Ok();
 }
@@ -243,13 +243,10 @@ Status RdarScorer::LoadWeightsFile(const std::string& path) {
 Result<std::string> ResolveWeightsFile(const std::string& path) {
   std::error_code ec;
   if (!std::filesystem::is_directory(path, ec)) return path;
-  // The parameter server's snapshots are <model>-v<zero-padded version>.rdarw: the newest sorts last.
-  std::vector<std::string> files;
-  for (const auto& e : std::filesystem::directory_iterator(path, ec))
-    if (e.is_regular_file(ec) && e.path().extension() == ".rdarw") files.push_back(e.path().string());
+  // A parameter server's checkpoint folder: its newest snapshot.
+  const auto files = ListSnapshotFiles(path);
   if (files.empty()) return Status::NotFound(fmt::format("weights folder '{}' has no .rdarw snapshot", path));
-  std::sort(files.begin(), files.end());
-  return files.back();
+  return files.front().path;
 }
 
 Status MethodOptions::LoadFrom(ConfigSection& s) {

@@ -1,4 +1,4 @@
-// Relevance scoring methods behind one interface (paper §5 "Baselines", DESIGN.md §1): RDAR (each
+// Relevance scoring methods behind one interface (paper §5 "Baselines"): RDAR (each
 // scorer architecture, from a weight snapshot or checkpoint file), closest-k, random-k (seeded),
 // input attribution with π^D (N+1 passes, Jensen–Shannon), and no filter. A scorer maps a batch of
 // scenes to one score per agent slot (higher = more relevant; absent slots get NaN, i.e. no score);
@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -22,7 +23,7 @@
 #include "common/core/weights.h"
 #include "common/driving/driving_policy.h"
 #include "common/nn/params.h"
-#include "common/rdar/model.h"
+#include "common/rl/model.h"
 #include "common/scene/features.h"
 #include "common/scene/scene_spec.h"
 
@@ -149,8 +150,9 @@ class RdarScorer final : public RelevanceScorer {
   Status Score(const std::vector<const scene::Scene*>& scenes, std::vector<SlotScores>* out) override;
   double FlopsPerScene(int present) const override { return model_->ForwardFlopsPerScene(true); }
   // Hot swap (evaluator) through the one accept path (nn::ImportSnapshot): Mismatch when the
-  // snapshot's model, arch hash or size is not this model's, Corruption on a bad checksum.
-  Status SetWeights(const WeightSnapshotData& snapshot);
+  // snapshot's model, arch hash or size is not this model's, Corruption on a bad checksum,
+  // OutOfRange when it is older than `at_least` (the version in use), if given.
+  Status SetWeights(const WeightSnapshotData& snapshot, std::optional<uint64_t> at_least = std::nullopt);
   // Loads a weight file (ReadSnapshotFile: a parameter server checkpoint, nn::SaveParams output
   // or an older RDARPRM1 file). NotFound / Corruption / Mismatch name the file.
   Status LoadWeightsFile(const std::string& path);

@@ -3,7 +3,7 @@
 // the result. Pure functions; safe from any thread.
 #pragma once
 
-#include "common/rdar/unroll.h"
+#include "common/rl/unroll.h"
 #include "idl/rdar.h"
 
 namespace rdar::transport {

@@ -7,7 +7,7 @@
 #include <fmt/format.h>
 
 #include "common/core/log.h"
-#include "common/rdar/sampling.h"
+#include "common/rl/sampling.h"
 
 namespace rdar::actor {
 

@@ -19,8 +19,8 @@
 #include "common/core/weights.h"
 #include "common/driving/driving_policy.h"
 #include "common/nn/params.h"
-#include "common/rdar/model.h"
-#include "common/rdar/unroll.h"
+#include "common/rl/model.h"
+#include "common/rl/unroll.h"
 #include "services/actor/env_endpoint.h"
 
 namespace rdar::actor {

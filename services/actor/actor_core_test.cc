@@ -4,6 +4,7 @@
 #include "common/driving/rollout.h"
 #include "common/eval/runner.h"
 #include "common/eval/scorer.h"
+#include "common/rl/unroll_testing.h"
 #include "common/sim/fake_simulator.h"
 #include "services/actor/actor_core.h"
 
@@ -90,12 +91,7 @@ struct Fixture {
   std::shared_ptr<const rl::RdarModel> model;
   std::shared_ptr<const driving::DrivingPolicy> driver;
   Fixture() {
-    rl::ModelOptions mo;
-    mo.arch = "agent_features";
-    mo.d_model = 16;
-    mo.heads = 2;
-    mo.mlp_hidden = 16;
-    mo.head_hidden = 16;
+    const rl::ModelOptions mo = rl::testing::SmallModelOptions("agent_features");
     model = rl::RdarModel::Create(mo, spec).value();
     driver = std::make_shared<BrakeIfAhead>(spec);
   }

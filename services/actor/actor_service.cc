@@ -26,11 +26,11 @@ class ActorService final : public service::Service {
  public:
   static Result<std::unique_ptr<service::Service>> Build(service::ServiceContext& ctx) {
     auto svc = std::unique_ptr<ActorService>(new ActorService());
-    services::RdarSection rdar;
-    RDAR_RETURN_IF_ERROR(services::LoadRdarSection(ctx, &rdar));
+    service::RdarSection rdar;
+    RDAR_RETURN_IF_ERROR(service::LoadRdarSection(ctx, &rdar));
     RDAR_RETURN_IF_ERROR(LoadAndValidate(*ctx.section, &svc->opt_));
     RDAR_ASSIGN_OR_RETURN(auto model, rl::RdarModel::Create(rdar.model, ctx.scene));
-    RDAR_ASSIGN_OR_RETURN(auto driver, services::LoadDriver(ctx));
+    RDAR_ASSIGN_OR_RETURN(auto driver, service::LoadDriver(ctx));
     svc->name_ = ctx.name();
     svc->spec_ = ctx.scene;
     svc->num_params_ = model->layout()->size();

@@ -3,7 +3,7 @@
 #include "common/core/log.h"
 #include "common/eval/driving_factory.h"
 
-namespace rdar::services {
+namespace rdar::service {
 
 Result<std::shared_ptr<const driving::DrivingPolicy>> LoadDriver(const service::ServiceContext& ctx) {
   if (!ctx.root) return Status::Internal("service context has no config root");
@@ -19,4 +19,4 @@ Result<std::shared_ptr<const driving::DrivingPolicy>> LoadDriver(const service::
   return p;
 }
 
-}  // namespace rdar::services
+}  // namespace rdar::service

@@ -8,8 +8,8 @@
 #include "common/driving/driving_policy.h"
 #include "common/service/service.h"
 
-namespace rdar::services {
+namespace rdar::service {
 
 Result<std::shared_ptr<const driving::DrivingPolicy>> LoadDriver(const service::ServiceContext& ctx);
 
-}  // namespace rdar::services
+}  // namespace rdar::service

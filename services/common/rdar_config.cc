@@ -1,6 +1,6 @@
 #include "services/common/rdar_config.h"
 
-namespace rdar::services {
+namespace rdar::service {
 
 Status RdarSection::LoadFrom(ConfigSection& s) {
   RDAR_ASSIGN_OR_RETURN(ConfigSection m, s.Section("model"));
@@ -19,4 +19,4 @@ Status LoadRdarSection(const service::ServiceContext& ctx, RdarSection* out) {
   return LoadAndValidate(s, out);
 }
 
-}  // namespace rdar::services
+}  // namespace rdar::service

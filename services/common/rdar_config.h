@@ -7,11 +7,11 @@
 
 #include "common/core/config.h"
 #include "common/core/status.h"
-#include "common/rdar/model.h"
-#include "common/rdar/rl_options.h"
+#include "common/rl/model.h"
+#include "common/rl/rl_options.h"
 #include "common/service/service.h"
 
-namespace rdar::services {
+namespace rdar::service {
 
 struct RdarSection {
   rl::ModelOptions model;        // sub-section `model`
@@ -25,4 +25,4 @@ struct RdarSection {
 // Reads and validates the `rdar` section of the context's config file.
 Status LoadRdarSection(const service::ServiceContext& ctx, RdarSection* out);
 
-}  // namespace rdar::services
+}  // namespace rdar::service

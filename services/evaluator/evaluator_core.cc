@@ -122,9 +122,8 @@ bool EvaluatorCore::TakeWeights() {
   WeightSnapshotData snap;
   while (weights_->Take(&snap)) {
     if (has_weights_ && snap.version == version_) continue;  // re-delivery of the one in use
-    Status st = has_weights_ && snap.version < version_
-                    ? Status::OutOfRange(fmt::format("v{} is older than the weights in use (v{})", snap.version, version_))
-                    : scorer_->SetWeights(snap);
+    // The one accept path: architecture, size, checksum and not older than the weights in use.
+    Status st = scorer_->SetWeights(snap, has_weights_ ? std::optional<uint64_t>(version_) : std::nullopt);
     if (!st.ok()) {
       log::Error("weight snapshot v{} from '{}' refused: {}", snap.version, snap.producer, st.ToString());
       sink_->Count("snapshots_refused", 1);

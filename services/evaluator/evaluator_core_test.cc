@@ -13,6 +13,7 @@
 
 #include "common/core/json.h"
 #include "common/eval/scripted_policy.h"
+#include "common/rl/unroll_testing.h"
 #include "common/sim/fake_simulator.h"
 
 namespace rdar::evaluator {
@@ -88,12 +89,7 @@ struct Fixture {
   std::string dir;
 
   explicit Fixture(const std::string& name) {
-    rl::ModelOptions mo;
-    mo.arch = "agent_features";
-    mo.d_model = 16;
-    mo.heads = 2;
-    mo.mlp_hidden = 16;
-    mo.head_hidden = 16;
+    const rl::ModelOptions mo = rl::testing::SmallModelOptions("agent_features");
     model = rl::RdarModel::Create(mo, spec).value();
     sim::SimOptions so;
     so.scene = spec;

@@ -87,11 +87,11 @@ class EvaluatorService final : public service::Service {
     if (o.reports_file.empty()) o.reports_file = (run / "eval" / "reports.jsonl").string();
     fs::create_directories(fs::path(o.results_file).parent_path());
     fs::create_directories(fs::path(o.reports_file).parent_path());
-    services::RdarSection rdar;
-    RDAR_RETURN_IF_ERROR(services::LoadRdarSection(ctx, &rdar));
+    service::RdarSection rdar;
+    RDAR_RETURN_IF_ERROR(service::LoadRdarSection(ctx, &rdar));
     RDAR_ASSIGN_OR_RETURN(auto model, rl::RdarModel::Create(rdar.model, ctx.scene));
     auto scorer = std::make_unique<eval::RdarScorer>(model, o.label);
-    RDAR_ASSIGN_OR_RETURN(auto driver, services::LoadDriver(ctx));
+    RDAR_ASSIGN_OR_RETURN(auto driver, service::LoadDriver(ctx));
     std::vector<std::pair<std::string, uint64_t>> pairs;
 
     sim::SimOptions so;

@@ -1,5 +1,5 @@
 // learner: consumes Trajectories from any number of actors, trains the RDAR relevance policy with
-// V-trace (learner core, common/rdar/learner.h), submits a WeightSnapshot to the parameter server
+// V-trace (learner core, common/rl/learner.h), submits a WeightSnapshot to the parameter server
 // every `publish_every` updates, and checkpoints model + optimizer + counters so that a restart
 // resumes where it stopped. A version is checkpointed before it is submitted
 // (checkpoint_on_publish), so a SIGKILLed learner resumes at a version at least as new as any it
@@ -11,7 +11,7 @@
 
 #include "common/core/clock.h"
 #include "common/core/log.h"
-#include "common/rdar/learner.h"
+#include "common/rl/learner.h"
 #include "common/service/reporter.h"
 #include "common/service/service.h"
 #include "common/transport/msg_convert.h"
@@ -60,8 +60,8 @@ class LearnerService final : public service::Service {
  public:
   static Result<std::unique_ptr<service::Service>> Build(service::ServiceContext& ctx) {
     auto svc = std::unique_ptr<LearnerService>(new LearnerService());
-    services::RdarSection rdar;
-    RDAR_RETURN_IF_ERROR(services::LoadRdarSection(ctx, &rdar));
+    service::RdarSection rdar;
+    RDAR_RETURN_IF_ERROR(service::LoadRdarSection(ctx, &rdar));
     rl::LearnerOptions core;
     RDAR_RETURN_IF_ERROR(core.LoadFrom(*ctx.section));
     RDAR_RETURN_IF_ERROR(svc->opt_.LoadFrom(*ctx.section));

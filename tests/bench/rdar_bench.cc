@@ -21,8 +21,8 @@
 
 #include <Eigen/Core>
 
-#include "common/rdar/learner.h"
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/learner.h"
+#include "common/rl/unroll_testing.h"
 
 using namespace rdar;
 using namespace rdar::rl;

@@ -30,8 +30,8 @@
 #include <vector>
 
 #include "common/core/clock.h"
-#include "common/rdar/learner.h"
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/learner.h"
+#include "common/rl/unroll_testing.h"
 #include "common/testing/testing.h"
 #include "common/transport/dds.h"
 #include "common/transport/msg_convert.h"

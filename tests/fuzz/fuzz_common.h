@@ -16,8 +16,8 @@
 #include <vector>
 
 #include "common/core/checksum.h"
-#include "common/rdar/model.h"
-#include "common/rdar/rl_options.h"
+#include "common/rl/model.h"
+#include "common/rl/rl_options.h"
 #include "common/scene/scene_spec.h"
 
 namespace rdar::fuzz {

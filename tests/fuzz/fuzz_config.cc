@@ -19,8 +19,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (!service::LoadServiceConfig(path, ctx.role, &ctx, &root, &own).ok()) return 0;
   ctx.root = root.get();
   ctx.section = own.get();
-  services::RdarSection rdar;
-  if (services::LoadRdarSection(ctx, &rdar).ok() && ctx.scene.max_agents <= 64 && rdar.model.d_model <= 64 &&
+  service::RdarSection rdar;
+  if (service::LoadRdarSection(ctx, &rdar).ok() && ctx.scene.max_agents <= 64 && rdar.model.d_model <= 64 &&
       rdar.model.mlp_hidden <= 256 && rdar.model.head_hidden <= 256 && rdar.model.latent_tokens <= 64) {
     auto m = rl::RdarModel::Create(rdar.model, ctx.scene);  // sizes bounded here only to keep executions fast
     if (!m.ok()) {

@@ -3,7 +3,7 @@
 // "checksum" line over the mutated text, so the key/value parser behind it is reached.
 #include <fstream>
 
-#include "common/rdar/learner.h"
+#include "common/rl/learner.h"
 #include "tests/fuzz/fuzz_common.h"
 
 namespace {

@@ -5,7 +5,7 @@
 
 #include <fastdds/rtps/common/SerializedPayload.h>
 
-#include "common/rdar/learner.h"
+#include "common/rl/learner.h"
 #include "common/transport/unroll_convert.h"
 #include "idl/rdarPubSubTypes.h"
 #include "tests/fuzz/fuzz_common.h"

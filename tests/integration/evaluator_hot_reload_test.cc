@@ -11,7 +11,7 @@
 
 #include "common/core/clock.h"
 #include "common/core/json.h"
-#include "common/rdar/model.h"
+#include "common/rl/model.h"
 #include "common/testing/testing.h"
 #include "common/transport/dds.h"
 #include "common/transport/msg_convert.h"

@@ -7,8 +7,8 @@
 
 #include <gtest/gtest.h>
 
-#include "common/rdar/learner.h"
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/learner.h"
+#include "common/rl/unroll_testing.h"
 #include "tests/rogue/rogue_samples.h"
 
 namespace rdar {
@@ -16,12 +16,7 @@ namespace {
 
 TEST(LearnerUnderAttack, SameGenuineStreamSameParameters) {
   const scene::SceneSpec spec = rl::testing::SmallSpec(8);
-  rl::ModelOptions mo;
-  mo.arch = "agent_encoder";
-  mo.d_model = 16;
-  mo.heads = 2;
-  mo.mlp_hidden = 16;
-  mo.head_hidden = 16;
+  const rl::ModelOptions mo = rl::testing::SmallModelOptions("agent_encoder");
   rl::LearnerOptions lo;
   lo.batch_size = 3;
   lo.learning_rate = 1e-3;

@@ -19,8 +19,8 @@
 
 #include "common/core/clock.h"
 #include "common/core/log.h"
-#include "common/rdar/model.h"
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/model.h"
+#include "common/rl/unroll_testing.h"
 #include "common/service/service.h"
 #include "common/transport/dds.h"
 #include "common/transport/msg_convert.h"
@@ -109,8 +109,8 @@ int main(int argc, char** argv) {
   Status st = service::LoadServiceConfig(config, "rogue", &ctx, &root, &own);
   ctx.root = root.get();
   ctx.section = own.get();
-  services::RdarSection rdar;
-  if (st.ok()) st = services::LoadRdarSection(ctx, &rdar);
+  service::RdarSection rdar;
+  if (st.ok()) st = service::LoadRdarSection(ctx, &rdar);
   if (!st.ok()) {
     std::fprintf(stderr, "rdar_rogue: config error: %s\n", st.ToString().c_str());
     return 2;

@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "common/core/weights.h"
-#include "common/rdar/unroll.h"
+#include "common/rl/unroll.h"
 #include "common/scene/scene_spec.h"
 
 namespace rdar::rogue {

@@ -1,9 +1,9 @@
-#include "common/rdar/rl_options.h"
+#include "common/rl/rl_options.h"
 
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
-#include "common/rdar/model.h"
+#include "common/rl/model.h"
 
 namespace rdar::rl {
 namespace {

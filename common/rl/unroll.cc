@@ -1,4 +1,4 @@
-#include "common/rdar/unroll.h"
+#include "common/rl/unroll.h"
 
 #include <cmath>
 

@@ -1,4 +1,4 @@
-#include "common/rdar/rl_options.h"
+#include "common/rl/rl_options.h"
 
 namespace rdar::rl {
 

@@ -8,10 +8,22 @@
 #include <random>
 #include <vector>
 
-#include "common/rdar/sampling.h"
-#include "common/rdar/unroll.h"
+#include "common/rl/model.h"
+#include "common/rl/sampling.h"
+#include "common/rl/unroll.h"
 
 namespace rdar::rl::testing {
+
+// The small scorer the tests train and drive (16 wide, 2 heads).
+inline ModelOptions SmallModelOptions(const std::string& arch) {
+  ModelOptions mo;
+  mo.arch = arch;
+  mo.d_model = 16;
+  mo.heads = 2;
+  mo.mlp_hidden = 16;
+  mo.head_hidden = 16;
+  return mo;
+}
 
 inline scene::SceneSpec SmallSpec(int max_agents = 8) {
   scene::SceneSpec s;

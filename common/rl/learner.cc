@@ -1,4 +1,4 @@
-#include "common/rdar/learner.h"
+#include "common/rl/learner.h"
 
 #include <charconv>
 

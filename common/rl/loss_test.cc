@@ -1,12 +1,12 @@
-#include "common/rdar/loss.h"
+#include "common/rl/loss.h"
 
 #include <cmath>
 
 #include <gtest/gtest.h>
 
-#include "common/rdar/sampling.h"
-#include "common/rdar/unroll_testing.h"
-#include "common/rdar/vtrace.h"
+#include "common/rl/sampling.h"
+#include "common/rl/unroll_testing.h"
+#include "common/rl/vtrace.h"
 
 namespace rdar::rl {
 namespace {

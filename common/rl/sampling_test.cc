@@ -1,4 +1,4 @@
-#include "common/rdar/sampling.h"
+#include "common/rl/sampling.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,4 +1,4 @@
-#include "common/rdar/vtrace.h"
+#include "common/rl/vtrace.h"
 
 #include <algorithm>
 #include <cassert>

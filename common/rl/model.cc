@@ -1,4 +1,4 @@
-#include "common/rdar/model.h"
+#include "common/rl/model.h"
 
 #include <stdexcept>
 

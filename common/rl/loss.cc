@@ -1,11 +1,11 @@
-#include "common/rdar/loss.h"
+#include "common/rl/loss.h"
 
 #include <cassert>
 #include <cmath>
 #include <unordered_map>
 
-#include "common/rdar/sampling.h"
-#include "common/rdar/vtrace.h"
+#include "common/rl/sampling.h"
+#include "common/rl/vtrace.h"
 
 namespace rdar::rl {
 

@@ -18,10 +18,10 @@
 
 #include "common/core/status.h"
 #include "common/nn/nn.h"
-#include "common/rdar/loss.h"
-#include "common/rdar/model.h"
-#include "common/rdar/rl_options.h"
-#include "common/rdar/unroll.h"
+#include "common/rl/loss.h"
+#include "common/rl/model.h"
+#include "common/rl/rl_options.h"
+#include "common/rl/unroll.h"
 
 namespace rdar::rl {
 

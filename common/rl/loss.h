@@ -16,8 +16,8 @@
 
 #include <Eigen/Core>
 
-#include "common/rdar/rl_options.h"
-#include "common/rdar/unroll.h"
+#include "common/rl/rl_options.h"
+#include "common/rl/unroll.h"
 
 namespace rdar::rl {
 

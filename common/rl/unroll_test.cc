@@ -1,4 +1,4 @@
-#include "common/rdar/unroll.h"
+#include "common/rl/unroll.h"
 
 #include <cmath>
 #include <limits>
@@ -7,7 +7,7 @@
 
 #include <gtest/gtest.h>
 
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/unroll_testing.h"
 
 namespace rdar::rl {
 namespace {

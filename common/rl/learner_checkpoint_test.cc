@@ -4,20 +4,15 @@
 #include <gtest/gtest.h>
 
 #include "common/core/checksum.h"
-#include "common/rdar/learner.h"
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/learner.h"
+#include "common/rl/unroll_testing.h"
 
 namespace rdar::rl {
 namespace {
 
 TEST(LearnerCheckpoint, RestartResumesWeightsOptimizerAndVersion) {
   scene::SceneSpec spec = testing::SmallSpec(12);
-  ModelOptions mo;
-  mo.arch = "agent_encoder";
-  mo.d_model = 16;
-  mo.heads = 2;
-  mo.mlp_hidden = 16;
-  mo.head_hidden = 16;
+  const ModelOptions mo = testing::SmallModelOptions("agent_encoder");
   LearnerOptions lo;
   lo.batch_size = 2;
   lo.learning_rate = 1e-3;
@@ -60,12 +55,7 @@ TEST(LearnerCheckpoint, RestartResumesWeightsOptimizerAndVersion) {
 // start behind them; at or ahead of them, or with another model's snapshots there, it starts.
 TEST(LearnerCheckpoint, RefusesToResumeBehindTheServedWeights) {
   scene::SceneSpec spec = testing::SmallSpec(12);
-  ModelOptions mo;
-  mo.arch = "agent_encoder";
-  mo.d_model = 16;
-  mo.heads = 2;
-  mo.mlp_hidden = 16;
-  mo.head_hidden = 16;
+  const ModelOptions mo = testing::SmallModelOptions("agent_encoder");
   auto l = Learner::Create(LearnerOptions{}, mo, spec).value();
   const std::string dir = ::testing::TempDir() + "/learner_behind_" + std::to_string(::getpid());
   const std::string served = dir + "/weights";

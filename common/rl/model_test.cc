@@ -1,14 +1,14 @@
 // RDAR model and learner: shapes and masking, the full loss gradient through each scorer
 // architecture against finite differences (double precision), chunked/threaded gradients equal to
 // the single-pass ones, and the learner's admission, versioning and weight export.
-#include "common/rdar/learner.h"
+#include "common/rl/learner.h"
 
 #include <cmath>
 #include <limits>
 
 #include <gtest/gtest.h>
 
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/unroll_testing.h"
 
 namespace rdar::rl {
 namespace {

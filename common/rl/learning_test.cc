@@ -10,9 +10,9 @@
 
 #include <gtest/gtest.h>
 
-#include "common/rdar/learner.h"
-#include "common/rdar/sampling.h"
-#include "common/rdar/unroll_testing.h"
+#include "common/rl/learner.h"
+#include "common/rl/sampling.h"
+#include "common/rl/unroll_testing.h"
 
 namespace rdar::rl {
 namespace {
