@@ -601,6 +601,30 @@ TEST(Results, JsonLinesRoundTripAndTornTail) {
   fs::remove_all(dir);
 }
 
+// Integer fields that are not integers of their type are Corruption, not a cast (a k of 8.9e20 was
+// undefined behaviour in the cast to int; found by fuzz_episodes).
+TEST(Results, IntegerFieldsOutOfTheirTypeAreCorruption) {
+  EpisodeRecord rec;
+  rec.method = "closest";
+  rec.k = 4;
+  rec.scenario = "town";
+  rec.seed = 7;
+  const std::string good = ToJsonLine(rec);
+  ASSERT_TRUE(FromJsonLine(good).ok());
+  for (const auto& [from, to] : std::vector<std::pair<std::string, std::string>>{{"\"k\":4", "\"k\":888888888888888888880"},
+                                                                                 {"\"k\":4", "\"k\":4.5"},
+                                                                                 {"\"k\":4", "\"k\":3000000000"},
+                                                                                 {"\"seed\":7", "\"seed\":-1"},
+                                                                                 {"\"steps\":0", "\"steps\":\"0\""}}) {
+    std::string bad = good;
+    const auto at = bad.find(from);
+    ASSERT_NE(at, std::string::npos) << from << " in " << good;
+    bad.replace(at, from.size(), to);
+    const auto r = FromJsonLine(bad);
+    EXPECT_TRUE(r.status().IsCorruption()) << bad;
+  }
+}
+
 TEST(Results, ReadsLinesOfTheFormatStringWriter) {
   // A line of an episodes.jsonl written before the JSON library (fmt, %.17g): still read, with
   // the same values, so `rdar_eval` resumes runs started by older builds.

@@ -188,14 +188,14 @@ Result<EpisodeRecord> FromJson(const Json& j) {
       return v.is_null() ? std::nan("") : v.get<double>();
     };
     r.method = get("method").get<std::string>();
-    r.k = get("k").get<int>();
+    r.k = JsonInteger<int>(get("k"));
     r.scenario = get("scenario").get<std::string>();
-    r.seed = get("seed").get<uint64_t>();
-    r.steps = get("steps").get<int>();
-    r.collision = get("collision").get<int>() != 0;
-    r.off_road = get("off_road").get<int>() != 0;
-    r.red_light = get("red_light").get<int>() != 0;
-    r.stop_line = get("stop_line").get<int>() != 0;
+    r.seed = JsonInteger<uint64_t>(get("seed"));
+    r.steps = JsonInteger<int>(get("steps"));
+    r.collision = JsonInteger<int>(get("collision")) != 0;
+    r.off_road = JsonInteger<int>(get("off_road")) != 0;
+    r.red_light = JsonInteger<int>(get("red_light")) != 0;
+    r.stop_line = JsonInteger<int>(get("stop_line")) != 0;
     r.comfort_mean = number("comfort_mean");
     r.progress_m = number("progress_m");
     // Optional (files written before it existed): -1.
