@@ -367,6 +367,11 @@ Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng
     if (from == to) continue;
     const auto st = libsumo::Simulation::findRoute(from, to, kEgoType);
     if (st.edges.size() < 2 || st.length < opt_.min_route_m) continue;
+    // SUMO's router joins edges; the ego keeps its lane (no lane changes), so the route must be
+    // one chain of lane links. Without this check a multi-lane town lost most insertion attempts
+    // (one generated grid every one of its 8) to routes that need a lane change.
+    int lane = 0;
+    if (!BuildRoute(st.edges, &lane).ok()) continue;
     return st.edges;
   }
   return Status::Unavailable(fmt::format("no ego route of at least {} m found", opt_.min_route_m));
@@ -374,6 +379,7 @@ Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng
 
 Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng) {
   last_reset_insert_attempts_ = 0;
+  last_reset_route_refusals_ = 0;
   for (int attempt = 0; attempt < opt_.ego_insert_attempts; ++attempt) {
     ++last_reset_insert_attempts_;
     std::vector<std::string> edges = req.ego_route;
@@ -386,6 +392,8 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
     auto route = BuildRoute(edges, &depart_lane);
     if (!route.ok()) {
       if (!req.ego_route.empty()) return route.status();
+      ++last_reset_route_refusals_;
+      log::Debug("sim: ego insertion attempt {}: route from '{}' refused: {}", attempt, edges[0], route.status().ToString());
       continue;
     }
     const std::string first_lane = edges[0] + "_" + std::to_string(depart_lane);

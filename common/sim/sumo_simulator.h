@@ -91,6 +91,8 @@ class SumoSimulator final : public Simulator {
   int last_reset_warmup_steps() const { return last_reset_warmup_steps_; }
   // Ego insertion attempts of the last Reset (each costs at least one SUMO step).
   int last_reset_insert_attempts() const { return last_reset_insert_attempts_; }
+  // Of those, the attempts whose random route the ego could not drive (not one chain of lane links).
+  int last_reset_route_refusals() const { return last_reset_route_refusals_; }
 
  private:
   class Engine;  // WarmupEngine over libsumo
@@ -148,6 +150,7 @@ class SumoSimulator final : public Simulator {
   bool last_reset_from_cache_ = false;
   int last_reset_warmup_steps_ = 0;
   int last_reset_insert_attempts_ = 0;
+  int last_reset_route_refusals_ = 0;
   bool loaded_ = false;
 };
 

@@ -335,6 +335,31 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
   fs::remove_all(base + "_b");
 }
 
+// The ego keeps its lane, so a random ego route must be one chain of lane links; SUMO's router
+// only joins edges. On multi-lane grids routes that needed a lane change used up insertion
+// attempts (sim_bench --resets: a reset of grid_d65_s7 on warm-up checkpoints refused after 8;
+// a generated evaluation town lost every seed). Routes are now drawn until one is a chain.
+TEST(SumoSimulator, RandomEgoRoutesNeedNoLaneChange) {
+  TownOptions o;
+  o.shapes = {"grid"};
+  o.density = 0.65;
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/grid_d65_s7";
+  if (!fs::exists(dir + "/scenario.sumocfg")) ASSERT_TRUE(GenerateTown(o, 7, dir).ok());
+  const std::string cache = std::string(RDAR_BINARY_DIR) + "/test_lane_chain_" + std::to_string(::getpid());
+  fs::remove_all(cache);
+  Sim()->SetStateCacheDir(cache);
+  int attempts = 0, refused = 0;
+  for (uint64_t seed = 100; seed < 105; ++seed) {
+    auto r = Sim()->Reset({dir, seed});
+    ASSERT_TRUE(r.ok()) << "seed " << seed << ": " << r.status();
+    attempts += Sim()->last_reset_insert_attempts();
+    refused += Sim()->last_reset_route_refusals();
+  }
+  EXPECT_EQ(refused, 0) << "of " << attempts << " insertion attempts over 5 resets";
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(cache);
+}
+
 TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   // A large dense town: most agents are far from the ego.
   TownOptions o;
