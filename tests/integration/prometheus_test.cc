@@ -5,11 +5,11 @@
 #include <httplib.h>
 #include <unistd.h>
 
-#include <regex>
 #include <set>
 
 #include <gtest/gtest.h>
 
+#include "common/core/json.h"
 #include "tests/integration/fake_experiment.h"
 
 namespace rdar {
@@ -17,17 +17,21 @@ namespace {
 
 constexpr const char* kPrometheus = "/usr/bin/prometheus";
 
-// role/id pairs with a value > 0 in the answer of one instant query (JSON of /api/v1/query).
+// role/id pairs with a value > 0 in the answer of one instant query (JSON of /api/v1/query:
+// {"data":{"result":[{"metric":{"role":...,"id":...},"value":[ts,"123"]},...]}}).
 std::set<std::string> PositiveSeries(const std::string& json) {
   std::set<std::string> out;
-  // Each result: {"metric":{...,"id":"a0w1",...,"role":"sim_worker"},"value":[ts,"123"]}
-  std::regex item(R"x(\{"metric":\{([^}]*)\},"value":\[[0-9.]+,"([^"]+)"\]\})x");
-  std::regex id_re(R"x("id":"([^"]*)")x"), role_re(R"x("role":"([^"]*)")x");
-  for (std::sregex_iterator it(json.begin(), json.end(), item), end; it != end; ++it) {
-    const std::string labels = (*it)[1];
-    std::smatch id, role;
-    if (!std::regex_search(labels, id, id_re) || !std::regex_search(labels, role, role_re)) continue;
-    if (std::stod((*it)[2]) > 0) out.insert(std::string(role[1]) + "/" + std::string(id[1]));
+  const Json j = ParseJson(json);
+  if (!j.is_object() || !j.contains("data") || !j["data"].is_object()) return out;
+  const Json& result = j["data"].value("result", Json::array());
+  if (!result.is_array()) return out;
+  for (const Json& r : result) {
+    if (!r.is_object() || !r.contains("metric") || !r.contains("value")) continue;
+    const Json& labels = r["metric"];
+    const Json& value = r["value"];
+    if (!labels.is_object() || !value.is_array() || value.size() != 2 || !value[1].is_string()) continue;
+    if (!labels.contains("role") || !labels.contains("id")) continue;
+    if (std::stod(value[1].get<std::string>()) > 0) out.insert(labels.value("role", "") + "/" + labels.value("id", ""));
   }
   return out;
 }

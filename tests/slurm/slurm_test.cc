@@ -21,6 +21,7 @@
 
 #include <gtest/gtest.h>
 
+#include "common/core/json.h"
 #include "tests/integration/fake_experiment.h"
 
 namespace rdar {
@@ -53,16 +54,16 @@ Latest ReadMonitor(const std::string& jsonl) {
   Latest l;
   std::ifstream f(jsonl);
   std::string line;
-  std::regex head(R"x("type":"throughput".*"role":"([^"]+)","id":"([^"]+)".*"pid":(\d+).*"metrics":\{(.*)\}\})x");
-  std::regex kv(R"x("([a-z_]+)":([-0-9.e+]+))x");
-  std::smatch m;
   while (std::getline(f, line)) {
-    if (!std::regex_search(line, m, head)) continue;
-    const std::string who = std::string(m[1]) + "/" + std::string(m[2]);
-    l.pid[who] = std::stol(m[3]);
-    const std::string body = m[4];
+    const Json j = ParseJson(line);  // a line being written is not JSON yet: skipped
+    if (j.is_discarded() || !j.is_object() || j.value("type", "") != "throughput") continue;
+    const std::string who = j.value("role", "") + "/" + j.value("id", "");
+    if (j.contains("pid") && j["pid"].is_number_integer()) l.pid[who] = j["pid"].get<long>();
+    auto m = j.find("metrics");
+    if (m == j.end() || !m->is_object()) continue;
     auto& dst = l.metrics[who];
-    for (std::sregex_iterator it(body.begin(), body.end(), kv), end; it != end; ++it) dst[(*it)[1]] = std::stod((*it)[2]);
+    for (auto it = m->begin(); it != m->end(); ++it)
+      if (it->is_number()) dst[it.key()] = it->get<double>();
   }
   return l;
 }
@@ -247,12 +248,9 @@ TEST(Slurm, HeterogeneousJobOnThreeNamespaceHosts) {
   std::map<std::string, std::string> node;
   std::error_code ec;
   for (auto& f : std::filesystem::directory_iterator(run_dir + "/slurm/tasks", ec)) {
-    std::string s = testing::ReadFile(f.path().string());
-    std::smatch r, n;
-    if (std::regex_search(s, r, std::regex(R"x("role": "([^"]+)", "id": "([^"]+)")x")) &&
-        std::regex_search(s, n, std::regex(R"x("node": "([^"]*)")x"))) {
-      node[std::string(r[1]) + "/" + std::string(r[2])] = n[1];
-    }
+    const Json t = ParseJson(testing::ReadFile(f.path().string()));
+    if (t.is_object() && t.contains("role") && t.contains("id") && t.contains("node"))
+      node[t.value("role", "") + "/" + t.value("id", "")] = t.value("node", "");
   }
   EXPECT_EQ(node["learner/0"], "n1");
   EXPECT_EQ(node["param_server/0"], "n1");
@@ -272,14 +270,16 @@ TEST(Slurm, HeterogeneousJobOnThreeNamespaceHosts) {
   // SIGKILL a sim_worker on actor host n3: its task wrapper restarts it and it steps again.
   const std::string task = run_dir + "/slurm/tasks/sim_worker-a1w0.json";
   const std::string task_json = testing::ReadFile(task);
-  ASSERT_TRUE(std::regex_search(task_json, m, std::regex(R"x("pid": (\d+))x"))) << task_json;
-  const long old_pid = std::stol(m[1]);
+  const Json task_state = ParseJson(task_json);
+  ASSERT_TRUE(task_state.is_object() && task_state.contains("pid") && task_state["pid"].is_number_integer()) << task_json;
+  const long old_pid = task_state["pid"].get<long>();
   ASSERT_EQ(kill(static_cast<pid_t>(old_pid), SIGKILL), 0);
   EXPECT_TRUE(testing::WaitUntil([&] {
     auto l = ReadMonitor(jsonl);
     return l.pid.count("sim_worker/a1w0") && l.pid["sim_worker/a1w0"] != old_pid && Get(l, "sim_worker/a1w0", "env_steps_total") > 0;
   }, 60)) << testing::ReadFile(task) << job_log();
-  EXPECT_NE(testing::ReadFile(task).find("\"restarts\": 1"), std::string::npos) << testing::ReadFile(task);
+  const Json restarted = ParseJson(testing::ReadFile(task));
+  EXPECT_TRUE(restarted.is_object() && restarted.value("restarts", -1) == 1) << testing::ReadFile(task);
 
   // Stop through Slurm: scancel -s TERM --batch, the script stops the steps in order.
   const double t_stop = Now();
