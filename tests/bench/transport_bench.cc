@@ -2,7 +2,7 @@
 // another process, and the time to deliver one 8 MB WeightSnapshot to 1 and to 4 reader processes;
 // each next to memcpy of the same bytes measured in the same run (ratio). Then the same
 // measurements with DDS Security on (keystore made by deploy/rdar keystore: authentication,
-// access control, AES-GCM of every RTPS message) and the cost as a same-run ratio. Prints tables.
+// access control, AES-GCM of every submessage and payload) and the cost as a same-run ratio. Prints tables.
 // Usage: transport_bench [TRAJECTORIES=600] [plain]   ("plain": skip the security run)
 #include <algorithm>
 #include <chrono>
@@ -236,7 +236,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "with security: %s\n", secure.status().ToString().c_str());
     return 1;
   }
-  std::printf("\nCost of DDS Security (PKI-DH, Access-Permissions, AES-GCM-GMAC on every RTPS message), same run\n\n");
+  std::printf("\nCost of DDS Security (PKI-DH, Access-Permissions, AES-GCM-GMAC on every submessage and payload), same run\n\n");
   std::printf("| what | plain | security | ratio (security / plain) |\n|---|---|---|---|\n");
   std::printf("| Trajectory (%.0f KB): samples/s | %.0f | %.0f | %.3f |\n", traj_bytes / 1e3, plain->traj_rate,
               secure->traj_rate, secure->traj_rate / plain->traj_rate);

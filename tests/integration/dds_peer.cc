@@ -37,6 +37,7 @@ int main(int argc, char** argv) {
   bool submit = false;
   int first_version = 1;
   unsigned long long arch = 0xabc;
+  double period_ms = 0;
   app.add_option("--mode", mode, "publish-weights | read-weights | sink-trajectories | sink-weights")->required();
   app.add_option("--domain", domain, "DDS domain id");
   app.add_option("--prefix", prefix, "topic prefix");
@@ -49,6 +50,7 @@ int main(int argc, char** argv) {
   app.add_flag("--submit", submit, "publish-weights: write to the learner→param_server submit topic instead");
   app.add_option("--first-version", first_version, "publish-weights: version of the first snapshot");
   app.add_option("--arch", arch, "publish-weights: architecture hash to stamp");
+  app.add_option("--period-ms", period_ms, "publish-weights: milliseconds between snapshots (0 = back to back)");
   std::string keystore, enclave, model_name = "probe";
   app.add_option("--model-name", model_name, "publish-weights: model name stamped on the snapshots (a plaintext marker)");
   app.add_option("--keystore", keystore, "DDS Security keystore (deploy/rdar keystore); none = no security");
@@ -85,6 +87,8 @@ int main(int argc, char** argv) {
       auto s = MakeSnapshot(model_name, arch, v, std::move(x), "dds_peer", NowNs());
       Status st = (*w)->Write(s);
       if (!st.ok()) { std::fprintf(stderr, "dds_peer: %s\n", st.ToString().c_str()); return 1; }
+      if (period_ms > 0) std::this_thread::sleep_for(std::chrono::duration<double, std::milli>(period_ms));
+      if (g_stop) break;
     }
     if (submit) (*w)->WaitForAcks(10).ok();
     std::printf("published %d\n", count);

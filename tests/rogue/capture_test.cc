@@ -6,6 +6,8 @@
 // marker is found (the check can fail); with security it is not, and the sample still arrives.
 // (Topic names remain visible with security: the permissions document listing them is sent in
 // clear during authentication, as the DDS Security specification has it.) Skips when tcpdump is not installed (deploy/setup.sh installs it).
+// Also: a secure writer survives readers that leave while it sends (a Fast DDS 2.9.1 abort with
+// whole-message RTPS protection, which the governance therefore leaves off).
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <signal.h>
@@ -151,6 +153,48 @@ TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
     }
     std::printf("%s: shared-memory segments, data marker %s\n", tag.c_str(), in_shm ? "FOUND" : "absent");
   }
+}
+
+// A secure writer must survive readers that leave while it sends: the parameter server streams
+// 8 MiB snapshots while actors come and go (restarts, chaos, stop). With whole-message RTPS
+// protection, Fast DDS 2.9.1 aborted the writer (assertion in SecurityManager::encode_rtps_message)
+// in 2 of 8 transport_bench runs when a sink left mid-send; the governance deploy/rdar writes
+// protects submessages and payloads instead. Here readers join, take two snapshots and leave,
+// one after another, while the writer keeps publishing.
+TEST(SecurityCapture, SecureWriterSurvivesReadersLeavingMidSend) {
+  CaptureSetup s;
+  auto peer = [&](std::vector<std::string> a, const std::string& enclave) {
+    a.insert(a.begin(), testing::BinaryPath("rdar_dds_peer"));
+    for (const std::string& x : {"--domain=" + std::to_string(s.ex.domain_id), "--prefix=" + s.ex.topic_prefix,
+                                 "--keystore=" + s.keystore, "--enclave=" + s.ex.topic_prefix + "/local/" + enclave})
+      a.push_back(x);
+    return a;
+  };
+  constexpr int kReaders = 16;
+  testing::ChildProcess pub(peer({"--mode=publish-weights", "--count=100000", "--params=2097152", "--period-ms=30", "--readers=0",
+                                  "--hold-s=0"},
+                                 "param_server/0"),
+                            s.ex.run_dir + "/leave_pub.log");
+  int served = 0;
+  for (int i = 0; i < kReaders && pub.Running(); ++i) {
+    testing::ChildProcess reader(peer({"--mode=sink-weights", "--count=2", "--timeout-s=60"}, "actor/0"),
+                                 s.ex.run_dir + "/leave_reader" + std::to_string(i) + ".log");
+    const int code = reader.Wait(70);
+    const std::string log = reader.ReadLog();
+    EXPECT_EQ(code, 0) << "reader " << i << ": " << log;
+    size_t at = 0;
+    int ok = 0;
+    while ((at = log.find(" ok 1 ", at)) != std::string::npos) ++ok, ++at;
+    EXPECT_GE(ok, 2) << "reader " << i << " got " << ok << " verified snapshots: " << log;
+    served += ok >= 2;
+  }
+  const bool alive = pub.Running();
+  EXPECT_TRUE(alive) << "the secure writer died while readers left: " << pub.ReadLog();
+  EXPECT_EQ(served, kReaders);
+  EXPECT_EQ(pub.Stop(SIGTERM, 20), 0) << pub.ReadLog();
+  EXPECT_EQ(pub.ReadLog().find("Assertion"), std::string::npos) << pub.ReadLog();
+  std::printf("secure writer: %d readers joined, took 2 snapshots of 8 MiB and left; writer %s\n", served,
+              alive ? "alive" : "DEAD");
 }
 
 }  // namespace
