@@ -78,12 +78,31 @@ const char* StateName(int s) {
   }
   return "?";
 }
+// The throughput metrics WriteCurves draws.
+bool Plotted(const std::string& metric) {
+  return metric.rfind("loss_", 0) == 0 || metric == "version" || metric == "env_steps_per_s";
+}
+// Appends (x, y); a full series first keeps every other point (its first point included).
+void AppendBounded(std::vector<std::pair<double, double>>& h, double x, double y) {
+  if (h.size() >= MonitorState::kMaxCurvePoints) {
+    size_t w = 0;
+    for (size_t r = 0; r < h.size(); r += 2) h[w++] = h[r];
+    h.resize(w);
+  }
+  h.emplace_back(x, y);
+}
 }  // namespace
 
 void MonitorState::Record(const std::string& key, const std::string& metric, double t, double v) {
-  auto& h = history_[key + "|" + metric];
-  h.emplace_back(t, v);
-  if (h.size() > 20000) h.erase(h.begin(), h.begin() + 10000);  // keep memory bounded on long runs
+  if (!Plotted(metric)) return;
+  AppendBounded(history_[key + "|" + metric], t, v);
+}
+
+size_t MonitorState::CurvePoints() const {
+  size_t n = 0;
+  for (const auto& [k, h] : history_) n += h.size();
+  for (const auto& [k, h] : eval_history_) n += h.size();
+  return n;
 }
 
 void MonitorState::Ingest(const ProcessReport& r, double now_s) {
@@ -126,7 +145,7 @@ void MonitorState::Ingest(const HealthReport& h, double now_s) {
 void MonitorState::Ingest(const EvalSummary& e, double now_s) {
   evals_[e.method + "/" + std::to_string(e.k)] = e;
   for (const auto& [m, v] : e.metrics) {
-    eval_history_[e.method + " k=" + std::to_string(e.k) + "|" + m].emplace_back(static_cast<double>(e.version), v.value);
+    AppendBounded(eval_history_[e.method + " k=" + std::to_string(e.k) + "|" + m], static_cast<double>(e.version), v.value);
   }
   if (jsonl_) {
     Json j = {{"type", "eval"}, {"time_s", Ms(now_s)}, {"evaluator", e.evaluator_id}, {"version", e.version},

@@ -94,6 +94,11 @@ class MonitorState {
   // Learning curves (learner loss terms and version, env steps/s per actor, eval metrics per
   // policy version) to a PNG.
   Status WriteCurves(const std::string& path) const;
+  // Points held for the curves, over all series. Only the plotted metrics are kept, each series
+  // at most kMaxCurvePoints (when full, every other point is dropped: the whole run stays drawn
+  // at half the resolution), so memory stays flat however long the run.
+  static constexpr size_t kMaxCurvePoints = 4096;
+  size_t CurvePoints() const;
   // Opens the JSONL/CSV sinks of the options (IoError naming the path when it cannot).
   Status OpenSinks();
 

@@ -90,6 +90,30 @@ TEST(MonitorState, JsonLinesCsvAndCurves) {
   EXPECT_EQ(std::string(sig + 1, 3), "PNG");
 }
 
+// A long run does not grow the monitor: reports of many metrics for "hours" keep the curves
+// at a bounded number of points (only plotted metrics, each series decimated when full), while
+// the table still shows every metric.
+TEST(MonitorState, CurvesStayBoundedOnLongRuns) {
+  MonitorState m(MonitorOptions{});
+  ProcessReport worker{"sim_worker", "a0w0", "h", 11, 5, {}};
+  for (int i = 0; i < 60; ++i) worker.metrics["budget_phase_" + std::to_string(i) + "_ms"] = i;  // not plotted
+  worker.metrics["env_steps_per_s"] = 100;
+  const int kReports = 6 * 3600;  // 6 h at one report per second
+  for (int i = 0; i < kReports; ++i) {
+    m.Ingest(Learner(1.0, i), i);
+    worker.metrics["env_steps_per_s"] = 100 + i % 7;
+    m.Ingest(worker, i);
+    if (i % 10 == 0) m.Ingest(EvalSummary{"e0", "rdar", static_cast<unsigned long long>(i), 4, 20, {{"collision_rate", {0.1, 0.02, 0.3, 20}}}}, i);
+  }
+  // Plotted series: learner version + 5 loss terms, the worker's env_steps_per_s, one eval metric.
+  const size_t series = 8;
+  EXPECT_LE(m.CurvePoints(), series * MonitorState::kMaxCurvePoints);
+  EXPECT_GE(m.CurvePoints(), series * MonitorState::kMaxCurvePoints / 2);
+  EXPECT_DOUBLE_EQ(m.Metric("sim_worker", "a0w0", "budget_phase_3_ms"), 3) << "the table still shows every metric";
+  const std::string png = ::testing::TempDir() + "/long_curves.png";
+  EXPECT_TRUE(m.WriteCurves(png).ok());
+}
+
 TEST(MonitorOptions, Validate) {
   MonitorOptions o;
   EXPECT_TRUE(o.Validate().ok());
