@@ -23,7 +23,8 @@ const std::vector<std::string>& KnownSections() {
 }
 
 // Launchers (deploy/rdar start --slurm) give one job its own identity without rewriting the
-// config: RDAR_EXPERIMENT_DOMAIN_ID, _TOPIC_PREFIX, _DISCOVERY_SERVER, _QOS_FILE and _NETWORK, when set and
+// config: RDAR_EXPERIMENT_DOMAIN_ID, _TOPIC_PREFIX, _DISCOVERY_SERVER, _INITIAL_PEERS, _INITIAL_PEERS_IDS,
+// _QOS_FILE and _NETWORK, when set and
 // non-empty, replace the experiment keys of the same name (validated like them afterwards);
 // RDAR_EXPERIMENT_SECURITY_ENCLAVE replaces experiment.security.enclave (deploy/rdar, hosts mode).
 Status ApplyExperimentEnvironment(transport::ExperimentOptions* ex) {
@@ -37,6 +38,15 @@ Status ApplyExperimentEnvironment(transport::ExperimentOptions* ex) {
   }
   if (const char* v = std::getenv("RDAR_EXPERIMENT_TOPIC_PREFIX"); v && *v) ex->topic_prefix = v;
   if (const char* v = std::getenv("RDAR_EXPERIMENT_DISCOVERY_SERVER"); v && *v) ex->discovery_server = v;
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_INITIAL_PEERS"); v && *v) ex->initial_peers = v;
+  if (const char* v = std::getenv("RDAR_EXPERIMENT_INITIAL_PEERS_IDS"); v && *v) {
+    char* end = nullptr;
+    const long n = std::strtol(v, &end, 10);
+    if (*end || n < 1 || n > 120) {
+      return Status::InvalidArgument(fmt::format("environment RDAR_EXPERIMENT_INITIAL_PEERS_IDS = '{}': expected an integer 1..120", v));
+    }
+    ex->initial_peers_ids = static_cast<int>(n);
+  }
   if (const char* v = std::getenv("RDAR_EXPERIMENT_QOS_FILE"); v && *v) ex->qos_file = v;
   if (const char* v = std::getenv("RDAR_EXPERIMENT_NETWORK"); v && *v) ex->network = v;
   if (const char* v = std::getenv("RDAR_EXPERIMENT_SECURITY_ENCLAVE"); v && *v) ex->security.enclave = v;

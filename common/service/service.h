@@ -67,7 +67,8 @@ const std::vector<std::string>& KnownSections();
 
 // Loads `path` (or defaults when empty): experiment + scene sections validated; `*own` is the
 // `role` section. Errors name the file and key. The environment variables RDAR_EXPERIMENT_DOMAIN_ID,
-// RDAR_EXPERIMENT_TOPIC_PREFIX, RDAR_EXPERIMENT_DISCOVERY_SERVER, RDAR_EXPERIMENT_QOS_FILE (and
+// RDAR_EXPERIMENT_TOPIC_PREFIX, RDAR_EXPERIMENT_DISCOVERY_SERVER, RDAR_EXPERIMENT_INITIAL_PEERS(_IDS),
+// RDAR_EXPERIMENT_QOS_FILE (and
 // RDAR_EXPERIMENT_NETWORK, RDAR_EXPERIMENT_SECURITY_ENCLAVE),
 // when set, replace those experiment keys (how deploy/rdar --slurm gives each job its own identity).
 Status LoadServiceConfig(const std::string& path, const std::string& role, ServiceContext* ctx,

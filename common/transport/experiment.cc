@@ -1,5 +1,7 @@
 #include "common/transport/experiment.h"
 
+#include <arpa/inet.h>
+
 #include <cstdlib>
 #include <filesystem>
 
@@ -16,6 +18,8 @@ Status ExperimentOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("topic_prefix", &topic_prefix));
   RDAR_RETURN_IF_ERROR(s.Read("qos_file", &qos_file));
   RDAR_RETURN_IF_ERROR(s.Read("discovery_server", &discovery_server));
+  RDAR_RETURN_IF_ERROR(s.Read("initial_peers", &initial_peers));
+  RDAR_RETURN_IF_ERROR(s.Read("initial_peers_ids", &initial_peers_ids));
   RDAR_RETURN_IF_ERROR(s.Read("network", &network));
   RDAR_RETURN_IF_ERROR(s.Read("run_dir", &run_dir));
   RDAR_ASSIGN_OR_RETURN(ConfigSection sec, s.Section("security"));
@@ -52,6 +56,21 @@ Status ExperimentOptions::Validate() const {
     return Status::InvalidArgument(fmt::format(
         "key 'experiment.discovery_server' = '{}': expected IP:PORT", discovery_server));
   }
+  if (!initial_peers.empty()) {
+    if (!discovery_server.empty()) {
+      return Status::InvalidArgument(fmt::format(
+          "key 'experiment.initial_peers' = '{}': not together with experiment.discovery_server ('{}'): choose one",
+          initial_peers, discovery_server));
+    }
+    for (const std::string& ip : SplitInitialPeers(initial_peers)) {
+      in_addr a{};
+      if (inet_pton(AF_INET, ip.c_str(), &a) != 1) {
+        return Status::InvalidArgument(fmt::format(
+            "key 'experiment.initial_peers' = '{}': '{}' is not an IPv4 address (expected IP[,IP...])", initial_peers, ip));
+      }
+    }
+  }
+  RDAR_RETURN_IF_ERROR(CheckRange("experiment.initial_peers_ids", initial_peers_ids, 1, 120));
   RDAR_RETURN_IF_ERROR(CheckNonEmpty("experiment.run_dir", run_dir));
   return security.Validate();
 }
@@ -88,6 +107,16 @@ std::string EnclaveDir(const ExperimentOptions& o, const std::string& name) {
   }
   while (!enclave.empty() && enclave.front() == '/') enclave.erase(0, 1);
   return (std::filesystem::path(ResolveKeystore(o)) / "enclaves" / enclave).string();
+}
+
+std::vector<std::string> SplitInitialPeers(const std::string& peers) {
+  std::vector<std::string> out;
+  for (size_t a = 0, b; a <= peers.size(); a = b + 1) {
+    b = peers.find(',', a);
+    if (b == std::string::npos) b = peers.size();
+    if (b > a) out.push_back(peers.substr(a, b - a));
+  }
+  return out;
 }
 
 const char* UdpTransportId(const std::string& network) { return network == "any" ? "rdar_udp_network" : "rdar_udp"; }

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "common/core/config.h"
 #include "common/core/status.h"
@@ -39,6 +40,15 @@ struct ExperimentOptions {
   std::string qos_file;
   // "IP:PORT" of a Fast DDS discovery server, or "" for the profile's discovery (simple / SHM).
   std::string discovery_server;
+  // Simple discovery by unicast instead of the profile's multicast: "IP[,IP...]" of the hosts whose
+  // participants this one announces itself to (participant ids 0..initial_peers_ids-1 of each, on
+  // this domain's ports); "" = the profile's initial peers. Those participants answer, so a host
+  // only needs the address of one central host (and 127.0.0.1 for its own). For DDS Security across
+  // hosts: Fast DDS 2.9's discovery server does not work with secure participants (deploy/rdar
+  // --slurm uses this instead). Not together with discovery_server.
+  std::string initial_peers;
+  // Participant ids announced to on each initial peer: at least the most participants one host runs.
+  int initial_peers_ids = 16;
   // Where UDP goes: "loopback" (this machine only: the profile's transport rdar_udp) or "any"
   // (every interface, for experiments over several machines: transport rdar_udp_network of the
   // same QoS file). Shared memory is used between processes of one machine either way.
@@ -54,6 +64,8 @@ struct ExperimentOptions {
 
 // The QoS file actually used: options.qos_file resolved, or the built-in default.
 std::string ResolveQosFile(const ExperimentOptions& options);
+// The addresses of experiment.initial_peers ("IP[,IP...]"), empty items dropped.
+std::vector<std::string> SplitInitialPeers(const std::string& peers);
 // Transport id (in the QoS file) of the UDP transport for `network` ("loopback" | "any").
 const char* UdpTransportId(const std::string& network);
 // Keystore folder actually used: security.keystore or <run_dir>/keystore.

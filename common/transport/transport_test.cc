@@ -133,6 +133,25 @@ TEST(Participant, BadQosFileAndProfile) {
   EXPECT_TRUE(Participant::Create(ex, "t").status().IsInvalidArgument());
 }
 
+TEST(Participant, InitialPeersAreIPv4AddressesWithoutADiscoveryServer) {
+  ExperimentOptions ex = testing::LoopbackExperiment("peers");
+  ex.initial_peers = "127.0.0.1,10.0.0.300";
+  Status st = ex.Validate();
+  EXPECT_TRUE(st.IsInvalidArgument()) << st;
+  EXPECT_NE(st.message().find("'10.0.0.300'"), std::string::npos) << st;
+  ex.initial_peers = "127.0.0.1";
+  ex.discovery_server = "127.0.0.1:11811";
+  EXPECT_TRUE(ex.Validate().IsInvalidArgument());
+  ex.discovery_server = "";
+  ex.initial_peers_ids = 0;
+  st = ex.Validate();
+  EXPECT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("experiment.initial_peers_ids"), std::string::npos) << st;
+  ex.initial_peers_ids = 4;
+  EXPECT_TRUE(ex.Validate().ok()) << ex.Validate();
+  EXPECT_EQ(SplitInitialPeers("10.0.0.1,,127.0.0.1"), (std::vector<std::string>{"10.0.0.1", "127.0.0.1"}));
+}
+
 TEST(Participant, InProcessReliableDeliveryAndCleanup) {
   ExperimentOptions ex = testing::LoopbackExperiment("inproc");
   {
