@@ -323,7 +323,9 @@ TEST(Slurm, ScriptFollowsTheConfigAndBadKeysAreRefused) {
   ASSERT_GT(ca_key.size(), 100u);
   ca_key = ca_key.substr(ca_key.find('\n') + 1, 64);  // a piece of the key material
   for (auto& f : std::filesystem::recursive_directory_iterator(ks + "/enclaves")) {
-    if (f.is_regular_file()) EXPECT_EQ(testing::ReadFile(f.path().string()).find(ca_key), std::string::npos) << f.path();
+    if (f.is_regular_file()) {
+      EXPECT_EQ(testing::ReadFile(f.path().string()).find(ca_key), std::string::npos) << f.path();
+    }
   }
 }
 
