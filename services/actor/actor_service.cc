@@ -68,6 +68,13 @@ class ActorService final : public service::Service {
       const int answered = core_->Tick(&unrolls);
       auto publish_timed = budget.Time("publish");
       for (auto& u : unrolls) {
+        // No learner matched (not started yet, restarting, or still authenticating with
+        // security): the sample would go nowhere (the topic is volatile). Counted, not sent, not
+        // in the sent log.
+        if (traj_->matched() == 0) {
+          reporter_->Count("trajectories_unsent_no_learner", 1);
+          continue;
+        }
         transport::UnrollToMsg(u, &out);
         Status st = traj_->Write(out, 5.0);
         if (!st.ok()) {
