@@ -67,11 +67,11 @@ class ActorService final : public service::Service {
       unrolls.clear();
       const int answered = core_->Tick(&unrolls);
       auto publish_timed = budget.Time("publish");
+      // No learner matched (not started yet, restarting, or still authenticating with security):
+      // the samples would go nowhere (the topic is volatile). Counted, not sent, not in the sent log.
+      const bool learner_matched = unrolls.empty() || traj_->matched() > 0;
       for (auto& u : unrolls) {
-        // No learner matched (not started yet, restarting, or still authenticating with
-        // security): the sample would go nowhere (the topic is volatile). Counted, not sent, not
-        // in the sent log.
-        if (traj_->matched() == 0) {
+        if (!learner_matched) {
           reporter_->Count("trajectories_unsent_no_learner", 1);
           continue;
         }
