@@ -4,9 +4,11 @@
 #include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
 #include <fastdds/rtps/attributes/ServerAttributes.h>
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
+#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
 #include <fastrtps/utils/IPLocator.h>
 #include <fastrtps/xmlparser/XMLProfileManager.h>
 
+#include <algorithm>
 #include <filesystem>
 
 #include "common/core/log.h"
@@ -98,6 +100,22 @@ Result<std::unique_ptr<Participant>> Participant::Create(const ExperimentOptions
       }
     }
     if (!replaced) qos.transport().user_transports.push_back(udp);
+  }
+  {
+    // experiment.shared_memory decides, whatever the profile lists: a SIGKILLed writer can leave a
+    // peer's SHM port locked for good in Fast DDS 2.9.1 (see ExperimentOptions::shared_memory).
+    auto& ts = qos.transport().user_transports;
+    ts.erase(std::remove_if(ts.begin(), ts.end(), [](const auto& t) {
+               return dynamic_cast<eprosima::fastdds::rtps::SharedMemTransportDescriptor*>(t.get()) != nullptr;
+             }), ts.end());
+    if (options.shared_memory) {
+      auto shm = eprosima::fastrtps::xmlparser::XMLProfileManager::getTransportById(kShmTransportId);
+      if (!shm) {
+        return Status::NotFound(fmt::format("QoS file '{}' has no transport '{}' (experiment.shared_memory: true)", qos_file,
+                                            kShmTransportId));
+      }
+      ts.push_back(shm);
+    }
   }
   if (!options.discovery_server.empty()) {
     // Client of a Fast DDS discovery server (server id 0's well-known GUID prefix).

@@ -21,6 +21,7 @@ Status ExperimentOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("initial_peers", &initial_peers));
   RDAR_RETURN_IF_ERROR(s.Read("initial_peers_ids", &initial_peers_ids));
   RDAR_RETURN_IF_ERROR(s.Read("network", &network));
+  RDAR_RETURN_IF_ERROR(s.Read("shared_memory", &shared_memory));
   RDAR_RETURN_IF_ERROR(s.Read("run_dir", &run_dir));
   RDAR_ASSIGN_OR_RETURN(ConfigSection sec, s.Section("security"));
   RDAR_RETURN_IF_ERROR(security.LoadFrom(sec));
@@ -118,6 +119,8 @@ std::vector<std::string> SplitInitialPeers(const std::string& peers) {
   }
   return out;
 }
+
+const char* kShmTransportId = "rdar_shm";
 
 const char* UdpTransportId(const std::string& network) { return network == "any" ? "rdar_udp_network" : "rdar_udp"; }
 

@@ -38,7 +38,7 @@ struct ExperimentOptions {
   // Fast DDS XML profile file; a relative path is resolved against the config file's folder.
   // Empty: configs/qos/rdar_qos.xml of the source tree (RDAR_QOS_FILE env overrides).
   std::string qos_file;
-  // "IP:PORT" of a Fast DDS discovery server, or "" for the profile's discovery (simple / SHM).
+  // "IP:PORT" of a Fast DDS discovery server, or "" for the profile's (simple) discovery.
   std::string discovery_server;
   // Simple discovery by unicast instead of the profile's multicast: "IP[,IP...]" of the hosts whose
   // participants this one announces itself to (participant ids 0..initial_peers_ids-1 of each, on
@@ -51,8 +51,16 @@ struct ExperimentOptions {
   int initial_peers_ids = 16;
   // Where UDP goes: "loopback" (this machine only: the profile's transport rdar_udp) or "any"
   // (every interface, for experiments over several machines: transport rdar_udp_network of the
-  // same QoS file). Shared memory is used between processes of one machine either way.
+  // same QoS file).
   std::string network = "loopback";
+  // Fast DDS's shared-memory transport (transport rdar_shm of the QoS file) between processes of
+  // one machine, next to UDP. Off by default: in Fast DDS 2.9.1 a process killed (SIGKILL, crash,
+  // OOM killer) while it writes into a peer's SHM port leaves that port's inter-process mutex
+  // locked, and from then on the peer receives nothing over shared memory, and every process
+  // that writes to it blocks, until the peer restarts (SharedMemGlobal::Port::try_push; measured:
+  // 11 of 25 kill cycles left the reader deaf for good, 0 of 25 without SHM; tests/integration
+  // transport_kill_test). On only for runs where no process can die uncleanly.
+  bool shared_memory = false;
   // Folder where processes write logs, checkpoints and results.
   std::string run_dir = "runs/default";
   // experiment.security: DDS Security, see SecurityOptions.
@@ -68,6 +76,8 @@ std::string ResolveQosFile(const ExperimentOptions& options);
 std::vector<std::string> SplitInitialPeers(const std::string& peers);
 // Transport id (in the QoS file) of the UDP transport for `network` ("loopback" | "any").
 const char* UdpTransportId(const std::string& network);
+// Transport id (in the QoS file) of the shared-memory transport (experiment.shared_memory).
+extern const char* kShmTransportId;
 // Keystore folder actually used: security.keystore or <run_dir>/keystore.
 std::string ResolveKeystore(const ExperimentOptions& options);
 // The enclave folder of participant `name` ("role/id"): <keystore>/enclaves/<enclave>.

@@ -5,7 +5,10 @@
      KEEP_LAST 1 weights on BOTH writer and reader.
      One machine or several: the participant profile's UDP transport is rdar_udp (loopback only);
      with `experiment.network: any` in the config, the participant uses rdar_udp_network instead
-     (every interface; common/transport/dds.cc swaps the one for the other). Nothing else differs. -->
+     (every interface; common/transport/dds.cc swaps the one for the other). Nothing else differs.
+     Shared memory (rdar_shm) only with `experiment.shared_memory: true` (dds.cc adds it; it removes
+     any SHM transport a profile lists otherwise): a process SIGKILLed while it writes into a peer's
+     SHM port leaves that port locked for good in Fast DDS 2.9.1 (common/transport/experiment.h). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
@@ -36,7 +39,6 @@
     <participant profile_name="rdar_participant">
       <rtps>
         <userTransports>
-          <transport_id>rdar_shm</transport_id>
           <transport_id>rdar_udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>

@@ -2,7 +2,9 @@
 // another process, and the time to deliver one 8 MB WeightSnapshot to 1 and to 4 reader processes;
 // each next to memcpy of the same bytes measured in the same run (ratio). Then the same
 // measurements with DDS Security on (keystore made by deploy/rdar keystore: authentication,
-// access control, AES-GCM of every submessage and payload) and the cost as a same-run ratio. Prints tables.
+// access control, AES-GCM of every submessage and payload) and the cost as a same-run ratio; and the
+// same again with Fast DDS's shared-memory transport (experiment.shared_memory, off by default: see
+// common/transport/experiment.h) against the default UDP loopback. Prints tables.
 // Usage: transport_bench [TRAJECTORIES=600] [plain]   ("plain": skip the security run)
 #include <algorithm>
 #include <chrono>
@@ -107,6 +109,7 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
   auto with = [&](std::vector<std::string> extra, const std::string& who) {
     auto a = base;
     a.insert(a.end(), extra.begin(), extra.end());
+    if (ex.shared_memory) a.push_back("--shared-memory");
     if (sec) {
       a.push_back("--keystore=" + ex.security.keystore);
       a.push_back("--enclave=" + p + who);
@@ -201,7 +204,7 @@ int main(int argc, char** argv) {
   const double memcpy8_warm = MemcpySeconds(kParams * 4, 20, true) * 1e3;
   const double memcpy8_cold = MemcpySeconds(kParams * 4, 20, false) * 1e3;
 
-  std::printf("\nRDAR transport benchmark (Fast DDS 2.9, SHM 32 MiB + UDP loopback, reader in another process)\n\n");
+  std::printf("\nRDAR transport benchmark (Fast DDS 2.9, UDP loopback with 4 MiB buffers, reader in another process)\n\n");
   std::printf("| what | ours | memcpy of the same bytes | ratio (ours / memcpy) |\n|---|---|---|---|\n");
   std::printf("| Trajectory 32 steps x 128 agents (%.0f KB): samples/s | %.0f | %.0f | %.4f |\n", traj_bytes / 1e3,
               plain->traj_rate, memcpy_traj_rate, plain->traj_rate / memcpy_traj_rate);
@@ -214,6 +217,28 @@ int main(int argc, char** argv) {
   std::printf("\n(trajectories: %d sent, %d received; receiver-side span %.3f s; writer span %.3f s)\n", kTrajectories,
               plain->received, plain->recv_s, plain->send_s);
   bool ok = plain->received == kTrajectories;
+
+  // --- The same with the shared-memory transport next to UDP (experiment.shared_memory), same run.
+  transport::ExperimentOptions mx = ex;
+  mx.domain_id = (ex.domain_id + 2) % 233;
+  mx.topic_prefix = ex.topic_prefix + "m";
+  mx.shared_memory = true;
+  auto shm = Measure(mx, kTrajectories, "shm");
+  if (!shm.ok()) {
+    std::fprintf(stderr, "with shared memory: %s\n", shm.status().ToString().c_str());
+    return 1;
+  }
+  std::printf("\nShared memory (experiment.shared_memory: true, 32 MiB segments) against the default UDP loopback, same run\n\n");
+  std::printf("| what | UDP (default) | shared memory | ratio (UDP / shared memory) |\n|---|---|---|---|\n");
+  std::printf("| Trajectory (%.0f KB): samples/s | %.0f | %.0f | %.3f |\n", traj_bytes / 1e3, plain->traj_rate,
+              shm->traj_rate, plain->traj_rate / shm->traj_rate);
+  for (size_t i = 0; i < plain->rows.size() && i < shm->rows.size(); ++i) {
+    std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.2f (%.2f) | %.2f |\n",
+                plain->rows[i].readers, plain->rows[i].median_ms, plain->rows[i].max_ms, shm->rows[i].median_ms,
+                shm->rows[i].max_ms, plain->rows[i].median_ms / shm->rows[i].median_ms);
+  }
+  std::printf("\n(with shared memory: %d of %d trajectories received)\n", shm->received, kTrajectories);
+  ok = ok && shm->received == kTrajectories;
   if (!with_security) return ok ? 0 : 1;
 
   // --- The same with DDS Security, in the same run.

@@ -51,6 +51,10 @@ int main(int argc, char** argv) {
   app.add_option("--first-version", first_version, "publish-weights: version of the first snapshot");
   app.add_option("--arch", arch, "publish-weights: architecture hash to stamp");
   app.add_option("--period-ms", period_ms, "publish-weights: milliseconds between snapshots (0 = back to back)");
+  bool shared_memory = false;
+  unsigned long long quiet_below = 0;
+  app.add_option("--quiet-below", quiet_below, "readers: print only samples of this version or newer, and a 'received N' line every 0.2 s");
+  app.add_flag("--shared-memory", shared_memory, "use Fast DDS's shared-memory transport too (experiment.shared_memory)");
   std::string keystore, enclave, model_name = "probe";
   app.add_option("--model-name", model_name, "publish-weights: model name stamped on the snapshots (a plaintext marker)");
   app.add_option("--keystore", keystore, "DDS Security keystore (deploy/rdar keystore); none = no security");
@@ -64,6 +68,7 @@ int main(int argc, char** argv) {
   ex.domain_id = domain;
   ex.topic_prefix = prefix;
   ex.qos_file = qos;
+  ex.shared_memory = shared_memory;
   if (!keystore.empty()) {
     ex.security.enabled = true;
     ex.security.keystore = keystore;
@@ -105,9 +110,19 @@ int main(int argc, char** argv) {
     msg::WeightSnapshot s;
     int got = 0;
     const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    auto next_count = std::chrono::steady_clock::now();
     while (!g_stop && std::chrono::steady_clock::now() < end && got < count) {
+      if (quiet_below > 0 && std::chrono::steady_clock::now() >= next_count) {
+        std::printf("received %d\n", got);
+        std::fflush(stdout);
+        next_count += std::chrono::milliseconds(200);
+      }
       if (!(*r)->Wait(0.05)) continue;
       while ((*r)->Take(&s)) {
+        if (s.version() < quiet_below) {
+          ++got;
+          continue;
+        }
         const int64_t now = NowNs();
         Status v = VerifySnapshot(s);
         std::printf("version %llu params %zu ok %d sum %016llx latency_ms %.3f\n",

@@ -123,25 +123,14 @@ TEST(EndToEnd, TrainsPropagatesVersionsAndSurvivesFailures) {
 
   // kill -9 of a sim_worker and of an actor: the rest goes on, nothing malformed reaches the learner.
   const double v_before = LastMetric(e.jsonl, "learner/0", "version");
-  // The participant segments the two victims map: their own among them (one each), the others
-  // belong to live processes, which keep mapping their own.
-  std::vector<std::string> victims_maps = testing::ShmSegmentsMappedBy(e.P("sim_worker/a0w0").pid());
-  for (const auto& s : testing::ShmSegmentsMappedBy(e.P("actor/1").pid())) victims_maps.push_back(s);
+  // No shared memory by default (experiment.shared_memory): a SIGKILLed process cannot leave a
+  // peer's SHM port locked, and leaves no segment behind.
+  EXPECT_TRUE(testing::ShmSegmentsMappedBy(e.P("sim_worker/a0w0").pid()).empty());
+  EXPECT_TRUE(testing::ShmSegmentsMappedBy(e.P("actor/1").pid()).empty());
   EXPECT_EQ(e.P("sim_worker/a0w0").Stop(SIGKILL, 5), 128 + SIGKILL);
   EXPECT_EQ(e.P("actor/1").Stop(SIGKILL, 5), 128 + SIGKILL);
   ASSERT_TRUE(WaitFor([&] { return LastMetric(e.jsonl, "learner/0", "version") >= v_before + 4; }, 90)) << Logs(e);
   EXPECT_EQ(LastMetric(e.jsonl, "learner/0", "rejected"), 0) << Logs(e);
-  // A SIGKILLed process cannot release its SHM segment (deploy/rdar stop runs `fastdds shm clean`
-  // for such leftovers). Peers unmap a dead participant's segment when its lease expires: wait
-  // until both victims' own segments are mapped by no live process (or already removed by a peer),
-  // then record the leftovers, so
-  // that the final check sees only what clean stops leave.
-  ASSERT_TRUE(WaitFor([&] {
-    std::sort(victims_maps.begin(), victims_maps.end());
-    victims_maps.erase(std::unique(victims_maps.begin(), victims_maps.end()), victims_maps.end());
-    return testing::ReleasedShmFiles(victims_maps).size() >= 2;
-  }, 60)) << "the killed processes' SHM segments stayed mapped by their peers\n" << Logs(e);
-  const auto killed_leftovers = testing::LeakedShmFiles(shm_before);
   // The restarted worker is claimed again.
   e.Start("sim_worker", "a0w0");
   e.Start("actor", "1");
@@ -168,16 +157,13 @@ TEST(EndToEnd, TrainsPropagatesVersionsAndSurvivesFailures) {
       << e.P("param_server/0").ReadLog();
   ASSERT_TRUE(WaitFor([&] { return LastMetric(e.jsonl, "actor/0", "version") >= latest; }, 60)) << Logs(e);
 
-  // Clean stop of everything; no leaked SHM segments.
+  // Clean stop of everything; no SHM segment left (none made).
   for (auto& [name, p] : e.procs) {
     if (p.Running()) {
       EXPECT_EQ(p.Stop(SIGTERM, 30), 0) << name << "\n" << p.ReadLog();
     }
   }
-  for (const auto& f : testing::LeakedShmFiles(shm_before)) {
-    EXPECT_NE(std::find(killed_leftovers.begin(), killed_leftovers.end(), f), killed_leftovers.end())
-        << "SHM segment " << f << " left by a cleanly stopped process";
-  }
+  for (const auto& f : testing::LeakedShmFiles(shm_before)) ADD_FAILURE() << "SHM segment " << f << " left by the experiment";
 }
 
 }  // namespace

@@ -58,7 +58,8 @@ void SendCanary(const std::string& text) {
 
 struct CaptureSetup {
   transport::ExperimentOptions ex;
-  std::string keystore, udp_qos;
+  std::string keystore;
+  size_t publisher_segments = 0;  // SHM segments the last exchange's publisher mapped while it held its samples
   CaptureSetup() : ex(testing::LoopbackExperiment("capture")) {
     keystore = ex.run_dir + "/keystore";
     const std::string cfg = ex.run_dir + "/capture.yaml";
@@ -67,21 +68,14 @@ struct CaptureSetup {
                                 "}}\ndeploy: {actors: 1, workers_per_actor: 0, evaluators: 0}\n");
     testing::ChildProcess ks({std::string(RDAR_SOURCE_DIR) + "/deploy/rdar", "keystore", cfg}, ex.run_dir + "/keystore.log");
     EXPECT_EQ(ks.Wait(240), 0) << ks.ReadLog();
-    // The project's profiles without the SHM transport: every byte goes through loopback UDP.
-    std::string xml = testing::ReadFile(std::string(RDAR_SOURCE_DIR) + "/configs/qos/rdar_qos.xml");
-    const std::string shm = "          <transport_id>rdar_shm</transport_id>\n";
-    const auto at = xml.find(shm);
-    EXPECT_NE(at, std::string::npos);
-    if (at != std::string::npos) xml.erase(at, shm.size());
-    udp_qos = ex.run_dir + "/udp_only.xml";
-    testing::WriteFile(udp_qos, xml);
   }
   // One publisher → reader exchange of 3 snapshots named `marker`; returns the reader's log.
-  // `during` runs while the publisher holds its samples.
-  std::string Exchange(bool secure, bool udp_only, const std::string& tag, const std::string& marker,
+  // `during` runs while the publisher holds its samples. Without `shared_memory` (the default
+  // transport) every byte goes through loopback UDP.
+  std::string Exchange(bool secure, bool shared_memory, const std::string& tag, const std::string& marker,
                        const std::function<void()>& during) {
     std::vector<std::string> common = {"--domain=" + std::to_string(ex.domain_id), "--prefix=" + ex.topic_prefix};
-    if (udp_only) common.push_back("--qos=" + udp_qos);
+    if (shared_memory) common.push_back("--shared-memory");
     auto peer = [&](std::vector<std::string> a, const std::string& enclave) {
       a.insert(a.begin(), testing::BinaryPath("rdar_dds_peer"));
       a.insert(a.end(), common.begin(), common.end());
@@ -101,6 +95,8 @@ struct CaptureSetup {
     // The reader has the sample before `during` looks for it (the publisher keeps its samples,
     // and so its segments, for --hold-s after publishing).
     reader.Wait(45);
+    publisher_segments = pub.Running() ? testing::ShmSegmentsMappedBy(pub.pid()).size() : 0;
+    EXPECT_TRUE(pub.Running()) << tag << ": the publisher left before the reader had its sample: " << pub.ReadLog();
     during();
     pub.Stop(SIGTERM, 10);
     return reader.ReadLog();
@@ -120,7 +116,8 @@ TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
     const bool listening = testing::WaitFor(
         [&] { return testing::ReadFile(dump.log_path()).find("listening on") != std::string::npos || !dump.Running(); }, 10);
     if (!listening || !dump.Running()) GTEST_SKIP() << "tcpdump cannot capture here: " << dump.ReadLog();
-    const std::string log = s.Exchange(secure, true, tag + "_udp", marker, [] {});
+    const std::string log = s.Exchange(secure, false, tag + "_udp", marker, [] {});
+    EXPECT_EQ(s.publisher_segments, 0u) << tag << ": the default transport mapped SHM segments";
     // Every packet of the exchange is in the file once the canary sent after it is.
     const std::string canary = "CAPTURE_CANARY_" + tag + "_" + std::to_string(getpid());
     const bool caught_up = testing::WaitFor([&] {
@@ -141,11 +138,12 @@ TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
     }
     std::printf("%s: loopback capture %zu bytes, data marker %s, topic name %s\n", tag.c_str(), static_cast<size_t>(bytes),
                 FileContains(pcap, marker) ? "FOUND" : "absent", FileContains(pcap, topic) ? "FOUND" : "absent");
-    // The same over shared memory (the default profile): the segments hold ciphertext only.
+    // The same over shared memory (experiment.shared_memory): the segments hold ciphertext only.
     const std::string shm_marker = marker + "_shm";
     bool in_shm = false;
-    const std::string shm_log = s.Exchange(secure, false, tag + "_shm", shm_marker, [&] { in_shm = ShmContains(shm_marker); });
+    const std::string shm_log = s.Exchange(secure, true, tag + "_shm", shm_marker, [&] { in_shm = ShmContains(shm_marker); });
     EXPECT_NE(shm_log.find(" ok 1 "), std::string::npos) << tag << " (SHM): " << shm_log;
+    EXPECT_GT(s.publisher_segments, 0u) << tag << ": the publisher of the shared-memory exchange mapped no SHM segment";
     // Plain: the marker is usually still in the writer's segment when scanned (not asserted: the
     // segment may already be released); secure: never.
     if (secure) {
