@@ -137,12 +137,13 @@ Result<std::unique_ptr<Participant>> Participant::Create(const ExperimentOptions
     // host (their metatraffic unicast ports on this domain), replacing the profile's initial peers.
     auto& builtin = qos.wire_protocol().builtin;
     builtin.initialPeersList.clear();
+    const auto& pp = qos.wire_protocol().port;  // the RTPS port formula: PB + DG·domain + d1 + PG·id
+    const uint32_t first_port = pp.portBase + pp.domainIDGain * options.domain_id + pp.offsetd1;
     for (const std::string& ip : SplitInitialPeers(options.initial_peers)) {
       for (int p = 0; p < options.initial_peers_ids; ++p) {
         eprosima::fastrtps::rtps::Locator_t loc;
         eprosima::fastrtps::rtps::IPLocator::setIPv4(loc, ip);
-        const auto& pp = qos.wire_protocol().port;  // the RTPS port formula: PB + DG·domain + d1 + PG·id
-        const uint32_t port = pp.portBase + pp.domainIDGain * options.domain_id + pp.offsetd1 + pp.participantIDGain * p;
+        const uint32_t port = first_port + pp.participantIDGain * p;
         if (port > 65535) break;  // ids past the last UDP port of this domain do not exist
         loc.port = port;
         builtin.initialPeersList.push_back(loc);

@@ -7,6 +7,7 @@
 // the evaluator, 2×2); each row also prints the time budget per env step of every role (phases and
 // CPU time, from the processes' own counters: services/monitor/budget_table.h).
 // Usage: system_bench [seconds per configuration, default 60] [--configs 1x2 1x2e 2x2] [--per-seed-starts]
+//        [--shared-memory]
 #include <algorithm>
 #include <chrono>
 #include <csignal>
@@ -133,6 +134,8 @@ int main(int argc, char** argv) {
   app.add_option("seconds", secs, "measured seconds per configuration (after a warm-up)");
   app.add_option("--configs", configs, "configurations AxM[e]: A actors with M sim_workers each, e = evaluator on");
   app.add_flag("--per-seed-starts", per_seed, "per-seed warm-up states instead of starts on the warm-up checkpoints");
+  bool shared_memory = false;
+  app.add_flag("--shared-memory", shared_memory, "experiment.shared_memory: true (Fast DDS SHM next to UDP; off by default)");
   CLI11_PARSE(app, argc, argv);
   const std::string dir = testing::MakeTempDir("sysbench");
   std::printf("system_bench: towns into %s ...\n", dir.c_str());
@@ -184,7 +187,7 @@ int main(int argc, char** argv) {
     auto ex = testing::LoopbackExperiment("sysbench" + std::to_string(rows.size()));
     const std::string cfg = ex.run_dir + "/exp.yaml", jsonl = ex.run_dir + "/monitor.jsonl";
     testing::WriteFile(cfg, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
-                                "\n  run_dir: " + ex.run_dir +
+                                "\n  run_dir: " + ex.run_dir + (shared_memory ? "\n  shared_memory: true" : "") +
                                 "\nrdar:\n  unroll_length: 16\n  sampling: {k_min: 2, k_max: 12}\n"
                                 "  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, head_hidden: 32}\n"
                                 "learner: {batch_size: 4, learning_rate: 3.0e-4, publish_every: 1, report_period_s: 0.5}\n"

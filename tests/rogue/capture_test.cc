@@ -163,8 +163,12 @@ TEST(SecurityCapture, SecureWriterSurvivesReadersLeavingMidSend) {
   CaptureSetup s;
   auto peer = [&](std::vector<std::string> a, const std::string& enclave) {
     a.insert(a.begin(), testing::BinaryPath("rdar_dds_peer"));
+    // Over shared memory, as measured when the abort was found (old governance: 5 of 8 runs failed):
+    // the readers leave cleanly, so no SHM port is left locked (transport_kill_test), and 8 MiB
+    // every 30 ms to a secure reader over UDP costs this 2-core machine 2-3 times as long.
     for (const std::string& x : {"--domain=" + std::to_string(s.ex.domain_id), "--prefix=" + s.ex.topic_prefix,
-                                 "--keystore=" + s.keystore, "--enclave=" + s.ex.topic_prefix + "/local/" + enclave})
+                                 "--keystore=" + s.keystore, "--enclave=" + s.ex.topic_prefix + "/local/" + enclave,
+                                 std::string("--shared-memory")})
       a.push_back(x);
     return a;
   };
