@@ -186,6 +186,20 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
   return f;
 }
 
+// A same-run comparison table: `other` against `base`, ratios other / base.
+void PrintAgainst(const char* title, const char* base_name, const char* other_name, const Figures& base, const Figures& other) {
+  std::printf("\n%s\n\n| what | %s | %s | ratio (%s / %s) |\n|---|---|---|---|\n", title, base_name, other_name, other_name,
+              base_name);
+  std::printf("| Trajectory (%.0f KB): samples/s | %.0f | %.0f | %.3f |\n", base.traj_bytes / 1e3, base.traj_rate,
+              other.traj_rate, other.traj_rate / base.traj_rate);
+  std::printf("| Trajectory MB/s | %.0f | %.0f | %.3f |\n", base.traj_mbs, other.traj_mbs, other.traj_mbs / base.traj_mbs);
+  for (size_t i = 0; i < base.rows.size() && i < other.rows.size(); ++i) {
+    std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.2f (%.2f) | %.2f |\n",
+                base.rows[i].readers, base.rows[i].median_ms, base.rows[i].max_ms, other.rows[i].median_ms, other.rows[i].max_ms,
+                other.rows[i].median_ms / base.rows[i].median_ms);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -223,22 +237,21 @@ int main(int argc, char** argv) {
   mx.domain_id = (ex.domain_id + 2) % 233;
   mx.topic_prefix = ex.topic_prefix + "m";
   mx.shared_memory = true;
-  auto shm = Measure(mx, kTrajectories, "shm");
-  if (!shm.ok()) {
-    std::fprintf(stderr, "with shared memory: %s\n", shm.status().ToString().c_str());
-    return 1;
-  }
-  std::printf("\nShared memory (experiment.shared_memory: true, 32 MiB segments) against the default UDP loopback, same run\n\n");
-  std::printf("| what | UDP (default) | shared memory | ratio (UDP / shared memory) |\n|---|---|---|---|\n");
-  std::printf("| Trajectory (%.0f KB): samples/s | %.0f | %.0f | %.3f |\n", traj_bytes / 1e3, plain->traj_rate,
-              shm->traj_rate, plain->traj_rate / shm->traj_rate);
-  for (size_t i = 0; i < plain->rows.size() && i < shm->rows.size(); ++i) {
-    std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.2f (%.2f) | %.2f |\n",
-                plain->rows[i].readers, plain->rows[i].median_ms, plain->rows[i].max_ms, shm->rows[i].median_ms,
-                shm->rows[i].max_ms, plain->rows[i].median_ms / shm->rows[i].median_ms);
-  }
-  std::printf("\n(with shared memory: %d of %d trajectories received)\n", shm->received, kTrajectories);
-  ok = ok && shm->received == kTrajectories;
+  // Measures `o` and prints it against the default run (`as_base`: the default is the other side).
+  auto against = [&](const transport::ExperimentOptions& o, const char* tag, const char* what, const char* title, bool as_base) {
+    auto f = Measure(o, kTrajectories, tag);
+    if (!f.ok()) {
+      std::fprintf(stderr, "with %s: %s\n", what, f.status().ToString().c_str());
+      return false;
+    }
+    if (as_base) PrintAgainst(title, what, "UDP (default)", *f, *plain);
+    else PrintAgainst(title, "plain", what, *plain, *f);
+    std::printf("\n(with %s: %d of %d trajectories received)\n", what, f->received, kTrajectories);
+    return f->received == kTrajectories;
+  };
+  ok = against(mx, "shm", "shared memory",
+               "Cost of UDP (the default) against shared memory (experiment.shared_memory: true, 32 MiB segments), same run",
+               true) && ok;
   if (!with_security) return ok ? 0 : 1;
 
   // --- The same with DDS Security, in the same run.
@@ -256,22 +269,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "deploy/rdar keystore failed: %s\n", ks.ReadLog().c_str());
     return 1;
   }
-  auto secure = Measure(sx, kTrajectories, "secure");
-  if (!secure.ok()) {
-    std::fprintf(stderr, "with security: %s\n", secure.status().ToString().c_str());
-    return 1;
-  }
-  std::printf("\nCost of DDS Security (PKI-DH, Access-Permissions, AES-GCM-GMAC on every submessage and payload), same run\n\n");
-  std::printf("| what | plain | security | ratio (security / plain) |\n|---|---|---|---|\n");
-  std::printf("| Trajectory (%.0f KB): samples/s | %.0f | %.0f | %.3f |\n", traj_bytes / 1e3, plain->traj_rate,
-              secure->traj_rate, secure->traj_rate / plain->traj_rate);
-  std::printf("| Trajectory MB/s | %.0f | %.0f | %.3f |\n", plain->traj_mbs, secure->traj_mbs, secure->traj_mbs / plain->traj_mbs);
-  for (size_t i = 0; i < plain->rows.size() && i < secure->rows.size(); ++i) {
-    std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.2f (%.2f) | %.2f |\n",
-                plain->rows[i].readers, plain->rows[i].median_ms, plain->rows[i].max_ms, secure->rows[i].median_ms,
-                secure->rows[i].max_ms, secure->rows[i].median_ms / plain->rows[i].median_ms);
-  }
-  std::printf("\n(with security: %d of %d trajectories received)\n", secure->received, kTrajectories);
-  ok = ok && secure->received == kTrajectories;
+  ok = against(sx, "secure", "security",
+               "Cost of DDS Security (PKI-DH, Access-Permissions, AES-GCM-GMAC on every submessage and payload), same run",
+               false) && ok;
   return ok ? 0 : 1;
 }
