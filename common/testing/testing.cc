@@ -249,10 +249,7 @@ bool WaitFor(const std::function<bool()>& pred, double timeout_s, double poll_s)
   return pred();
 }
 
-namespace {
-// Calls f(line) for every complete JSON object line of the file.
-template <typename F>
-void ForEachJsonLine(const std::string& path, F f) {
+void ForEachJsonLine(const std::string& path, const std::function<void(const Json&)>& f) {
   std::ifstream in(path);
   std::string line;
   while (std::getline(in, line)) {
@@ -260,6 +257,8 @@ void ForEachJsonLine(const std::string& path, F f) {
     if (!j.is_discarded() && j.is_object()) f(j);  // a line being written is skipped
   }
 }
+
+namespace {
 bool From(const Json& j, const std::string& role, const std::string& id) {
   return j.value("role", "") == role && j.value("id", "") == id;
 }

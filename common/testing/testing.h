@@ -9,6 +9,8 @@
 
 #include <sys/types.h>
 
+#include <nlohmann/json_fwd.hpp>
+
 #include "common/transport/experiment.h"
 
 namespace rdar::testing {
@@ -72,6 +74,9 @@ std::vector<std::string> ReleasedShmFiles(const std::vector<std::string>& names)
 bool UdpPortBound(pid_t pid, int port);
 // Polls `pred` every `poll_s` until it holds or `timeout_s` passes; returns its last value.
 bool WaitFor(const std::function<bool()>& pred, double timeout_s, double poll_s = 0.1);
+// Calls f for every line of the file that is a complete JSON object (a line still being written
+// is skipped): the monitor's --jsonl output, task state files.
+void ForEachJsonLine(const std::string& path, const std::function<void(const nlohmann::ordered_json&)>& f);
 // The monitor's JSON lines (monitor --jsonl): the latest value of throughput metric `metric` of
 // process role/id, or -1 when it has not reported it; and whether any line came from role/id.
 double LastMonitorMetric(const std::string& jsonl, const std::string& role, const std::string& id, const std::string& metric);

@@ -56,19 +56,16 @@ struct Latest {
 };
 Latest ReadMonitor(const std::string& jsonl) {
   Latest l;
-  std::ifstream f(jsonl);
-  std::string line;
-  while (std::getline(f, line)) {
-    const Json j = ParseJson(line);  // a line being written is not JSON yet: skipped
-    if (j.is_discarded() || !j.is_object() || j.value("type", "") != "throughput") continue;
+  testing::ForEachJsonLine(jsonl, [&](const Json& j) {
+    if (j.value("type", "") != "throughput") return;
     const std::string who = j.value("role", "") + "/" + j.value("id", "");
     if (j.contains("pid") && j["pid"].is_number_integer()) l.pid[who] = j["pid"].get<long>();
     auto m = j.find("metrics");
-    if (m == j.end() || !m->is_object()) continue;
+    if (m == j.end() || !m->is_object()) return;
     auto& dst = l.metrics[who];
     for (auto it = m->begin(); it != m->end(); ++it)
       if (it->is_number()) dst[it.key()] = it->get<double>();
-  }
+  });
   return l;
 }
 double Get(const Latest& l, const std::string& who, const std::string& m) {
