@@ -13,6 +13,7 @@
 #include "common/core/log.h"
 #include "common/sim/scenario_files.h"
 #include "common/sim/sumo_home.h"
+#include "common/sim/sumo_leaks.h"
 #include "common/sim/sumo_road_geometry.h"
 #include "common/sim/warm_start.h"
 
@@ -70,6 +71,14 @@ Result<std::unique_ptr<SumoSimulator>> SumoSimulator::Create(const SimOptions& o
   bool expected = false;
   if (!g_instance.compare_exchange_strong(expected, true))
     return Status::Unavailable("a SumoSimulator already exists in this process (libsumo runs one simulation per process)");
+  static const bool leak_fixes = [] {
+    const bool active = SumoLeakFixesActive();
+    if (!active)
+      log::Warn("sim: libsumo's leaking file-name transcoding is not replaced in this executable (sumo_leaks.h): every episode start "
+                "leaks ~5 KB");
+    return active;
+  }();
+  (void)leak_fixes;
   // libsumo finds SUMO's schemas through SUMO_HOME, and randomTrips.py lives there. The library
   // does not set it (setenv races with getenv in other threads): mains call SettleSumoHome().
   auto home = SumoHome();

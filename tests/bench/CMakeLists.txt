@@ -5,6 +5,8 @@ rdar_bench(nn_bench SOURCES nn_bench.cc DEPS rdar_nn)
 rdar_bench(rdar_bench SOURCES rdar_bench.cc DEPS rdar_learner)
 if(RDAR_WITH_SUMO)
   rdar_bench(sim_bench SOURCES sim_bench.cc DEPS rdar_sim_sumo rdar_testing rdar_msgconv CLI11::CLI11)
+  # RSS and heap over many resets (the soak's per-episode growth).
+  rdar_bench(sim_memory_bench SOURCES sim_memory_bench.cc DEPS rdar_sim_sumo rdar_testing CLI11::CLI11)
   # The TraCI peer is its own process (libtracicpp beside libsumocpp in one binary is not supported).
   rdar_bench(sim_bench_traci SOURCES sim_bench_traci.cc DEPS SUMO::libtracicpp CLI11::CLI11)
   if(TARGET sim_worker)
