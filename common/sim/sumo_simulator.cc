@@ -11,6 +11,7 @@
 #include <libsumo/libsumo.h>
 
 #include "common/core/log.h"
+#include "common/sim/abort_context.h"
 #include "common/sim/scenario_files.h"
 #include "common/sim/sumo_home.h"
 #include "common/sim/sumo_leaks.h"
@@ -79,6 +80,7 @@ Result<std::unique_ptr<SumoSimulator>> SumoSimulator::Create(const SimOptions& o
     return active;
   }();
   (void)leak_fixes;
+  InstallAbortContextReport();  // a SUMO assertion leaves the episode's context in the log
   // libsumo finds SUMO's schemas through SUMO_HOME, and randomTrips.py lives there. The library
   // does not set it (setenv races with getenv in other threads): mains call SettleSumoHome().
   auto home = SumoHome();
@@ -480,6 +482,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     core_.Fail("reset", &dropped);
   }
   mode_ = req.mode;
+  RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   RDAR_RETURN_IF_ERROR(LoadScenario(req));
   try {
     // Warm-up: fixed part plus a seed-dependent jitter, in whole steps.
@@ -490,13 +493,16 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     last_reset_from_cache_ = false;
     last_reset_warmup_steps_ = 0;
     Engine engine(this, req);
+    RecordPhase(SimPhase::kWarmStart);
     RDAR_ASSIGN_OR_RETURN(const WarmStartResult started, WarmStart(opt_, sumo_, Store(), &engine).Run(req.scenario, req.seed, warm));
     last_reset_from_cache_ = started.from_cache;
     last_reset_warmup_steps_ = started.warmup_steps;
     DefineEgoType();
     std::mt19937_64 rng(req.seed ^ 0xA5A5A5A5ull);
     auto timed = budget_.Time("insert_ego");
+    RecordPhase(SimPhase::kInsertEgo);
     RDAR_RETURN_IF_ERROR(InsertEgo(req, rng));
+    RecordStep(0, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed, false, 0, 0, 0);
   } catch (const std::exception& e) {
     return Status::Internal(fmt::format("SUMO error while starting an episode of '{}': {}", req.scenario, e.what()));
   }
@@ -629,7 +635,11 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
       next = StepEgo(ego_, action, opt_.step_s, opt_.ego);
       const Vec2 f = FrontOf(next.centre, opt_.ego.length_m);
       auto timed = budget_.Time("ego_move");
+      RecordStep(core_.step() + 1, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed, true, f.x, f.y,
+                 YawToSumoAngle(next.centre.yaw));
       libsumo::Vehicle::moveToXY(kEgo, "", 0, f.x, f.y, YawToSumoAngle(next.centre.yaw), 3);
+    } else {
+      RecordStep(core_.step() + 1, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed, false, 0, 0, 0);
     }
     const auto t0 = std::chrono::steady_clock::now();
     libsumo::Simulation::step();

@@ -4,11 +4,13 @@
 #include "common/sim/sumo_simulator.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <chrono>
 #include <fstream>
 #include <map>
 
+#include <malloc.h>
 #include <unistd.h>
 
 #include <gtest/gtest.h>
@@ -17,6 +19,7 @@
 #include "common/sim/city_demand.h"
 #include "common/sim/scenario_files.h"
 #include "common/sim/scenario_gen.h"
+#include "common/sim/sumo_leaks.h"
 
 namespace rdar::sim {
 namespace {
@@ -333,6 +336,37 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
   Sim()->SetStateCacheDir("");
   fs::remove_all(base + "_a");
   fs::remove_all(base + "_b");
+}
+
+// Episode starts do not leak (sumo_leaks.h): libsumo's load and loadState leaked every file name
+// they checked (~5 KB per episode start; the evaluator grew 10 % in a 1 h soak). Heap in use
+// (glibc's count of allocated bytes) after the same seed's start, 12 then 72 starts on
+// checkpoints in.
+TEST(SumoSimulator, EpisodeStartsKeepTheHeapBounded) {
+  EXPECT_TRUE(SumoLeakFixesActive());
+  const std::string town = Town(11, "grid");
+  const std::string cache = std::string(RDAR_BINARY_DIR) + "/test_heap_ckpt_" + std::to_string(::getpid());
+  fs::remove_all(cache);
+  Sim()->SetWarmupCheckpoints(5.0, 2);
+  Sim()->SetStartOnCheckpoints(true);
+  Sim()->SetStateCacheDir(cache);
+  auto starts = [&](int n) {
+    for (int i = 0; i < n; ++i) {
+      auto r = Sim()->Reset({town, static_cast<uint64_t>(3 + i % 4)});
+      ASSERT_TRUE(r.ok()) << r.status();
+    }
+  };
+  starts(12);  // every checkpoint computed, every container at its size
+  const size_t before = mallinfo2().uordblks;
+  starts(60);
+  const size_t after = mallinfo2().uordblks;
+  const double grown_kb = (static_cast<double>(after) - static_cast<double>(before)) / 1024.0;
+  std::printf("heap in use %zu -> %zu bytes over 60 episode starts (%+.1f KB)\n", before, after, grown_kb);
+  EXPECT_LT(grown_kb, 40.0) << "heap in use " << before << " -> " << after << " bytes over 60 episode starts";
+  Sim()->SetStartOnCheckpoints(false);
+  Sim()->SetWarmupCheckpoints(0, 1);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(cache);
 }
 
 // The ego keeps its lane, so a random ego route must be one chain of lane links; SUMO's router
