@@ -5,6 +5,10 @@
 // growth shows whether memory is still allocated (a leak) or only kept by the allocator. Variants:
 // --trim (malloc_trim(0) after every reset), --recreate-every M (destroy the SumoSimulator and create
 // a new one every M resets). One line per report: resets, RSS MB, in use MB, free MB, mmap MB.
+// --driver: the ego's controller — follow (pure pursuit at 8 m/s), expert (the simulator's expert),
+// reckless (the expert with a per-episode speed bias and steering noise, seeded: it leaves lanes,
+// cuts junction corners and hits agents, as an untrained relevance filter makes π^D do); with
+// --first-seed, a loop that a SUMO abort ended can go on from the seed after the one logged.
 #include <malloc.h>
 #include <unistd.h>
 
@@ -12,6 +16,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <string>
 
 #include <CLI/CLI.hpp>
@@ -57,6 +62,8 @@ int main(int argc, char** argv) {
   std::string set = "train";
   int resets = 200, every = 25, steps = 50, recreate_every = 0, towns = 3, eval_seeds = 2;
   bool trim = false;
+  std::string driver = "follow";
+  uint64_t first_seed = 1;
   app.add_option("--config", config, "experiment YAML whose sim: and sumo: sections the simulator uses");
   app.add_option("--set", set, "train (new seed each reset, towns in turn) | eval (the evaluator's fixed (town, seed) pairs in turn)");
   app.add_option("--towns", towns, "towns of the set (rdar_scenarios --train/--eval with --seed 1)");
@@ -66,7 +73,12 @@ int main(int argc, char** argv) {
   app.add_option("--steps", steps, "steps per episode at most (the episode may end earlier)");
   app.add_flag("--trim", trim, "malloc_trim(0) after every reset");
   app.add_option("--recreate-every", recreate_every, "destroy and create the SumoSimulator every M resets (0 = never)");
+  app.add_option("--driver", driver, "follow | expert | reckless");
+  std::string episodes_out;
+  app.add_option("--episodes-out", episodes_out, "file: one line per episode (town, seed, steps, end, reward, progress, agents), to diff runs");
+  app.add_option("--first-seed", first_seed, "seed of the first train episode (then +1 per reset)");
   CLI11_PARSE(app, argc, argv);
+  if (driver != "follow" && driver != "expert" && driver != "reckless") return std::fprintf(stderr, "--driver: follow | expert | reckless\n"), 1;
   (void)SettleSumoHome();
 
   SimOptions so;
@@ -105,9 +117,10 @@ int main(int argc, char** argv) {
   }
 
   auto sim = std::move(SumoSimulator::Create(so, sumo).value());
+  std::FILE* episodes = episodes_out.empty() ? nullptr : std::fopen(episodes_out.c_str(), "w");
   std::printf("| resets | RSS MB | heap in use MB | heap free MB | mmap MB | SUMO vehicles+persons | s |\n|---|---|---|---|---|---|---|\n");
   const auto t0 = std::chrono::steady_clock::now();
-  uint64_t next_seed = 1;
+  uint64_t next_seed = first_seed;
   int failed = 0;
   for (int r = 0; r <= resets; ++r) {
     if (r % every == 0) {
@@ -133,14 +146,33 @@ int main(int argc, char** argv) {
       continue;
     }
     scene::Scene s = st->scene;
+    std::mt19937_64 noise(req.seed * 7919 + 17);
+    std::normal_distribution<double> steer(0.0, 0.08);
+    const double bias = std::uniform_real_distribution<double>(-1.0, 2.5)(noise);
     for (int k = 0; k < steps; ++k) {
-      auto x = sim->Step(Follow(s));
+      Action a = Follow(s);
+      if (driver != "follow") {
+        auto e = sim->ExpertAction();
+        if (e.ok()) a = *e;
+        if (driver == "reckless") {
+          a.accel = std::clamp(a.accel + bias, -6.0, 4.0);
+          a.curvature = std::clamp(a.curvature + steer(noise), -0.45, 0.45);
+        }
+      }
+      auto x = sim->Step(a);
       if (!x.ok() || x->done) break;
       s = x->scene;
+    }
+    if (episodes) {
+      const EpisodeSummary sum = sim->Summary();
+      std::fprintf(episodes, "%s %llu %d %s %.9g %.9g %d\n", std::filesystem::path(dir).filename().c_str(),
+                   static_cast<unsigned long long>(req.seed), sum.steps, sum.done_reason.c_str(), sum.total_reward, sum.progress_m,
+                   libsumo::Vehicle::getIDCount() + libsumo::Person::getIDCount());
     }
     if (trim) malloc_trim(0);
   }
   std::printf("failed resets: %d\n", failed);
+  if (episodes) std::fclose(episodes);
   sim.reset();
   std::filesystem::remove_all(cache);
   return 0;
