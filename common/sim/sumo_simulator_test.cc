@@ -4,6 +4,7 @@
 #include "common/sim/sumo_simulator.h"
 
 #include <algorithm>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <chrono>
@@ -367,6 +368,24 @@ TEST(SumoSimulator, EpisodeStartsKeepTheHeapBounded) {
   Sim()->SetWarmupCheckpoints(0, 1);
   Sim()->SetStateCacheDir("");
   fs::remove_all(cache);
+}
+
+// A SUMO assertion calls abort() inside libsumo; the process log then names the episode, the step
+// and the poses (abort_context.h). Here the abort is ours, mid-episode, in a child process.
+TEST(SumoSimulatorDeathTest, AnAbortMidEpisodeLeavesTheEpisodeContextInTheLog) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const std::string town = Town(11, "grid");
+  EXPECT_EXIT(
+      {
+        auto r = Sim()->Reset({town, 5});
+        if (!r.ok()) std::exit(3);
+        for (int i = 0; i < 3; ++i)
+          if (!Sim()->Step(Follow(*r, 0.5)).ok()) std::exit(4);
+        std::abort();
+      },
+      ::testing::KilledBySignal(SIGABRT),
+      "sim: SIGABRT during step of scenario '" + town + "' seed 5 \\(policy ego\\): step 3, SUMO time [0-9.]+ s, ego centre \\(-?[0-9.]+, "
+      "-?[0-9.]+\\) yaw -?[0-9.]+ rad speed [0-9.]+ m/s, last moveToXY front \\(-?[0-9.]+, -?[0-9.]+\\) angle [0-9.]+ deg");
 }
 
 // The ego keeps its lane, so a random ego route must be one chain of lane links; SUMO's router
