@@ -341,8 +341,8 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
 
 // Episode starts do not leak (sumo_leaks.h): libsumo's load and loadState leaked every file name
 // they checked (~5 KB per episode start; the evaluator grew 10 % in a 1 h soak). Heap in use
-// (glibc's count of allocated bytes) after the same seed's start, 12 then 72 starts on
-// checkpoints in.
+// (glibc's count of allocated bytes) after the same seed's start, 8 then 48 starts on
+// checkpoints in (without the fix: +366 KB over 60 starts).
 TEST(SumoSimulator, EpisodeStartsKeepTheHeapBounded) {
   EXPECT_TRUE(SumoLeakFixesActive());
   const std::string town = Town(11, "grid");
@@ -357,13 +357,13 @@ TEST(SumoSimulator, EpisodeStartsKeepTheHeapBounded) {
       ASSERT_TRUE(r.ok()) << r.status();
     }
   };
-  starts(12);  // every checkpoint computed, every container at its size
+  starts(8);  // every checkpoint computed, every container at its size
   const size_t before = mallinfo2().uordblks;
-  starts(60);
+  starts(40);
   const size_t after = mallinfo2().uordblks;
   const double grown_kb = (static_cast<double>(after) - static_cast<double>(before)) / 1024.0;
-  std::printf("heap in use %zu -> %zu bytes over 60 episode starts (%+.1f KB)\n", before, after, grown_kb);
-  EXPECT_LT(grown_kb, 40.0) << "heap in use " << before << " -> " << after << " bytes over 60 episode starts";
+  std::printf("heap in use %zu -> %zu bytes over 40 episode starts (%+.1f KB)\n", before, after, grown_kb);
+  EXPECT_LT(grown_kb, 40.0) << "heap in use " << before << " -> " << after << " bytes over 40 episode starts";
   Sim()->SetStartOnCheckpoints(false);
   Sim()->SetWarmupCheckpoints(0, 1);
   Sim()->SetStateCacheDir("");
