@@ -1,5 +1,6 @@
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -263,5 +264,33 @@ TEST(WakeSignal, ANotificationBeforeTheWaitIsNotLostAndTimeoutsReturnFalse) {
   EXPECT_TRUE(s.WaitFor(30.0));         // woken by the other thread
   t.join();
 }
+}  // namespace
+}  // namespace rdar
+
+namespace rdar {
+namespace {
+// Every uint64 version round-trips through its file name (a 20-digit one was written and then not
+// listed: lost on restart; found by fuzz_snapshot); names past uint64 or not numbers are skipped.
+TEST(WeightsFile, EveryVersionIsListedFromItsFileName) {
+  const std::string dir = ::testing::TempDir() + "/list_versions";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  for (uint64_t v : {uint64_t{0}, uint64_t{7}, uint64_t{9999999999999999999ull}, uint64_t{15284372710365331463ull},
+                     std::numeric_limits<uint64_t>::max()}) {
+    std::ofstream(dir + "/" + SnapshotFileName("m", v)) << "x";
+  }
+  for (const char* junk : {"m-v18446744073709551616.rdarw", "m-v123456789012345678901.rdarw", "m-v12a.rdarw", "m-v.rdarw"}) {
+    std::ofstream(dir + "/" + junk) << "x";
+  }
+  const auto files = ListSnapshotFiles(dir);
+  ASSERT_EQ(files.size(), 5u);
+  EXPECT_EQ(files[0].version, std::numeric_limits<uint64_t>::max());
+  EXPECT_EQ(files[1].version, 15284372710365331463ull);
+  EXPECT_EQ(files[2].version, 9999999999999999999ull);
+  EXPECT_EQ(files[3].version, 7u);
+  EXPECT_EQ(files[4].version, 0u);
+  EXPECT_EQ(files[0].model, "m");
+}
+
 }  // namespace
 }  // namespace rdar

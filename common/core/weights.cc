@@ -1,6 +1,7 @@
 #include "common/core/weights.h"
 
 #include <algorithm>
+#include <charconv>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -134,8 +135,13 @@ std::vector<SnapshotFile> ListSnapshotFiles(const std::string& dir, const std::s
     const auto v = name.rfind("-v");
     if (e.path().extension() != ".rdarw" || v == std::string::npos || v == 0) continue;
     const std::string digits = name.substr(v + 2, name.size() - v - 2 - 6);  // between "-v" and ".rdarw"
-    if (digits.empty() || digits.size() > 19 || digits.find_first_not_of("0123456789") != std::string::npos) continue;
-    SnapshotFile f{name.substr(0, v), std::stoull(digits), e.path().string()};
+    // Every uint64 version (up to 20 digits; fuzz_snapshot found a 20-digit one written and then
+    // never listed, so lost on restart); a number past uint64 is not a snapshot file of ours.
+    uint64_t version = 0;
+    const char* end = digits.data() + digits.size();
+    const auto [at, err] = std::from_chars(digits.data(), end, version);
+    if (digits.empty() || err != std::errc() || at != end) continue;
+    SnapshotFile f{name.substr(0, v), version, e.path().string()};
     if (model.empty() || f.model == model) out.push_back(std::move(f));
   }
   std::sort(out.begin(), out.end(), [](const SnapshotFile& a, const SnapshotFile& b) {
