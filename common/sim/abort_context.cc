@@ -21,10 +21,7 @@ struct Record {
   uint64_t seed = 0;
   bool policy = true;
   SimPhase phase = SimPhase::kIdle;
-  int step = -1;
-  double time_s = 0, x = 0, y = 0, yaw = 0, speed = 0;
-  bool has_push = false;
-  double push_x = 0, push_y = 0, push_angle = 0;
+  StepRecord last;
 };
 Record g_record;
 std::atomic<bool> g_valid{false};
@@ -102,33 +99,34 @@ void Format(Line* l) {
     return;
   }
   const Record& r = g_record;
+  const StepRecord& st = r.last;
   l->Add(PhaseName(r.phase));
   l->Add(" of scenario '");
   l->Add(r.scenario);
   l->Add("' seed ");
   l->Add(r.seed);
   l->Add(r.policy ? " (policy ego)" : " (log ego)");
-  if (r.step < 0) return;
+  if (st.step < 0) return;
   l->Add(": step ");
-  l->AddInt(r.step);
+  l->AddInt(st.step);
   l->Add(", SUMO time ");
-  l->Add(r.time_s, 1);
+  l->Add(st.time_s, 1);
   l->Add(" s, ego centre (");
-  l->Add(r.x, 2);
+  l->Add(st.x, 2);
   l->Add(", ");
-  l->Add(r.y, 2);
+  l->Add(st.y, 2);
   l->Add(") yaw ");
-  l->Add(r.yaw, 3);
+  l->Add(st.yaw_rad, 3);
   l->Add(" rad speed ");
-  l->Add(r.speed, 2);
+  l->Add(st.speed_mps, 2);
   l->Add(" m/s");
-  if (r.has_push) {
+  if (st.has_push) {
     l->Add(", last moveToXY front (");
-    l->Add(r.push_x, 2);
+    l->Add(st.push_x, 2);
     l->Add(", ");
-    l->Add(r.push_y, 2);
+    l->Add(st.push_y, 2);
     l->Add(") angle ");
-    l->Add(r.push_angle, 2);
+    l->Add(st.push_angle_deg, 2);
     l->Add(" deg");
   }
 }
@@ -175,27 +173,15 @@ void RecordEpisodeStart(const std::string& scenario, uint64_t seed, bool policy_
   r.seed = seed;
   r.policy = policy_ego;
   r.phase = SimPhase::kLoad;
-  r.step = -1;
-  r.has_push = false;
+  r.last = StepRecord{};
   g_valid.store(true, std::memory_order_release);
 }
 
 void RecordPhase(SimPhase phase) { g_record.phase = phase; }
 
-void RecordStep(int step, double sumo_time_s, double x, double y, double yaw_rad, double speed_mps, bool has_push, double push_x,
-                double push_y, double push_angle_deg) {
-  Record& r = g_record;
-  r.phase = SimPhase::kStep;
-  r.step = step;
-  r.time_s = sumo_time_s;
-  r.x = x;
-  r.y = y;
-  r.yaw = yaw_rad;
-  r.speed = speed_mps;
-  r.has_push = has_push;
-  r.push_x = push_x;
-  r.push_y = push_y;
-  r.push_angle = push_angle_deg;
+void RecordStep(const StepRecord& step) {
+  g_record.phase = SimPhase::kStep;
+  g_record.last = step;
 }
 
 std::string AbortContextLine() {

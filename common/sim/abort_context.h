@@ -27,8 +27,13 @@ void RecordEpisodeStart(const std::string& scenario, uint64_t seed, bool policy_
 void RecordPhase(SimPhase phase);
 // Before SUMO runs step `step` of the episode: the ego's state and the front-bumper pose given to
 // moveToXY (SUMO angle in degrees; has_push false in log mode, where SUMO drives the ego).
-void RecordStep(int step, double sumo_time_s, double x, double y, double yaw_rad, double speed_mps, bool has_push, double push_x,
-                double push_y, double push_angle_deg);
+struct StepRecord {
+  int step = -1;
+  double time_s = 0, x = 0, y = 0, yaw_rad = 0, speed_mps = 0;
+  bool has_push = false;
+  double push_x = 0, push_y = 0, push_angle_deg = 0;
+};
+void RecordStep(const StepRecord& step);
 
 // The line the handler would write now (without its newline), for tests and logs.
 std::string AbortContextLine();

@@ -19,12 +19,12 @@ TEST(AbortContext, LineNamesEpisodeStepAndPoses) {
   EXPECT_EQ(AbortContextLine(), "sim: SIGABRT during load of scenario '/runs/q/scenarios/train/town_000001' seed 1048576007 (policy ego)");
   RecordPhase(SimPhase::kInsertEgo);
   EXPECT_EQ(AbortContextLine(), "sim: SIGABRT during ego insertion of scenario '/runs/q/scenarios/train/town_000001' seed 1048576007 (policy ego)");
-  RecordStep(12, 95.2, -101.256, 3.5, -1.5708, 8.024, true, -103.5, 0.004, 359.99);
+  RecordStep({12, 95.2, -101.256, 3.5, -1.5708, 8.024, true, -103.5, 0.004, 359.99});
   EXPECT_EQ(AbortContextLine(),
             "sim: SIGABRT during step of scenario '/runs/q/scenarios/train/town_000001' seed 1048576007 (policy ego): step 12, SUMO time "
             "95.2 s, ego centre (-101.26, 3.50) yaw -1.571 rad speed 8.02 m/s, last moveToXY front (-103.50, 0.00) angle 359.99 deg");
   RecordEpisodeStart("town", 3, false);
-  RecordStep(4, 1.0, 0, 0, 0, std::nan(""), false, 0, 0, 0);
+  RecordStep({4, 1.0, 0, 0, 0, std::nan("")});
   EXPECT_EQ(AbortContextLine(), "sim: SIGABRT during step of scenario 'town' seed 3 (log ego): step 4, SUMO time 1.0 s, ego centre (0.00, 0.00) "
                                 "yaw 0.000 rad speed nan m/s");
   // A scenario path longer than the record is cut, not overflowed.
@@ -40,7 +40,7 @@ TEST(AbortContextDeathTest, AbortWritesTheRecordThenDiesOfSigabrt) {
       {
         InstallAbortContextReport();
         RecordEpisodeStart("/tmp/town_7", 42, true);
-        RecordStep(12, 95.2, 101.25, -3.5, 1.5708, 8.02, true, 103.5, -3.5, 90.0);
+        RecordStep({12, 95.2, 101.25, -3.5, 1.5708, 8.02, true, 103.5, -3.5, 90.0});
         std::abort();
       },
       ::testing::KilledBySignal(SIGABRT),

@@ -502,7 +502,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     auto timed = budget_.Time("insert_ego");
     RecordPhase(SimPhase::kInsertEgo);
     RDAR_RETURN_IF_ERROR(InsertEgo(req, rng));
-    RecordStep(0, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed, false, 0, 0, 0);
+    RecordStep({0, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed});
   } catch (const std::exception& e) {
     return Status::Internal(fmt::format("SUMO error while starting an episode of '{}': {}", req.scenario, e.what()));
   }
@@ -631,15 +631,20 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
   try {
     EgoKinematics next;
     Action applied = action;
+    StepRecord record{core_.step() + 1, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed};
     if (mode_ == EgoMode::kPolicy) {
       next = StepEgo(ego_, action, opt_.step_s, opt_.ego);
       const Vec2 f = FrontOf(next.centre, opt_.ego.length_m);
+      const double angle = YawToSumoAngle(next.centre.yaw);
       auto timed = budget_.Time("ego_move");
-      RecordStep(core_.step() + 1, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed, true, f.x, f.y,
-                 YawToSumoAngle(next.centre.yaw));
-      libsumo::Vehicle::moveToXY(kEgo, "", 0, f.x, f.y, YawToSumoAngle(next.centre.yaw), 3);
+      record.has_push = true;
+      record.push_x = f.x;
+      record.push_y = f.y;
+      record.push_angle_deg = angle;
+      RecordStep(record);
+      libsumo::Vehicle::moveToXY(kEgo, "", 0, f.x, f.y, angle, 3);
     } else {
-      RecordStep(core_.step() + 1, world_.time, ego_.centre.p.x, ego_.centre.p.y, ego_.centre.yaw, ego_.speed, false, 0, 0, 0);
+      RecordStep(record);
     }
     const auto t0 = std::chrono::steady_clock::now();
     libsumo::Simulation::step();

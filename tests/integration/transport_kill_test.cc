@@ -10,7 +10,6 @@
 #include <csignal>
 #include <cstdlib>
 #include <random>
-#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -49,10 +48,11 @@ TEST(TransportKill, ReaderStaysReachableWhenWritersAreKilledMidSend) {
                                   "--hold-s=0", "--first-version=1"}),
                             ex.run_dir + "/blaster_" + std::to_string(cycle) + "_" + std::to_string(b) + ".log");
     }
-    // Until the reader hears them, then a random moment more.
-    EXPECT_TRUE(testing::WaitFor([&] { return Received(reader.ReadLog()) > heard_before + 50; }, 15))
+    // Killed once the reader has heard a random number of their samples (a random moment of
+    // their sending, chosen by events, not by the clock).
+    const int kill_after = heard_before + 50 + static_cast<int>(rng() % 2000);
+    EXPECT_TRUE(testing::WaitFor([&] { return Received(reader.ReadLog()) > kill_after; }, 15, 0.01))
         << "cycle " << cycle << ": the blasters never reached the reader";
-    std::this_thread::sleep_for(std::chrono::milliseconds(100 + rng() % 400));
     for (auto& b : blasters) EXPECT_EQ(b.Stop(SIGKILL, 5), 128 + SIGKILL);
     // A new writer must still reach the reader.
     const int version = 100000000 + cycle;
