@@ -69,25 +69,24 @@ class ActorService final : public service::Service {
       auto publish_timed = budget.Time("publish");
       // No learner matched (not started yet, restarting, or still authenticating with security):
       // the samples would go nowhere (the topic is volatile). Counted, not sent, not in the sent log.
-      const bool learner_matched = unrolls.empty() || traj_->matched() > 0;
-      for (auto& u : unrolls) {
-        if (!learner_matched) {
-          reporter_->Count("trajectories_unsent_no_learner", 1);
-          continue;
+      if (!unrolls.empty() && traj_->matched() == 0) {
+        reporter_->Count("trajectories_unsent_no_learner", static_cast<double>(unrolls.size()));
+      } else {
+        for (auto& u : unrolls) {
+          transport::UnrollToMsg(u, &out);
+          Status st = traj_->Write(out, 5.0);
+          if (!st.ok()) {
+            log::Warn("trajectory dropped: {}", st.ToString());
+            reporter_->Count("trajectories_dropped", 1);
+            continue;
+          }
+          reporter_->Count("trajectories", 1);
+          if (sent_log_) {
+            std::fprintf(sent_log_, "%s %llu\n", u.actor_id.c_str(), static_cast<unsigned long long>(u.trajectory_seq));
+            std::fflush(sent_log_);
+          }
+          reporter_->Count("bytes_out", static_cast<double>(transport::TrajectoryBytes(out)));
         }
-        transport::UnrollToMsg(u, &out);
-        Status st = traj_->Write(out, 5.0);
-        if (!st.ok()) {
-          log::Warn("trajectory dropped: {}", st.ToString());
-          reporter_->Count("trajectories_dropped", 1);
-          continue;
-        }
-        reporter_->Count("trajectories", 1);
-        if (sent_log_) {
-          std::fprintf(sent_log_, "%s %llu\n", u.actor_id.c_str(), static_cast<unsigned long long>(u.trajectory_seq));
-          std::fflush(sent_log_);
-        }
-        reporter_->Count("bytes_out", static_cast<double>(transport::TrajectoryBytes(out)));
       }
       publish_timed.Stop();
       reporter_->SetBudget(budget);
