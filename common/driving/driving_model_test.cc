@@ -239,7 +239,7 @@ scene::Scene EgoScene(const scene::SceneSpec& spec, float speed, bool straight) 
   scene::Scene s = scene::Scene::Empty(spec);
   s.ego[scene::kEgoLength] = 4.5f;
   s.ego[scene::kEgoSpeed] = speed;
-  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  s.ego[scene::kEgoAllowedSpeed] = 13.9f;
   for (int k = 0; straight && k < spec.route_points; ++k) {
     s.route[2 * k] = static_cast<float>(2.25 + 100.0 * k / (spec.route_points - 1));
     s.route_mask[k] = 1;
@@ -297,7 +297,7 @@ TEST(DrivingModel, InteractionFeaturesFollowTheModelsIdmParameters) {
   sim::IdmParams p;
   const InteractionFeatures base = ComputeInteractionFeatures(s, {}, p);
   ASSERT_EQ(base.v[0], 1.f);
-  const double gap = base.v[1] * 20.0, v0 = std::max(1.f, s.ego[scene::kEgoSpeedLimit]);
+  const double gap = base.v[1] * 20.0, v0 = std::max(1.f, s.ego[scene::kEgoAllowedSpeed]);
   const double want = std::clamp(sim::IdmAccel(p, 10.0, v0, gap, 0.0, p.min_gap_m), -8.0, 2.0) / 3.0;
   EXPECT_NEAR(base.v[5], want, 1e-3);
   p.time_headway_s = 0.5;  // a shorter headway brakes less for the same gap

@@ -39,7 +39,7 @@ InteractionFeatures InteractionFeaturesOn(const scene::Scene& s, const scene::Ro
   const int ad = scene::kAgentDim;
   const int N = static_cast<int>(s.agent_mask.size());
   const double v = std::max(0.0, static_cast<double>(s.ego[scene::kEgoSpeed]));
-  const double v0 = std::max(1.0, static_cast<double>(s.ego[scene::kEgoSpeedLimit]));
+  const double v0 = std::max(1.0, static_cast<double>(s.ego[scene::kEgoAllowedSpeed]));
   double gap = 1e9, v_lead = 0, cross_s = 1e9, cross_t = 0;
   bool cross = false;
   for (int i = 0; i < N; ++i) {

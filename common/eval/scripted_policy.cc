@@ -82,7 +82,7 @@ ScriptedDrivingPolicy::ScriptedDrivingPolicy(const scene::SceneSpec& spec, Scrip
 
 double ScriptedDrivingPolicy::TargetAccel(const scene::Scene& sc) const {
   const double v = sc.ego[scene::kEgoSpeed];
-  const double v0 = std::max(1.0, static_cast<double>(sc.ego[scene::kEgoSpeedLimit]));
+  const double v0 = std::max(1.0, static_cast<double>(sc.ego[scene::kEgoAllowedSpeed]));
   const std::vector<RoutePt> route = RouteOf(spec_, sc);
   double gap = 1e9, v_lead = 0, s0 = opt_.idm.min_gap_m;
   const int ad = spec_.agent_dim();

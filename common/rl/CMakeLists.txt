@@ -13,3 +13,6 @@ rdar_test(rdar_model_test SOURCES model_test.cc DEPS rdar_learner TIMEOUT 300)
 rdar_test(rdar_learning_test SOURCES learning_test.cc DEPS rdar_learner TIMEOUT 300)
 rdar_test(rdar_rl_options_test SOURCES rl_options_test.cc DEPS rdar_model)
 rdar_test(rdar_learner_checkpoint_test SOURCES learner_checkpoint_test.cc DEPS rdar_learner)
+# Warm start by distillation from a teacher ranking (rdar_distill; an extension, not the paper's method).
+rdar_library(rdar_rl_distill SOURCES distill.cc DEPS rdar_model rdar_nn)
+rdar_test(rdar_distill_test SOURCES distill_test.cc DEPS rdar_rl_distill rdar_test_scenes TIMEOUT 300)

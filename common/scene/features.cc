@@ -18,7 +18,7 @@ std::vector<FeatureInfo> MakeEgo() {
   t[kEgoYawRate] = {"yaw_rate", "rad/s", 2.0};
   t[kEgoLength] = {"length", "m", static_cast<double>(0.2f)};
   t[kEgoWidth] = {"width", "m", 0.5};
-  t[kEgoSpeedLimit] = {"speed_limit", "m/s", static_cast<double>(0.1f)};
+  t[kEgoAllowedSpeed] = {"allowed_speed", "m/s", static_cast<double>(0.1f)};
   t[kEgoStopLineDist] = {"stop_line_dist", "m", static_cast<double>(0.05f)};
   static const char* kCtrl[kNumControls] = {"control_red", "control_yellow", "control_green",
                                             "control_stop_sign", "control_all_way_stop", "control_none"};

@@ -29,7 +29,8 @@ enum EgoFeature : int {
   kEgoYawRate,           // rad/s
   kEgoLength,            // m
   kEgoWidth,             // m
-  kEgoSpeedLimit,        // m/s of the current lane
+  kEgoAllowedSpeed,      // m/s: the limit in force, lower where a lower limit ahead must be
+                         // reached braking at sim.expert.limit_decel_mps2 (RouteInfo::AllowedSpeedAt)
   kEgoStopLineDist,      // m along the route to the next stop line (capped at the road radius)
   kEgoControl0,          // kNumControls one-hot: control at that stop line
   kEgoHasStopped = kEgoControl0 + kNumControls,  // 1 if the ego already stopped (< 0.5 m/s) for it

@@ -160,6 +160,45 @@ TEST(EpisodeCore, ExpertTracksATightTurnWithoutCuttingTheCorner) {
   EXPECT_LT(worst, 0.2) << "max distance of the ego centre from the path";
 }
 
+TEST(RouteInfo, AllowedSpeedAnticipatesLowerLimitsAhead) {
+  RouteInfo route;
+  route.speed_limits = {{0.0, 13.9}, {100.0, 5.0}, {120.0, 13.9}, {200.0, 10.0}};
+  EXPECT_DOUBLE_EQ(route.SpeedLimitAt(99.0), 13.9);
+  EXPECT_DOUBLE_EQ(route.SpeedLimitAt(110.0), 5.0);
+  // 40 m before the 5 m/s turn at 1.5 m/s²: sqrt(25 + 2·1.5·40) = sqrt(145).
+  EXPECT_NEAR(route.AllowedSpeedAt(60.0, 1.5), std::sqrt(145.0), 1e-12);
+  EXPECT_DOUBLE_EQ(route.AllowedSpeedAt(0.0, 1.5), 13.9);     // far enough: the limit in force
+  EXPECT_DOUBLE_EQ(route.AllowedSpeedAt(110.0, 1.5), 5.0);    // inside the turn
+  EXPECT_NEAR(route.AllowedSpeedAt(190.0, 1.5), std::sqrt(100.0 + 30.0), 1e-12);  // the next drop
+  EXPECT_DOUBLE_EQ(route.AllowedSpeedAt(250.0, 1.5), 10.0);   // past the last change
+}
+
+// A junction turn with its own lower limit (SUMO gives internal lanes one): the expert arriving at
+// the road's limit brakes before the turn and enters it at the turn's limit, not at 13.9 m/s (which
+// took it off the road on an OSM net: DRT seed 1007, the turn's limit 3.6 m/s).
+TEST(EpisodeCore, ExpertEntersATurnAtTheTurnsLimit) {
+  SimOptions o;
+  RouteInfo route = StraightRoute();
+  route.speed_limits = {{0.0, 13.9}, {120.0, 4.0}, {140.0, 13.9}};
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(2.75, 0), 0.0};  // front at s = 5
+  ego.speed = 13.9;
+  const WorldState world;
+  double max_decel = 0, speed_at_turn = -1;
+  for (int step = 0; step < 200 && speed_at_turn < 0; ++step) {
+    EpisodeCore core(o);
+    core.Begin(nullptr, route, ego, world, 1000, 0.0);
+    const Action a = core.Expert(world);
+    max_decel = std::max(max_decel, -a.accel);
+    ego = StepEgo(ego, a, o.step_s, o.ego);
+    if (ego.centre.p.x + o.ego.length_m / 2 >= 120.0) speed_at_turn = ego.speed;
+  }
+  ASSERT_GE(speed_at_turn, 0) << "the ego never reached the turn";
+  EXPECT_LE(speed_at_turn, 4.0 + 0.3);
+  EXPECT_GT(speed_at_turn, 2.5) << "it should not stop before the turn";
+  EXPECT_LE(max_decel, o.expert.idm.comfort_decel_mps2) << "a planned slow-down, not an emergency stop";
+}
+
 TEST(EpisodeCore, ExpertYieldsToAVehicleOnAConflictingInternalLane) {
   SimOptions o;
   RouteInfo route = StraightRoute();

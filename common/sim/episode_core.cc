@@ -45,6 +45,13 @@ double RouteInfo::SpeedLimitAt(double s) const {
   return v;
 }
 
+double RouteInfo::AllowedSpeedAt(double s, double decel_mps2) const {
+  double v = SpeedLimitAt(s);
+  for (const auto& [s0, lim] : speed_limits)
+    if (s0 > s && lim < v) v = std::min(v, std::sqrt(lim * lim + 2.0 * decel_mps2 * (s0 - s)));
+  return v;
+}
+
 void SlotMap::Clear(int max_slots) {
   holder_.assign(max_slots, std::string());
   freed_at_.assign(max_slots, -1000);
@@ -264,7 +271,7 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
   sc.ego[scene::kEgoYawRate] = static_cast<float>(ego_.yaw_rate);
   sc.ego[scene::kEgoLength] = static_cast<float>(opt_.ego.length_m);
   sc.ego[scene::kEgoWidth] = static_cast<float>(opt_.ego.width_m);
-  sc.ego[scene::kEgoSpeedLimit] = static_cast<float>(route_.SpeedLimitAt(s_front_));
+  sc.ego[scene::kEgoAllowedSpeed] = static_cast<float>(route_.AllowedSpeedAt(s_front_, opt_.expert.limit_decel_mps2));
   const int ns = NextStopIndex();
   Control next_ctrl = scene::kCtrlNone;
   double dist = spec.road_radius_m;
@@ -399,7 +406,7 @@ bool EpisodeCore::Conflicts(const JunctionPass& j, const AgentState& a) const {
 Action EpisodeCore::Expert(const WorldState& world) const {
   const ExpertOptions& e = opt_.expert;
   const double v = ego_.speed;
-  const double v0 = std::max(1.0, route_.SpeedLimitAt(s_front_));
+  const double v0 = std::max(1.0, route_.AllowedSpeedAt(s_front_, e.limit_decel_mps2));
   // Nearest obstacle ahead along the route: (gap from the front, its speed along the route).
   double gap = 1e9, v_lead = 0, s0 = e.idm.min_gap_m;
   const double horizon = 80.0;
@@ -441,8 +448,14 @@ Action EpisodeCore::Expert(const WorldState& world) const {
     }
   }
   const double acc = gap < 1e8 ? IdmAccel(e.idm, v, v0, gap, v_lead, s0) : IdmFreeAccel(e.idm, v, v0);
+  // Lower limits ahead: above the anticipated speed, brake as hard as reaching the binding limit
+  // at its start needs (IDM alone, with v0 = the allowed speed, lags behind the braking curve).
+  double acc_limit = acc;
+  if (v > v0)
+    for (const auto& [s_i, v_i] : route_.speed_limits)
+      if (s_i > s_front_ && v > v_i) acc_limit = std::min(acc_limit, -(v * v - v_i * v_i) / (2.0 * std::max(0.5, s_i - s_front_)));
   Action a;
-  a.accel = std::clamp(acc, std::max(-e.max_decel_mps2, opt_.ego.accel_min_mps2), std::min(e.idm.max_accel_mps2, opt_.ego.accel_max_mps2));
+  a.accel = std::clamp(std::min(acc, acc_limit), std::max(-e.max_decel_mps2, opt_.ego.accel_min_mps2), std::min(e.idm.max_accel_mps2, opt_.ego.accel_max_mps2));
   // Near standstill brake exactly to 0 (a label of 0 there let the ego creep on at a few cm/s,
   // e.g. 0.5 m past a red light's line in 12 s, or into the car ahead).
   if (v < 0.5 && a.accel < 0) a.accel = std::max(a.accel, -v / opt_.step_s);

@@ -75,9 +75,16 @@ struct RouteInfo {
   Polyline line;                      // centreline of the lanes the ego follows
   std::vector<StopLine> stops;        // sorted by s
   std::vector<JunctionPass> junctions;  // sorted by s_begin (empty: no right-of-way data, e.g. the fake simulator)
-  std::vector<std::pair<double, double>> speed_limits;  // (s_begin, m/s), sorted
+  // (s_begin, m/s), sorted: every lane of the route, junction-internal lanes included (SUMO gives
+  // a turn its own lower limit).
+  std::vector<std::pair<double, double>> speed_limits;
   std::vector<std::string> edges;
+  int turnarounds = 0;  // U-turn links on the route (SUMO link direction 't')
+  // The limit in force at s (m/s).
   double SpeedLimitAt(double s) const;
+  // The speed allowed at s when every lower limit ahead is to be reached braking at `decel_mps2`:
+  // min(SpeedLimitAt(s), min over later limits (s_i, v_i) of sqrt(v_i² + 2·decel·(s_i − s))).
+  double AllowedSpeedAt(double s, double decel_mps2) const;
 };
 
 // One agent this step (world frame; centre of its box).

@@ -206,7 +206,7 @@ TEST(FakeSimulator, RewardRanksEveryCollisionEpisodeBelowEveryCleanOne) {
     auto s = Make(q, none);
     auto r = s->Reset({"fake", 1});
     EXPECT_TRUE(r.ok());
-    const double target = speed_factor * r->scene.ego[scene::kEgoSpeedLimit];
+    const double target = speed_factor * r->scene.ego[scene::kEgoAllowedSpeed];
     // Reach the target speed, hold it two steps (no jerk left), then sum five steps' rewards.
     double ret = 0;
     int steady = 0;

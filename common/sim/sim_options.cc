@@ -75,6 +75,7 @@ Status RewardOptions::Validate() const {
 Status ExpertOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(idm.LoadFrom(s));
   RDAR_RETURN_IF_ERROR(s.Read("max_decel_mps2", &max_decel_mps2));
+  RDAR_RETURN_IF_ERROR(s.Read("limit_decel_mps2", &limit_decel_mps2));
   RDAR_RETURN_IF_ERROR(s.Read("corridor_half_width_m", &corridor.vehicle_m));
   RDAR_RETURN_IF_ERROR(s.Read("pedestrian_corridor_half_width_m", &corridor.pedestrian_m));
   RDAR_RETURN_IF_ERROR(s.Read("yield_horizon_s", &yield_horizon_s));
@@ -85,6 +86,7 @@ Status ExpertOptions::LoadFrom(ConfigSection& s) {
 Status ExpertOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(idm.Validate("sim.expert."));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.max_decel_mps2", max_decel_mps2, 0.1, 15));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.limit_decel_mps2", limit_decel_mps2, 0.1, 15));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.corridor_half_width_m", corridor.vehicle_m, 0.2, 5));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.pedestrian_corridor_half_width_m", corridor.pedestrian_m, 0.2, 5));
   RDAR_RETURN_IF_ERROR(CheckRange("sim.expert.yield_horizon_s", yield_horizon_s, 0, 20));

@@ -66,6 +66,11 @@ struct RewardOptions {
 struct ExpertOptions {
   IdmParams idm;  // keys time_headway_s, min_gap_m, max_accel_mps2, comfort_decel_mps2 of this section
   double max_decel_mps2 = 6.0;
+  // Lower speed limits ahead (a junction's turn, a slower road) are anticipated: the speed allowed
+  // at s is the lowest of the limit in force and sqrt(v_i² + 2·limit_decel·(s_i − s)) over every
+  // later limit v_i from s_i on (RouteInfo::AllowedSpeedAt), and the expert brakes to keep below
+  // it. The scene's ego feature "allowed_speed" is that value, so π^D sees what the expert obeys.
+  double limit_decel_mps2 = 1.5;
   // The path corridor (keys corridor_half_width_m for vehicles, pedestrian_corridor_half_width_m).
   // Pedestrians count as an obstacle only this close to the route (pedestrian_m + half their
   // width): the ego's half width plus a margin. The wide car corridor made a pedestrian waiting at

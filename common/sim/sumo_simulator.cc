@@ -301,6 +301,7 @@ Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edge
     const LinkInfo* link = nullptr;
     for (const auto& l : links_.at(lane))
       if (std::find(valid[i + 1].begin(), valid[i + 1].end(), l.to) != valid[i + 1].end()) { link = &l; break; }
+    if (link->dir == 't') ++r.turnarounds;
     StopLine sl;
     sl.s = r.line.length();
     sl.lane = lane;
@@ -316,8 +317,10 @@ Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edge
     JunctionPass jp;
     jp.s_begin = r.line.length();
     for (int guard = 0; !via.empty() && via[0] == ':' && guard < 8; ++guard) {
-      if (auto it = lane_shape_.find(via); it != lane_shape_.end())
+      if (auto it = lane_shape_.find(via); it != lane_shape_.end()) {
+        r.speed_limits.emplace_back(r.line.length(), lane_speed_.at(via));
         for (const Vec2& p : it->second) r.line.Append(p);
+      }
       if (auto f = internal_foes_.find(via); f != internal_foes_.end())
         jp.foe_lanes.insert(jp.foe_lanes.end(), f->second.begin(), f->second.end());
       auto lit = links_.find(via);
@@ -381,8 +384,13 @@ Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng
     // SUMO's router joins edges; the ego keeps its lane (no lane changes), so the route must be
     // one chain of lane links. Without this check a multi-lane town lost most insertion attempts
     // (one generated grid every one of its 8) to routes that need a lane change.
+    // No U-turns: SUMO's turnaround lanes (dead ends of OSM nets, some junctions) turn with a
+    // 1.5–2.5 m radius that SUMO's own vehicles take on rails but a car of the ego's turning
+    // circle cannot (DRT osm seed 1007: 170° at κ 0.6 1/m, beyond sim.ego.max_abs_curvature; the
+    // expert and π^D left the road there). A route a user gives is taken as it is.
     int lane = 0;
-    if (!BuildRoute(st.edges, &lane).ok()) continue;
+    const auto built = BuildRoute(st.edges, &lane);
+    if (!built.ok() || built.value().turnarounds > 0) continue;
     return st.edges;
   }
   return Status::Unavailable(fmt::format("no ego route of at least {} m found", opt_.min_route_m));

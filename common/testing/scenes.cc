@@ -11,7 +11,7 @@ scene::Scene StraightRoadScene(const scene::SceneSpec& spec, double ego_speed_mp
   s.ego[scene::kEgoSpeed] = static_cast<float>(ego_speed_mps);
   s.ego[scene::kEgoLength] = 4.5f;
   s.ego[scene::kEgoWidth] = 1.8f;
-  s.ego[scene::kEgoSpeedLimit] = 13.9f;
+  s.ego[scene::kEgoAllowedSpeed] = 13.9f;
   s.ego[scene::kEgoStopLineDist] = spec.road_radius_m;
   s.ego[scene::kEgoControl0 + scene::kCtrlNone] = 1;
   for (int k = 0; k < spec.route_points; ++k) {

@@ -27,6 +27,10 @@ struct LearnerServiceOptions {
   int checkpoint_every = 50;      // updates between learner checkpoints, ≥ 1
   bool checkpoint_on_publish = true;  // checkpoint each version before submitting it (see above)
   std::string checkpoint_dir;     // "" = <run_dir>/learner
+  // "" = fresh parameters (rdar.model.init_seed); else a weight file of this model (nn::SaveParams,
+  // e.g. rdar_distill's warm start, or a parameter-server snapshot) that a learner without a
+  // checkpoint starts from at version 0. A resumed learner keeps its checkpoint.
+  std::string init_weights;
   int max_queue = 256;            // unrolls held at most; beyond, the oldest arrivals are dropped
   double report_period_s = 1.0;   // s between Throughput/Health reports
   // Serialized Trajectory size limit, bytes (1 KiB..1 GiB): a larger sample is refused as
@@ -42,6 +46,7 @@ struct LearnerServiceOptions {
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_every", &checkpoint_every));
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_on_publish", &checkpoint_on_publish));
     RDAR_RETURN_IF_ERROR(s.Read("checkpoint_dir", &checkpoint_dir));
+    RDAR_RETURN_IF_ERROR(s.Read("init_weights", &init_weights));
     RDAR_RETURN_IF_ERROR(s.Read("max_queue", &max_queue));
     RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
     return Status::Ok();
@@ -78,6 +83,12 @@ class LearnerService final : public service::Service {
     if (resumed) {
       RDAR_RETURN_IF_ERROR(svc->learner_->LoadCheckpoint(svc->opt_.checkpoint_dir));
       log::Info("resumed from checkpoint '{}' at version {}", svc->opt_.checkpoint_dir, svc->learner_->version());
+    } else if (!svc->opt_.init_weights.empty()) {
+      nn::Params<float> init = svc->learner_->params();
+      if (Status st = nn::LoadParams(svc->opt_.init_weights, &init); !st.ok())
+        return st.WithContext(fmt::format("learner.init_weights of {}", ctx.config_path));
+      RDAR_RETURN_IF_ERROR(svc->learner_->ImportWeights(nn::ExportSnapshot(init, 0), 0));
+      log::Info("starting from the weights in '{}' (learner.init_weights)", svc->opt_.init_weights);
     }
     // The parameter server's folder, as it resolves it (a folder on another host is not seen).
     std::string served_dir = (std::filesystem::path(ctx.experiment.run_dir) / "weights").string();
