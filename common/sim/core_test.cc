@@ -311,7 +311,11 @@ TEST(EpisodeCore, ExpertBrakesToAStandstillInsteadOfCreeping) {
   ego.speed = 0.0;
   EpisodeCore core(o);
   core.Begin(nullptr, route, ego, world, 100, 0.0);
-  EXPECT_EQ(core.Expert(world).accel, 0.0) << "standing: the label is 0, not a brake";
+  // Standing: the label is the firm hold (a bin of π^D's grid, not a value next to 0 that its
+  // decoding turned into a creep), and the speed stays 0.
+  const Action hold = core.Expert(world);
+  EXPECT_EQ(hold.accel, -kHoldBrakeMps2);
+  EXPECT_EQ(StepEgo(ego, hold, o.step_s, o.ego).speed, 0.0);
 }
 
 // The IDM law shared by the expert, the scripted driver and the driving policy's features.

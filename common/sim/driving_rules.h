@@ -43,6 +43,14 @@ struct IdmParams {
 // virtual obstacle), instead of IdmParams::min_gap_m behind a vehicle.
 inline constexpr double kHoldGapM = 0.5;
 
+// Below kHoldBelowMps a driver that brakes at all stops in one step, braking at
+// max(kHoldBrakeMps2, v/dt) (m/s²). The speed stops at 0 (StepEgo), so the applied deceleration
+// is −v/dt either way, but the expert's label of a hold is then a clear "brake" (a bin of π^D's
+// action grid) instead of a value next to 0, between "keep speed" and "creep", which π^D's
+// decoding turned into +0.06 m/s²: it crept past red lights at 0.1 m/s (DRT osm, 2 of 19).
+inline constexpr double kHoldBelowMps = 0.5;
+inline constexpr double kHoldBrakeMps2 = 1.2;
+
 // IDM acceleration (m/s², unclamped) at speed `v` (m/s, ≥ 0) towards the desired speed `v0`
 // (m/s, > 0) on a free road.
 double IdmFreeAccel(const IdmParams& p, double v, double v0);

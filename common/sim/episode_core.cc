@@ -456,9 +456,11 @@ Action EpisodeCore::Expert(const WorldState& world) const {
       if (s_i > s_front_ && v > v_i) acc_limit = std::min(acc_limit, -(v * v - v_i * v_i) / (2.0 * std::max(0.5, s_i - s_front_)));
   Action a;
   a.accel = std::clamp(std::min(acc, acc_limit), std::max(-e.max_decel_mps2, opt_.ego.accel_min_mps2), std::min(e.idm.max_accel_mps2, opt_.ego.accel_max_mps2));
-  // Near standstill brake exactly to 0 (a label of 0 there let the ego creep on at a few cm/s,
-  // e.g. 0.5 m past a red light's line in 12 s, or into the car ahead).
-  if (v < 0.5 && a.accel < 0) a.accel = std::max(a.accel, -v / opt_.step_s);
+  // Near standstill a brake is a firm one (driving_rules.h kHoldBrakeMps2; the speed stops at 0).
+  // A label of 0 there let the ego creep on at a few cm/s, e.g. 0.5 m past a red light's line in
+  // 12 s, or into the car ahead; a label of exactly −v/dt (≈ 0) let π^D do the same.
+  // It stops in one step: −max(kHoldBrakeMps2, v/dt), whatever harder braking IDM asked for.
+  if (v < kHoldBelowMps && a.accel < 0) a.accel = -std::max(kHoldBrakeMps2, v / opt_.step_s);
   // Pure pursuit from the box centre to the route point one lookahead ahead (ego_model.h).
   const double ld = e.pursuit.Lookahead(v);
   const Vec2 target = Frame{ego_.centre}.ToLocal(route_.line.PointAt(s_front_ - opt_.ego.length_m / 2 + ld));
