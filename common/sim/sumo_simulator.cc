@@ -13,6 +13,7 @@
 #include "common/core/log.h"
 #include "common/sim/abort_context.h"
 #include "common/sim/scenario_files.h"
+#include "common/sim/stale_back_lanes.h"
 #include "common/sim/sumo_home.h"
 #include "common/sim/sumo_leaks.h"
 #include "common/sim/sumo_road_geometry.h"
@@ -177,7 +178,7 @@ Status SumoSimulator::BuildMap() {
   map_ = std::make_unique<StaticMap>(opt_.events.offroad_tolerance_m);
   links_.clear(); lane_length_.clear(); lane_speed_.clear(); lane_width_.clear(); lane_shape_.clear();
   edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
-  signal_of_.clear(); types_.clear();
+  signal_of_.clear(); types_.clear(); lane_preds_.clear();
   // Signals first: (from, to) lane pairs controlled by a light.
   tls_ids_ = libsumo::TrafficLight::getIDList();
   std::sort(tls_ids_.begin(), tls_ids_.end());
@@ -209,6 +210,7 @@ Status SumoSimulator::BuildMap() {
       li.state = c.state.empty() ? 'O' : c.state[0];
       li.dir = c.direction.empty() ? 's' : c.direction[0];
       if (auto it = signal_of_.find({id, c.approachedLane}); it != signal_of_.end()) li.signal = it->second;
+      lane_preds_[li.via.empty() ? li.to : li.via].push_back(id);
       v.push_back(li);
     }
     if (id[0] == ':') {
@@ -216,6 +218,10 @@ Status SumoSimulator::BuildMap() {
       std::sort(foes.begin(), foes.end());
       internal_foes_[id] = std::move(foes);
     }
+  }
+  for (auto& [lane, from] : lane_preds_) {
+    std::sort(from.begin(), from.end());
+    from.erase(std::unique(from.begin(), from.end()), from.end());
   }
   for (const std::string& id : lanes) {
     const bool internal = id[0] == ':';
@@ -470,6 +476,10 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
       }
     }
     if (mode_ == EgoMode::kPolicy) libsumo::Vehicle::setSpeedMode(kEgo, 0);
+    ego_route_edges_ = edges;
+    ego_lanes_seen_.clear();
+    ego_back_refreshes_ = 0;
+    NoteEgoBack(libsumo::Vehicle::getLaneID(kEgo), libsumo::Vehicle::getLanePosition(kEgo));
     ego_ = ReadSumoEgo(nullptr);
     if (mode_ == EgoMode::kPolicy) ego_.speed = std::min(ego_.speed, opt_.ego.depart_speed_mps);
     ego_.accel = 0;
@@ -631,6 +641,69 @@ void SumoSimulator::ReadWorld(WorldState* w) {
   ReadSignals(&w->signals);
 }
 
+void SumoSimulator::NoteEgoBack(const std::string& lane, double pos) {
+  if (!lane.empty() && (ego_lanes_seen_.empty() || ego_lanes_seen_.back() != lane)) ego_lanes_seen_.push_back(lane);
+  ego_back_.lane = lane;
+  ego_back_.back_m = opt_.ego.length_m - pos;
+  ego_back_.behind_m = lane.empty() ? std::vector<double>() : LanesBehind(lane, ego_back_.back_m);
+}
+
+std::vector<double> SumoSimulator::LanesBehind(const std::string& lane, double back_m) const {
+  std::vector<double> out;
+  std::string cur = lane;
+  for (double left = back_m; left > 0 && out.size() < 32;) {
+    auto it = lane_preds_.find(cur);
+    if (it == lane_preds_.end() || it->second.empty()) break;
+    // An internal lane has one; a normal lane one per approach: the one the ego was seen on, else
+    // one from the ego's route (SUMO picks the approach from the route's previous edge), else the
+    // shortest (more lane starts within the car's length: the cautious guess).
+    const std::vector<std::string>& from = it->second;
+    auto seen = [&](const std::string& l) { return std::find(ego_lanes_seen_.begin(), ego_lanes_seen_.end(), l) != ego_lanes_seen_.end(); };
+    auto on_route = [&](std::string l) {
+      for (int guard = 0; !l.empty() && l[0] == ':' && guard < 8; ++guard) {
+        auto p = lane_preds_.find(l);
+        if (p == lane_preds_.end() || p->second.empty()) return false;
+        l = p->second[0];
+      }
+      return std::find(ego_route_edges_.begin(), ego_route_edges_.end(), EdgeOfLane(l)) != ego_route_edges_.end();
+    };
+    const std::string* pick = nullptr;
+    for (const auto& l : from)
+      if (seen(l)) { pick = &l; break; }
+    for (int pass = 0; pass < 2 && !pick; ++pass)
+      for (const auto& l : from)
+        if ((pass == 1 || on_route(l)) && (!pick || lane_length_.at(l) < lane_length_.at(*pick))) pick = &l;
+    out.push_back(lane_length_.at(*pick));
+    left -= out.back();
+    cur = *pick;
+  }
+  return out;
+}
+
+Status SumoSimulator::KeepEgoBackSafe() {
+  const std::string lane = libsumo::Vehicle::getLaneID(kEgo);
+  const double pos = libsumo::Vehicle::getLanePosition(kEgo);
+  if (lane.empty() || lane[0] != ':' || lane != ego_back_.lane) {
+    // Off the road, on a normal lane (the step's regular move went to the target) or on another
+    // lane than before the step (SUMO moved or re-inserted the ego): SUMO set them afresh.
+    NoteEgoBack(lane, pos);
+    return Status::Ok();
+  }
+  if (BackLaneStartsPassed(ego_back_.behind_m, ego_back_.back_m, opt_.ego.length_m - pos) < 2) return Status::Ok();
+  // Unsafe: have SUMO insert the ego again where it is. moveTo on the lane the vehicle is on only
+  // sets its position (libsumo Vehicle::moveTo), so leave the lane to the next one and come back.
+  const auto lk = links_.find(lane);
+  if (lk == links_.end() || lk->second.empty())
+    return Status::Aborted(fmt::format("SUMO's record of the lanes behind the ego on '{}' went stale and the lane has no successor to refresh it", lane));
+  const LinkInfo& out = lk->second[0];
+  libsumo::Vehicle::moveTo(kEgo, out.via.empty() ? out.to : out.via, 0);
+  libsumo::Vehicle::moveTo(kEgo, lane, pos);
+  ++ego_back_refreshes_;
+  log::Debug("sim: ego's back lanes refreshed on '{}' at {:.2f} m (SUMO's record was from {:.2f} m)", lane, pos, opt_.ego.length_m - ego_back_.back_m);
+  NoteEgoBack(lane, pos);
+  return Status::Ok();
+}
+
 Result<StepResult> SumoSimulator::Step(const Action& action) {
   if (!core_.running()) return Status::Aborted("no episode is running: call Reset first");
   if (mode_ == EgoMode::kPolicy) RDAR_RETURN_IF_ERROR(opt_.ego.CheckAction(action));
@@ -674,6 +747,17 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
       core_.Fail(gone ? "route_end" : "sim_error: SUMO removed the ego (teleport or collision removal)", &out);
       out.step = core_.step();
       return out;
+    }
+    if (mode_ == EgoMode::kPolicy) {
+      if (Status st = KeepEgoBackSafe(); !st.ok()) {
+        ReadWorld(&world_);
+        read_timed.Stop();
+        core_.Observe(world_, &out);
+        core_.Fail(fmt::format("sim_error: {}", st.message()), &out);
+        out.step = core_.step();
+        log::Warn("sim: episode ended: {}", st.message());
+        return out;
+      }
     }
     if (mode_ == EgoMode::kLog) {
       next = ReadSumoEgo(&ego_);

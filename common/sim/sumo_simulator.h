@@ -93,6 +93,9 @@ class SumoSimulator final : public Simulator {
   int last_reset_insert_attempts() const { return last_reset_insert_attempts_; }
   // Of those, the attempts whose random route the ego could not drive (not one chain of lane links).
   int last_reset_route_refusals() const { return last_reset_route_refusals_; }
+  // Times this episode SUMO's record of the lanes behind the policy ego turned unsafe and was set
+  // anew (stale_back_lanes.h; SumoSimulator::Step).
+  int ego_back_refreshes() const { return ego_back_refreshes_; }
 
  private:
   class Engine;  // WarmupEngine over libsumo
@@ -119,6 +122,15 @@ class SumoSimulator final : public Simulator {
   void ReadSignals(std::vector<scene::Control>* s) const;
   EgoKinematics ReadSumoEgo(const EgoKinematics* prev) const;
   const TypeInfo& TypeOf(const std::string& type_id, bool person);
+  // SUMO's record of the lanes behind the policy ego (stale_back_lanes.h). NoteEgoBack: SUMO has just
+  // set them afresh for the ego at `pos` on `lane`. KeepEgoBackSafe, after each step: on the same
+  // internal lane as before the step SUMO left them as they were; when they turned unsafe, has SUMO
+  // set them anew (the ego leaves the lane and comes back, two moveTo) — an error if it cannot.
+  void NoteEgoBack(const std::string& lane, double pos);
+  Status KeepEgoBackSafe();
+  // Lengths of the lanes behind `lane` that a car's back reaches `back_m` behind its start, nearest
+  // first, along the lanes the ego came by.
+  std::vector<double> LanesBehind(const std::string& lane, double back_m) const;
 
   SimOptions opt_;
   SumoOptions sumo_;
@@ -126,6 +138,9 @@ class SumoSimulator final : public Simulator {
   std::string loaded_key_;  // scenario whose map is built
   std::unique_ptr<StaticMap> map_;
   std::unordered_map<std::string, std::vector<LinkInfo>> links_;
+  // Lane → the lanes a vehicle enters it from (links_ backwards: a link's internal lane if it has
+  // one, else its lane), sorted.
+  std::unordered_map<std::string, std::vector<std::string>> lane_preds_;
   // Internal lane → the internal lanes that cross or merge with it (Lane::getInternalFoes, read
   // at load time), sorted; the expert's right-of-way data (JunctionPass).
   std::unordered_map<std::string, std::vector<std::string>> internal_foes_;
@@ -145,6 +160,17 @@ class SumoSimulator final : public Simulator {
   EgoKinematics ego_;
   WorldState world_;
   int route_counter_ = 0;
+  // The policy ego's front lane after the last step, how far its back reached behind that lane's
+  // start when SUMO last set the ego's further lanes, and their lengths then (stale_back_lanes.h).
+  struct EgoBack {
+    std::string lane;
+    double back_m = 0;
+    std::vector<double> behind_m;
+  };
+  EgoBack ego_back_;
+  std::vector<std::string> ego_route_edges_;  // this episode's
+  std::vector<std::string> ego_lanes_seen_;   // front lanes of this episode, in order, no repeats
+  int ego_back_refreshes_ = 0;                // KeepEgoBackSafe's moveTo pairs, this episode
   double last_sumo_step_s_ = 0;
   TimeBudget budget_;
   bool last_reset_from_cache_ = false;

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <fstream>
 #include <map>
+#include <set>
 
 #include <malloc.h>
 #include <unistd.h>
@@ -1064,6 +1065,42 @@ TEST(SumoSimulator, SidewalksAddedWhenAskedOrAClearError) {
   ASSERT_FALSE(bad.ok());
   EXPECT_NE(bad.status().message().find("cannot take sidewalks"), std::string::npos) << bad.status();
   EXPECT_NE(bad.status().message().find("broken.net.xml"), std::string::npos) << bad.status();
+}
+
+// The Bologna abort (stale_back_lanes.h; rdar_drive_record policy seed 5003 on joined_buslanes):
+// the policy ego crosses three junctions of Bologna's joined net whose lanes before the internal
+// lane are shorter than the car (a77bc 0.33 m, a77cd 0.20 m, a53cd 1.42 m with netconvert's
+// sidewalks). SUMO froze its record of the lanes behind the ego at the internal lane's entry, and
+// once the back had left the short lane, anyone looking through it aborted SUMO. Asking SUMO for
+// the occupancy of those lanes after every step walks the same record (MSLane::getBruttoOccupancy
+// asks each partial occupant for its back position there), so without the refresh this test dies
+// of SUMO's assertion at the first of those junctions; with it, each junction is refreshed once
+// and the episode goes on.
+TEST(SumoSimulator, EgoOnInternalLanesAfterShortLanesKeepsSumoConsistent) {
+  const std::string net = "/usr/share/sumo/tools/sumolib/scenario/scenarios/RealWorld/joined/joined_buslanes.net.xml";
+  if (!fs::exists(net)) GTEST_SKIP() << "SKIP: " << net << " not found (install the Debian package sumo-tools)";
+  CityDemandOff off;
+  Sim()->SetCityDemand(0, 0, true);  // the sidewalks of the recorded city set (driving_city.yaml)
+  EpisodeRequest req{net, 5003, EgoMode::kPolicy, {"a77bc", "a77cd", "a53cd", "a82"}, -1, 40};
+  auto r = Sim()->Reset(req);
+  ASSERT_TRUE(r.ok()) << r.status();
+  StepResult s = *r;
+  std::vector<std::string> behind;
+  for (const std::string& e : {"a77bc", "a77cd", "a53cd"})
+    for (int i = 0; i < libsumo::Edge::getLaneNumber(e); ++i) behind.push_back(e + "_" + std::to_string(i));
+  std::set<std::string> internal_lanes;
+  while (!s.done) {
+    auto n = Sim()->Step(*Sim()->ExpertAction());
+    ASSERT_TRUE(n.ok()) << n.status();
+    s = *n;
+    if (s.done) break;
+    const std::string lane = libsumo::Vehicle::getLaneID("rdar_ego");
+    if (!lane.empty() && lane[0] == ':') internal_lanes.insert(lane);
+    for (const std::string& l : behind) (void)libsumo::Lane::getLastStepOccupancy(l);
+  }
+  EXPECT_EQ(s.done_reason.rfind("sim_error", 0), std::string::npos) << s.done_reason;
+  EXPECT_GE(internal_lanes.size(), 3u) << "the ego did not cross the three junctions (" << s.done_reason << " at step " << s.step << ")";
+  EXPECT_GE(Sim()->ego_back_refreshes(), 3);
 }
 
 }  // namespace
