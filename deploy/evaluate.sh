@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Closed-loop evaluation of the trained RDAR model against every baseline (closest-k, random-k,
-# attribution, no filter) on the held-out towns: rdar_eval with configs/eval.yaml (Table 1 at
+# Closed-loop evaluation of the trained RDAR models (configs/models, see its README) against every
+# baseline (closest-k, random-k, attribution, path scorer, no filter) on the held-out towns: rdar_eval with configs/eval.yaml (Table 1 at
 # k = 10, metrics against k, complexity against N, scene pictures) into OUT/report. Resumable:
 # run it again after a kill and finished episodes are kept. Extra arguments go to rdar_eval
 # (e.g. --workers 4, --report-only, --scenario my.sumocfg --seeds 50 for a city of your own).
@@ -20,7 +20,11 @@ cmake -S . -B "${BUILD_DIR}" -G Ninja -DCMAKE_BUILD_TYPE=Release >"${BUILD_DIR}.
 cmake --build "${BUILD_DIR}" -j "${JOBS}" --target rdar_eval rdar_scenarios
 SETS=$(python3 -c "import yaml,sys; print((yaml.safe_load(open(sys.argv[1])) or {}).get('eval',{}).get('scenario_sets',''))" "$CONFIG")
 if [[ -n $SETS && ! -f $SETS && $* != *--scenario* ]]; then
-  echo "evaluate: $SETS does not exist: train first (deploy/train_rdar.sh generates it), or pass --scenario FILE" >&2
-  exit 2
+  # A fresh clone: the towns deploy/train_rdar.sh trains and evaluates on (the same generator
+  # arguments, deterministic), so the committed models in configs/models are evaluated as trained.
+  TOWNS=${RDAR_TOWNS:-"--train 8 --eval 20 --eval-seeds 125 --seed 3"}
+  echo "evaluate: generating the towns into $(dirname "$SETS") (rdar_scenarios $TOWNS, once)"
+  # shellcheck disable=SC2086
+  "${BUILD_DIR}/bin/rdar_scenarios" --out "$(dirname "$SETS")" $TOWNS --config configs/sim.yaml
 fi
 exec "${BUILD_DIR}/bin/rdar_eval" --config "$CONFIG" --out "$OUT" "$@"

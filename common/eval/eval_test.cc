@@ -1101,16 +1101,25 @@ TEST(DefaultDrivingPolicy, MainJobConfigLoadsTheCommittedModelAndItDrives) {
   }
 }
 
-// The committed evaluation config loads, and its RDAR method has the architecture the training
-// configs produce: weights from deploy/train_rdar.sh (configs/train.yaml) and from the main job
-// (configs/quick.yaml) fit it (the same architecture hash), so deploy/evaluate.sh can load them.
+// The committed evaluation config loads; every RDAR method's committed weight file (configs/models)
+// loads into the architecture its entry names (a fresh clone evaluates them without training);
+// and its first RDAR method, the paper's, has the architecture the training configs produce:
+// weights from deploy/train_rdar.sh (configs/train.yaml) and from the main job (configs/quick.yaml)
+// fit it (the same architecture hash).
 TEST(CommittedConfigs, EvalConfigFitsTheTrainedModels) {
   const std::string src = RDAR_SOURCE_DIR;
   auto o = EvalOptions::LoadFile(src + "/configs/eval.yaml");
   ASSERT_TRUE(o.ok()) << o.status();
   const MethodOptions* rdar = nullptr;
-  for (const MethodOptions& m : o->methods)
-    if (m.kind == "rdar") rdar = &m;
+  for (const MethodOptions& m : o->methods) {
+    if (m.kind != "rdar") continue;
+    if (!rdar) rdar = &m;
+    MethodOptions committed = m;
+    ASSERT_EQ(committed.weights.rfind("configs/models/", 0), 0u) << m.Label() << ": " << m.weights;
+    committed.weights = src + "/" + m.weights;
+    auto scorer = MakeRdarScorer(committed, o->sim.scene);
+    EXPECT_TRUE(scorer.ok()) << m.Label() << ": " << scorer.status();
+  }
   ASSERT_NE(rdar, nullptr);
   auto eval_model = rl::RdarModel::Create(rdar->model, o->sim.scene);
   ASSERT_TRUE(eval_model.ok()) << eval_model.status();
