@@ -18,4 +18,4 @@ endif()
 # rdar_plot_csv: CSV columns to a PNG (deploy/rdar soak's resource figure).
 rdar_service(rdar_plot_csv SOURCES rdar_plot_csv.cc DEPS rdar_plot CLI11::CLI11)
 # rdar_distill: warm start of an RDAR scorer from a teacher ranking on recorded scenes (an extension).
-rdar_service(rdar_distill SOURCES rdar_distill.cc DEPS rdar_rl_distill rdar_eval_core rdar_driving CLI11::CLI11)
+rdar_service(rdar_distill SOURCES rdar_distill.cc DEPS rdar_rl_distill rdar_eval_core rdar_driving_tool_util CLI11::CLI11)

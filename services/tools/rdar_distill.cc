@@ -13,6 +13,7 @@
 #include "common/core/files.h"
 #include "common/core/log.h"
 #include "common/driving/dataset.h"
+#include "common/driving/tools/tool_util.h"
 #include "common/eval/scorer.h"
 #include "common/rl/distill.h"
 #include "common/rl/model.h"
@@ -22,13 +23,7 @@ using namespace rdar;
 
 namespace {
 
-[[noreturn]] void Die(const Status& s, const std::string& what) {
-  std::fprintf(stderr, "error: %s: %s\n", what.c_str(), s.ToString().c_str());
-  std::exit(2);
-}
-void DieIf(const Status& s, const std::string& what) {
-  if (!s.ok()) Die(s, what);
-}
+using driving::tools::DieIf;
 
 struct Config {
   scene::SceneSpec scene;
@@ -105,7 +100,7 @@ int main(int argc, char** argv) {
     for (int i = 0; i < max_scenes; ++i) even.push_back(std::move(scenes[static_cast<size_t>(i) * scenes.size() / max_scenes]));
     scenes = std::move(even);
   }
-  if (scenes.size() < 2) Die(Status::InvalidArgument(fmt::format("{} scenes with agents in the data files", scenes.size())), "data");
+  if (scenes.size() < 2) DieIf(Status::InvalidArgument(fmt::format("{} scenes with agents in the data files", scenes.size())), "data");
   // Shuffle once (seeded) so that the held-out share is spread over files and scenarios.
   std::mt19937_64 rng(c.distill.seed ^ 0x5eed);
   std::shuffle(scenes.begin(), scenes.end(), rng);
