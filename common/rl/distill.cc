@@ -39,7 +39,8 @@ Status DistillOptions::Validate() const {
   return Status::Ok();
 }
 
-double PlackettLuceNll(const float* logits, const uint8_t* mask, int n, const std::vector<int>& order, float* dlogits) {
+double PlackettLuceNll(const float* logits, const uint8_t* mask, int n, const std::vector<int>& order, float* dlogits,
+                       size_t length) {
   // Stage j draws order[j] from the present slots not drawn yet: −log p_j = logsumexp(rest) − s.
   std::vector<uint8_t> left(mask, mask + n);
   double m = -std::numeric_limits<double>::infinity();
@@ -50,7 +51,8 @@ double PlackettLuceNll(const float* logits, const uint8_t* mask, int n, const st
   for (int i = 0; i < n; ++i)
     if (left[i]) z += (e[i] = std::exp(static_cast<double>(logits[i]) - m));
   double nll = 0;
-  for (const int c : order) {
+  for (size_t j = 0; j < std::min(length, order.size()); ++j) {
+    const int c = order[j];
     if (z <= 0) break;
     nll += std::log(z) + m - static_cast<double>(logits[c]);
     if (dlogits) {
@@ -90,16 +92,17 @@ struct PassResult {
   double nll = 0, overlap = 0;
 };
 
-// Forward (and, when grads is set, backward) of the scenes idx[b..e) in `threads` chunks; sums of
-// the per-scene NLL and overlap.
+// Forward of the scenes idx[b..e) in the pool's chunks; sum of the per-scene NLL. Training pass
+// (worker_grads non-null: one gradient buffer per pool worker, kept by the caller across batches):
+// backward too, the batch's mean gradient into *grads. Evaluation pass: the overlap sum as well.
 PassResult RunPass(const RdarModel& model, const nn::Params<float>& params, const std::vector<const scene::Scene*>& scenes,
                    const std::vector<std::vector<int>>& orders, const std::vector<int>& idx, size_t b, size_t e,
-                   const DistillOptions& o, nn::ThreadPool* pool, nn::Params<float>* grads) {
+                   const DistillOptions& o, nn::ThreadPool* pool, std::vector<nn::Params<float>>* worker_grads,
+                   nn::Params<float>* grads) {
   const int count = static_cast<int>(e - b);
   std::vector<PassResult> part(pool->size());
-  std::vector<nn::Params<float>> worker_grads;
   if (grads)
-    for (int w = 0; w < pool->size(); ++w) worker_grads.emplace_back(params.layout_ptr());
+    for (auto& g : *worker_grads) g.SetZero();
   pool->ParallelFor(count, [&](int w, int cb, int ce) {
     std::vector<const scene::Scene*> sc;
     for (int i = cb; i < ce; ++i) sc.push_back(scenes[idx[b + i]]);
@@ -111,15 +114,14 @@ PassResult RunPass(const RdarModel& model, const nn::Params<float>& params, cons
     nn::Mat<float> dlogits = nn::Mat<float>::Zero(logits.rows(), N);
     for (int r = 0; r < static_cast<int>(sc.size()); ++r) {
       const std::vector<int>& ord = orders[idx[b + cb + r]];
-      const std::vector<int> list(ord.begin(), ord.begin() + std::min<size_t>(ord.size(), o.list_length));
       const uint8_t* mask = &in.agent_mask(r, 0);
-      part[w].nll += PlackettLuceNll(&logits(r, 0), mask, N, list, grads ? &dlogits(r, 0) : nullptr);
-      part[w].overlap += TopKOverlap(&logits(r, 0), mask, N, ord, o.eval_k);
+      part[w].nll += PlackettLuceNll(&logits(r, 0), mask, N, ord, grads ? &dlogits(r, 0) : nullptr, o.list_length);
+      if (!grads) part[w].overlap += TopKOverlap(&logits(r, 0), mask, N, ord, o.eval_k);
     }
     if (!grads) return;
     dlogits /= static_cast<float>(count);  // mean over the batch
     const nn::Mat<float> dvalues = nn::Mat<float>::Zero(logits.rows(), 1);
-    model.Backward(params, cache, dlogits, dvalues, &worker_grads[w]);
+    model.Backward(params, cache, dlogits, dvalues, &(*worker_grads)[w]);
   });
   PassResult out;
   for (const auto& p : part) {
@@ -128,7 +130,7 @@ PassResult RunPass(const RdarModel& model, const nn::Params<float>& params, cons
   }
   if (grads) {
     grads->SetZero();
-    for (const auto& g : worker_grads) grads->AddFrom(g);
+    for (const auto& g : *worker_grads) grads->AddFrom(g);
   }
   return out;
 }
@@ -162,6 +164,8 @@ Result<std::vector<DistillEpoch>> Distill(const RdarModel& model, nn::Params<flo
   nn::Adam adam(ao, params->layout_ptr());
   nn::ThreadPool pool(o.threads);
   nn::Params<float> grads(params->layout_ptr());
+  std::vector<nn::Params<float>> worker_grads;
+  for (int w = 0; w < pool.size(); ++w) worker_grads.emplace_back(params->layout_ptr());
   std::mt19937_64 rng(o.seed);
   std::vector<DistillEpoch> out;
   for (int ep = 1; ep <= o.epochs; ++ep) {
@@ -170,7 +174,7 @@ Result<std::vector<DistillEpoch>> Distill(const RdarModel& model, nn::Params<flo
     double nll = 0;
     for (size_t b = 0; b < n_train; b += o.batch_size) {
       const size_t e = std::min(n_train, b + static_cast<size_t>(o.batch_size));
-      nll += RunPass(model, *params, scenes, orders, train, b, e, o, &pool, &grads).nll;
+      nll += RunPass(model, *params, scenes, orders, train, b, e, o, &pool, &worker_grads, &grads).nll;
       if (!grads.AllFinite()) return Status::Internal(fmt::format("distill: non-finite gradient in epoch {}", ep));
       adam.Step(grads, params);
     }
@@ -179,7 +183,7 @@ Result<std::vector<DistillEpoch>> Distill(const RdarModel& model, nn::Params<flo
     d.train_nll = nll / n_train;
     if (n_val > 0) {
       for (size_t b = 0; b < n_val; b += o.batch_size) {
-        const PassResult r = RunPass(model, *params, scenes, orders, val, b, std::min(n_val, b + o.batch_size), o, &pool, nullptr);
+        const PassResult r = RunPass(model, *params, scenes, orders, val, b, std::min(n_val, b + o.batch_size), o, &pool, nullptr, nullptr);
         d.val_nll += r.nll;
         d.val_overlap += r.overlap;
       }

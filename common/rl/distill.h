@@ -8,6 +8,7 @@
 // read-only, the parameters are the caller's and must not be touched meanwhile.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <functional>
 #include <vector>
@@ -46,8 +47,9 @@ struct DistillEpoch {
 
 // −log P(order | logits) under Plackett–Luce over the present slots (mask != 0) of one scene, and,
 // if dlogits is non-null, its gradient added into dlogits[0..n). `order` lists distinct present
-// slots, most relevant first.
-double PlackettLuceNll(const float* logits, const uint8_t* mask, int n, const std::vector<int>& order, float* dlogits);
+// slots, most relevant first; only its first `length` entries are drawn (default: all).
+double PlackettLuceNll(const float* logits, const uint8_t* mask, int n, const std::vector<int>& order, float* dlogits,
+                       size_t length = SIZE_MAX);
 
 // Mean |top-k of logits ∩ top-k of the order| / min(k, present) (greedy top-k, present slots only).
 double TopKOverlap(const float* logits, const uint8_t* mask, int n, const std::vector<int>& order, int k);

@@ -739,24 +739,21 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
       const auto ids = libsumo::Vehicle::getIDList();
       present = std::find(ids.begin(), ids.end(), kEgo) != ids.end();
     }
-    if (!present) {
+    // The episode ends at this step without an ego move to score: observe the world and fail it.
+    auto end_episode = [&](const std::string& reason) {
       ReadWorld(&world_);
       read_timed.Stop();
       auto events_timed = budget_.Time("events");
       core_.Observe(world_, &out);
-      core_.Fail(gone ? "route_end" : "sim_error: SUMO removed the ego (teleport or collision removal)", &out);
+      core_.Fail(reason, &out);
       out.step = core_.step();
       return out;
-    }
+    };
+    if (!present) return end_episode(gone ? "route_end" : "sim_error: SUMO removed the ego (teleport or collision removal)");
     if (mode_ == EgoMode::kPolicy) {
       if (Status st = KeepEgoBackSafe(); !st.ok()) {
-        ReadWorld(&world_);
-        read_timed.Stop();
-        core_.Observe(world_, &out);
-        core_.Fail(fmt::format("sim_error: {}", st.message()), &out);
-        out.step = core_.step();
         log::Warn("sim: episode ended: {}", st.message());
-        return out;
+        return end_episode(fmt::format("sim_error: {}", st.message()));
       }
     }
     if (mode_ == EgoMode::kLog) {

@@ -84,10 +84,10 @@ class LearnerService final : public service::Service {
       RDAR_RETURN_IF_ERROR(svc->learner_->LoadCheckpoint(svc->opt_.checkpoint_dir));
       log::Info("resumed from checkpoint '{}' at version {}", svc->opt_.checkpoint_dir, svc->learner_->version());
     } else if (!svc->opt_.init_weights.empty()) {
-      nn::Params<float> init = svc->learner_->params();
-      if (Status st = nn::LoadParams(svc->opt_.init_weights, &init); !st.ok())
-        return st.WithContext(fmt::format("learner.init_weights of {}", ctx.config_path));
-      RDAR_RETURN_IF_ERROR(svc->learner_->ImportWeights(nn::ExportSnapshot(init, 0), 0));
+      // The one accept path (nn::ImportSnapshot inside ImportWeights) checks model, hash and size.
+      auto init = ReadSnapshotFile(svc->opt_.init_weights);
+      Status st = init.ok() ? svc->learner_->ImportWeights(init.value(), 0) : init.status();
+      if (!st.ok()) return st.WithContext(fmt::format("learner.init_weights '{}' of {}", svc->opt_.init_weights, ctx.config_path));
       log::Info("starting from the weights in '{}' (learner.init_weights)", svc->opt_.init_weights);
     }
     // The parameter server's folder, as it resolves it (a folder on another host is not seen).
