@@ -18,6 +18,7 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("warmup_chains", &warmup_chains));
   RDAR_RETURN_IF_ERROR(s.Read("start_on_checkpoints", &start_on_checkpoints));
   RDAR_RETURN_IF_ERROR(s.Read("read_radius_m", &read_radius_m));
+  RDAR_RETURN_IF_ERROR(s.Read("sumo_collision_check", &sumo_collision_check));
   RDAR_RETURN_IF_ERROR(s.Read("extra_bike_period_s", &extra_bike_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_car_period_s", &extra_car_period_s));

@@ -42,6 +42,11 @@ struct SumoOptions {
   // radius, the expert's 80 m look-ahead, and agents within their 2.5 s yield horizon of a
   // junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are the same either way (test).
   double read_radius_m = 0;
+  // SUMO's own collision check as well (--collision.action warn, junctions included, min-gap
+  // factor 0): only to read SUMO's collision list (e.g. libsumo::Simulation::getCollisions in a
+  // debugger). Collisions of the episode are detected by EpisodeCore either way, and SUMO's check
+  // changes no vehicle, person or event (test); it costs ~25 % of a step. false = --collision.action none.
+  bool sumo_collision_check = false;
   // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
   // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,
   // randomTrips.py adds one departure every extra_bike_period_s (bicycles, vClass bicycle, on any

@@ -147,10 +147,15 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
   RDAR_RETURN_IF_ERROR(extra_demand_.AddTo(sumo_, r.scenario, r.seed, &args));
   const std::vector<std::string> common = {
       "--step-length", fmt::format("{}", opt_.step_s), "--seed", std::to_string(r.seed % 2147483647),
-      "--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor", "0",
       "--time-to-teleport", fmt::format("{}", sumo_.time_to_teleport_s), "--no-step-log", "true",
       "--duration-log.disable", "true", "--end", "1e9"};
   args.insert(args.end(), common.begin(), common.end());
+  // Collisions are ours to detect (EpisodeCore: box overlap, pedestrians included). SUMO's own
+  // check, "warn" with junctions, changed nothing and cost ~25 % of each step (SumoOptions).
+  if (sumo_.sumo_collision_check)
+    args.insert(args.end(), {"--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor", "0"});
+  else
+    args.insert(args.end(), {"--collision.action", "none"});
   if (sumo_.quiet) args.insert(args.end(), {"--no-warnings", "true"});
   // Without --save-state.transportables SUMO's saveState drops every person: a warm start would
   // have no pedestrians until new ones depart (and a different busiest-edge ego start).

@@ -340,6 +340,45 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
   fs::remove_all(base + "_b");
 }
 
+// SUMO runs with --collision.action none: collisions are EpisodeCore's to detect. Its own check
+// (before: "warn", junctions included, min-gap factor 0) cost ~25 % of a step and changed
+// nothing: with it back on, the same episodes — scenes, events, rewards — for an ego that follows
+// the expert and one that speeds into the traffic ahead (collisions included).
+TEST(SumoSimulator, SumosOwnCollisionCheckChangesNoEpisode) {
+  const std::string town = Town(11, "grid");
+  auto episode = [&](uint64_t seed, double accel, std::vector<std::vector<float>>* out, int* collisions) {
+    auto r = Sim()->Reset({town, seed});
+    ASSERT_TRUE(r.ok()) << r.status();
+    out->push_back(r->scene.agents);
+    out->push_back({static_cast<float>(r->sim_time), static_cast<float>(r->ego.front.x), static_cast<float>(r->ego.front.y)});
+    StepResult last = *r;
+    for (int i = 0; i < 40 && !last.done; ++i) {
+      auto e = Sim()->ExpertAction();
+      auto s = Sim()->Step({accel > 0 ? accel : (e.ok() ? e->accel : 0.0), e.ok() ? e->curvature : 0.0});
+      ASSERT_TRUE(s.ok()) << s.status();
+      last = *s;
+      out->push_back(s->scene.agents);
+      out->push_back(s->scene.ego);
+      out->push_back({static_cast<float>(s->reward), static_cast<float>(s->done), static_cast<float>(s->events.collision),
+                      static_cast<float>(s->events.off_road), static_cast<float>(s->events.red_light),
+                      static_cast<float>(s->events.stop_line), static_cast<float>(s->events.comfort)});
+      *collisions += s->events.collision;
+    }
+  };
+  std::map<std::pair<uint64_t, double>, std::vector<std::vector<float>>> none, checked;
+  int collisions_none = 0, collisions_checked = 0;
+  const std::vector<uint64_t> seeds = {1, 2, 3, 4, 5, 6};
+  for (uint64_t seed : seeds)
+    for (double accel : {0.0, 3.0}) episode(seed, accel, &none[{seed, accel}], &collisions_none);
+  Sim()->SetSumoCollisionCheck(true);
+  for (uint64_t seed : seeds)
+    for (double accel : {0.0, 3.0}) episode(seed, accel, &checked[{seed, accel}], &collisions_checked);
+  Sim()->SetSumoCollisionCheck(false);
+  for (const auto& [key, rec] : none) EXPECT_TRUE(rec == checked[key]) << "seed " << key.first << ", accel " << key.second;
+  EXPECT_EQ(collisions_none, collisions_checked);
+  EXPECT_GT(collisions_none, 0) << "the speeding egos should hit something: the test covers collisions";
+}
+
 // Episode starts do not leak (sumo_leaks.h): libsumo's load and loadState leaked every file name
 // they checked (~5 KB per episode start; the evaluator grew 10 % in a 1 h soak). Heap in use
 // (glibc's count of allocated bytes) after the same seed's start, 8 then 48 starts on

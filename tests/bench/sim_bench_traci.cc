@@ -39,8 +39,7 @@ int main(int argc, char** argv) {
   }
   try {
     libtraci::Simulation::start({"sumo", "-c", cfg, "--step-length", std::to_string(step_s), "--seed", std::to_string(seed),
-                                 "--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor",
-                                 "0", "--time-to-teleport", "120", "--no-step-log", "true", "--no-warnings", "true",
+                                 "--collision.action", "none", "--time-to-teleport", "120", "--no-step-log", "true", "--no-warnings", "true",
                                  "--duration-log.disable", "true", "--end", "1e9"});
     for (int i = 0; i < warm; ++i) libtraci::Simulation::step();
     libtraci::Route::add("ego_route", edges);

@@ -6,9 +6,10 @@
 // Configurations (--configs): A actors × M sim_workers each, evaluator on or off (default 1×2, 1×2 with
 // the evaluator, 2×2); each row also prints the time budget per env step of every role (phases and
 // CPU time, from the processes' own counters: services/monitor/budget_table.h).
-// Usage: system_bench [seconds per configuration, default 60] [--configs 1x2 1x2e 2x2] [--per-seed-starts]
+// Usage: system_bench [seconds per configuration, default 60] [--configs 1x2 1x2e 2x2 1x2c] [--per-seed-starts]
 //        [--shared-memory]
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
@@ -106,7 +107,10 @@ double BareSumoStepsPerSecond(const std::vector<std::string>& cfgs, int steps) {
 struct Config {
   int actors = 1, workers = 2;
   bool evaluator = false;
-  std::string Name() const { return fmt::format("{}×{}{}", actors, workers, evaluator ? " +eval" : ""); }
+  bool sumo_collision_check = false;  // the sim_workers' SUMO also runs its own collision check (as before 2026-12-22)
+  std::string Name() const {
+    return fmt::format("{}×{}{}{}", actors, workers, evaluator ? " +eval" : "", sumo_collision_check ? " +SUMO collision check" : "");
+  }
 };
 
 Config ParseConfig(const std::string& s) {
@@ -114,9 +118,12 @@ Config ParseConfig(const std::string& s) {
   const auto x = s.find('x');
   c.actors = std::atoi(s.substr(0, x).c_str());
   c.workers = x == std::string::npos ? 2 : std::atoi(s.substr(x + 1).c_str());
-  c.evaluator = !s.empty() && s.back() == 'e';
-  if (c.actors < 1 || c.workers < 1) {
-    std::fprintf(stderr, "bad configuration '%s': expected AxM or AxMe (e.g. 1x2, 1x2e, 2x2)\n", s.c_str());
+  std::string flags = x == std::string::npos ? "" : s.substr(x + 1);
+  while (!flags.empty() && std::isdigit(static_cast<unsigned char>(flags.front()))) flags.erase(0, 1);
+  c.evaluator = flags.find('e') != std::string::npos;
+  c.sumo_collision_check = flags.find('c') != std::string::npos;
+  if (c.actors < 1 || c.workers < 1 || flags.find_first_not_of("ec") != std::string::npos) {
+    std::fprintf(stderr, "bad configuration '%s': expected AxM plus flags e (evaluator on) and c (SUMO's own collision check), e.g. 1x2, 1x2e, 2x2, 1x2c\n", s.c_str());
     std::exit(2);
   }
   return c;
@@ -132,7 +139,9 @@ int main(int argc, char** argv) {
   std::vector<std::string> configs = {"1x2", "1x2e", "2x2"};
   bool per_seed = false;
   app.add_option("seconds", secs, "measured seconds per configuration (after a warm-up)");
-  app.add_option("--configs", configs, "configurations AxM[e]: A actors with M sim_workers each, e = evaluator on");
+  app.add_option("--configs", configs,
+                 "configurations AxM[e][c]: A actors with M sim_workers each, e = evaluator on, c = SUMO's own collision check on "
+                 "(sumo.sumo_collision_check, the setting before 2026-12-22)");
   app.add_flag("--per-seed-starts", per_seed, "per-seed warm-up states instead of starts on the warm-up checkpoints");
   bool shared_memory = false;
   app.add_flag("--shared-memory", shared_memory, "experiment.shared_memory: true (Fast DDS SHM next to UDP; off by default)");
@@ -193,7 +202,8 @@ int main(int argc, char** argv) {
                                 "learner: {batch_size: 4, learning_rate: 3.0e-4, publish_every: 1, report_period_s: 0.5}\n"
                                 "actor: {max_workers: " + std::to_string(c.workers) + ", report_period_s: 0.5}\n"
                                 "sim_worker: {scenarios: " + dir + "/sets.yaml, report_period_s: 0.5}\n"
-                                "sim: {backend: sumo, warmup_s: 60, start_jitter_s: 20}\n" + sumo_yaml +
+                                "sim: {backend: sumo, warmup_s: 60, start_jitter_s: 20}\n" +
+                                (c.sumo_collision_check ? sumo_yaml.substr(0, sumo_yaml.size() - 2) + ", sumo_collision_check: true}\n" : sumo_yaml) +
                                 "evaluator: {scenario_sets: " + dir + "/sets.yaml, episodes: 2, k: [6], report_period_s: 0.5}\n");
     std::vector<testing::ChildProcess> procs;
     auto start = [&](const std::string& role, const std::string& id) {
