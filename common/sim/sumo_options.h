@@ -38,10 +38,12 @@ struct SumoOptions {
   // Changes which traffic a seed starts in (deterministically); false = the per-seed warm-up above.
   bool start_on_checkpoints = false;
   // Agents whose position is farther than this from the ego's centre are not read each step (m;
-  // 0 = read every agent of the network). What an episode uses reaches ~180 m at most: the scene
-  // radius, the expert's 80 m look-ahead, and agents within their 2.5 s yield horizon of a
-  // junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are the same either way (test).
-  double read_radius_m = 0;
+  // 0 = read every agent of the network, one libsumo getter per value). What an episode uses
+  // reaches ~180 m at most: the scene radius, the expert's 80 m look-ahead, and agents within their
+  // 2.5 s yield horizon of a junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are
+  // the same either way (test). (libsumo context subscriptions on the ego instead of the getters
+  // were measured slower: sim_bench in-process 0.60–0.70 of bare SUMO against 0.81–0.83.)
+  double read_radius_m = 250;
   // SUMO's own collision check as well (--collision.action warn, junctions included, min-gap
   // factor 0): only to read SUMO's collision list (e.g. libsumo::Simulation::getCollisions in a
   // debugger). Collisions of the episode are detected by EpisodeCore either way, and SUMO's check

@@ -183,7 +183,7 @@ Status SumoSimulator::BuildMap() {
   map_ = std::make_unique<StaticMap>(opt_.events.offroad_tolerance_m);
   links_.clear(); lane_length_.clear(); lane_speed_.clear(); lane_width_.clear(); lane_shape_.clear();
   edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
-  signal_of_.clear(); types_.clear(); lane_preds_.clear();
+  signal_of_.clear(); types_.clear(); agent_types_.clear(); lane_preds_.clear();
   // Signals first: (from, to) lane pairs controlled by a light.
   tls_ids_ = libsumo::TrafficLight::getIDList();
   std::sort(tls_ids_.begin(), tls_ids_.end());
@@ -505,6 +505,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     core_.Fail("reset", &dropped);
   }
   mode_ = req.mode;
+  agent_types_.clear();
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   RDAR_RETURN_IF_ERROR(LoadScenario(req));
   try {
@@ -581,7 +582,7 @@ void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
   }
 }
 
-void SumoSimulator::ReadWorld(WorldState* w) {
+void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids) {
   w->time = libsumo::Simulation::getTime();
   w->agents.clear();
   // Agents farther than sumo.read_radius_m from the ego are not read (one position call each
@@ -592,13 +593,26 @@ void SumoSimulator::ReadWorld(WorldState* w) {
     const Vec2 d = Vec2(p.x, p.y) - ego_at;
     return r2 > 0 && d.dot(d) > r2;
   };
-  for (const std::string& id : libsumo::Vehicle::getIDList()) {
+  // A vehicle's or person's type is fixed for its life (nothing here sets it): read once per episode.
+  auto type_of = [this](const std::string& key, const std::string& id, bool person) -> const TypeInfo& {
+    const auto it = agent_types_.find(key);
+    if (it != agent_types_.end()) return *it->second;
+    const TypeInfo& t = TypeOf(person ? libsumo::Person::getTypeID(id) : libsumo::Vehicle::getTypeID(id), person);
+    agent_types_.emplace(key, &t);
+    return t;
+  };
+  std::vector<std::string> listed;
+  if (!vehicle_ids) {
+    listed = libsumo::Vehicle::getIDList();
+    vehicle_ids = &listed;
+  }
+  for (const std::string& id : *vehicle_ids) {
     if (id == kEgo) continue;
     const auto p = libsumo::Vehicle::getPosition(id);
     if (far(p)) continue;
     AgentState a;
     a.key = id;
-    const TypeInfo& t = TypeOf(libsumo::Vehicle::getTypeID(id), false);
+    const TypeInfo& t = type_of(id, id, false);
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;
@@ -634,7 +648,7 @@ void SumoSimulator::ReadWorld(WorldState* w) {
     if (far(p)) continue;
     AgentState a;
     a.key = "p:" + id;
-    const TypeInfo& t = TypeOf(libsumo::Person::getTypeID(id), true);
+    const TypeInfo& t = type_of(a.key, id, true);
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;
@@ -740,8 +754,9 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
     const auto arrived = libsumo::Simulation::getArrivedIDList();
     const bool gone = std::find(arrived.begin(), arrived.end(), kEgo) != arrived.end();
     bool present = false;
+    std::vector<std::string> ids;  // read once: the ego's presence, then ReadWorld
     if (!gone) {
-      const auto ids = libsumo::Vehicle::getIDList();
+      ids = libsumo::Vehicle::getIDList();
       present = std::find(ids.begin(), ids.end(), kEgo) != ids.end();
     }
     // The episode ends at this step without an ego move to score: observe the world and fail it.
@@ -766,7 +781,8 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
       applied = InverseEgo(ego_, next, opt_.step_s);
     }
     ego_ = next;
-    ReadWorld(&world_);
+    // KeepEgoBackSafe's moveTo pair leaves the same vehicles in the network.
+    ReadWorld(&world_, &ids);
     read_timed.Stop();
     auto events_timed = budget_.Time("events");
     core_.Advance(ego_, world_, signals_before, applied, &out);

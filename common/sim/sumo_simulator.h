@@ -120,7 +120,8 @@ class SumoSimulator final : public Simulator {
   Result<RouteInfo> BuildRoute(const std::vector<std::string>& edges, int* depart_lane) const;
   Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng, int insert_attempt) const;
   Status InsertEgo(const EpisodeRequest& r, std::mt19937_64& rng);
-  void ReadWorld(WorldState* w);
+  // `vehicle_ids`: this step's Vehicle::getIDList when the caller has it (else read here).
+  void ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids = nullptr);
   void ReadSignals(std::vector<scene::Control>* s) const;
   EgoKinematics ReadSumoEgo(const EgoKinematics* prev) const;
   const TypeInfo& TypeOf(const std::string& type_id, bool person);
@@ -155,6 +156,9 @@ class SumoSimulator final : public Simulator {
   std::vector<std::pair<int, int>> signals_;          // signal → (tls, link index)
   std::map<std::pair<std::string, std::string>, int> signal_of_;  // (from, to lane) → signal
   std::unordered_map<std::string, TypeInfo> types_;
+  // This episode's agents (vehicle id, "p:" + person id) → their entry of types_ (a type is fixed
+  // for an agent's life; cleared with every Reset and map).
+  std::unordered_map<std::string, const TypeInfo*> agent_types_;
   std::unique_ptr<DirectoryStateStore> store_;
   std::unique_ptr<CommandRunner> runner_;  // runs randomTrips.py for extra_demand_
   ExtraDemand extra_demand_;

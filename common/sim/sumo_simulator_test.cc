@@ -481,7 +481,7 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
                       static_cast<float>(s->events.off_road), static_cast<float>(s->events.red_light),
                       static_cast<float>(s->events.stop_line), static_cast<float>(s->events.comfort)});
     }
-    Sim()->SetReadRadius(0);
+    Sim()->SetReadRadius(SumoOptions{}.read_radius_m);  // back to the default
   };
   for (uint64_t seed : {1, 2}) {
     std::vector<std::vector<float>> all, near;
