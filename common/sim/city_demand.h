@@ -28,7 +28,8 @@ Result<std::string> NetWithSidewalks(const std::string& net, const std::string& 
 // One kind of extra road user: randomTrips.py options and the id prefix of its trips.
 struct ExtraKind {
   const char* name;       // "car", "bus", "bike", "ped": file suffix and id prefix rdar_x<name>
-  double period_s;        // s between departures over the whole network (0 = none)
+  double period_s;        // s between departures over the whole network (0: see per_km_h)
+  double per_km_h;        // or departures / h / km of lane the kind may use (0 with period 0: none)
   const char* trip_args;  // randomTrips.py options of the kind
   int seed_offset;        // randomTrips --seed = (episode seed · 31 + offset) mod 2^31−1
 };

@@ -31,7 +31,8 @@ std::vector<std::string> ExtraDemand::TripsCommand(const std::string& net, const
                                    "-r", tmp + "/routes.rou.xml",
                                    "-b", fmt::format("{}", begin),
                                    "-e", fmt::format("{}", begin + duration_s),
-                                   "-p", fmt::format("{}", kind.period_s),
+                                   kind.per_km_h > 0 ? "--insertion-density" : "-p",
+                                   fmt::format("{}", kind.per_km_h > 0 ? kind.per_km_h : kind.period_s),
                                    "--prefix", fmt::format("rdar_x{}", kind.name),
                                    "--seed", fmt::format("{}", (seed * 31 + static_cast<uint64_t>(kind.seed_offset)) % 2147483647)};
   std::stringstream extra(kind.trip_args);
@@ -40,8 +41,7 @@ std::vector<std::string> ExtraDemand::TripsCommand(const std::string& net, const
 }
 
 Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uint64_t seed, std::vector<std::string>* args) {
-  if (o.extra_bike_period_s <= 0 && o.extra_ped_period_s <= 0 && o.extra_car_period_s <= 0 && o.extra_bus_period_s <= 0 && !o.add_sidewalks)
-    return Status::Ok();
+  if (!o.HasExtraUsers() && !o.add_sidewalks) return Status::Ok();
   // Net file, route files and begin time of the scenario.
   std::string net;
   std::vector<std::string> routes;
@@ -79,7 +79,8 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
   const auto mtime = fs::last_write_time(net_abs, ec).time_since_epoch().count();
   const std::string key = fmt::format("x2|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}", dir.string(), net_abs, static_cast<long long>(mtime), seed,
                                       o.extra_bike_period_s, o.extra_ped_period_s, o.extra_car_period_s, o.extra_bus_period_s, begin,
-                                      o.extra_demand_duration_s);
+                                      o.extra_demand_duration_s) +
+                          fmt::format("|d{}|{}|{}|{}", o.extra_bike_per_km_h, o.extra_ped_per_km_h, o.extra_car_per_km_h, o.extra_bus_per_km_h);
   auto it = routes_.find(key);
   if (it == routes_.end()) {
     const uint64_t h = Fnv1a(key);
@@ -88,11 +89,11 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
     std::string stem = fs::path(net_abs).filename().string();
     stem = stem.substr(0, stem.find('.'));
     std::vector<std::string> files;
-    for (const ExtraKind& kind : {ExtraKind{"bike", o.extra_bike_period_s, "--vehicle-class bicycle", 1},
-                                  ExtraKind{"ped", o.extra_ped_period_s, "--pedestrians --max-distance 600", 2},
-                                  ExtraKind{"car", o.extra_car_period_s, "--vehicle-class passenger --min-distance 200 --validate", 3},
-                                  ExtraKind{"bus", o.extra_bus_period_s, "--vehicle-class bus --min-distance 300 --validate", 4}}) {
-      if (kind.period_s <= 0) continue;
+    for (const ExtraKind& kind : {ExtraKind{"bike", o.extra_bike_period_s, o.extra_bike_per_km_h, "--vehicle-class bicycle", 1},
+                                  ExtraKind{"ped", o.extra_ped_period_s, o.extra_ped_per_km_h, "--pedestrians --max-distance 600", 2},
+                                  ExtraKind{"car", o.extra_car_period_s, o.extra_car_per_km_h, "--vehicle-class passenger --min-distance 200 --validate", 3},
+                                  ExtraKind{"bus", o.extra_bus_period_s, o.extra_bus_per_km_h, "--vehicle-class bus --min-distance 300 --validate", 4}}) {
+      if (kind.period_s <= 0 && kind.per_km_h <= 0) continue;
       const fs::path out = dir / fmt::format("{}_s{}_{:016x}.{}.rou.xml", stem, seed, h, kind.name);
       if (!fs::exists(out)) {
         if (kind.seed_offset == 2) {
@@ -101,7 +102,7 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
           // would also take them, but that puts people walking on car lanes.
           if (!NetFileHasPedestrianWays(net_abs))
             return Status::InvalidArgument(fmt::format(
-                "extra pedestrians (sumo.extra_ped_period_s): net '{}' has no sidewalk, crossing or walking area; set sumo.add_sidewalks: "
+                "extra pedestrians (sumo.extra_ped_period_s / extra_ped_per_km_h): net '{}' has no sidewalk, crossing or walking area; set sumo.add_sidewalks: "
                 "true to have netconvert guess them",
                 net_abs));
         }
@@ -127,7 +128,8 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
           return Status::IoError(fmt::format("extra demand: rename → '{}': {}", out.string(), msg));
         }
         fs::remove_all(tmp, ec);
-        log::Info("sim: extra {} demand for '{}' (seed {}, every {} s) → {} in {:.1f} s", kind.name, net_abs, seed, kind.period_s, out.string(),
+        log::Info("sim: extra {} demand for '{}' (seed {}, {}) → {} in {:.1f} s", kind.name, net_abs, seed,
+                  kind.per_km_h > 0 ? fmt::format("{} /h/km", kind.per_km_h) : fmt::format("every {} s", kind.period_s), out.string(),
                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       }
       files.push_back(out.string());

@@ -3,6 +3,7 @@
 // program as a clear error that leaves nothing behind; and the real ProcessRunner (no shell).
 #include "common/sim/extra_demand.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -123,6 +124,41 @@ TEST_F(ExtraDemandTest, CarsAndBusesForAConfigKeepItsRoutesAndBegin) {
   EXPECT_EQ(routes.rfind(dir + "/a.rou.xml," + dir + "/b.rou.xml," + o.extra_demand_dir + "/town_s2_", 0), 0u) << routes;
   EXPECT_NE(routes.find(".car.rou.xml,"), std::string::npos) << routes;
   EXPECT_EQ(routes.substr(routes.size() - 12), ".bus.rou.xml") << routes;
+}
+
+// Demand by density (sumo.extra_*_per_km_h): randomTrips.py --insertion-density instead of -p, its
+// own files (another cache key than the same kinds by period), and a kind given both ways refused.
+TEST_F(ExtraDemandTest, DemandByDensityAsksRandomTripsForDeparturesPerKmOfLane) {
+  std::ofstream(dir + "/city.sumocfg") << "<configuration><input><net-file value=\"town.net.xml\"/></input></configuration>";
+  o.extra_car_per_km_h = 12.5;
+  o.extra_bike_per_km_h = 4;
+  std::vector<std::string> args = {"-c", dir + "/city.sumocfg"};
+  ASSERT_TRUE(demand.AddTo(o, "city", 2, &args).ok());
+  ASSERT_EQ(runner.calls.size(), 2u);
+  const auto& bike = runner.calls[0];
+  const auto& car = runner.calls[1];
+  EXPECT_EQ(std::vector<std::string>(bike.begin() + 8, bike.begin() + 14),
+            (std::vector<std::string>{"-b", "0", "-e", "3600", "--insertion-density", "4"}));
+  EXPECT_EQ(std::vector<std::string>(car.begin() + 8, car.begin() + 14),
+            (std::vector<std::string>{"-b", "0", "-e", "3600", "--insertion-density", "12.5"}));
+  EXPECT_EQ(std::find(car.begin(), car.end(), "-p"), car.end());
+  // The same periods by period are other files.
+  SumoOptions by_period = o;
+  by_period.extra_car_per_km_h = 0;
+  by_period.extra_bike_per_km_h = 0;
+  by_period.extra_car_period_s = 12.5;
+  by_period.extra_bike_period_s = 4;
+  std::vector<std::string> args2 = {"-c", dir + "/city.sumocfg"};
+  ASSERT_TRUE(demand.AddTo(by_period, "city", 2, &args2).ok());
+  EXPECT_EQ(runner.calls.size(), 4u);
+  EXPECT_NE(args, args2);
+  SumoOptions both = o;
+  both.extra_car_period_s = 2;
+  const std::string why = both.Validate().ToString();
+  EXPECT_NE(why.find("sumo.extra_car_period_s = 2 and sumo.extra_car_per_km_h = 12.5"), std::string::npos) << why;
+  SumoOptions tiny;
+  tiny.extra_ped_per_km_h = 0.001;
+  EXPECT_NE(tiny.Validate().ToString().find("sumo.extra_ped_per_km_h"), std::string::npos);
 }
 
 TEST_F(ExtraDemandTest, AFailingProgramIsAnInternalErrorNamingItAndLeavesNothing) {

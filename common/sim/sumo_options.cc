@@ -1,6 +1,9 @@
 #include "common/sim/sumo_options.h"
 
 #include <filesystem>
+#include <tuple>
+
+#include <fmt/format.h>
 
 namespace rdar::sim {
 namespace fs = std::filesystem;
@@ -23,6 +26,10 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("extra_ped_period_s", &extra_ped_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_car_period_s", &extra_car_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_bus_period_s", &extra_bus_period_s));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_car_per_km_h", &extra_car_per_km_h));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_bus_per_km_h", &extra_bus_per_km_h));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_bike_per_km_h", &extra_bike_per_km_h));
+  RDAR_RETURN_IF_ERROR(s.Read("extra_ped_per_km_h", &extra_ped_per_km_h));
   RDAR_RETURN_IF_ERROR(s.Read("add_sidewalks", &add_sidewalks));
   RDAR_RETURN_IF_ERROR(s.Read("extra_demand_duration_s", &extra_demand_duration_s));
   RDAR_RETURN_IF_ERROR(s.Read("extra_demand_dir", &extra_demand_dir));
@@ -36,6 +43,14 @@ Status SumoOptions::Validate() const {
   for (auto [k, v] : {std::pair{"sumo.extra_bike_period_s", extra_bike_period_s}, {"sumo.extra_ped_period_s", extra_ped_period_s},
                       {"sumo.extra_car_period_s", extra_car_period_s}, {"sumo.extra_bus_period_s", extra_bus_period_s}})
     if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.05, 1e5));
+  for (auto [k, v] : {std::pair{"sumo.extra_car_per_km_h", extra_car_per_km_h}, {"sumo.extra_bus_per_km_h", extra_bus_per_km_h},
+                      {"sumo.extra_bike_per_km_h", extra_bike_per_km_h}, {"sumo.extra_ped_per_km_h", extra_ped_per_km_h}})
+    if (v != 0) RDAR_RETURN_IF_ERROR(CheckRange(k, v, 0.01, 1e5));
+  for (auto [kind, period, density] : {std::tuple{"car", extra_car_period_s, extra_car_per_km_h}, {"bus", extra_bus_period_s, extra_bus_per_km_h},
+                                       {"bike", extra_bike_period_s, extra_bike_per_km_h}, {"ped", extra_ped_period_s, extra_ped_per_km_h}})
+    if (period > 0 && density > 0)
+      return Status::InvalidArgument(fmt::format("sumo.extra_{0}_period_s = {1} and sumo.extra_{0}_per_km_h = {2}: give extra {0} demand by "
+                                                 "period or by density, not both", kind, period, density));
   return CheckRange("sumo.extra_demand_duration_s", extra_demand_duration_s, 1, 7 * 86400);
 }
 

@@ -65,6 +65,19 @@ struct SumoOptions {
   // over the whole network; unroutable trips are dropped (--validate). 0 = off.
   double extra_car_period_s = 0;        // s between extra car departures (0 = off)
   double extra_bus_period_s = 0;        // s between extra bus departures (0 = off)
+  // The same demand by density instead (randomTrips.py --insertion-density): departures per hour
+  // per km of lane that allows the kind (sidewalks for pedestrians), so that one setting gives
+  // a small town and a large city the same traffic per street. 0 = off; a kind takes a period or a
+  // density, not both.
+  double extra_car_per_km_h = 0;        // extra car departures / h / km of car lane
+  double extra_bus_per_km_h = 0;        // extra bus departures / h / km of bus-permitting lane
+  double extra_bike_per_km_h = 0;       // extra bicycle departures / h / km of bicycle-permitting lane
+  double extra_ped_per_km_h = 0;        // extra pedestrian departures / h / km of pedestrian way
+  // Whether any extra road users are asked for (a period or a density of any kind).
+  bool HasExtraUsers() const {
+    return extra_bike_period_s > 0 || extra_ped_period_s > 0 || extra_car_period_s > 0 || extra_bus_period_s > 0 || extra_car_per_km_h > 0 ||
+           extra_bus_per_km_h > 0 || extra_bike_per_km_h > 0 || extra_ped_per_km_h > 0;
+  }
   // Sidewalks, crossings and walking areas guessed by netconvert for a net that has none
   // (city_demand.h NetWithSidewalks; cached in <extra_demand_dir>/nets per net file and mtime) and
   // loaded instead of the scenario's net. Extra pedestrians on a net without pedestrian ways are an

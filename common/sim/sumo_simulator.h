@@ -86,6 +86,13 @@ class SumoSimulator final : public Simulator {
     if (add_sidewalks != sumo_.add_sidewalks) loaded_key_.clear();  // another net: rebuild the map
     sumo_.add_sidewalks = add_sidewalks;
   }
+  // Changes the extra demand by density (SumoOptions::extra_*_per_km_h) for the following Resets.
+  void SetDemandDensity(double car_per_km_h, double bus_per_km_h, double bike_per_km_h, double ped_per_km_h) {
+    sumo_.extra_car_per_km_h = car_per_km_h;
+    sumo_.extra_bus_per_km_h = bus_per_km_h;
+    sumo_.extra_bike_per_km_h = bike_per_km_h;
+    sumo_.extra_ped_per_km_h = ped_per_km_h;
+  }
   // Whether the last Reset started from a cached state file (false: it ran the warm-up).
   bool last_reset_from_cache() const { return last_reset_from_cache_; }
   // SUMO steps the last Reset simulated before inserting the ego (warm-up and checkpoints; 0 when

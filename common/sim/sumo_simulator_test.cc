@@ -995,6 +995,7 @@ struct CityDemandOff {
   ~CityDemandOff() {
     Sim()->SetExtraDemand(0, 0);
     Sim()->SetCityDemand(0, 0, false);
+    Sim()->SetDemandDensity(0, 0, 0, 0);
     Sim()->SetExtraDemandDir("");
   }
 };
@@ -1070,6 +1071,54 @@ TEST(SumoSimulator, CityDemandOfEveryKindOnTheOsmNet) {
 
 // A net without sidewalks gets them when asked (and pedestrians walk there); a net netconvert
 // cannot rewrite (here: a truncated file) is a clear error naming it.
+// Demand by density (sumo.extra_*_per_km_h): departures per hour per km of the lanes the kind may
+// use, so the count follows the network's size — here the cars requested from the OSM net's car
+// lanes as SUMO reports them; the same trips for the same seed.
+TEST(SumoSimulator, CityDemandByDensityFollowsTheNetworksLaneLength) {
+  if (!fs::exists(kDrtOsm)) GTEST_SKIP() << "SKIP: " << kDrtOsm << " not found (install the Debian package sumo-tools)";
+  CityDemandOff off;
+  const std::string a = std::string(RDAR_BINARY_DIR) + "/test_scenarios/city_density_a";
+  const std::string b = std::string(RDAR_BINARY_DIR) + "/test_scenarios/city_density_b";
+  fs::remove_all(a);
+  fs::remove_all(b);
+  const double duration = 300, car_density = 6;
+  Sim()->SetExtraDemand(0, 0, duration);
+  Sim()->SetDemandDensity(car_density, 0, 0, 0);
+  std::string first;
+  for (const std::string& dir : {a, b}) {
+    Sim()->SetExtraDemandDir(dir);
+    EpisodeRequest req{kDrtOsm, 4};
+    req.episode_steps = 5;
+    auto r = Sim()->Reset(req);
+    ASSERT_TRUE(r.ok()) << r.status();
+    // randomTrips' length: lanes × length of every edge that allows passenger cars.
+    double km = 0;
+    for (const std::string& e : libsumo::Edge::getIDList()) {
+      if (e.empty() || e[0] == ':') continue;
+      const int lanes = libsumo::Edge::getLaneNumber(e);
+      bool car = false;
+      for (int i = 0; i < lanes && !car; ++i) {
+        const auto allowed = libsumo::Lane::getAllowed(e + "_" + std::to_string(i));
+        const auto disallowed = libsumo::Lane::getDisallowed(e + "_" + std::to_string(i));
+        car = allowed.empty() ? std::find(disallowed.begin(), disallowed.end(), "passenger") == disallowed.end()
+                              : std::find(allowed.begin(), allowed.end(), "passenger") != allowed.end();
+      }
+      if (car) km += lanes * libsumo::Lane::getLength(e + "_0") / 1000.0;
+    }
+    const double requested = car_density * km * duration / 3600.0;
+    const std::string f = ExtraFile(dir, "osm", 4, "car");
+    ASSERT_FALSE(f.empty());
+    const int n = CountTrips(f, "rdar_xcar");
+    std::printf("%.1f km of car lanes, %.1f /h/km over %.0f s: %.0f requested, %d trips (unroutable ones dropped)\n", km, car_density,
+                duration, requested, n);
+    EXPECT_GT(km, 10);
+    EXPECT_LE(n, 1.05 * requested + 1);
+    EXPECT_GE(n, 0.7 * requested);
+    if (dir == a) first = Trips(f);
+    else EXPECT_TRUE(first == Trips(f)) << "same seed, other trips";
+  }
+}
+
 TEST(SumoSimulator, SidewalksAddedWhenAskedOrAClearError) {
   CityDemandOff off;
   const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/sidewalks";
