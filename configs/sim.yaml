@@ -13,6 +13,8 @@ sim:
 sumo:
   time_to_teleport_s: 120
   quiet: true
+  read_radius_m: 250              # agents beyond this from the ego are not read (0 = all; same observations)
+  sumo_collision_check: false     # SUMO's own collision check too (costs ~25 % of a step, changes nothing)
   # Extra cyclists / pedestrians for user scenarios (common/sim/README.md "Extra cyclists and
   # pedestrians"): s between departures over the whole net, 0 = off; pedestrians only on nets with
   # sidewalks/crossings. Generated once per (net, seed, periods) into extra_demand_dir.
@@ -20,6 +22,12 @@ sumo:
   extra_ped_period_s: 0
   extra_car_period_s: 0           # s between extra car departures (randomTrips, vClass passenger), 0 = off
   extra_bus_period_s: 0           # s between extra bus departures (vClass bus), 0 = off
+  # …or by density (randomTrips --insertion-density): departures per hour per km of lane the kind
+  # may use, the same traffic per street on any network size; a kind takes a period or a density.
+  extra_car_per_km_h: 0
+  extra_bus_per_km_h: 0
+  extra_bike_per_km_h: 0
+  extra_ped_per_km_h: 0
   add_sidewalks: false            # netconvert guesses sidewalks/crossings for a net without them (cached)
   extra_demand_duration_s: 3600   # departures in [begin, begin + this)
   extra_demand_dir: ""            # "" → <state_cache_dir>/extra_demand or <tmp>/rdar_extra_demand

@@ -144,7 +144,12 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
   auto timed = budget_.Time("load");
   std::vector<std::string> args;
   RDAR_RETURN_IF_ERROR(ScenarioArgs(r.scenario, &args));
-  RDAR_RETURN_IF_ERROR(extra_demand_.AddTo(sumo_, r.scenario, r.seed, &args));
+  // With warm-up checkpoints an episode starts in its chain's traffic (seed % warmup_chains), so
+  // the extra road users that keep departing are the chain's too: the route files its checkpoints
+  // were made with, generated once per chain instead of once per episode seed.
+  const bool chains = sumo_.warmup_checkpoint_s > 0 && !sumo_.state_cache_dir.empty();
+  const uint64_t demand_seed = chains ? r.seed % static_cast<uint64_t>(std::max(1, sumo_.warmup_chains)) : r.seed;
+  RDAR_RETURN_IF_ERROR(extra_demand_.AddTo(sumo_, r.scenario, demand_seed, &args));
   const std::vector<std::string> common = {
       "--step-length", fmt::format("{}", opt_.step_s), "--seed", std::to_string(r.seed % 2147483647),
       "--time-to-teleport", fmt::format("{}", sumo_.time_to_teleport_s), "--no-step-log", "true",

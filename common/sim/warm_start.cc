@@ -47,6 +47,8 @@ std::string StateName(const std::string& scenario, const char* tag, uint64_t see
     key += fmt::format("|xd{}|{}|{}", sumo.extra_bike_period_s, sumo.extra_ped_period_s, sumo.extra_demand_duration_s);
   if (sumo.extra_car_period_s > 0 || sumo.extra_bus_period_s > 0 || sumo.add_sidewalks)
     key += fmt::format("|xc{}|{}|{}|{}", sumo.extra_car_period_s, sumo.extra_bus_period_s, sumo.add_sidewalks, sumo.extra_demand_duration_s);
+  // "dchain": with checkpoints the extra demand is the chain's, not the episode seed's (before: v2 keys).
+  if (sumo.warmup_checkpoint_s > 0 && (sumo.HasExtraUsers() || sumo.add_sidewalks)) key += "|dchain";
   if (sumo.extra_car_per_km_h > 0 || sumo.extra_bus_per_km_h > 0 || sumo.extra_bike_per_km_h > 0 || sumo.extra_ped_per_km_h > 0)
     key += fmt::format("|xk{}|{}|{}|{}|{}", sumo.extra_car_per_km_h, sumo.extra_bus_per_km_h, sumo.extra_bike_per_km_h, sumo.extra_ped_per_km_h,
                        sumo.extra_demand_duration_s);
