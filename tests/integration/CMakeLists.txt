@@ -10,6 +10,8 @@ foreach(t IN ITEMS param_server_process_test sim_worker_process_test e2e_test mu
   endif()
 endforeach()
 rdar_test(evaluator_hot_reload_test SOURCES evaluator_hot_reload_test.cc DEPS rdar_testing rdar_msgconv rdar_model TIMEOUT 300)
+# learner.init_weights: the first submitted snapshot is the file's; bad files refused in one line; a checkpoint wins.
+rdar_test(learner_process_test SOURCES learner_process_test.cc DEPS rdar_testing rdar_msgconv rdar_model TIMEOUT 300)
 # Issue 19: Prometheus scraping the monitor's exporter (skips without /usr/bin/prometheus).
 rdar_test(prometheus_test SOURCES prometheus_test.cc DEPS rdar_testing rdar_msgconv PkgConfig::CPPHTTPLIB TIMEOUT 300)
 # deploy/rdar chaos (every role SIGKILLed and restarted, end checks) and soak (short).
