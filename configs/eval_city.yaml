@@ -62,13 +62,17 @@ sim:
   start_jitter_s: 300           # …plus a seed's offset in [0, 300 s): seeds differ by start time and ego route
 sumo:
   time_to_teleport_s: 120
-  # City traffic of every kind on top of each scenario's own (common/sim/sumo_options.h: seconds
-  # between departures over the whole network, randomTrips, deterministic per seed, cached).
-  extra_car_period_s: 1.0
-  extra_bus_period_s: 20
-  extra_bike_period_s: 3
-  extra_ped_period_s: 1.5
+  # City traffic of every kind on top of each scenario's own (common/sim/sumo_options.h), by
+  # density: departures per hour per km of the lanes the kind may use (randomTrips
+  # --insertion-density), so every network gets the same traffic per street whatever its size;
+  # generated once per traffic chain, deterministic, cached. Measured with no filter on 6 seeds per
+  # network (common/sim/README.md "City demand by density"): 20–96 agents within 60 m of the ego,
+  # mean 44 (DRT OSM), 56 (ingolstadt7), 70 (bologna_acosta), 56 (monaco).
+  extra_car_per_km_h: 200
+  extra_bus_per_km_h: 6
+  extra_bike_per_km_h: 60
+  extra_ped_per_km_h: 150
   add_sidewalks: true           # nets without sidewalks get netconvert's guessed ones (cached)
   quiet: true
   warmup_checkpoint_s: 10       # one shared warm-up per scenario (common/sim/sumo_simulator.h): a seed's
-  warmup_chains: 1              # warm-up costs ≤ 10 s of simulation instead of 120–420 s
+  warmup_chains: 4              # warm-up costs ≤ 10 s of simulation instead of 120–420 s; 4 traffic realisations per network
