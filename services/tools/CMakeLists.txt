@@ -19,3 +19,7 @@ endif()
 rdar_service(rdar_plot_csv SOURCES rdar_plot_csv.cc DEPS rdar_plot CLI11::CLI11)
 # rdar_distill: warm start of an RDAR scorer from a teacher ranking on recorded scenes (an extension).
 rdar_service(rdar_distill SOURCES rdar_distill.cc DEPS rdar_rl_distill rdar_eval_core rdar_driving_tool_util CLI11::CLI11)
+rdar_test(rdar_distill_tool_test SOURCES rdar_distill_tool_test.cc DEPS rdar_testing rdar_test_scenes rdar_driving rdar_model TIMEOUT 300)
+if(TARGET rdar_distill_tool_test)
+  add_dependencies(rdar_distill_tool_test rdar_distill)  # the test runs the command
+endif()
