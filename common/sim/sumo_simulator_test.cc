@@ -60,6 +60,15 @@ std::string Town(uint64_t seed, const std::string& shape) {
   return dir;
 }
 
+// What an episode comparison keeps of a step: the agents, the ego, reward, end and events.
+void RecordStepResult(const StepResult& s, std::vector<std::vector<float>>* out) {
+  out->push_back(s.scene.agents);
+  out->push_back(s.scene.ego);
+  out->push_back({static_cast<float>(s.reward), static_cast<float>(s.done), static_cast<float>(s.events.collision),
+                  static_cast<float>(s.events.off_road), static_cast<float>(s.events.red_light), static_cast<float>(s.events.stop_line),
+                  static_cast<float>(s.events.comfort)});
+}
+
 Action Follow(const StepResult& r, double accel) {
   auto e = Sim()->ExpertAction();
   return {accel, e.ok() ? e->curvature : 0.0};
@@ -357,11 +366,7 @@ TEST(SumoSimulator, SumosOwnCollisionCheckChangesNoEpisode) {
       auto s = Sim()->Step({accel > 0 ? accel : (e.ok() ? e->accel : 0.0), e.ok() ? e->curvature : 0.0});
       ASSERT_TRUE(s.ok()) << s.status();
       last = *s;
-      out->push_back(s->scene.agents);
-      out->push_back(s->scene.ego);
-      out->push_back({static_cast<float>(s->reward), static_cast<float>(s->done), static_cast<float>(s->events.collision),
-                      static_cast<float>(s->events.off_road), static_cast<float>(s->events.red_light),
-                      static_cast<float>(s->events.stop_line), static_cast<float>(s->events.comfort)});
+      RecordStepResult(*s, out);
       *collisions += s->events.collision;
     }
   };
@@ -475,11 +480,7 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
       auto s = Sim()->Step(Follow(last, 0.8));
       ASSERT_TRUE(s.ok()) << s.status();
       last = *s;
-      out->push_back(s->scene.agents);
-      out->push_back(s->scene.ego);
-      out->push_back({static_cast<float>(s->reward), static_cast<float>(s->done), static_cast<float>(s->events.collision),
-                      static_cast<float>(s->events.off_road), static_cast<float>(s->events.red_light),
-                      static_cast<float>(s->events.stop_line), static_cast<float>(s->events.comfort)});
+      RecordStepResult(*s, out);
     }
     Sim()->SetReadRadius(SumoOptions{}.read_radius_m);  // back to the default
   };

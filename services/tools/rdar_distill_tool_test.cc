@@ -13,6 +13,7 @@
 #include "common/driving/dataset.h"
 #include "common/nn/params.h"
 #include "common/rl/model.h"
+#include "common/rl/unroll_testing.h"
 #include "common/testing/scenes.h"
 #include "common/testing/testing.h"
 
@@ -47,7 +48,7 @@ TEST(RdarDistillTool, WritesALoadableScorerThatLearnsTheTeacherAndNamesBadFiles)
   WriteScenes(dir + "/b.rdd", spec, 150, 2);
   testing::WriteFile(dir + "/exp.yaml",
                      "scene: {}\nrdar:\n  sampling: {k_min: 2, k_max: 12}\n"
-                     "  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}\n"
+                     "  model: {arch: full_scene, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n"
                      "distill: {epochs: 8, learning_rate: 3.0e-3}\n");
   const std::string out = dir + "/scorer.rdarw";
   testing::ChildProcess p({testing::BinaryPath("rdar_distill"), "--config=" + dir + "/exp.yaml", "--data", dir + "/a.rdd", dir + "/b.rdd",
@@ -58,13 +59,7 @@ TEST(RdarDistillTool, WritesALoadableScorerThatLearnsTheTeacherAndNamesBadFiles)
   EXPECT_NE(log.find("a.rdd: 150 scenes kept of 150"), std::string::npos) << log;
   EXPECT_NE(log.find("wrote " + out), std::string::npos) << log;
   // The file is a scorer of the --arch given (its architecture hash is checked on load) …
-  rl::ModelOptions mo;
-  mo.arch = "agent_features";
-  mo.d_model = 32;
-  mo.heads = 4;
-  mo.mlp_hidden = 64;
-  mo.latent_tokens = 8;
-  mo.head_hidden = 32;
+  rl::ModelOptions mo = rl::testing::SmallModelOptions("agent_features");
   auto features = rl::RdarModel::Create(mo, spec).value();
   nn::Params<float> params = features->InitParams();
   const Status loaded = nn::LoadParams(out, &params);

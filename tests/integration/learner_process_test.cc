@@ -12,6 +12,7 @@
 #include "common/core/weights.h"
 #include "common/nn/params.h"
 #include "common/rl/model.h"
+#include "common/rl/unroll_testing.h"
 #include "common/testing/testing.h"
 #include "common/transport/dds.h"
 #include "common/transport/msg_convert.h"
@@ -20,20 +21,10 @@
 namespace rdar {
 namespace {
 
-rl::ModelOptions Model(const std::string& arch) {
-  rl::ModelOptions mo;
-  mo.arch = arch;
-  mo.d_model = 32;
-  mo.heads = 4;
-  mo.mlp_hidden = 64;
-  mo.head_hidden = 32;
-  return mo;
-}
-
 // A weight file of `arch` whose parameters are the model's initial ones times `scale` (≠ what the
 // learner would initialise itself).
 WeightSnapshotData WriteWeights(const std::string& path, const std::string& arch, float scale) {
-  auto model = rl::RdarModel::Create(Model(arch), scene::SceneSpec()).value();
+  auto model = rl::RdarModel::Create(rl::testing::SmallModelOptions(arch), scene::SceneSpec()).value();
   WeightSnapshotData s = nn::ExportSnapshot(model->InitParams());
   for (float& x : s.params) x *= scale;
   s.Seal();
@@ -51,7 +42,7 @@ TEST(LearnerProcess, StartsFromInitWeightsRefusesBadOnesAndPrefersItsCheckpoint)
     const std::string path = dir + "/" + name + ".yaml";
     testing::WriteFile(path, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
                                  "\n  run_dir: " + dir +
-                                 "\nrdar:\n  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, head_hidden: 32}\n"
+                                 "\nrdar:\n  model: {arch: full_scene, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n"
                                  "learner:\n  init_weights: " + init + "\n");
     return path;
   };
