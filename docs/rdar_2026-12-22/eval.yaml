@@ -32,7 +32,9 @@ driving:                        # π^D
   scripted: {sigma_mps2: 0.6, time_headway_s: 1.2, corridor_half_width_m: 1.6, horizon_m: 60}
 methods:                        # one entry per method; `name` defaults to rdar_<arch> or the kind
   # The paper's method: label-free RL from a fresh scorer (deploy/train_rdar.sh 3000).
-  - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene.bin}
+  - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_50min.bin}
+  # The same run continued for 90 more minutes (deploy/train_rdar.sh 5400, session 2026-12-22 d), its last snapshot.
+  - {kind: rdar, name: rdar_full_scene_v2, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene.bin}
   # Extensions (not the paper's method): distillation from the path scorer (rdar_distill), then RL
   # (INIT_WEIGHTS=… deploy/train_rdar.sh 3000), and the distilled scorers without RL.
   - {kind: rdar, name: "ext_distill_rl_full_scene", model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill_rl.bin}
