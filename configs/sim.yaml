@@ -14,7 +14,7 @@ sumo:
   time_to_teleport_s: 120
   quiet: true
   read_radius_m: 250              # agents beyond this from the ego are not read (0 = all; same observations)
-  sumo_collision_check: false     # SUMO's own collision check too (costs ~25 % of a step, changes nothing)
+  sumo_collision_check: false     # SUMO's own collision check too (costs 20–26 % of a SUMO step, changes nothing)
   # Extra cyclists / pedestrians for user scenarios (common/sim/README.md "Extra cyclists and
   # pedestrians"): s between departures over the whole net, 0 = off; pedestrians only on nets with
   # sidewalks/crossings. Generated once per (net, seed, periods) into extra_demand_dir.

@@ -42,12 +42,12 @@ struct SumoOptions {
   // reaches ~180 m at most: the scene radius, the expert's 80 m look-ahead, and agents within their
   // 2.5 s yield horizon of a junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are
   // the same either way (test). (libsumo context subscriptions on the ego instead of the getters
-  // were measured slower: sim_bench in-process 0.60–0.70 of bare SUMO against 0.81–0.83.)
+  // were measured slower: sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.)
   double read_radius_m = 250;
   // SUMO's own collision check as well (--collision.action warn, junctions included, min-gap
   // factor 0): only to read SUMO's collision list (e.g. libsumo::Simulation::getCollisions in a
   // debugger). Collisions of the episode are detected by EpisodeCore either way, and SUMO's check
-  // changes no vehicle, person or event (test); it costs ~25 % of a step. false = --collision.action none.
+  // changes no vehicle, person or event (test); it costs 20–26 % of a SUMO step (measured). false = --collision.action none.
   bool sumo_collision_check = false;
   // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
   // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,

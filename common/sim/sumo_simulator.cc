@@ -147,8 +147,7 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
   // With warm-up checkpoints an episode starts in its chain's traffic (seed % warmup_chains), so
   // the extra road users that keep departing are the chain's too: the route files its checkpoints
   // were made with, generated once per chain instead of once per episode seed.
-  const bool chains = sumo_.warmup_checkpoint_s > 0 && !sumo_.state_cache_dir.empty();
-  const uint64_t demand_seed = chains ? r.seed % static_cast<uint64_t>(std::max(1, sumo_.warmup_chains)) : r.seed;
+  const uint64_t demand_seed = UsesWarmupChains(sumo_) ? WarmupChainOf(r.seed, sumo_) : r.seed;
   RDAR_RETURN_IF_ERROR(extra_demand_.AddTo(sumo_, r.scenario, demand_seed, &args));
   const std::vector<std::string> common = {
       "--step-length", fmt::format("{}", opt_.step_s), "--seed", std::to_string(r.seed % 2147483647),
@@ -156,7 +155,7 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
       "--duration-log.disable", "true", "--end", "1e9"};
   args.insert(args.end(), common.begin(), common.end());
   // Collisions are ours to detect (EpisodeCore: box overlap, pedestrians included). SUMO's own
-  // check, "warn" with junctions, changed nothing and cost ~25 % of each step (SumoOptions).
+  // check, "warn" with junctions, changed nothing and cost 20–26 % of each SUMO step (SumoOptions).
   if (sumo_.sumo_collision_check)
     args.insert(args.end(), {"--collision.action", "warn", "--collision.check-junctions", "true", "--collision.mingap-factor", "0"});
   else

@@ -350,7 +350,7 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
 }
 
 // SUMO runs with --collision.action none: collisions are EpisodeCore's to detect. Its own check
-// (before: "warn", junctions included, min-gap factor 0) cost ~25 % of a step and changed
+// (before: "warn", junctions included, min-gap factor 0) cost 20–26 % of a SUMO step and changed
 // nothing: with it back on, the same episodes — scenes, events, rewards — for an ego that follows
 // the expert and one that speeds into the traffic ahead (collisions included).
 TEST(SumoSimulator, SumosOwnCollisionCheckChangesNoEpisode) {

@@ -124,7 +124,7 @@ Status WarmStart::StartFromSeedState(const std::string& scenario, uint64_t seed,
 Result<std::string> WarmStart::EnsureCheckpoint(const std::string& scenario, uint64_t seed, int warm, bool* computed) {
   const int base_steps = BaseSteps();
   const int every = CheckpointEvery();
-  const uint64_t chain = seed % static_cast<uint64_t>(sumo_.warmup_chains);
+  const uint64_t chain = WarmupChainOf(seed, sumo_);
   const int target = std::max(0, warm - base_steps) / every;  // newest checkpoint at or before `warm`
   auto name = [&](int c) { return Name(scenario, "c", chain, base_steps + c * every); };
   *computed = false;
@@ -161,7 +161,7 @@ Status WarmStart::WarmFromCheckpoints(const std::string& scenario, uint64_t seed
   const int target = std::max(0, warm - base_steps) / every;
   bool computed = false;
   RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(scenario, seed, warm, &computed));
-  RDAR_RETURN_IF_ERROR(engine_->Load(seed % static_cast<uint64_t>(sumo_.warmup_chains)));
+  RDAR_RETURN_IF_ERROR(engine_->Load(WarmupChainOf(seed, sumo_)));
   engine_->LoadState(ck);
   const int rest = std::max(0, warm - base_steps - target * every);
   engine_->Steps(rest);

@@ -37,6 +37,13 @@ struct WarmStartResult {
   int warmup_steps = 0;     // steps simulated for it (warm-up and checkpoints)
 };
 
+// Whether episode starts go through the warm-up checkpoint chains (sumo.warmup_checkpoint_s > 0
+// with a state cache), and the chain — the traffic realisation — an episode seed starts in.
+inline bool UsesWarmupChains(const SumoOptions& sumo) { return sumo.warmup_checkpoint_s > 0 && !sumo.state_cache_dir.empty(); }
+inline uint64_t WarmupChainOf(uint64_t seed, const SumoOptions& sumo) {
+  return seed % static_cast<uint64_t>(sumo.warmup_chains > 0 ? sumo.warmup_chains : 1);
+}
+
 // Name of the cache file of the state after `warm_steps` of warm-up of `scenario` (`tag` "s": per
 // episode seed, "c": per checkpoint chain, "lock": a chain's claim): <scenario file name>_<tag>
 // <seed>_<hash>.xml, the hash over the scenario's path and its files' newest mtime, the options

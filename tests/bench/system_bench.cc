@@ -166,8 +166,10 @@ int main(int argc, char** argv) {
   // One state cache for every configuration, filled before the first: a training run lasts hours,
   // its warm-up checkpoints are computed in its first minutes.
   const std::string cache = dir + "/state_cache";
-  const std::string sumo_yaml = fmt::format("sumo: {{state_cache_dir: {}, warmup_checkpoint_s: 10, warmup_chains: 4, start_on_checkpoints: {}}}\n",
-                                            cache, per_seed ? "false" : "true");
+  auto sumo_yaml = [&](bool collision_check) {
+    return fmt::format("sumo: {{state_cache_dir: {}, warmup_checkpoint_s: 10, warmup_chains: 4, start_on_checkpoints: {}, sumo_collision_check: {}}}\n",
+                       cache, per_seed ? "false" : "true", collision_check ? "true" : "false");
+  };
   {
     sim::SimOptions so;
     so.warmup_s = 60;
@@ -203,7 +205,7 @@ int main(int argc, char** argv) {
                                 "actor: {max_workers: " + std::to_string(c.workers) + ", report_period_s: 0.5}\n"
                                 "sim_worker: {scenarios: " + dir + "/sets.yaml, report_period_s: 0.5}\n"
                                 "sim: {backend: sumo, warmup_s: 60, start_jitter_s: 20}\n" +
-                                (c.sumo_collision_check ? sumo_yaml.substr(0, sumo_yaml.size() - 2) + ", sumo_collision_check: true}\n" : sumo_yaml) +
+                                sumo_yaml(c.sumo_collision_check) +
                                 "evaluator: {scenario_sets: " + dir + "/sets.yaml, episodes: 2, k: [6], report_period_s: 0.5}\n");
     std::vector<testing::ChildProcess> procs;
     auto start = [&](const std::string& role, const std::string& id) {
