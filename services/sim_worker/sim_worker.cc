@@ -110,6 +110,11 @@ class SimWorkerService final : public service::Service {
           }
           if (!out.error().empty()) log::Debug("refused {} from '{}' (seq {}): {}", static_cast<int>(cmd.kind()), cmd.actor_id(), cmd.request_seq(), out.error());
           auto write = budget.Time("dds_write");
+          // A command arrived, so its sender exists; its reader of our answers may not be matched
+          // yet (discovery is not symmetric in time), and an answer written to no reader is lost.
+          if (obs_->matched() == 0 && !obs_->WaitForMatched(1, 2.0))
+            log::Warn("no reader of '{}' matched within 2 s: the answer to '{}' seq {} may be lost", obs_->topic(),
+                      cmd.actor_id(), cmd.request_seq());
           Status w = obs_->Write(out, 5.0);
           write.Stop();
           if (!w.ok()) log::Warn("answer to '{}' seq {} not written: {}", cmd.actor_id(), cmd.request_seq(), w.ToString());

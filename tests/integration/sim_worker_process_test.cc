@@ -74,6 +74,13 @@ class Driver {
     }
     return false;
   }
+  // The first command to a worker: the worker's answer writer may not have matched our reader yet
+  // when our side reports matched, so an unanswered command is sent again (new seq) a few times.
+  bool FirstCall(const std::function<msg::DriveCommand()>& make, msg::Observation* out, int attempts = 10) {
+    for (int i = 0; i < attempts; ++i)
+      if (Call(make(), out, 2.0)) return true;
+    return false;
+  }
   // Waits for a Health sample of the worker satisfying `pred`.
   bool WaitHealth(const std::function<bool(const msg::Health&)>& pred, double timeout_s) {
     const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
@@ -107,8 +114,7 @@ TEST(SimWorkerProcess, FakeBackendProtocol) {
     ASSERT_TRUE(d.WaitHealth([](const msg::Health& h) { return h.owner().empty(); }, 10)) << w.ReadLog();
 
     msg::Observation o;
-    auto reset = d.Make("actorA", msg::CMD_RESET, 41);
-    ASSERT_TRUE(d.Call(reset, &o)) << w.ReadLog();
+    ASSERT_TRUE(d.FirstCall([&] { return d.Make("actorA", msg::CMD_RESET, 41); }, &o)) << w.ReadLog();
     ASSERT_EQ(o.error(), "");
     EXPECT_EQ(o.worker_id(), "3");
     EXPECT_EQ(o.episode_id(), 41u);
@@ -183,7 +189,7 @@ TEST(SimWorkerProcess, KilledMidEpisodeThenRestartedServes) {
   {
     ChildProcess w = e.Worker("0", "first");
     ASSERT_TRUE(d.WaitMatched(20)) << w.ReadLog();
-    ASSERT_TRUE(d.Call(d.Make("actorA", msg::CMD_RESET, 1), &o)) << w.ReadLog();
+    ASSERT_TRUE(d.FirstCall([&] { return d.Make("actorA", msg::CMD_RESET, 1); }, &o)) << w.ReadLog();
     ASSERT_EQ(o.error(), "");
     for (int i = 0; i < 3; ++i) ASSERT_TRUE(d.Call(d.Make("actorA", msg::CMD_STEP, 1), &o));
     EXPECT_EQ(o.step(), 3u);
