@@ -24,15 +24,16 @@ std::string ExtraDemand::Folder(const SumoOptions& o) {
 }
 
 std::vector<std::string> ExtraDemand::TripsCommand(const std::string& net, const std::string& tmp, double begin, double duration_s,
-                                                   const ExtraKind& kind, uint64_t seed) const {
+                                                   const ExtraUserKind& kind, const SumoOptions& o, uint64_t seed) const {
+  const double period_s = o.*kind.period_s, per_km_h = o.*kind.per_km_h;
   std::vector<std::string> argv = {"python3", sumo_home_ + "/tools/randomTrips.py",
                                    "-n", net,
                                    "-o", tmp + "/trips.xml",
                                    "-r", tmp + "/routes.rou.xml",
                                    "-b", fmt::format("{}", begin),
                                    "-e", fmt::format("{}", begin + duration_s),
-                                   kind.per_km_h > 0 ? "--insertion-density" : "-p",
-                                   fmt::format("{}", kind.per_km_h > 0 ? kind.per_km_h : kind.period_s),
+                                   per_km_h > 0 ? "--insertion-density" : "-p",
+                                   fmt::format("{}", per_km_h > 0 ? per_km_h : period_s),
                                    "--prefix", fmt::format("rdar_x{}", kind.name),
                                    "--seed", fmt::format("{}", (seed * 31 + static_cast<uint64_t>(kind.seed_offset)) % 2147483647)};
   std::stringstream extra(kind.trip_args);
@@ -77,10 +78,11 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
     }
   }
   const auto mtime = fs::last_write_time(net_abs, ec).time_since_epoch().count();
-  const std::string key = fmt::format("x2|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}", dir.string(), net_abs, static_cast<long long>(mtime), seed,
-                                      o.extra_bike_period_s, o.extra_ped_period_s, o.extra_car_period_s, o.extra_bus_period_s, begin,
-                                      o.extra_demand_duration_s) +
-                          fmt::format("|d{}|{}|{}|{}", o.extra_bike_per_km_h, o.extra_ped_per_km_h, o.extra_car_per_km_h, o.extra_bus_per_km_h);
+  // x2|dir|net|mtime|seed|<periods>|begin|duration|d<densities>, kinds in kExtraUserKinds order.
+  std::string key = fmt::format("x2|{}|{}|{}|{}", dir.string(), net_abs, static_cast<long long>(mtime), seed);
+  for (const ExtraUserKind& k : kExtraUserKinds) key += fmt::format("|{}", o.*k.period_s);
+  key += fmt::format("|{}|{}|d", begin, o.extra_demand_duration_s);
+  for (size_t i = 0; i < kExtraUserKinds.size(); ++i) key += fmt::format("{}{}", i ? "|" : "", o.*kExtraUserKinds[i].per_km_h);
   auto it = routes_.find(key);
   if (it == routes_.end()) {
     const uint64_t h = Fnv1a(key);
@@ -89,14 +91,11 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
     std::string stem = fs::path(net_abs).filename().string();
     stem = stem.substr(0, stem.find('.'));
     std::vector<std::string> files;
-    for (const ExtraKind& kind : {ExtraKind{"bike", o.extra_bike_period_s, o.extra_bike_per_km_h, "--vehicle-class bicycle", 1},
-                                  ExtraKind{"ped", o.extra_ped_period_s, o.extra_ped_per_km_h, "--pedestrians --max-distance 600", 2},
-                                  ExtraKind{"car", o.extra_car_period_s, o.extra_car_per_km_h, "--vehicle-class passenger --min-distance 200 --validate", 3},
-                                  ExtraKind{"bus", o.extra_bus_period_s, o.extra_bus_per_km_h, "--vehicle-class bus --min-distance 300 --validate", 4}}) {
-      if (kind.period_s <= 0 && kind.per_km_h <= 0) continue;
+    for (const ExtraUserKind& kind : kExtraUserKinds) {
+      if (o.*kind.period_s <= 0 && o.*kind.per_km_h <= 0) continue;
       const fs::path out = dir / fmt::format("{}_s{}_{:016x}.{}.rou.xml", stem, seed, h, kind.name);
       if (!fs::exists(out)) {
-        if (kind.seed_offset == 2) {
+        if (kind.pedestrians) {
           // Pedestrians only where the net has room for them: lanes that explicitly allow them
           // (sidewalks, shared paths) or crossings / walking areas. Default-permission lanes
           // would also take them, but that puts people walking on car lanes.
@@ -108,7 +107,7 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
         }
         const fs::path tmp = dir / fmt::format("tmp-{}-{:016x}-{}", static_cast<long>(::getpid()), h, kind.name);
         fs::create_directories(tmp, ec);
-        const std::vector<std::string> argv = TripsCommand(net_abs, tmp.string(), begin, o.extra_demand_duration_s, kind, seed);
+        const std::vector<std::string> argv = TripsCommand(net_abs, tmp.string(), begin, o.extra_demand_duration_s, kind, o, seed);
         const auto t0 = std::chrono::steady_clock::now();
         auto run = runner_->Run(argv);
         if (!run.ok() || run->exit_code != 0 || !fs::exists(tmp / "routes.rou.xml")) {
@@ -129,7 +128,7 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
         }
         fs::remove_all(tmp, ec);
         log::Info("sim: extra {} demand for '{}' (seed {}, {}) → {} in {:.1f} s", kind.name, net_abs, seed,
-                  kind.per_km_h > 0 ? fmt::format("{} /h/km", kind.per_km_h) : fmt::format("every {} s", kind.period_s), out.string(),
+                  o.*kind.per_km_h > 0 ? fmt::format("{} /h/km", o.*kind.per_km_h) : fmt::format("every {} s", o.*kind.period_s), out.string(),
                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       }
       files.push_back(out.string());

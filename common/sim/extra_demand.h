@@ -32,7 +32,7 @@ class ExtraDemand {
 
   // randomTrips.py's argv for one kind, writing <tmp>/trips.xml and <tmp>/routes.rou.xml.
   std::vector<std::string> TripsCommand(const std::string& net, const std::string& tmp, double begin, double duration_s,
-                                        const ExtraKind& kind, uint64_t seed) const;
+                                        const ExtraUserKind& kind, const SumoOptions& o, uint64_t seed) const;
 
   // The folder extra demand of `o` goes to (SumoOptions::extra_demand_dir).
   static std::string Folder(const SumoOptions& o);

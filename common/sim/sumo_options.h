@@ -2,6 +2,8 @@
 // radius, extra road users), read from a config's sumo: section. A plain value type.
 #pragma once
 
+#include <array>
+
 #include <string>
 #include <vector>
 
@@ -74,10 +76,7 @@ struct SumoOptions {
   double extra_bike_per_km_h = 0;       // extra bicycle departures / h / km of bicycle-permitting lane
   double extra_ped_per_km_h = 0;        // extra pedestrian departures / h / km of pedestrian way
   // Whether any extra road users are asked for (a period or a density of any kind).
-  bool HasExtraUsers() const {
-    return extra_bike_period_s > 0 || extra_ped_period_s > 0 || extra_car_period_s > 0 || extra_bus_period_s > 0 || extra_car_per_km_h > 0 ||
-           extra_bus_per_km_h > 0 || extra_bike_per_km_h > 0 || extra_ped_per_km_h > 0;
-  }
+  bool HasExtraUsers() const;
   // Sidewalks, crossings and walking areas guessed by netconvert for a net that has none
   // (city_demand.h NetWithSidewalks; cached in <extra_demand_dir>/nets per net file and mtime) and
   // loaded instead of the scenario's net. Extra pedestrians on a net without pedestrian ways are an
@@ -92,5 +91,26 @@ struct SumoOptions {
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
 };
+
+// One kind of extra road user SumoOptions can ask for: the stem of its config keys
+// (sumo.extra_<name>_period_s, sumo.extra_<name>_per_km_h), the two fields, and how
+// randomTrips.py generates it (ExtraDemand).
+struct ExtraUserKind {
+  const char* name;                // "bike", "ped", "car", "bus": key stem, route-file suffix, trip id prefix rdar_x<name>
+  double SumoOptions::*period_s;   // s between departures over the whole network (0 = off)
+  double SumoOptions::*per_km_h;   // or departures / h / km of lane the kind may use (0 = off)
+  const char* trip_args;           // randomTrips.py options of the kind
+  int seed_offset;                 // randomTrips --seed = (episode seed · 31 + offset) mod 2^31−1
+  bool pedestrians;                // persons on pedestrian ways (the net must have some)
+};
+// Every kind: the one list that reading, validation, cache keys and demand generation loop over.
+// Order matters to the cache keys (ExtraDemand, WarmStart): a new kind goes at the end.
+inline constexpr std::array<ExtraUserKind, 4> kExtraUserKinds = {{
+    {"bike", &SumoOptions::extra_bike_period_s, &SumoOptions::extra_bike_per_km_h, "--vehicle-class bicycle", 1, false},
+    {"ped", &SumoOptions::extra_ped_period_s, &SumoOptions::extra_ped_per_km_h, "--pedestrians --max-distance 600", 2, true},
+    {"car", &SumoOptions::extra_car_period_s, &SumoOptions::extra_car_per_km_h, "--vehicle-class passenger --min-distance 200 --validate", 3,
+     false},
+    {"bus", &SumoOptions::extra_bus_period_s, &SumoOptions::extra_bus_per_km_h, "--vehicle-class bus --min-distance 300 --validate", 4, false},
+}};
 
 }  // namespace rdar::sim

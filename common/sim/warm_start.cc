@@ -43,6 +43,9 @@ std::string StateName(const std::string& scenario, const char* tag, uint64_t see
     key += fmt::format("|ck{}|{}|{}", std::lround(sumo.warmup_checkpoint_s / opt.step_s), sumo.warmup_chains,
                        static_cast<int>(opt.warmup_s / opt.step_s));
   for (const auto& a : sumo.extra_args) key += "|" + a;
+  // Extra demand: the formats of earlier keys, kept verbatim so that existing state caches stay
+  // valid. A new kind of kExtraUserKinds must be added to the key (after |xk…).
+  static_assert(kExtraUserKinds.size() == 4, "a new extra road-user kind must enter the warm-start key");
   if (sumo.extra_bike_period_s > 0 || sumo.extra_ped_period_s > 0)
     key += fmt::format("|xd{}|{}|{}", sumo.extra_bike_period_s, sumo.extra_ped_period_s, sumo.extra_demand_duration_s);
   if (sumo.extra_car_period_s > 0 || sumo.extra_bus_period_s > 0 || sumo.add_sidewalks)
