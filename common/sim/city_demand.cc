@@ -4,7 +4,9 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <mutex>
 #include <regex>
+#include <unordered_map>
 
 #include <fmt/format.h>
 
@@ -43,15 +45,29 @@ std::string NetText(const std::string& path) {
 }
 }  // namespace
 
-bool NetFileHasPedestrianWays(const std::string& net_file) { return NetHasPedestrianWays(NetText(net_file)); }
+bool NetFileHasPedestrianWays(const std::string& net_file) {
+  // Memoised by content: asked at every reset with sidewalks on, and a city net is megabytes of XML.
+  static std::mutex mu;
+  static std::unordered_map<uint64_t, bool> memo;
+  const uint64_t h = FileContentHash(net_file);
+  if (h != 0) {
+    std::lock_guard<std::mutex> lock(mu);
+    if (auto it = memo.find(h); it != memo.end()) return it->second;
+  }
+  const bool has = NetHasPedestrianWays(NetText(net_file));
+  if (h != 0) {
+    std::lock_guard<std::mutex> lock(mu);
+    memo[h] = has;
+  }
+  return has;
+}
 
 Result<std::string> NetWithSidewalks(const std::string& net, const std::string& cache_dir) {
   std::error_code ec;
   const std::string abs = fs::absolute(net, ec).lexically_normal().string();
   if (!fs::exists(abs, ec)) return Status::NotFound(fmt::format("net file '{}' does not exist", abs));
   if (NetFileHasPedestrianWays(abs)) return abs;
-  const auto mtime = fs::last_write_time(abs, ec).time_since_epoch().count();
-  const uint64_t h = Fnv1a(fmt::format("sw1|{}|{}", abs, static_cast<long long>(mtime)));
+  const uint64_t h = Fnv1a(fmt::format("sw2|{:016x}", FileContentHash(abs)));  // by content ("sw1": path + mtime)
   std::string stem = fs::path(abs).filename().string();
   stem = stem.substr(0, stem.find('.'));
   fs::create_directories(cache_dir, ec);

@@ -77,9 +77,9 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
       else (*args)[1] = net_abs;
     }
   }
-  const auto mtime = fs::last_write_time(net_abs, ec).time_since_epoch().count();
-  // x2|dir|net|mtime|seed|<periods>|begin|duration|d<densities>, kinds in kExtraUserKinds order.
-  std::string key = fmt::format("x2|{}|{}|{}|{}", dir.string(), net_abs, static_cast<long long>(mtime), seed);
+  // x3|dir|net content|seed|<periods>|begin|duration|d<densities>, kinds in kExtraUserKinds order
+  // ("x2" had the net's path and mtime: a copied or checked-out net regenerated its demand).
+  std::string key = fmt::format("x3|{}|{:016x}|{}", dir.string(), FileContentHash(net_abs), seed);
   for (const ExtraUserKind& k : kExtraUserKinds) key += fmt::format("|{}", o.*k.period_s);
   key += fmt::format("|{}|{}|d", begin, o.extra_demand_duration_s);
   for (size_t i = 0; i < kExtraUserKinds.size(); ++i) key += fmt::format("{}{}", i ? "|" : "", o.*kExtraUserKinds[i].per_km_h);

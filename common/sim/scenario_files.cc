@@ -12,10 +12,15 @@
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <mutex>
 #include <sstream>
+#include <unordered_map>
+#include <vector>
 
 #include <fmt/format.h>
 #include <libsumo/libsumo.h>
+
+#include "common/core/hash.h"
 
 namespace rdar::sim {
 namespace fs = std::filesystem;
@@ -54,6 +59,66 @@ std::string ReadTextFile(const std::string& path) {
   std::stringstream ss;
   ss << f.rdbuf();
   return ss.str();
+}
+
+uint64_t FileContentHash(const std::string& path) {
+  struct Entry {
+    uintmax_t size;
+    fs::file_time_type mtime;
+    uint64_t hash;
+  };
+  static std::mutex mu;
+  static std::unordered_map<std::string, Entry> memo;
+  std::error_code ec;
+  const std::string abs = fs::absolute(path, ec).lexically_normal().string();
+  const uintmax_t size = fs::file_size(abs, ec);
+  if (ec) return 0;
+  const fs::file_time_type mtime = fs::last_write_time(abs, ec);
+  if (ec) return 0;
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    auto it = memo.find(abs);
+    if (it != memo.end() && it->second.size == size && it->second.mtime == mtime) return it->second.hash;
+  }
+  std::ifstream f(abs, std::ios::binary);
+  if (!f) return 0;
+  uint64_t h = Fnv1aInt64(static_cast<int64_t>(size));
+  std::vector<char> buf(1 << 16);
+  while (f) {
+    f.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+    h = Fnv1aBytes(buf.data(), static_cast<size_t>(f.gcount()), h);
+  }
+  std::lock_guard<std::mutex> lock(mu);
+  memo[abs] = Entry{size, mtime, h};
+  return h;
+}
+
+uint64_t ScenarioContentHash(const std::string& scenario) {
+  std::vector<std::string> files;
+  if (auto r = ResolveScenarioFiles(scenario); r.ok()) {
+    if (!r->config.empty()) files.push_back(r->config);
+    files.push_back(r->net);
+    files.insert(files.end(), r->routes.begin(), r->routes.end());
+    files.insert(files.end(), r->additional.begin(), r->additional.end());
+  } else {
+    std::error_code ec;
+    if (fs::is_directory(scenario, ec)) {
+      for (const auto& entry : fs::directory_iterator(scenario, ec))
+        if (entry.is_regular_file(ec)) files.push_back(entry.path().string());
+      std::sort(files.begin(), files.end());
+    } else {
+      files = SplitList(scenario);
+    }
+  }
+  uint64_t h = kFnv1aOffset;
+  bool any = false;
+  for (const std::string& f : files) {
+    const uint64_t fh = FileContentHash(f);
+    if (fh == 0) continue;
+    any = true;
+    h = Fnv1aInt64(static_cast<int64_t>(fh), h);
+  }
+  return any ? h : 0;
 }
 
 Result<ScenarioFiles> ResolveScenarioFiles(const std::string& scenario) {

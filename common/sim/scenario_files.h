@@ -5,6 +5,7 @@
 // process and some broken inputs abort SUMO), so call it from a single-threaded moment.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,18 @@ Result<ScenarioFiles> ResolveScenarioFiles(const std::string& scenario);
 
 // The whole file as a string ("" if unreadable).
 std::string ReadTextFile(const std::string& path);
+
+// FNV-1a of a file's bytes (0 if it cannot be read), memoised per process by (absolute path,
+// size, mtime): a file is read once while it is unchanged. Thread-safe.
+uint64_t FileContentHash(const std::string& path);
+
+// What a scenario holds, for keying caches of what is computed from it (warm-start states, extra
+// demand): the content hashes of every file it reads (ResolveScenarioFiles: the config, net,
+// route and additional files, in that order; a name that does not resolve: the regular files of
+// the folder, or the comma-separated parts, that exist) combined. Unlike an mtime or a path it
+// survives a copy, a checkout or a moved repository, and it notices an edit to any file a
+// .sumocfg names. 0 if no file exists. Thread-safe.
+uint64_t ScenarioContentHash(const std::string& scenario);
 
 // Loads the scenario in SUMO in a child process (net, routes, additional files; `timeout_s` wall
 // clock) and checks that the network has a lane passenger cars may use. Ok, or one line naming

@@ -11,6 +11,7 @@
 
 #include "common/core/hash.h"
 #include "common/core/log.h"
+#include "common/sim/scenario_files.h"
 
 namespace rdar::sim {
 namespace fs = std::filesystem;
@@ -19,42 +20,25 @@ std::string StateName(const std::string& scenario, const char* tag, uint64_t see
                       const SumoOptions& sumo) {
   std::error_code ec;
   const fs::path sc = fs::absolute(scenario, ec);
-  // Invalidation: the newest mtime of the scenario's files (a scenario folder's own mtime does not
-  // change when a file inside is rewritten in place); "net,routes" lists are checked part by part.
-  long long mtime = 0;
-  auto note = [&mtime](const fs::path& p) {
-    std::error_code e;
-    const auto t = fs::last_write_time(p, e);
-    if (!e) mtime = std::max<long long>(mtime, t.time_since_epoch().count());
-  };
-  if (fs::is_directory(sc, ec)) {
-    for (const auto& entry : fs::directory_iterator(sc, ec))
-      if (entry.is_regular_file(ec)) note(entry.path());
-  } else {
-    std::stringstream parts(scenario);
-    for (std::string part; std::getline(parts, part, ',');)
-      if (!part.empty()) note(part);
-  }
-  // "v2": states written with persons (--save-state.transportables); older files lack them.
-  std::string key = fmt::format("v2|{}|{}|{}|{}|{}|{}|{}", sc.string(), mtime, seed, opt.step_s, warm_steps, sumo.time_to_teleport_s,
-                                sumo.quiet);
+  // The scenario by content, not by path or mtime (ScenarioContentHash): a copied, checked-out or
+  // moved scenario keeps its states, an edited file (a route file a .sumocfg names included) gets
+  // new ones. "v3": content-keyed ("v2": path + newest mtime of the files named; both wrote states
+  // with persons, --save-state.transportables).
+  std::string key = fmt::format("v3|{:016x}|{}|{}|{}|{}|{}", ScenarioContentHash(scenario), seed, opt.step_s, warm_steps,
+                                sumo.time_to_teleport_s, sumo.quiet);
   // Episode states from checkpoint chains are other states than full warm-ups of the same seed.
   if (sumo.warmup_checkpoint_s > 0)
     key += fmt::format("|ck{}|{}|{}", std::lround(sumo.warmup_checkpoint_s / opt.step_s), sumo.warmup_chains,
                        static_cast<int>(opt.warmup_s / opt.step_s));
   for (const auto& a : sumo.extra_args) key += "|" + a;
-  // Extra demand: the formats of earlier keys, kept verbatim so that existing state caches stay
-  // valid. A new kind of kExtraUserKinds must be added to the key (after |xk…).
-  static_assert(kExtraUserKinds.size() == 4, "a new extra road-user kind must enter the warm-start key");
-  if (sumo.extra_bike_period_s > 0 || sumo.extra_ped_period_s > 0)
-    key += fmt::format("|xd{}|{}|{}", sumo.extra_bike_period_s, sumo.extra_ped_period_s, sumo.extra_demand_duration_s);
-  if (sumo.extra_car_period_s > 0 || sumo.extra_bus_period_s > 0 || sumo.add_sidewalks)
-    key += fmt::format("|xc{}|{}|{}|{}", sumo.extra_car_period_s, sumo.extra_bus_period_s, sumo.add_sidewalks, sumo.extra_demand_duration_s);
-  // "dchain": with checkpoints the extra demand is the chain's, not the episode seed's (before: v2 keys).
-  if (sumo.warmup_checkpoint_s > 0 && (sumo.HasExtraUsers() || sumo.add_sidewalks)) key += "|dchain";
-  if (sumo.extra_car_per_km_h > 0 || sumo.extra_bus_per_km_h > 0 || sumo.extra_bike_per_km_h > 0 || sumo.extra_ped_per_km_h > 0)
-    key += fmt::format("|xk{}|{}|{}|{}|{}", sumo.extra_car_per_km_h, sumo.extra_bus_per_km_h, sumo.extra_bike_per_km_h, sumo.extra_ped_per_km_h,
-                       sumo.extra_demand_duration_s);
+  // Extra demand: every kind's period and density, sidewalks, duration; with checkpoints the
+  // demand is the chain's, not the episode seed's ("dchain").
+  if (sumo.HasExtraUsers() || sumo.add_sidewalks) {
+    key += "|x";
+    for (const ExtraUserKind& k : kExtraUserKinds) key += fmt::format("{}:{}:{},", k.name, sumo.*k.period_s, sumo.*k.per_km_h);
+    key += fmt::format("sw{}|{}", sumo.add_sidewalks, sumo.extra_demand_duration_s);
+    if (sumo.warmup_checkpoint_s > 0) key += "|dchain";
+  }
   const uint64_t h = Fnv1a(key);  // stable across processes and builds
   return fmt::format("{}_{}{}_{:016x}.xml", sc.filename().string(), tag, seed, h);
 }

@@ -221,13 +221,12 @@ TEST_F(WarmStartTest, StartsOnCheckpointsLoadTheEpisodeSeedAndWriteNoSeedState) 
 }
 
 TEST(StateName, IsStableAndNamesScenarioTagAndSeed) {
-  // The name existing caches hold (a change would silently recompute every cached state): no
-  // scenario files, so no mtime enters it.
-  EXPECT_EQ(StateName("/nonexistent/town_7", "s", 5, 700, SimOptions{}, SumoOptions{}), "town_7_s5_81185076f3ae2745.xml");
+  // The name existing caches hold (a change silently recomputes every cached state): no scenario
+  // files, so no content enters it.
+  EXPECT_EQ(StateName("/nonexistent/town_7", "s", 5, 700, SimOptions{}, SumoOptions{}), "town_7_s5_b09316b9f3d3c801.xml");
   const fs::path dir = fs::temp_directory_path() / ("wtest_state_name_" + std::to_string(::getpid()));
   fs::create_directories(dir / "town_3");
   std::ofstream(dir / "town_3" / "net.net.xml") << "<net/>";
-  fs::last_write_time(dir / "town_3" / "net.net.xml", fs::file_time_type(std::chrono::seconds(1700000000)));
   SimOptions opt;
   SumoOptions sumo;
   const std::string name = StateName((dir / "town_3").string(), "s", 12, 900, opt, sumo);
@@ -237,10 +236,38 @@ TEST(StateName, IsStableAndNamesScenarioTagAndSeed) {
   EXPECT_NE(name, StateName((dir / "town_3").string(), "s", 12, 901, opt, sumo));
   sumo.warmup_checkpoint_s = 10;
   EXPECT_NE(name, StateName((dir / "town_3").string(), "s", 12, 900, opt, sumo)) << "chain states are other states";
-  // A rewritten scenario file is another scenario.
   sumo.warmup_checkpoint_s = 0;
+  sumo.extra_bike_per_km_h = 5;
+  EXPECT_NE(name, StateName((dir / "town_3").string(), "s", 12, 900, opt, sumo)) << "extra demand is another traffic";
+  sumo.extra_bike_per_km_h = 0;
+  // A touched file (a copy, a checkout) is the same scenario; a rewritten one is another.
   fs::last_write_time(dir / "town_3" / "net.net.xml", fs::file_time_type(std::chrono::seconds(1700000001)));
+  EXPECT_EQ(name, StateName((dir / "town_3").string(), "s", 12, 900, opt, sumo));
+  std::ofstream(dir / "town_3" / "net.net.xml") << "<net> </net>";
   EXPECT_NE(name, StateName((dir / "town_3").string(), "s", 12, 900, opt, sumo));
+  fs::remove_all(dir);
+}
+
+// A .sumocfg's states are keyed by every file it names: the same scenario copied elsewhere keeps
+// them, an edited route file (the config itself unchanged) does not.
+TEST(StateName, FollowsTheFilesASumocfgNamesNotItsPath) {
+  const fs::path dir = fs::temp_directory_path() / ("wtest_state_cfg_" + std::to_string(::getpid()));
+  auto write = [](const fs::path& f, const std::string& text) { std::ofstream(f) << text; };
+  for (const char* d : {"a", "b"}) {
+    fs::create_directories(dir / d);
+    write(dir / d / "city.sumocfg",
+          "<configuration><input><net-file value=\"city.net.xml\"/><route-files value=\"city.rou.xml\"/></input></configuration>");
+    write(dir / d / "city.net.xml", "<net/>");
+    write(dir / d / "city.rou.xml", "<routes/>");
+  }
+  const SimOptions opt;
+  const SumoOptions sumo;
+  auto name = [&](const char* d) { return StateName((dir / d / "city.sumocfg").string(), "s", 3, 600, opt, sumo); };
+  const std::string a = name("a");
+  EXPECT_EQ(a, name("b")) << "the same files elsewhere are the same scenario";
+  write(dir / "b" / "city.rou.xml", "<routes><vehicle id=\"x\"/></routes>");
+  EXPECT_NE(a, name("b")) << "an edited route file is another scenario";
+  EXPECT_EQ(a, name("a"));
   fs::remove_all(dir);
 }
 
