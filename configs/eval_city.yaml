@@ -20,7 +20,7 @@ eval:
   episode_steps: -1             # override of sim.episode_steps (-1: keep; 50 steps = 10 s)
   ks: [1, 2, 4, 6, 8, 10, 15, 20]   # agents shown to π^D (no_filter runs once, k = all)
   table_k: 10                   # k of Table 1
-  curve_episodes: 200           # other ks only on the first n scenario seeds (-1: all); Fig. 4 uses those n
+  curve_episodes: 100           # other ks only on the first n scenario seeds (-1: all): 25 per network
   action: mode                  # π^D action: mode (greedy) | sample
   retries: 1                    # re-runs of a job whose worker process died (SUMO aborts)
   state_cache: true             # SUMO warm-start states in <out_dir>/state_cache (sumo.state_cache_dir overrides)

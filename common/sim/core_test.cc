@@ -125,6 +125,31 @@ TEST(EpisodeCore, FullSceneKeepsTheAgentsNearestToThePath) {
 }
 
 
+// Contacts is Advance's collision test (Advance takes a new contact for a collision): what overlaps
+// the ego's box at the start, which SumoSimulator refuses, would be a collision at the first step.
+TEST(EpisodeCore, ContactsAreTheAgentsOverlappingTheEgoBox) {
+  SimOptions o;
+  EpisodeCore core(o);
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(2.75, 0), 0.0};
+  WorldState world;
+  auto agent = [&](const std::string& key, double x, double y, double len, double wid) {
+    AgentState a;
+    a.key = key;
+    a.centre = Pose{Vec2(x, y), 0.0};
+    a.length = len;
+    a.width = wid;
+    world.agents.push_back(a);
+  };
+  agent("ped_on_the_bonnet", 4.5, 0.5, 0.3, 0.5);
+  agent("ped_beside", 2.75, o.ego.width_m / 2 + 0.4, 0.3, 0.5);
+  agent("car_ahead", 2.75 + o.ego.length_m + 0.2 + 2.0, 0, 4.0, 1.8);  // 0.2 m gap
+  EXPECT_EQ(core.Contacts(ego, world), std::vector<std::string>{"ped_on_the_bonnet"});
+  world.agents.erase(world.agents.begin());
+  EXPECT_TRUE(core.Contacts(ego, world).empty());
+}
+
+
 // A route: 30 m straight east, a quarter circle of radius 8 m turning right, 30 m straight south.
 RouteInfo TightRightTurn() {
   RouteInfo route;

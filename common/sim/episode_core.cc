@@ -133,6 +133,17 @@ void EpisodeCore::Begin(const StaticMap* map, RouteInfo route, const EgoKinemati
   comfort_sum_ = 0;
 }
 
+std::vector<std::string> EpisodeCore::Contacts(const EgoKinematics& ego, const WorldState& world) const {
+  const OrientedBox box = EgoBox(ego);
+  const double reach = opt_.ego.length_m + 20.0;
+  std::vector<std::string> keys;
+  for (const AgentState& a : world.agents) {
+    if ((a.centre.p - box.centre).norm() > reach) continue;
+    if (BoxesOverlap(box, {a.centre.p, a.centre.yaw, a.length, a.width})) keys.push_back(a.key);
+  }
+  return keys;
+}
+
 double EpisodeCore::ProjectFront(const EgoKinematics& e, double s_hint) const {
   const double reach = 10.0 + 3.0 * e.speed * opt_.step_s;
   return route_.line.Project(FrontOf(e.centre, opt_.ego.length_m), s_hint - 5.0, s_hint + reach).s;
@@ -173,16 +184,12 @@ void EpisodeCore::Advance(const EgoKinematics& ego, const WorldState& world, con
 
   const OrientedBox box = EgoBox(ego);
   std::unordered_set<std::string> now;
-  const double reach = opt_.ego.length_m + 20.0;
-  for (const AgentState& a : world.agents) {
-    if ((a.centre.p - box.centre).norm() > reach) continue;
-    if (BoxesOverlap(box, {a.centre.p, a.centre.yaw, a.length, a.width})) {
-      now.insert(a.key);
-      if (!contacts_.count(a.key) && !ev.collision) {
-        ev.collision = true;
-        ev.collided_with = a.key;
-      }
+  for (std::string& key : Contacts(ego, world)) {
+    if (!contacts_.count(key) && !ev.collision) {
+      ev.collision = true;
+      ev.collided_with = key;
     }
+    now.insert(std::move(key));
   }
   contacts_ = std::move(now);
   ev.off_road = !map_->drivable().ContainsBox(box);

@@ -163,6 +163,10 @@ class EpisodeCore {
   OrientedBox EgoBox(const EgoKinematics& e) const {
     return {e.centre.p, e.centre.yaw, opt_.ego.length_m, opt_.ego.width_m};
   }
+  // The keys of the agents whose boxes overlap the ego's box at `ego` (Advance's collision test:
+  // a contact that is new since the previous step is a collision). A start where this is not
+  // empty would collide at the first step whatever the ego does.
+  std::vector<std::string> Contacts(const EgoKinematics& ego, const WorldState& world) const;
 
  private:
   double ProjectFront(const EgoKinematics& e, double s_hint) const;

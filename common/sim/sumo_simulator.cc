@@ -93,7 +93,8 @@ Result<std::unique_ptr<SumoSimulator>> SumoSimulator::Create(const SimOptions& o
 }
 
 SumoSimulator::SumoSimulator(const SimOptions& options, const SumoOptions& sumo, std::string sumo_home)
-    : opt_(options), sumo_(sumo), core_(options), runner_(std::make_unique<ProcessRunner>()), extra_demand_(runner_.get(), std::move(sumo_home)) {}
+    : opt_(options), sumo_(sumo), core_(options), sumo_home_(sumo_home), runner_(std::make_unique<ProcessRunner>()),
+      extra_demand_(runner_.get(), std::move(sumo_home)) {}
 
 SumoSimulator::~SumoSimulator() {
   if (loaded_) {
@@ -128,6 +129,12 @@ class SumoSimulator::Engine final : public WarmupEngine {
     auto timed = sim_->budget_.Time("save_state");
     libsumo::Simulation::saveState(file);
   }
+  Status FreshState(uint64_t seed, int n, const std::string& file) override {
+    auto timed = sim_->budget_.Time("fresh_warmup");
+    EpisodeRequest r = req_;
+    r.seed = seed;
+    return sim_->FreshState(r, n, file);
+  }
 
  private:
   SumoSimulator* sim_;
@@ -140,9 +147,9 @@ StateStore* SumoSimulator::Store() {
   return store_.get();
 }
 
-Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
-  auto timed = budget_.Time("load");
-  std::vector<std::string> args;
+Status SumoSimulator::SumoArgs(const EpisodeRequest& r, std::vector<std::string>* out) {
+  std::vector<std::string>& args = *out;
+  args.clear();
   RDAR_RETURN_IF_ERROR(ScenarioArgs(r.scenario, &args));
   // With warm-up checkpoints an episode starts in its chain's traffic (seed % warmup_chains), so
   // the extra road users that keep departing are the chain's too: the route files its checkpoints
@@ -165,6 +172,56 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
   // have no pedestrians until new ones depart (and a different busiest-edge ego start).
   if (!sumo_.state_cache_dir.empty()) args.insert(args.end(), {"--save-state.transportables", "true", "--save-state.rng", "true"});
   args.insert(args.end(), sumo_.extra_args.begin(), sumo_.extra_args.end());
+  return Status::Ok();
+}
+
+Status SumoSimulator::FreshState(const EpisodeRequest& r, int steps, const std::string& file) {
+  std::vector<std::string> args;
+  RDAR_RETURN_IF_ERROR(SumoArgs(r, &args));
+  // The state after `steps` steps: SUMO's own program, --end replaced, the state saved at that time.
+  double begin = 0;
+  if (auto f = ResolveScenarioFiles(r.scenario); f.ok()) begin = f->begin_s;
+  for (size_t i = 0; i + 1 < args.size(); ++i)
+    if (args[i] == "--begin" || args[i] == "-b") begin = std::atof(args[i + 1].c_str());
+  // Times in whole milliseconds, as SUMO counts them.
+  const long long end_ms = std::llround(begin * 1000) + static_cast<long long>(steps) * std::llround(opt_.step_s * 1000);
+  auto seconds = [](long long ms) { return fmt::format("{}.{:03d}", ms / 1000, static_cast<int>(ms % 1000)); };
+  const std::string at = seconds(end_ms);
+  // sumo saves a state at time T before it simulates the step from T (the state libsumo has after
+  // stepping to T), and only if it runs that step: it ends one step later.
+  const std::string end = seconds(end_ms + std::llround(opt_.step_s * 1000));
+  std::vector<std::string> argv = {FreshSumoProgram()};
+  for (size_t i = 0; i < args.size(); ++i) {
+    if (args[i] == "--end" && i + 1 < args.size()) {
+      ++i;
+      continue;
+    }
+    argv.push_back(args[i]);
+  }
+  argv.insert(argv.end(), {"--end", end, "--save-state.times", at, "--save-state.files", file});
+  auto run = runner_->Run(argv);
+  if (!run.ok()) return run.status().WithContext("warm-up in a fresh sumo process");
+  std::error_code ec;
+  if (run->exit_code != 0 || !fs::exists(file, ec)) {
+    std::string tail = run->output;
+    if (tail.size() > 600) tail = tail.substr(tail.size() - 600);
+    return Status::Internal(fmt::format("warm-up of scenario '{}' (seed {}, {} steps) in a fresh sumo process failed ({}): {}\n{}", r.scenario, r.seed,
+                                        steps, run->exit_code != 0 ? fmt::format("exit status {}", run->exit_code) : "no state written",
+                                        CommandLine(argv), tail));
+  }
+  return Status::Ok();
+}
+
+std::string SumoSimulator::FreshSumoProgram() const {
+  std::error_code ec;
+  const std::string home = (fs::path(sumo_home_) / "bin" / "sumo").string();
+  return fs::exists(home, ec) ? home : "sumo";
+}
+
+Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
+  auto timed = budget_.Time("load");
+  std::vector<std::string> args;
+  RDAR_RETURN_IF_ERROR(SumoArgs(r, &args));
   try {
     libsumo::Simulation::load(args);
     loaded_ = true;
@@ -414,6 +471,7 @@ Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng
 Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng) {
   last_reset_insert_attempts_ = 0;
   last_reset_route_refusals_ = 0;
+  last_reset_overlap_refusals_ = 0;
   for (int attempt = 0; attempt < opt_.ego_insert_attempts; ++attempt) {
     ++last_reset_insert_attempts_;
     std::vector<std::string> edges = req.ego_route;
@@ -494,6 +552,19 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
     ego_.accel = 0;
     ego_.yaw_rate = 0;
     ReadWorld(&world_);
+    if (attempt + 1 < opt_.ego_insert_attempts) {
+      // SUMO's "free" spot is free of vehicles on the ego's lane, not of every road user: a
+      // pedestrian on a crossing, a cyclist or a vehicle in the junction may overlap the ego's
+      // box, and the episode would begin with a collision at its first step whatever the driver
+      // does (seen with the city demand). Take another start (a scripted route: the same a step later).
+      if (const std::vector<std::string> hit = core_.Contacts(ego_, world_); !hit.empty()) {
+        ++last_reset_overlap_refusals_;
+        log::Debug("sim: ego insertion attempt {} on '{}': the ego's box overlaps '{}' at the start", attempt, edges[0], hit[0]);
+        libsumo::Vehicle::remove(kEgo);
+        libsumo::Simulation::step();  // frees the id
+        continue;
+      }
+    }
     const int steps = req.episode_steps > 0 ? req.episode_steps : opt_.episode_steps;
     core_.Begin(map_.get(), std::move(route).value(), ego_, world_, steps, world_.time);
     return Status::Ok();

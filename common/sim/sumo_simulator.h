@@ -102,6 +102,8 @@ class SumoSimulator final : public Simulator {
   int last_reset_insert_attempts() const { return last_reset_insert_attempts_; }
   // Of those, the attempts whose random route the ego could not drive (not one chain of lane links).
   int last_reset_route_refusals() const { return last_reset_route_refusals_; }
+  // Of those, the attempts given up because the inserted ego's box overlapped a road user.
+  int last_reset_overlap_refusals() const { return last_reset_overlap_refusals_; }
   // Times this episode SUMO's record of the lanes behind the policy ego turned unsafe and was set
   // anew (stale_back_lanes.h; SumoSimulator::Step).
   int ego_back_refreshes() const { return ego_back_refreshes_; }
@@ -120,6 +122,12 @@ class SumoSimulator final : public Simulator {
     scene::AgentType type;
   };
   Status LoadScenario(const EpisodeRequest& r);
+  // SUMO's command line for episode `r` (scenario files, extra demand, options).
+  Status SumoArgs(const EpisodeRequest& r, std::vector<std::string>* args);
+  // The state after `steps` steps of a fresh load of `r`, written to `file` by the sumo program in
+  // a new process (WarmupEngine::FreshState).
+  Status FreshState(const EpisodeRequest& r, int steps, const std::string& file);
+  std::string FreshSumoProgram() const;
   void DefineEgoType();
   // The warm-start cache of sumo_.state_cache_dir (null when it is ""), made anew when it changes.
   StateStore* Store();
@@ -167,7 +175,8 @@ class SumoSimulator final : public Simulator {
   // for an agent's life; cleared with every Reset and map).
   std::unordered_map<std::string, const TypeInfo*> agent_types_;
   std::unique_ptr<DirectoryStateStore> store_;
-  std::unique_ptr<CommandRunner> runner_;  // runs randomTrips.py for extra_demand_
+  std::string sumo_home_;
+  std::unique_ptr<CommandRunner> runner_;  // runs randomTrips.py for extra_demand_, sumo for FreshState
   ExtraDemand extra_demand_;
   EgoMode mode_ = EgoMode::kPolicy;
   EgoKinematics ego_;
@@ -190,6 +199,7 @@ class SumoSimulator final : public Simulator {
   int last_reset_warmup_steps_ = 0;
   int last_reset_insert_attempts_ = 0;
   int last_reset_route_refusals_ = 0;
+  int last_reset_overlap_refusals_ = 0;
   bool loaded_ = false;
 };
 

@@ -284,6 +284,48 @@ TEST(SumoSimulator, WarmupCheckpointsAreSharedAndOrderIndependent) {
   fs::remove_all(base + "_b");
 }
 
+// A chain's first checkpoint is a warm-up from a fresh load, computed in a fresh sumo process
+// (WarmupEngine::FreshState): the same seed gives the same episode whatever this process simulated
+// before. (In-process, such warm-ups differed with the process's history: the city evaluation's
+// traffic depended on which scenarios a worker had run first.)
+TEST(SumoSimulator, EpisodesDoNotDependOnWhatTheProcessSimulatedBefore) {
+  const std::string town = Town(11, "grid");
+  const std::string other = Town(12, "grid");
+  const std::string base = std::string(RDAR_BINARY_DIR) + "/test_history_" + std::to_string(::getpid());
+  auto episode = [&](const std::string& cache, std::vector<std::vector<float>>* out) {
+    fs::remove_all(cache);
+    Sim()->SetStateCacheDir(cache);
+    auto r = Sim()->Reset({town, 9});
+    ASSERT_TRUE(r.ok()) << r.status();
+    RecordStepResult(*r, out);
+    for (int i = 0; i < 20; ++i) {
+      auto s = Sim()->Step(Follow(*r, 0.5));
+      ASSERT_TRUE(s.ok()) << s.status();
+      RecordStepResult(*s, out);
+    }
+  };
+  Sim()->SetWarmupCheckpoints(2.0, 2);
+  std::vector<std::vector<float>> first, after_other;
+  episode(base + "_a", &first);
+  // Another town, uncached, for a while: the process's history changes.
+  Sim()->SetStateCacheDir("");
+  for (uint64_t seed : {1, 2}) {
+    auto r = Sim()->Reset({other, seed});
+    ASSERT_TRUE(r.ok()) << r.status();
+    for (int i = 0; i < 50 && !r->done; ++i) {
+      auto s = Sim()->Step(Follow(*r, 1.0));
+      ASSERT_TRUE(s.ok()) << s.status();
+      if (s->done) break;
+    }
+  }
+  episode(base + "_b", &after_other);
+  EXPECT_EQ(first, after_other);
+  Sim()->SetWarmupCheckpoints(0, 1);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(base + "_a");
+  fs::remove_all(base + "_b");
+}
+
 TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
   const std::string town = Town(11, "grid");
   const std::string base = std::string(RDAR_BINARY_DIR) + "/test_start_ckpt_" + std::to_string(::getpid());

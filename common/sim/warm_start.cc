@@ -22,9 +22,9 @@ std::string StateName(const std::string& scenario, const char* tag, uint64_t see
   const fs::path sc = fs::absolute(scenario, ec);
   // The scenario by content, not by path or mtime (ScenarioContentHash): a copied, checked-out or
   // moved scenario keeps its states, an edited file (a route file a .sumocfg names included) gets
-  // new ones. "v3": content-keyed ("v2": path + newest mtime of the files named; both wrote states
-  // with persons, --save-state.transportables).
-  std::string key = fmt::format("v3|{:016x}|{}|{}|{}|{}|{}", ScenarioContentHash(scenario), seed, opt.step_s, warm_steps,
+  // new ones. "v4": warm-ups from a fresh load run in a fresh process (WarmupEngine::FreshState);
+  // "v3" states were content-keyed but computed in-process, "v2" keyed by path and mtime.
+  std::string key = fmt::format("v4|{:016x}|{}|{}|{}|{}|{}", ScenarioContentHash(scenario), seed, opt.step_s, warm_steps,
                                 sumo.time_to_teleport_s, sumo.quiet);
   // Episode states from checkpoint chains are other states than full warm-ups of the same seed.
   if (sumo.warmup_checkpoint_s > 0)
@@ -47,6 +47,16 @@ int WarmStart::CheckpointEvery() const { return std::max(1, static_cast<int>(std
 
 Status WarmStart::Save(const std::string& name) {
   return store_->Publish(name, [this](const std::string& tmp) { engine_->SaveState(tmp); });
+}
+
+Status WarmStart::SaveFresh(const std::string& name, uint64_t seed, int n) {
+  Status fresh;
+  Status published = store_->Publish(name, [&](const std::string& tmp) {
+    fresh = engine_->FreshState(seed, n, tmp);
+    if (!fresh.ok()) throw std::runtime_error(fresh.ToString());  // Publish then leaves no file
+  });
+  if (!fresh.ok()) return fresh;
+  return published;
 }
 
 Result<WarmStartResult> WarmStart::Run(const std::string& scenario, uint64_t seed, int warm) {
@@ -93,14 +103,18 @@ Status WarmStart::StartFromSeedState(const std::string& scenario, uint64_t seed,
   if (!cached) {
     if (store_ && sumo_.warmup_checkpoint_s > 0) {
       RDAR_RETURN_IF_ERROR(WarmFromCheckpoints(scenario, seed, warm));
+      RDAR_RETURN_IF_ERROR(Save(state));
+    } else if (store_) {
+      // The whole warm-up from a fresh load: in a fresh process (FreshState).
+      RDAR_RETURN_IF_ERROR(SaveFresh(state, seed, warm));
+      result_.warmup_steps += warm;
     } else {
-      engine_->Steps(warm);
+      engine_->Steps(warm);  // no cache: in this process (reproducible only in a fresh one)
       result_.warmup_steps += warm;
     }
     if (store_) {
-      // Save, then start from the file like every later episode will (a continuation after
-      // saveState is not bit-identical to a loadState of it).
-      RDAR_RETURN_IF_ERROR(Save(state));
+      // Start from the file like every later episode will (a continuation after saveState is
+      // not bit-identical to a loadState of it).
       RDAR_RETURN_IF_ERROR(engine_->Load(seed));
       engine_->LoadState(store_->PathOf(state));
     }
@@ -124,11 +138,10 @@ Result<std::string> WarmStart::EnsureCheckpoint(const std::string& scenario, uin
   if (have == target) return store_->PathOf(name(target));  // another process computed it while we waited
   *computed = true;
   if (have < 0) {
+    // From a fresh load: in a fresh process, so the chain does not depend on what this one ran.
     log::Debug("sim: warm-up chain {} of '{}': first checkpoint ({} steps)", chain, scenario, base_steps);
-    RDAR_RETURN_IF_ERROR(engine_->Load(chain));
-    engine_->Steps(base_steps);
+    RDAR_RETURN_IF_ERROR(SaveFresh(name(0), chain, base_steps));
     result_.warmup_steps += base_steps;
-    RDAR_RETURN_IF_ERROR(Save(name(0)));
     have = 0;
   }
   for (int c = have + 1; c <= target; ++c) {

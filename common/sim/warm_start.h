@@ -30,6 +30,12 @@ class WarmupEngine {
   virtual void Steps(int n) = 0;
   // Saves the simulation state into `file`.
   virtual void SaveState(const std::string& file) = 0;
+  // Writes into `file` the state after `n` steps from a fresh load with SUMO --seed `seed`,
+  // computed where nothing simulated before can leave a trace (SumoSimulator: a new `sumo`
+  // process). A warm-up from a fresh load inside a process that has simulated before is not
+  // reproducible (measured: the same chain's traffic differed with what the process ran first);
+  // one from a loaded state file is. Leaves the engine's own simulation as it was.
+  virtual Status FreshState(uint64_t seed, int n, const std::string& file) = 0;
 };
 
 struct WarmStartResult {
@@ -46,8 +52,8 @@ inline uint64_t WarmupChainOf(uint64_t seed, const SumoOptions& sumo) {
 
 // Name of the cache file of the state after `warm_steps` of warm-up of `scenario` (`tag` "s": per
 // episode seed, "c": per checkpoint chain, "lock": a chain's claim): <scenario file name>_<tag>
-// <seed>_<hash>.xml, the hash over the scenario's path and its files' newest mtime, the options
-// that change the state, and the format version. Stable across processes and builds.
+// <seed>_<hash>.xml, the hash over the scenario's content (ScenarioContentHash), the options
+// that change the state, and the format version. Stable across processes, builds and copies.
 std::string StateName(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps, const SimOptions& opt,
                       const SumoOptions& sumo);
 
@@ -69,6 +75,8 @@ class WarmStart {
   int BaseSteps() const { return static_cast<int>(opt_.warmup_s / opt_.step_s); }
   int CheckpointEvery() const;
   Status Save(const std::string& name);
+  // Publishes state `name` as engine_->FreshState(seed, n).
+  Status SaveFresh(const std::string& name, uint64_t seed, int n);
   // The seed's own warm-up state (cached per seed when there is a store).
   Status StartFromSeedState(const std::string& scenario, uint64_t seed, int warm);
   // Leaves the simulation `warm` steps into chain `seed % warmup_chains`, loaded from the newest

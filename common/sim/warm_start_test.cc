@@ -46,9 +46,16 @@ class FakeEngine final : public WarmupEngine {
     steps += n;
   }
   void SaveState(const std::string& file) override { (*files_)[file] = state; }
+  // What Load(seed) + Steps(n) + SaveState would write, without touching this engine's state.
+  Status FreshState(uint64_t seed, int n, const std::string& file) override {
+    (*files_)[file] = "load(" + std::to_string(seed) + ")+" + std::to_string(n);
+    ++fresh;
+    steps += n;
+    return Status::Ok();
+  }
 
   std::string state;
-  int loads = 0, steps = 0;
+  int loads = 0, steps = 0, fresh = 0;
 
  private:
   Files* files_;
@@ -211,7 +218,8 @@ TEST_F(WarmStartTest, StartsOnCheckpointsLoadTheEpisodeSeedAndWriteNoSeedState) 
   EXPECT_FALSE(first.from_cache);
   EXPECT_EQ(first.warmup_steps, 700);
   EXPECT_EQ(engine->state, "load(0)+600+50+50");
-  EXPECT_EQ(engine->loads, 4) << "3 checkpoint loads, then the episode's seed again";
+  EXPECT_EQ(engine->loads, 3) << "2 checkpoint loads, then the episode's seed again";
+  EXPECT_EQ(engine->fresh, 1) << "the chain's first checkpoint, from a fresh load, in a fresh process";
   const WarmStartResult later = Start(9, 749, &store);  // the same checkpoint
   EXPECT_TRUE(later.from_cache);
   EXPECT_EQ(later.warmup_steps, 0);
@@ -223,7 +231,7 @@ TEST_F(WarmStartTest, StartsOnCheckpointsLoadTheEpisodeSeedAndWriteNoSeedState) 
 TEST(StateName, IsStableAndNamesScenarioTagAndSeed) {
   // The name existing caches hold (a change silently recomputes every cached state): no scenario
   // files, so no content enters it.
-  EXPECT_EQ(StateName("/nonexistent/town_7", "s", 5, 700, SimOptions{}, SumoOptions{}), "town_7_s5_b09316b9f3d3c801.xml");
+  EXPECT_EQ(StateName("/nonexistent/town_7", "s", 5, 700, SimOptions{}, SumoOptions{}), "town_7_s5_f2717ea700a840cc.xml");
   const fs::path dir = fs::temp_directory_path() / ("wtest_state_name_" + std::to_string(::getpid()));
   fs::create_directories(dir / "town_3");
   std::ofstream(dir / "town_3" / "net.net.xml") << "<net/>";
