@@ -19,6 +19,7 @@
 #include <fstream>
 #include <thread>
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include "common/testing/testing.h"
@@ -112,7 +113,12 @@ TEST(SecurityCapture, LoopbackAndSharedMemoryCarryNoPlaintextWithSecurity) {
     const std::string tag = secure ? "secure" : "plain";
     const std::string marker = "PLAINTEXT_MARKER_" + tag + "_" + std::to_string(getpid());
     const std::string pcap = s.ex.run_dir + "/" + tag + ".pcap";
-    testing::ChildProcess dump({tcpdump, "-i", "lo", "-U", "-n", "-s", "0", "-w", pcap, "udp"}, s.ex.run_dir + "/tcpdump_" + tag + ".log");
+    // Only this experiment's DDS ports (RTPS: 7400 + 250 × domain, 250 ports per domain) and the
+    // canary's: the parallel test suite's other DDS traffic on loopback once made a 4.6 GB capture
+    // in two minutes, which the canary polling then re-read until the test timed out.
+    const int base_port = 7400 + 250 * s.ex.domain_id;
+    const std::string filter = fmt::format("udp and (portrange {}-{} or port 9)", base_port, base_port + 249);
+    testing::ChildProcess dump({tcpdump, "-i", "lo", "-U", "-n", "-s", "0", "-w", pcap, filter}, s.ex.run_dir + "/tcpdump_" + tag + ".log");
     const bool listening = testing::WaitFor(
         [&] { return testing::ReadFile(dump.log_path()).find("listening on") != std::string::npos || !dump.Running(); }, 10);
     if (!listening || !dump.Running()) GTEST_SKIP() << "tcpdump cannot capture here: " << dump.ReadLog();
