@@ -497,11 +497,10 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
       pos = fmt::format("{}", std::clamp(req.ego_depart_pos_m, std::min(opt_.ego.length_m, len0), std::max(len0 - 0.5, 0.0)));
     const std::string rid = fmt::format("rdar_ego_route_{}", route_counter_++);
     libsumo::Route::add(rid, edges);
+    // The policy ego's SUMO settings (speed factor, no lane changes, no speed checks) are applied
+    // only once it is on the road: set before, the speed factor changed where SUMO's "free" spot
+    // put it, so the log run (SUMO drives) and the policy runs of one pair started apart.
     libsumo::Vehicle::add(kEgo, rid, kEgoType, "now", std::to_string(depart_lane), pos, "max");
-    if (mode_ == EgoMode::kPolicy) {
-      libsumo::Vehicle::setSpeedFactor(kEgo, 2.0);
-      libsumo::Vehicle::setLaneChangeMode(kEgo, 0);
-    }
     // A scripted route has one possible start: leave the ego pending (SUMO retries the insertion
     // every step) for a few steps per attempt, so a passing platoon or a light cycle can clear it.
     const int wait_steps = req.ego_route.empty() ? 1 : 5;
@@ -530,10 +529,6 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
       libsumo::Vehicle::remove(kEgo);
       libsumo::Simulation::step();  // frees the id
       libsumo::Vehicle::add(kEgo, rid, kEgoType, "now", std::to_string(depart_lane), "base", "max");
-      if (mode_ == EgoMode::kPolicy) {
-        libsumo::Vehicle::setSpeedFactor(kEgo, 2.0);
-        libsumo::Vehicle::setLaneChangeMode(kEgo, 0);
-      }
       libsumo::Simulation::step();
       const auto again = libsumo::Vehicle::getIDList();
       if (std::find(again.begin(), again.end(), kEgo) == again.end()) {
@@ -542,7 +537,11 @@ Status SumoSimulator::InsertEgo(const EpisodeRequest& req, std::mt19937_64& rng)
         continue;
       }
     }
-    if (mode_ == EgoMode::kPolicy) libsumo::Vehicle::setSpeedMode(kEgo, 0);
+    if (mode_ == EgoMode::kPolicy) {
+      libsumo::Vehicle::setSpeedFactor(kEgo, 2.0);
+      libsumo::Vehicle::setLaneChangeMode(kEgo, 0);
+      libsumo::Vehicle::setSpeedMode(kEgo, 0);
+    }
     ego_route_edges_ = edges;
     ego_lanes_seen_.clear();
     ego_back_refreshes_ = 0;
