@@ -106,6 +106,18 @@ TEST(DrivingReport, IntervalsAndSummary) {
   EXPECT_EQ(m.collision.hits, 1);
   EXPECT_EQ(m.progress_ratio.n, 3);
   EXPECT_NEAR(m.progress_ratio.mean, 1.0, 1e-12);
+  // A log cut short by its own collision (10 m, then the episode ended) is no reference.
+  EvalEpisode cut;
+  cut.summary.progress_m = 230;
+  cut.log_progress_m = 10;
+  cut.log_ran_out = false;
+  eps.push_back(cut);
+  EXPECT_EQ(Summarize(eps).progress_ratio.n, 3);
+  sim::EpisodeSummary s;
+  s.done_reason = "collision";
+  EXPECT_FALSE(RanOut(s));
+  s.done_reason = "route_end";
+  EXPECT_TRUE(RanOut(s));
 }
 
 TEST(DrivingTrain, BrakeWeightAndMaskRelabelOptionsAreValidated) {

@@ -130,7 +130,7 @@ ConditionMetrics Summarize(const std::vector<EvalEpisode>& eps, double min_log_p
     stop += e.summary.stop_line;
     comfort.push_back(e.summary.comfort_mean);
     prog.push_back(e.summary.progress_m);
-    if (e.log_progress_m >= min_log_progress_m) ratio.push_back(e.summary.progress_m / e.log_progress_m);
+    if (e.log_ran_out && e.log_progress_m >= min_log_progress_m) ratio.push_back(e.summary.progress_m / e.log_progress_m);
   }
   const int n = m.episodes;
   m.collision = WilsonRate(c, n);

@@ -75,14 +75,20 @@ struct EvalEpisode {
   sim::EpisodeSummary summary;
   double log_progress_m = 0;
   double mean_agents = 0;
+  // Whether the log episode ran its course (time limit or route end): one that its own collision
+  // or off-road cut short has no reference progress for the rest of the time.
+  bool log_ran_out = true;
 };
+// Whether an episode ended by time or at its route's end, not by an event.
+inline bool RanOut(const sim::EpisodeSummary& s) { return s.done_reason == "time_limit" || s.done_reason == "route_end"; }
 
 struct ConditionMetrics {
   Rate collision, off_road, red_light, stop_line;
   MeanCi comfort, progress_ratio, progress_m;
   int episodes = 0;
 };
-// Progress ratio is averaged over episodes whose log progressed at least min_log_progress_m.
+// Progress ratio is averaged over episodes whose log ran its course and progressed at least
+// min_log_progress_m (a log that collided after 10 m is no reference for a 30 s episode).
 ConditionMetrics Summarize(const std::vector<EvalEpisode>& episodes, double min_log_progress_m = 5.0);
 
 }  // namespace rdar::driving

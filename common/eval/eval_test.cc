@@ -462,6 +462,7 @@ TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
     log.scenario = "town";
     log.seed = s;
     log.progress_m = 100;
+    log.done_reason = "time_limit";
     recs.push_back(log);
     EpisodeRecord r;
     r.method = "closest";
@@ -489,6 +490,17 @@ TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
   EXPECT_NEAR(m.comfort.value, 0.65, 1e-12);
   EXPECT_NEAR(m.progress_ratio.value, 0.65, 1e-12);
   EXPECT_EQ(m.progress_n, 4);
+  // A log run that its own collision ended after 8 m is no reference for the method's 60 m.
+  for (EpisodeRecord& r : recs)
+    if (r.method == kLogMethod && r.seed == 1) {
+      r.progress_m = 8;
+      r.collision = true;
+      r.done_reason = "collision";
+    }
+  const MethodStats cut = Aggregate(recs)[0];
+  EXPECT_EQ(cut.progress_n, 3);
+  EXPECT_EQ(cut.progress_missing, 1);
+  EXPECT_NEAR(cut.progress_ratio.value, (0.5 + 0.7 + 0.8) / 3, 1e-12);
 }
 
 // The paired comparison from a hand-made episodes file: 14 pairs; RDAR collides alone on 10, no

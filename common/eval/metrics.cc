@@ -43,7 +43,10 @@ Interval MeanInterval(const std::vector<double>& v) {
 std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, const AggregateOptions& options) {
   std::map<std::pair<std::string, uint64_t>, double> log_progress;
   for (const EpisodeRecord& r : records)
-    if (r.method == kLogMethod && !r.failed()) log_progress[{r.scenario, r.seed}] = r.progress_m;
+    // The log's progress is the reference only when it ran its course: a log that its own
+    // collision or off-road ended after a few metres says nothing about the rest of the episode.
+    if (r.method == kLogMethod && !r.failed() && (r.done_reason == "time_limit" || r.done_reason == "route_end"))
+      log_progress[{r.scenario, r.seed}] = r.progress_m;
   // k order: kAllAgents after every finite k.
   auto korder = [](int k) { return k == kAllAgents ? std::numeric_limits<int>::max() : k; };
   std::map<std::pair<std::string, int>, std::vector<const EpisodeRecord*>> groups;

@@ -37,7 +37,7 @@ struct MethodStats {
   Interval comfort;        // 0..1
   Interval progress_ratio; // progress / log progress
   int progress_n = 0;      // episodes with a usable log reference
-  int progress_missing = 0;  // episodes whose log run is missing or made < min_log_progress_m
+  int progress_missing = 0;  // episodes whose log run is missing, made < min_log_progress_m, or was ended by its own collision / off-road
   double mean_present = 0;
   double score_ms_per_step = 0;  // mean scorer time per step, ms
 };
