@@ -60,6 +60,11 @@ class SumoSimulator final : public Simulator {
   double last_sumo_step_s() const { return last_sumo_step_s_; }
   // Changes the warm-start cache folder for the following Resets ("" disables it).
   void SetStateCacheDir(std::string dir) { sumo_.state_cache_dir = std::move(dir); }
+  // Changes SimOptions::warmup_s / start_jitter_s (s) for the following Resets.
+  void SetWarmup(double warmup_s, double start_jitter_s) {
+    opt_.warmup_s = warmup_s;
+    opt_.start_jitter_s = start_jitter_s;
+  }
   // Changes SumoOptions::warmup_checkpoint_s / warmup_chains for the following Resets.
   void SetWarmupCheckpoints(double interval_s, int chains) {
     sumo_.warmup_checkpoint_s = interval_s;

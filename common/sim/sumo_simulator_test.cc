@@ -969,6 +969,41 @@ struct ExtraDemandOff {
   ~ExtraDemandOff() { Sim()->SetExtraDemand(0, 0); }
 };
 
+// The log run (SUMO drives) and the policy runs of one pair start from the same spot at the same
+// time: progress relative to the log compares the two. (The policy ego's speed factor, set before
+// its insertion step, used to move SUMO's "free" spot: 3 of 20 real-city pairs started 5 m apart.)
+TEST(SumoSimulator, LogAndPolicyRunsOfAPairStartAlike) {
+  // ingolstadt7 with a car every second more and the real-city check's warm-up
+  // (configs/drive_report_city.yaml): seeds 1005 and 1007 started 5.2 m apart there.
+  const std::string ingolstadt = std::string(RDAR_SHARED_DIR) + "/scenarios/ingolstadt7/ingolstadt7.sumocfg";
+  if (!fs::exists(ingolstadt)) GTEST_SKIP() << "SKIP: " << ingolstadt << " not found (the shared scenarios folder is absent)";
+  const std::string cache = std::string(RDAR_BINARY_DIR) + "/test_pair_start_" + std::to_string(::getpid());
+  fs::remove_all(cache);
+  Sim()->SetStateCacheDir(cache);
+  Sim()->SetWarmupCheckpoints(10.0, 1);
+  Sim()->SetCityDemand(1.0, 0, false);
+  Sim()->SetWarmup(120, 300);
+  int compared = 0;
+  for (uint64_t seed : {1005, 1007, 1000}) {
+    auto log = Sim()->Reset({ingolstadt, seed, EgoMode::kLog, {}, -1, 5});
+    ASSERT_TRUE(log.ok()) << log.status();
+    const double t = log->sim_time;
+    const Vec2 front = log->ego.front;
+    auto pol = Sim()->Reset({ingolstadt, seed, EgoMode::kPolicy, {}, -1, 5});
+    ASSERT_TRUE(pol.ok()) << pol.status();
+    EXPECT_EQ(pol->sim_time, t) << "seed " << seed;
+    EXPECT_LT((pol->ego.front - front).norm(), 1e-6) << "seed " << seed << ": log at (" << front.x << ", " << front.y << "), policy at ("
+                                                     << pol->ego.front.x << ", " << pol->ego.front.y << ")";
+    ++compared;
+  }
+  EXPECT_EQ(compared, 3);
+  Sim()->SetWarmup(TestOptions().warmup_s, TestOptions().start_jitter_s);
+  Sim()->SetCityDemand(0, 0, false);
+  Sim()->SetWarmupCheckpoints(0, 1);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(cache);
+}
+
 TEST(SumoSimulator, ExtraCyclistsOnAUserScenario) {
   const std::string ingolstadt = std::string(RDAR_SHARED_DIR) + "/scenarios/ingolstadt7/ingolstadt7.sumocfg";
   if (!fs::exists(ingolstadt)) GTEST_SKIP() << ingolstadt << " not found (the shared scenarios folder is absent)";
