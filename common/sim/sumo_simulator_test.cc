@@ -971,7 +971,7 @@ struct ExtraDemandOff {
 
 // The log run (SUMO drives) and the policy runs of one pair start from the same spot at the same
 // time: progress relative to the log compares the two. (The policy ego's speed factor, set before
-// its insertion step, used to move SUMO's "free" spot: 3 of 20 real-city pairs started 5 m apart.)
+// its insertion step, used to move SUMO's "free" spot: 2 of the first 20 real-city pairs started 5 m apart.)
 TEST(SumoSimulator, LogAndPolicyRunsOfAPairStartAlike) {
   // ingolstadt7 with a car every second more and the real-city check's warm-up
   // (configs/drive_report_city.yaml): seeds 1005 and 1007 started 5.2 m apart there.
