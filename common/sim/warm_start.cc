@@ -51,12 +51,15 @@ Status WarmStart::Save(const std::string& name) {
 
 Status WarmStart::SaveFresh(const std::string& name, uint64_t seed, int n) {
   Status fresh;
-  Status published = store_->Publish(name, [&](const std::string& tmp) {
-    fresh = engine_->FreshState(seed, n, tmp);
-    if (!fresh.ok()) throw std::runtime_error(fresh.ToString());  // Publish then leaves no file
-  });
-  if (!fresh.ok()) return fresh;
-  return published;
+  try {
+    return store_->Publish(name, [&](const std::string& tmp) {
+      fresh = engine_->FreshState(seed, n, tmp);
+      if (!fresh.ok()) throw std::runtime_error(fresh.ToString());  // so that Publish leaves no file
+    });
+  } catch (const std::exception&) {
+    if (!fresh.ok()) return fresh;  // the program's error, as it said it
+    throw;
+  }
 }
 
 Result<WarmStartResult> WarmStart::Run(const std::string& scenario, uint64_t seed, int warm) {

@@ -48,6 +48,7 @@ class FakeEngine final : public WarmupEngine {
   void SaveState(const std::string& file) override { (*files_)[file] = state; }
   // What Load(seed) + Steps(n) + SaveState would write, without touching this engine's state.
   Status FreshState(uint64_t seed, int n, const std::string& file) override {
+    if (!fresh_error.ok()) return fresh_error;
     (*files_)[file] = "load(" + std::to_string(seed) + ")+" + std::to_string(n);
     ++fresh;
     steps += n;
@@ -56,6 +57,7 @@ class FakeEngine final : public WarmupEngine {
 
   std::string state;
   int loads = 0, steps = 0, fresh = 0;
+  Status fresh_error;  // what FreshState returns instead of a state, when not ok
 
  private:
   Files* files_;
@@ -186,6 +188,23 @@ TEST_F(WarmStartTest, AStateThatCannotBeLoadedIsReplacedByAFreshWarmup) {
   EXPECT_EQ(engine->state, "load(5)+700");
   EXPECT_EQ(files.at(store.PathOf(SeedState(5, 700))), "load(5)+700");
   EXPECT_TRUE(Start(5, 700, &store).from_cache);
+}
+
+// A warm-up in a fresh process that fails (the sumo program missing or refusing the scenario) is
+// the start's error, as the engine said it, and publishes nothing.
+TEST_F(WarmStartTest, AFailedFreshWarmupIsTheErrorAndPublishesNothing) {
+  engine = std::make_unique<FakeEngine>(&files);
+  engine->fresh_error = Status::Internal("warm-up of scenario 'x' in a fresh sumo process failed (exit status 1)");
+  auto r = WarmStart(opt, sumo, &store, engine.get()).Run(scenario, 3, 700);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().ToString(), engine->fresh_error.ToString());
+  EXPECT_TRUE(store.published.empty());
+  EXPECT_TRUE(files.empty());
+  sumo.warmup_checkpoint_s = 10;  // a chain's first checkpoint too
+  auto c = WarmStart(opt, sumo, &store, engine.get()).Run(scenario, 3, 700);
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.status().ToString(), engine->fresh_error.ToString());
+  EXPECT_TRUE(files.empty());
 }
 
 TEST_F(WarmStartTest, CheckpointsAreComputedOnceAndSharedByTheSeedsOfAChain) {
