@@ -23,6 +23,9 @@
 #include "common/sim/scenario_gen.h"
 #include "common/sim/sumo_leaks.h"
 
+// EpisodeRequest{scenario, seed, ...} leaves the trailing fields at their defaults on purpose.
+#pragma GCC diagnostic ignored "-Wmissing-field-initializers"
+
 namespace rdar::sim {
 namespace {
 namespace fs = std::filesystem;
@@ -484,7 +487,9 @@ TEST(SumoSimulator, RandomEgoRoutesNeedNoLaneChange) {
   o.shapes = {"grid"};
   o.density = 0.65;
   const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_scenarios/grid_d65_s7";
-  if (!fs::exists(dir + "/scenario.sumocfg")) ASSERT_TRUE(GenerateTown(o, 7, dir).ok());
+  if (!fs::exists(dir + "/scenario.sumocfg")) {
+    ASSERT_TRUE(GenerateTown(o, 7, dir).ok());
+  }
   const std::string cache = std::string(RDAR_BINARY_DIR) + "/test_lane_chain_" + std::to_string(::getpid());
   fs::remove_all(cache);
   Sim()->SetStateCacheDir(cache);
@@ -808,12 +813,6 @@ TEST(SumoSimulator, RealNetworks) {
 // ---- Off-road on real networks -------------------------------------------------------------------
 
 const std::string kDrtOsm = "/usr/share/sumo/tools/game/DRT/osm.net.xml";
-
-std::vector<Vec2> ToPoints(const libsumo::TraCIPositionVector& v) {
-  std::vector<Vec2> out;
-  for (const auto& p : v.value) out.emplace_back(p.x, p.y);
-  return out;
-}
 
 // Brute force over the whole loaded network, independent of StaticMap and its grid: whether p is
 // within half the width (+ tolerance) of a lane passenger cars may use (internal lanes included)
@@ -1252,8 +1251,8 @@ TEST(SumoSimulator, EgoOnInternalLanesAfterShortLanesKeepsSumoConsistent) {
   ASSERT_TRUE(r.ok()) << r.status();
   StepResult s = *r;
   std::vector<std::string> behind;
-  for (const std::string& e : {"a77bc", "a77cd", "a53cd"})
-    for (int i = 0; i < libsumo::Edge::getLaneNumber(e); ++i) behind.push_back(e + "_" + std::to_string(i));
+  for (const char* e : {"a77bc", "a77cd", "a53cd"})
+    for (int i = 0; i < libsumo::Edge::getLaneNumber(e); ++i) behind.push_back(std::string(e) + "_" + std::to_string(i));
   std::set<std::string> internal_lanes;
   while (!s.done) {
     auto n = Sim()->Step(*Sim()->ExpertAction());
