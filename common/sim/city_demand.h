@@ -1,5 +1,5 @@
 // City traffic for any network: sidewalks and crossings guessed by netconvert where a network has
-// none (cached per network file and mtime), and counting the trips of generated demand. Used by
+// none (cached per network file content), and counting the trips of generated demand. Used by
 // SumoSimulator's extra demand (SumoOptions::extra_*, the kinds in kExtraUserKinds); plain functions over files, safe to call from several processes sharing
 // the cache folder (temporary name + rename).
 #pragma once
@@ -18,7 +18,7 @@ bool NetHasPedestrianWays(const std::string& net_xml);
 bool NetFileHasPedestrianWays(const std::string& net_file);
 
 // `net` with sidewalks (netconvert --sidewalks.guess, --crossings.guess, --walkingareas) written
-// once into `cache_dir` as <stem>_sw_<hash>.net.xml, keyed by the net's absolute path and mtime;
+// once into `cache_dir` as <stem>_sw_<hash>.net.xml, keyed by the net's content (FileContentHash);
 // a net that already has pedestrian ways is returned unchanged. FailedPrecondition-like
 // InvalidArgument, naming the net and why, when netconvert fails (e.g. a broken net file) or adds
 // no sidewalk.

@@ -57,7 +57,7 @@ struct SumoOptions {
   // lane that allows them — car lanes included) / extra_ped_period_s (pedestrians, only when the net
   // has lanes explicitly allowing pedestrians or crossings/walking areas; else skipped with a log
   // line) seconds over the whole network, departing in [begin, begin + extra_demand_duration_s)
-  // (begin: the .sumocfg's <begin>, else 0). Generated once per (net file and its mtime, episode
+  // (begin: the .sumocfg's <begin>, else 0). Generated once per (net file content, episode
   // seed, periods, begin, duration) into extra_demand_dir (temporary name + rename; shareable by
   // processes) and loaded as extra route files. Deterministic per seed.
   double extra_bike_period_s = 0;       // s between extra bicycle departures (0 = off)
@@ -78,7 +78,7 @@ struct SumoOptions {
   // Whether any extra road users are asked for (a period or a density of any kind).
   bool HasExtraUsers() const;
   // Sidewalks, crossings and walking areas guessed by netconvert for a net that has none
-  // (city_demand.h NetWithSidewalks; cached in <extra_demand_dir>/nets per net file and mtime) and
+  // (city_demand.h NetWithSidewalks; cached in <extra_demand_dir>/nets per net file content) and
   // loaded instead of the scenario's net. Extra pedestrians on a net without pedestrian ways are an
   // error unless this is set; a net netconvert cannot rewrite or give sidewalks is an error naming
   // the net.
