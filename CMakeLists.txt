@@ -18,7 +18,7 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 # -O2 with native-independent flags: CI machines are of one kind, but binaries may be copied.
 set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
-add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers)  # Options{a, b} leaves the rest at their defaults on purpose
 
 # Eigen is 2-3x faster with AVX2+FMA than with the SSE2 baseline. Enabled when the build machine
 # runs them (binaries are then for machines of that kind; -DRDAR_SIMD=OFF for portable ones).

@@ -205,7 +205,7 @@ TEST(Scorers, NoFilterShowsEveryAgentAndRandomIsSeededPerEpisode) {
   ASSERT_TRUE(r2.Score({&sc}, &b).ok());
   for (int i = 0; i < spec.max_agents; ++i) {
     EXPECT_EQ(std::isnan(a[0][i]), sc.agent_mask[i] == 0);
-    if (sc.agent_mask[i]) EXPECT_EQ(a[0][i], b[0][i]);
+    if (sc.agent_mask[i]) { EXPECT_EQ(a[0][i], b[0][i]); }
   }
   r2.BeginEpisode(12);
   ASSERT_TRUE(r2.Score({&sc}, &c).ok());
@@ -242,7 +242,7 @@ TEST(Scorers, AttributionIsZeroForIgnoredAgentsAndHighForTheLeader) {
   std::vector<SlotScores> out1;
   ASSERT_TRUE(one.Score({&sc}, &out1).ok());
   for (int i = 0; i < spec.max_agents; ++i)
-    if (sc.agent_mask[i]) EXPECT_EQ(out1[0][i], out[0][i]);
+    if (sc.agent_mask[i]) { EXPECT_EQ(out1[0][i], out[0][i]); }
   // Two leaders: leaving either out changes nothing (the other still brakes): both score 0.
   const scene::Scene two = MakeScene(spec, {{15, 0.3}, {25, -0.5}});
   ASSERT_TRUE(attr.Score({&two}, &out).ok());
@@ -284,7 +284,7 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
   ASSERT_TRUE(r.Score({&sc}, &a).ok());
   for (int i = 0; i < spec.max_agents; ++i) {
     EXPECT_EQ(std::isnan(a[0][i]), sc.agent_mask[i] == 0);
-    if (sc.agent_mask[i]) EXPECT_TRUE(std::isfinite(a[0][i]));
+    if (sc.agent_mask[i]) { EXPECT_TRUE(std::isfinite(a[0][i])); }
   }
   EXPECT_GT(r.FlopsPerScene(3), 0);
   // A snapshot file with other weights changes the scores; the same weights in a second scorer agree.
@@ -309,7 +309,7 @@ TEST(Scorers, RdarScoresPresentSlotsAndLoadsWeightFiles) {
     std::vector<SlotScores> c;
     ASSERT_TRUE(r2.value()->Score({&sc}, &c).ok());
     for (int i = 0; i < spec.max_agents; ++i)
-      if (sc.agent_mask[i]) EXPECT_FLOAT_EQ(static_cast<float>(b[0][i]), static_cast<float>(c[0][i])) << mo2.weights;
+      if (sc.agent_mask[i]) { EXPECT_FLOAT_EQ(static_cast<float>(b[0][i]), static_cast<float>(c[0][i])) << mo2.weights; }
   };
   m.weights = dir + "/params.bin";
   expect_scores_like_b(m);
@@ -355,7 +355,7 @@ TEST(MethodRegistry, EveryKindBuildsItsScorerAndUnknownKindsAreNamed) {
     auto s = MakeScorer(m, spec, policy);
     ASSERT_TRUE(s.ok()) << info.kind << ": " << s.status();
     EXPECT_EQ(s.value()->shows_all(), !info.sweeps_k) << info.kind;
-    if (!info.learned) EXPECT_EQ(s.value()->name(), info.kind);
+    if (!info.learned) { EXPECT_EQ(s.value()->name(), info.kind); }
   }
   EXPECT_EQ(FindMethod("nope"), nullptr);
   MethodOptions bad;
@@ -755,13 +755,13 @@ TEST(TinyEvaluation, FakeSimulatorGivesAWellFormedReport) {
     ASSERT_TRUE(r.ok()) << j.Key(o.value()) << ": " << r.status();
     EXPECT_EQ(r->Key(), j.Key(o.value()));
     EXPECT_GT(r->steps, 0);
-    if (j.kind == Job::kPolicy && o->methods[j.method].kind != "no_filter") EXPECT_LE(r->mean_visible, j.k + 1e-9);
+    if (j.kind == Job::kPolicy && o->methods[j.method].kind != "no_filter") { EXPECT_LE(r->mean_visible, j.k + 1e-9); }
     recs.push_back(r.value());
   }
   // Scorer use is visible in the records: no filter shows every agent, k = 1 shows one.
   for (const EpisodeRecord& r : recs) {
-    if (r.method == "no_filter") EXPECT_NEAR(r.mean_visible, r.mean_present, 1e-9);
-    if (r.k == 1) EXPECT_LE(r.mean_visible, 1.0);
+    if (r.method == "no_filter") { EXPECT_NEAR(r.mean_visible, r.mean_present, 1e-9); }
+    if (r.k == 1) { EXPECT_LE(r.mean_visible, 1.0); }
   }
   ReportInputs in;
   in.stats = Aggregate(recs);
@@ -1023,7 +1023,7 @@ TEST(Command, KilledRunResumesToTheSameResults) {
   ASSERT_GT(ta.size(), 1u);
   for (size_t i = 0; i < ta.size(); ++i)
     for (size_t c = 0; c < ta[i].size(); ++c)
-      if (ta[0][c] != "score_ms_per_step" && ta[0][c] != "complexity") EXPECT_EQ(ta[i][c], tb[i][c]) << i << "," << ta[0][c];
+      if (ta[0][c] != "score_ms_per_step" && ta[0][c] != "complexity") { EXPECT_EQ(ta[i][c], tb[i][c]) << i << "," << ta[0][c]; }
   EXPECT_TRUE(fs::exists(a + "/report/metrics_vs_k.png"));
   EXPECT_TRUE(fs::exists(a + "/report/complexity.png"));
   EXPECT_TRUE(fs::exists(a + "/report/pictures/frame_000.png"));

@@ -23,9 +23,6 @@
 #include "common/sim/scenario_gen.h"
 #include "common/sim/sumo_leaks.h"
 
-// EpisodeRequest{scenario, seed, ...} leaves the trailing fields at their defaults on purpose.
-#pragma GCC diagnostic ignored "-Wmissing-field-initializers"
-
 namespace rdar::sim {
 namespace {
 namespace fs = std::filesystem;

@@ -282,7 +282,7 @@ TEST(EvaluatorCore, RefusedSnapshotsAreCountedAndTheWeightsInUseStay) {
   EXPECT_EQ(f.sink.counts["refused"], 2);
   EXPECT_TRUE(f.sink.reports.empty());
   for (const Line& l : f.Results())
-    if (l.method != "log") EXPECT_EQ(l.version, 5u);
+    if (l.method != "log") { EXPECT_EQ(l.version, 5u); }
 }
 
 TEST(EvaluatorCore, CreateRefusesAnEmptyListAndAnUnwritableResultsFile) {

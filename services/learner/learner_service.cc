@@ -158,6 +158,14 @@ class LearnerService final : public service::Service {
         }
       }
       (void)any;
+      if (unheard_ && submit_->matched() > 0) {
+        // The last version went out before the param server's reader matched (a slow, e.g.
+        // secure, discovery: VOLATILE samples written to no reader are lost). Without it the
+        // param server has no weights, actors wait for them and send no trajectories, and the
+        // learner never makes another version: send it again now that someone listens.
+        log::Info("param server matched after v{} was submitted to no reader: submitting it again", learner_->version());
+        RDAR_RETURN_IF_ERROR(Publish());
+      }
       if (learner_->queued() >= static_cast<size_t>(learner_->options().batch_size)) {
         auto update_timed = budget_.Time("update");
         auto up = learner_->Update();
@@ -224,6 +232,7 @@ class LearnerService final : public service::Service {
     s.producer = name_;
     s.created_unix_ns = SystemClock::Get().UnixNanos();
     transport::SnapshotToMsg(s, &out_);
+    unheard_ = submit_->matched() == 0;
     RDAR_RETURN_IF_ERROR(submit_->Write(out_, 10.0));
     reporter_->Count("snapshots_out", 1);
     reporter_->Count("bytes_out", static_cast<double>(s.params.size() * sizeof(float)));
@@ -253,6 +262,7 @@ class LearnerService final : public service::Service {
   std::unique_ptr<transport::Participant> participant_;
   std::unique_ptr<transport::Reader<msg::TrajectoryPubSubType>> traj_;
   std::unique_ptr<transport::Writer<msg::WeightSnapshotPubSubType>> submit_;
+  bool unheard_ = false;  // the last Publish found no param server reader matched
   std::unique_ptr<service::Reporter> reporter_;
 };
 

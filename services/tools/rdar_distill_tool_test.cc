@@ -85,7 +85,7 @@ TEST(RdarDistillTool, WritesALoadableScorerThatLearnsTheTeacherAndNamesBadFiles)
   scene::SceneSpec small = spec;
   small.max_agents = 64;
   WriteScenes(dir + "/other_layout.rdd", small, 20, 3);
-  for (const std::string bad : {dir + "/missing.rdd", dir + "/other_layout.rdd"}) {
+  for (const std::string& bad : {dir + "/missing.rdd", dir + "/other_layout.rdd"}) {
     testing::ChildProcess q({testing::BinaryPath("rdar_distill"), "--config=" + dir + "/exp.yaml", "--data", bad, "--out=" + dir + "/x.rdarw"},
                             dir + "/bad.log");
     EXPECT_NE(q.Wait(60), 0) << bad;

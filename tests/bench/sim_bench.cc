@@ -83,7 +83,7 @@ int DensityTable(SumoSimulator& sim, int steps, const std::vector<std::string>& 
         scene::Scene s = r->scene;
         for (int i = 0; i < steps; ++i) {
           auto st = sim.Step(Follow(s.ego, s.route, s.route_mask));
-          if (!st.ok() || st->done && st->step < 1) break;
+          if (!st.ok() || (st->done && st->step < 1)) break;
           s = st->scene;
           counts.push_back(s.num_agents());
           step_s += sim.last_sumo_step_s();

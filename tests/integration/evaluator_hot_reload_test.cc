@@ -107,7 +107,7 @@ TEST(EvaluatorHotReload, NewSnapshotIsUsedFromTheNextEpisodeNeverMidEpisode) {
       ++after;
       EXPECT_EQ(r.version, 2u) << "episodes started after v2 arrived must use it";
     }
-    if (r.version == 1) EXPECT_LT(r.start, t_pub + 200'000'000);
+    if (r.version == 1) { EXPECT_LT(r.start, t_pub + 200'000'000); }
   }
   EXPECT_GE(after, 1);
   EXPECT_GE(in_flight, 1) << "v2 was published between episodes; the in-flight case was not exercised";

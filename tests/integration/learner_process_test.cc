@@ -100,4 +100,33 @@ TEST(LearnerProcess, StartsFromInitWeightsRefusesBadOnesAndPrefersItsCheckpoint)
 }
 
 }  // namespace
+// A param server that matches only after the learner submitted its first weights (a slow,
+// e.g. secure, discovery under load: the learner waits 10 s, then submits to no reader) still
+// gets them: the learner submits the version again once a reader matches. Before, the weights
+// were lost, actors waited for them, no trajectory came and the learner never made another
+// version (rogue_test's secure deployment once sat so for 120 s).
+TEST(LearnerProcess, SubmitsItsWeightsAgainWhenTheParamServerMatchesLate) {
+  auto ex = testing::LoopbackExperiment("learnerlate");
+  const std::string dir = ex.run_dir;
+  const std::string config = dir + "/late.yaml";
+  testing::WriteFile(config, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
+                                 "\n  run_dir: " + dir +
+                                 "\nrdar:\n  model: {arch: full_scene, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n");
+  testing::ChildProcess learner({testing::BinaryPath("learner"), "--config=" + config, "--log-level=info"}, dir + "/learner.log");
+  ASSERT_TRUE(testing::WaitFor([&] { return learner.ReadLog().find("submitted v0") != std::string::npos || !learner.Running(); }, 60))
+      << learner.ReadLog();
+  ASSERT_TRUE(learner.Running()) << learner.ReadLog();
+  auto part = transport::Participant::Create(ex, "test").value();
+  auto submitted =
+      part->MakeReader<msg::WeightSnapshotPubSubType>(transport::topics::kWeightsSubmit, transport::profiles::kSubmitReader).value();
+  msg::WeightSnapshot m;
+  bool got = false;
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while (!got && std::chrono::steady_clock::now() < end) got = submitted->Wait(0.2) && submitted->Take(&m);
+  ASSERT_TRUE(got) << "the late param server never got the weights: " << learner.ReadLog();
+  EXPECT_EQ(transport::SnapshotFromMsg(m).version, 0u);
+  EXPECT_NE(learner.ReadLog().find("submitting it again"), std::string::npos) << learner.ReadLog();
+  EXPECT_EQ(learner.Stop(SIGTERM, 30), 0) << learner.ReadLog();
+}
+
 }  // namespace rdar
