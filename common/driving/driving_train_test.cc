@@ -113,11 +113,8 @@ TEST(DrivingReport, IntervalsAndSummary) {
   cut.log_ran_out = false;
   eps.push_back(cut);
   EXPECT_EQ(Summarize(eps).progress_ratio.n, 3);
-  sim::EpisodeSummary s;
-  s.done_reason = "collision";
-  EXPECT_FALSE(RanOut(s));
-  s.done_reason = "route_end";
-  EXPECT_TRUE(RanOut(s));
+  EXPECT_FALSE(sim::RanItsCourse("collision"));
+  EXPECT_TRUE(sim::RanItsCourse("route_end"));
 }
 
 TEST(DrivingTrain, BrakeWeightAndMaskRelabelOptionsAreValidated) {

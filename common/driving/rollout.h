@@ -79,8 +79,6 @@ struct EvalEpisode {
   // or off-road cut short has no reference progress for the rest of the time.
   bool log_ran_out = true;
 };
-// Whether an episode ended by time or at its route's end, not by an event.
-inline bool RanOut(const sim::EpisodeSummary& s) { return s.done_reason == "time_limit" || s.done_reason == "route_end"; }
 
 struct ConditionMetrics {
   Rate collision, off_road, red_light, stop_line;

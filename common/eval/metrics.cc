@@ -45,7 +45,7 @@ std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, co
   for (const EpisodeRecord& r : records)
     // The log's progress is the reference only when it ran its course: a log that its own
     // collision or off-road ended after a few metres says nothing about the rest of the episode.
-    if (r.method == kLogMethod && !r.failed() && (r.done_reason == "time_limit" || r.done_reason == "route_end"))
+    if (r.method == kLogMethod && !r.failed() && sim::RanItsCourse(r.done_reason))
       log_progress[{r.scenario, r.seed}] = r.progress_m;
   // k order: kAllAgents after every finite k.
   auto korder = [](int k) { return k == kAllAgents ? std::numeric_limits<int>::max() : k; };

@@ -1,7 +1,8 @@
 // City traffic for any network: sidewalks and crossings guessed by netconvert where a network has
 // none (cached per network file content), and counting the trips of generated demand. Used by
-// SumoSimulator's extra demand (SumoOptions::extra_*, the kinds in kExtraUserKinds); plain functions over files, safe to call from several processes sharing
-// the cache folder (temporary name + rename).
+// SumoSimulator's extra demand (SumoOptions::extra_*, the kinds in kExtraUserKinds); plain
+// functions over files, safe to call from several processes sharing the cache folder (temporary
+// name + rename).
 #pragma once
 
 #include <string>

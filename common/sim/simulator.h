@@ -72,6 +72,10 @@ struct StepResult {
 };
 
 // Episode metrics accumulated since Reset.
+// Whether an episode ended by time or at its route's end (done_reason "time_limit" / "route_end",
+// EpisodeCore), not by an event of its own (collision, off-road) or an error.
+inline bool RanItsCourse(const std::string& done_reason) { return done_reason == "time_limit" || done_reason == "route_end"; }
+
 struct EpisodeSummary {
   int steps = 0;
   bool collision = false, off_road = false, red_light = false, stop_line = false;

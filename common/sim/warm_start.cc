@@ -5,7 +5,6 @@
 #include <exception>
 #include <filesystem>
 #include <memory>
-#include <sstream>
 
 #include <fmt/format.h>
 
@@ -18,13 +17,18 @@ namespace fs = std::filesystem;
 
 std::string StateName(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps, const SimOptions& opt,
                       const SumoOptions& sumo) {
+  return StateName(scenario, ScenarioContentHash(scenario), tag, seed, warm_steps, opt, sumo);
+}
+
+std::string StateName(const std::string& scenario, uint64_t content_hash, const char* tag, uint64_t seed, int warm_steps,
+                      const SimOptions& opt, const SumoOptions& sumo) {
   std::error_code ec;
   const fs::path sc = fs::absolute(scenario, ec);
   // The scenario by content, not by path or mtime (ScenarioContentHash): a copied, checked-out or
   // moved scenario keeps its states, an edited file (a route file a .sumocfg names included) gets
   // new ones. "v4": warm-ups from a fresh load run in a fresh process (WarmupEngine::FreshState);
   // "v3" states were content-keyed but computed in-process, "v2" keyed by path and mtime.
-  std::string key = fmt::format("v4|{:016x}|{}|{}|{}|{}|{}", ScenarioContentHash(scenario), seed, opt.step_s, warm_steps,
+  std::string key = fmt::format("v4|{:016x}|{}|{}|{}|{}|{}", content_hash, seed, opt.step_s, warm_steps,
                                 sumo.time_to_teleport_s, sumo.quiet);
   // Episode states from checkpoint chains are other states than full warm-ups of the same seed.
   if (sumo.warmup_checkpoint_s > 0)
@@ -64,6 +68,7 @@ Status WarmStart::SaveFresh(const std::string& name, uint64_t seed, int n) {
 
 Result<WarmStartResult> WarmStart::Run(const std::string& scenario, uint64_t seed, int warm) {
   result_ = {};
+  content_ = ScenarioContentHash(scenario);
   if (sumo_.start_on_checkpoints && sumo_.warmup_checkpoint_s > 0 && store_) {
     // The episode starts on its chain's newest checkpoint at or before its warm-up time:
     // load (episode seed) + loadState of that file, no per-seed steps or state file.

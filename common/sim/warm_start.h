@@ -56,6 +56,9 @@ inline uint64_t WarmupChainOf(uint64_t seed, const SumoOptions& sumo) {
 // that change the state, and the format version. Stable across processes, builds and copies.
 std::string StateName(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps, const SimOptions& opt,
                       const SumoOptions& sumo);
+// The same with the scenario's ScenarioContentHash given (it re-reads a .sumocfg: ~0.2 ms).
+std::string StateName(const std::string& scenario, uint64_t content_hash, const char* tag, uint64_t seed, int warm_steps,
+                      const SimOptions& opt, const SumoOptions& sumo);
 
 class WarmStart {
  public:
@@ -69,8 +72,9 @@ class WarmStart {
   Result<WarmStartResult> Run(const std::string& scenario, uint64_t seed, int warm);
 
  private:
+  // `scenario` is Run's: its content hash is taken once per Run (content_).
   std::string Name(const std::string& scenario, const char* tag, uint64_t seed, int warm_steps) const {
-    return StateName(scenario, tag, seed, warm_steps, opt_, sumo_);
+    return StateName(scenario, content_, tag, seed, warm_steps, opt_, sumo_);
   }
   int BaseSteps() const { return static_cast<int>(opt_.warmup_s / opt_.step_s); }
   int CheckpointEvery() const;
@@ -92,6 +96,7 @@ class WarmStart {
   StateStore* store_;
   WarmupEngine* engine_;
   WarmStartResult result_;
+  uint64_t content_ = 0;  // ScenarioContentHash of Run's scenario
 };
 
 }  // namespace rdar::sim

@@ -300,7 +300,7 @@ int main(int argc, char** argv) {
     }
     const bool is_dense = oc[0].mean_agents >= ro.dense_agents;
     for (int c = 0; c < 3; ++c) {
-      EvalEpisode e{oc[c].summary, oc[0].summary.progress_m, oc[c].mean_agents, RanOut(oc[0].summary)};
+      EvalEpisode e{oc[c].summary, oc[0].summary.progress_m, oc[c].mean_agents, sim::RanItsCourse(oc[0].summary.done_reason)};
       if (oc[c].summary.collision) {
         ++hits[c];
         stationary_hits[c] += oc[c].hit_ego_speed < 0.5;
