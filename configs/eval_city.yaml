@@ -20,7 +20,7 @@ eval:
   episode_steps: -1             # override of sim.episode_steps (-1: keep; 50 steps = 10 s)
   ks: [1, 2, 4, 6, 8, 10, 15, 20]   # agents shown to π^D (no_filter runs once, k = all)
   table_k: 10                   # k of Table 1
-  curve_episodes: 100           # other ks only on the first n scenario seeds (-1: all): 25 per network
+  curve_episodes: 60            # other ks only on the first n scenario seeds (-1: all): 15 per network
   action: mode                  # π^D action: mode (greedy) | sample
   retries: 1                    # re-runs of a job whose worker process died (SUMO aborts)
   state_cache: true             # SUMO warm-start states in <out_dir>/state_cache (sumo.state_cache_dir overrides)
@@ -43,11 +43,8 @@ methods:                        # one entry per method; `name` defaults to rdar_
   # The committed models (configs/models/README.md; paths relative to the working directory). To evaluate a run of
   # your own instead, point weights at its folder, e.g. runs/train/weights (the newest snapshot).
   - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene.bin}
-  # Extensions, not the paper's method (distillation from the path scorer; their own rows):
-  - {kind: rdar, name: ext_distill_rl_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill_rl.bin}
-  - {kind: rdar, name: ext_distill_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill.bin}
-  - {kind: rdar, name: ext_distill_agent_encoder, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder_distill.bin}
-  - {kind: rdar, name: ext_distill_agent_features, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features_distill.bin}
+  # The distillation extensions (configs/eval.yaml) are not run here: on the towns they rank as the path
+  # scorer does (docs/rdar_2026-12-22), and 4 more methods would add 2 000+ jobs (~40 min) per run.
   - {kind: closest}
   - {kind: random, seed: 7}
   - {kind: attribution, attribution_batch: 256}

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
-#include <regex>
 #include <sstream>
 
 #include <fmt/format.h>
@@ -49,19 +48,12 @@ Status ExtraDemand::AddTo(const SumoOptions& o, const std::string& scenario, uin
   double begin = 0;
   const bool cfg = (*args)[0] == "-c";
   if (cfg) {
-    const fs::path dir = fs::path((*args)[1]).parent_path();
-    const std::string text = ReadTextFile((*args)[1]);
-    auto resolve = [&dir](const std::string& f) { return fs::path(f).is_absolute() ? f : (dir / f).string(); };
-    std::smatch m;
-    if (!std::regex_search(text, m, std::regex("<net-file\\s+value=\"([^\"]+)\"")))
-      return Status::InvalidArgument(fmt::format("extra demand: no <net-file> in '{}'", (*args)[1]));
-    net = resolve(m[1].str());
-    if (std::regex_search(text, m, std::regex("<route-files\\s+value=\"([^\"]*)\""))) {
-      std::stringstream ss(m[1].str());
-      for (std::string p; std::getline(ss, p, ',');)
-        if (!p.empty()) routes.push_back(resolve(p));
-    }
-    if (std::regex_search(text, m, std::regex("<begin\\s+value=\"([^\"]+)\""))) begin = std::atof(m[1].str().c_str());
+    // The one reading of a .sumocfg (scenario_files.h): net, route files, <begin>.
+    auto files = ResolveScenarioFiles((*args)[1]);
+    if (!files.ok()) return files.status().WithContext("extra demand");
+    net = files->net;
+    routes = files->routes;
+    begin = files->begin_s;
   } else {
     net = (*args)[1];
   }

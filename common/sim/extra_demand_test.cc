@@ -103,6 +103,7 @@ TEST_F(ExtraDemandTest, CarsAndBusesForAConfigKeepItsRoutesAndBegin) {
   std::ofstream(dir + "/city.sumocfg") << "<configuration><input><net-file value=\"town.net.xml\"/>"
                                           "<route-files value=\"a.rou.xml,b.rou.xml\"/></input><time><begin value=\"100\"/></time>"
                                           "</configuration>";
+  for (const char* r : {"/a.rou.xml", "/b.rou.xml"}) std::ofstream(dir + r) << "<routes/>";
   o.extra_car_period_s = 3;
   o.extra_bus_period_s = 30;
   o.extra_demand_duration_s = 600;

@@ -5,6 +5,7 @@
 // (checkpoint_on_publish), so a SIGKILLed learner resumes at a version at least as new as any it
 // published: versions seen by the param server and actors only move forward across restarts.
 // Never waits on actors beyond an empty queue.
+#include <algorithm>
 #include <array>
 #include <cstdio>
 #include <filesystem>
@@ -38,6 +39,11 @@ struct LearnerServiceOptions {
   double max_trajectory_bytes = 32.0 * 1024 * 1024;
   // "" = none; else one line "<actor_id> <trajectory_seq>" per accepted trajectory (audit, tests).
   std::string accepted_log;
+  // s without a trajectory after a submit before the version is submitted again (0 = never,
+  // else 1..3600). A version that reached no actor (lost on the way to or from the param server)
+  // would stall training: no weights, no trajectories, no new version. The param server serves a
+  // repeat again; actors and evaluators skip the version they hold.
+  double resubmit_idle_s = 10.0;
 
   Status LoadFrom(ConfigSection& s) {
     RDAR_RETURN_IF_ERROR(s.Read("max_trajectory_bytes", &max_trajectory_bytes));
@@ -49,6 +55,7 @@ struct LearnerServiceOptions {
     RDAR_RETURN_IF_ERROR(s.Read("init_weights", &init_weights));
     RDAR_RETURN_IF_ERROR(s.Read("max_queue", &max_queue));
     RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
+    RDAR_RETURN_IF_ERROR(s.Read("resubmit_idle_s", &resubmit_idle_s));
     return Status::Ok();
   }
   Status Validate() const {
@@ -57,6 +64,7 @@ struct LearnerServiceOptions {
     RDAR_RETURN_IF_ERROR(CheckRange("learner.max_queue", max_queue, 1, 100000));
     RDAR_RETURN_IF_ERROR(CheckRange("learner.report_period_s", report_period_s, 0.05, 60));
     RDAR_RETURN_IF_ERROR(CheckRange("learner.max_trajectory_bytes", max_trajectory_bytes, 1024, 1024.0 * 1024 * 1024));
+    if (resubmit_idle_s != 0) RDAR_RETURN_IF_ERROR(CheckRange("learner.resubmit_idle_s", resubmit_idle_s, 1, 3600));
     return Status::Ok();
   }
 };
@@ -132,6 +140,7 @@ class LearnerService final : public service::Service {
         auto take_timed = budget_.Time("take_validate");
         while (traj_->Take(&in)) {
           any = true;
+          last_heard_s_ = SystemClock::Get().NowSeconds();
           const size_t bytes = transport::TrajectoryBytes(in);
           reporter_->Count("bytes_in", static_cast<double>(bytes));
           reporter_->Count("trajectories", 1);
@@ -158,14 +167,7 @@ class LearnerService final : public service::Service {
         }
       }
       (void)any;
-      if (unheard_ && submit_->matched() > 0) {
-        // The last version went out before the param server's reader matched (a slow, e.g.
-        // secure, discovery: VOLATILE samples written to no reader are lost). Without it the
-        // param server has no weights, actors wait for them and send no trajectories, and the
-        // learner never makes another version: send it again now that someone listens.
-        log::Info("param server matched after v{} was submitted to no reader: submitting it again", learner_->version());
-        RDAR_RETURN_IF_ERROR(Publish());
-      }
+      RDAR_RETURN_IF_ERROR(MaybeResubmit());
       if (learner_->queued() >= static_cast<size_t>(learner_->options().batch_size)) {
         auto update_timed = budget_.Time("update");
         auto up = learner_->Update();
@@ -227,12 +229,34 @@ class LearnerService final : public service::Service {
     return Status::Ok();
   }
 
+  // The one guard against a version that reached no actor. Without it the param server has no
+  // weights (or actors lost them), actors send no trajectories, and the learner never makes
+  // another version. Sent again (1) at once when the last submit found no param server reader
+  // and one has matched since (a slow, e.g. secure, discovery: a VOLATILE sample written to no
+  // reader is lost), (2) when no trajectory came for resubmit_idle_s since the last submit (a
+  // sample lost on the way despite a match: seen in a secure deployment under load).
+  Status MaybeResubmit() {
+    if (submit_->matched() == 0) return Status::Ok();
+    if (unheard_) {
+      log::Info("param server matched after v{} was submitted to no reader: submitting it again", learner_->version());
+      return Publish();
+    }
+    if (opt_.resubmit_idle_s <= 0) return Status::Ok();
+    const double now = SystemClock::Get().NowSeconds();
+    if (now - std::max(last_heard_s_, last_submit_s_) < opt_.resubmit_idle_s) return Status::Ok();
+    log::Info("no trajectory for {:.0f} s since v{} was submitted: submitting it again (learner.resubmit_idle_s)",
+              now - std::max(last_heard_s_, last_submit_s_), learner_->version());
+    reporter_->Count("resubmits", 1);
+    return Publish();
+  }
+
   Status Publish() {
     WeightSnapshotData s = learner_->ExportWeights();  // sealed, of the learner's version
     s.producer = name_;
     s.created_unix_ns = SystemClock::Get().UnixNanos();
     transport::SnapshotToMsg(s, &out_);
     unheard_ = submit_->matched() == 0;
+    last_submit_s_ = SystemClock::Get().NowSeconds();
     RDAR_RETURN_IF_ERROR(submit_->Write(out_, 10.0));
     reporter_->Count("snapshots_out", 1);
     reporter_->Count("bytes_out", static_cast<double>(s.params.size() * sizeof(float)));
@@ -263,6 +287,8 @@ class LearnerService final : public service::Service {
   std::unique_ptr<transport::Reader<msg::TrajectoryPubSubType>> traj_;
   std::unique_ptr<transport::Writer<msg::WeightSnapshotPubSubType>> submit_;
   bool unheard_ = false;  // the last Publish found no param server reader matched
+  double last_submit_s_ = 0;  // SystemClock seconds of the last Publish
+  double last_heard_s_ = 0;   // … of the last trajectory taken
   std::unique_ptr<service::Reporter> reporter_;
 };
 

@@ -1,6 +1,7 @@
 // param_server: serves the latest weight snapshot of an experiment. Thin DDS adapter over
 // ParamStore: submitted snapshots (topic weights_submit) are verified, checkpointed and
-// republished on the TRANSIENT_LOCAL weights topic, so late joiners get the latest at once.
+// republished on the TRANSIENT_LOCAL weights topic, so late joiners get the latest at once; the
+// latest submitted again by its producer is served again (a reader that lost it gets it).
 #include <filesystem>
 
 #include "common/core/clock.h"
@@ -58,6 +59,13 @@ class ParamServerService final : public service::Service {
                                                                                     : "other";
             reporter_->Count("refused", 1);
             reporter_->Count(std::string("refused_") + reason, 1);
+            continue;
+          }
+          if (store_.counters().repeats > before.repeats) {
+            // Its producer sent it again: a reader may have missed it. Served again as stored.
+            reporter_->Count("repeats", 1);
+            log::Info("'{}' v{} submitted again by '{}': serving it again", s.model_name, s.version, s.producer);
+            RDAR_RETURN_IF_ERROR(Publish(*store_.Latest()));
             continue;
           }
           RDAR_RETURN_IF_ERROR(Publish(s));

@@ -87,9 +87,20 @@ Status ParamStore::Submit(const WeightSnapshotData& s) {
   if (latest_) {
     expect.arch_hash = arch_;
     expect.num_params = latest_->params.size();
-    expect.newer_than = latest_->version;
+    // The latest version again is its producer's repeat (the learner resends a version nobody
+    // may have received): accepted only with the very same weights, and not stored twice.
+    if (s.version == latest_->version) expect.at_least = latest_->version;
+    else expect.newer_than = latest_->version;
   }
   Status v = CheckSnapshot(s, expect);
+  if (v.ok() && latest_ && s.version == latest_->version) {
+    if (s.checksum == latest_->checksum && s.producer == latest_->producer) {
+      ++counters_.repeats;
+      return Status::Ok();
+    }
+    v = Status::OutOfRange(fmt::format("snapshot '{}' v{} from '{}' refused: v{} is held already, with other weights or from '{}'",
+                                       s.model_name, s.version, s.producer, latest_->version, latest_->producer));
+  }
   if (!v.ok()) {
     const std::string reason = SnapshotRefusalReason(v, s.params.size(), expect.num_params);
     ++(reason == "size" ? counters_.rejected_size : reason == "checksum" ? counters_.rejected_checksum

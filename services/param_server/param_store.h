@@ -1,6 +1,7 @@
 // The parameter server's core, without DDS: the single source of truth for one model's weights.
 // Accepts submitted snapshots (checksum verified, architecture and parameter count fixed by the
-// first accepted or restored snapshot, versions strictly increasing), writes each accepted one as a checkpoint
+// first accepted or restored snapshot, versions strictly increasing; the latest one again from its
+// producer with the same weights is a repeat, accepted and not stored twice), writes each accepted one as a checkpoint
 // file (atomic, checksummed, the last `keep_checkpoints` kept) and restores the newest valid
 // checkpoint on start, refusing corrupted files with a clear reason and falling back to older
 // ones. Thread-safe: every method takes an internal mutex.
@@ -34,6 +35,7 @@ struct ParamStoreOptions {
 
 struct ParamStoreCounters {
   uint64_t accepted = 0;
+  uint64_t repeats = 0;            // the latest version again, same weights and producer: accepted, not stored again
   uint64_t rejected_checksum = 0;
   uint64_t rejected_arch = 0;
   uint64_t rejected_stale = 0;     // version not newer than the latest
@@ -50,8 +52,9 @@ class ParamStore {
   // Loads the newest valid checkpoint of the folder (none is fine). Corrupted files are refused:
   // each reason is appended to `*refusals` (if given), counted, and the next older one is tried.
   Status Restore(std::vector<std::string>* refusals = nullptr);
-  // Accepts or rejects a submitted snapshot; accepted ones are checkpointed before returning.
-  // Errors: Corruption (checksum), Mismatch (model/architecture/size), OutOfRange (version not newer),
+  // Accepts or rejects a submitted snapshot; accepted ones are checkpointed before returning (a
+  // repeat of the latest is accepted as it is: counters().repeats). Errors: Corruption (checksum),
+  // Mismatch (model/architecture/size), OutOfRange (version older, or the latest's with other weights),
   // IoError (checkpoint could not be written; the snapshot is then not accepted).
   Status Submit(const WeightSnapshotData& s);
   std::optional<WeightSnapshotData> Latest() const;

@@ -68,7 +68,7 @@ TEST(ParamStore, AcceptsNewerRejectsStaleWrongArchAndBadChecksum) {
   ParamStore store(Opts(TempDir()));
   ASSERT_TRUE(store.Submit(Snap(1)).ok());
   ASSERT_TRUE(store.Submit(Snap(2)).ok());
-  EXPECT_TRUE(store.Submit(Snap(2)).IsOutOfRange());
+  EXPECT_TRUE(store.Submit(Snap(1)).IsOutOfRange());
   EXPECT_TRUE(store.Submit(Snap(3, /*arch=*/8)).IsMismatch());
   auto bad = Snap(3);
   bad.params[5] = 42.f;  // checksum no longer matches
@@ -83,6 +83,41 @@ TEST(ParamStore, AcceptsNewerRejectsStaleWrongArchAndBadChecksum) {
   EXPECT_EQ(c.rejected_arch, 2u);
   EXPECT_EQ(c.rejected_checksum, 1u);
   EXPECT_EQ(store.Latest()->version, 2u);
+}
+
+// The latest version again from its producer with the same weights is a repeat (a learner resends
+// a version that readers may have lost): accepted, counted, not stored again. The same version
+// with other weights, or from someone else, is refused as a version conflict.
+TEST(ParamStore, TheLatestAgainFromItsProducerIsARepeatAnythingElseAtItsVersionIsRefused) {
+  const std::string dir = TempDir();
+  ParamStore store(Opts(dir));
+  ASSERT_TRUE(store.Submit(Snap(1)).ok());
+  ASSERT_TRUE(store.Submit(Snap(2)).ok());
+  const auto files_before = std::distance(fs::directory_iterator(dir), fs::directory_iterator());
+  auto again = Snap(2);
+  again.created_unix_ns = 456;  // sent later: the weights are what counts
+  ASSERT_TRUE(store.Submit(again).ok());
+  auto other_weights = Snap(2);
+  other_weights.params[3] += 1.f;
+  other_weights.Seal();
+  const Status w = store.Submit(other_weights);
+  EXPECT_TRUE(w.IsOutOfRange()) << w;
+  EXPECT_NE(w.message().find("held already"), std::string::npos) << w;
+  auto other_producer = Snap(2);
+  other_producer.producer = "learner/1";
+  EXPECT_TRUE(store.Submit(other_producer).IsOutOfRange());
+  const auto c = store.counters();
+  EXPECT_EQ(c.accepted, 2u);
+  EXPECT_EQ(c.repeats, 1u);
+  EXPECT_EQ(c.rejected_stale, 2u);
+  EXPECT_EQ(store.Latest()->version, 2u);
+  EXPECT_EQ(store.Latest()->params, Snap(2).params);
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()), files_before);
+  // A restarted store (restored from its checkpoint) knows the producer too: the repeat holds.
+  ParamStore restored(Opts(dir));
+  ASSERT_TRUE(restored.Restore().ok());
+  EXPECT_TRUE(restored.Submit(again).ok());
+  EXPECT_EQ(restored.counters().repeats, 1u);
 }
 
 // A model name that cannot be a file name (NUL, '/', leading '.') is refused before anything is

@@ -130,3 +130,53 @@ TEST(LearnerProcess, SubmitsItsWeightsAgainWhenTheParamServerMatchesLate) {
 }
 
 }  // namespace rdar
+
+namespace rdar {
+namespace {
+
+// A version that was delivered to the param server's reader yet reached no actor (lost later on
+// the way, as in rogue_test's secure deployment under a loaded parallel suite) must not stall
+// training: with no trajectory for learner.resubmit_idle_s after a submit, the learner submits the
+// same version again, and again after each further quiet period, not more often.
+TEST(LearnerProcess, SubmitsItsVersionAgainWhenNoTrajectoryComes) {
+  auto ex = testing::LoopbackExperiment("learneridle");
+  const std::string dir = ex.run_dir;
+  const std::string config = dir + "/idle.yaml";
+  testing::WriteFile(config, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
+                                 "\n  run_dir: " + dir +
+                                 "\nrdar:\n  model: {arch: full_scene, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n"
+                                 "learner: {resubmit_idle_s: 2}\n");
+  auto part = transport::Participant::Create(ex, "test").value();
+  auto submitted =
+      part->MakeReader<msg::WeightSnapshotPubSubType>(transport::topics::kWeightsSubmit, transport::profiles::kSubmitReader).value();
+  testing::ChildProcess learner({testing::BinaryPath("learner"), "--config=" + config, "--log-level=info"}, dir + "/learner.log");
+  std::vector<double> at;  // seconds since the first submit
+  std::vector<WeightSnapshotData> got;
+  const auto t0 = std::chrono::steady_clock::now();
+  std::chrono::steady_clock::time_point first;
+  msg::WeightSnapshot m;
+  while (got.size() < 3 && std::chrono::steady_clock::now() < t0 + std::chrono::seconds(60) && learner.Running()) {
+    if (!submitted->Wait(0.1)) continue;
+    while (submitted->Take(&m)) {
+      if (got.empty()) first = std::chrono::steady_clock::now();
+      at.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - first).count());
+      got.push_back(transport::SnapshotFromMsg(m));
+    }
+  }
+  ASSERT_GE(got.size(), 3u) << learner.ReadLog();
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(got[i].version, 0u) << i;
+    EXPECT_EQ(got[i].checksum, got[0].checksum) << i << ": a repeat carries the same weights";
+    EXPECT_EQ(got[i].producer, got[0].producer) << i;
+  }
+  // Once per quiet period of 2 s (the first may come up to one loop later), not more often.
+  EXPECT_GE(at[1], 1.8) << learner.ReadLog();
+  EXPECT_GE(at[2] - at[1], 1.8) << learner.ReadLog();
+  EXPECT_LE(at[2], 12.0) << learner.ReadLog();
+  EXPECT_NE(learner.ReadLog().find("no trajectory for 2 s since v0 was submitted: submitting it again"), std::string::npos)
+      << learner.ReadLog();
+  EXPECT_EQ(learner.Stop(SIGTERM, 30), 0) << learner.ReadLog();
+}
+
+}  // namespace
+}  // namespace rdar

@@ -89,6 +89,22 @@ TEST(ParamServerProcess, ServesLatestRestoresAndRefusesCorruption) {
     auto got = Versions(ReadLatest(e, "b"));
     ASSERT_EQ(got.size(), 1u) << ps.ReadLog();
     EXPECT_EQ(got[0], v5);
+    // Its producer submits v5 again (a learner resending a version that no actor got): a repeat,
+    // served again, not refused, not a new checkpoint.
+    const auto files_before = std::distance(fs::directory_iterator(e.ckpt), fs::directory_iterator());
+    ChildProcess again(e.peer({"--mode=publish-weights", "--submit", "--count=1", "--first-version=5", "--params=100000",
+                               "--readers=1", "--hold-s=0"}),
+                       e.dir + "/again.log");
+    EXPECT_EQ(again.Wait(30), 0) << again.ReadLog();
+    ASSERT_TRUE(testing::WaitFor([&] { return ps.ReadLog().find("submitted again by 'dds_peer': serving it again") != std::string::npos; }, 10))
+        << ps.ReadLog();
+    const std::string log = ps.ReadLog();
+    size_t served = 0;
+    for (size_t at = log.find("serving 'probe' v5"); at != std::string::npos; at = log.find("serving 'probe' v5", at + 1)) ++served;
+    EXPECT_EQ(served, 2u) << log;  // restored, then the repeat
+    EXPECT_EQ(log.find("rejected"), std::string::npos) << log;
+    EXPECT_EQ(std::distance(fs::directory_iterator(e.ckpt), fs::directory_iterator()), files_before);
+    EXPECT_EQ(Versions(ReadLatest(e, "b2")), std::vector<std::string>{v5});
     EXPECT_EQ(ps.Stop(SIGTERM, 15), 0);
   }
 
