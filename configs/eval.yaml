@@ -31,6 +31,8 @@ driving:                        # π^D
   flops_per_scene: -1           # π^D FLOPs per scene for attribution's FLOP count (-1: policy estimate)
   scripted: {sigma_mps2: 0.6, time_headway_s: 1.2, corridor_half_width_m: 1.6, horizon_m: 60}
 methods:                        # one entry per method; `name` defaults to rdar_<arch> or the kind
+  # Every entry may say `curves: false`: it then runs at table_k only (its Table 1 row on every
+  # episode, no curve against k; configs/eval_city.yaml does so for the extensions).
   # RDAR: the architecture of the trained weights (configs/train.yaml's and quick.yaml's rdar.model) and a weight
   # file (snapshot or params file) or a run's weights folder (its newest snapshot is taken).
   # The committed models (configs/models/README.md; paths relative to the working directory). To evaluate a run of

@@ -43,8 +43,12 @@ methods:                        # one entry per method; `name` defaults to rdar_
   # The committed models (configs/models/README.md; paths relative to the working directory). To evaluate a run of
   # your own instead, point weights at its folder, e.g. runs/train/weights (the newest snapshot).
   - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene.bin}
-  # The distillation extensions (configs/eval.yaml) are not run here: on the towns they rank as the path
-  # scorer does (docs/rdar_2026-12-22), and 4 more methods would add 2 000+ jobs (~40 min) per run.
+  # Extensions, not the paper's method (distillation from the path scorer; their own rows), at k = 10
+  # only (curves: false): 4 × 500 jobs instead of 4 × 920 (~30 min less per run).
+  - {kind: rdar, name: ext_distill_rl_full_scene, curves: false, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill_rl.bin}
+  - {kind: rdar, name: ext_distill_full_scene, curves: false, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill.bin}
+  - {kind: rdar, name: ext_distill_agent_encoder, curves: false, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder_distill.bin}
+  - {kind: rdar, name: ext_distill_agent_features, curves: false, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features_distill.bin}
   - {kind: closest}
   - {kind: random, seed: 7}
   - {kind: attribution, attribution_batch: 256}

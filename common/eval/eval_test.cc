@@ -891,6 +891,53 @@ TEST(TinyEvaluation, CurvesOnASubsetTableOnAll) {
   fs::remove_all(dir);
 }
 
+// A method with `curves: false` runs at table_k only, on every scenario seed (its Table 1 row), and
+// has no curve against k in the report: the curve subset leaves it out.
+TEST(TinyEvaluation, AMethodWithoutCurvesRunsAtTheTableKOnly) {
+  const std::string dir = TmpDir("nocurve");
+  const std::string path = WriteFakeConfig(dir, 3, 20);
+  {
+    std::ifstream in(path);
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string from = "  - {kind: random, seed: 3}\n";
+    ASSERT_NE(text.find(from), std::string::npos);
+    text.replace(text.find(from), from.size(), "  - {kind: random, seed: 3, curves: false}\n");
+    std::ofstream(path, std::ios::trunc) << text;
+  }
+  auto o = EvalOptions::LoadFile(path);
+  ASSERT_TRUE(o.ok()) << o.status();
+  ASSERT_FALSE(o->methods[1].curves);
+  auto jobs = BuildJobs(o.value());
+  ASSERT_TRUE(jobs.ok()) << jobs.status();
+  std::map<std::string, std::multiset<int>> ks;
+  std::vector<EpisodeRecord> recs;
+  for (const Job& j : jobs.value()) {
+    if (j.kind == Job::kPolicy) ks[o->methods[j.method].kind].insert(j.k);
+    EpisodeRecord r;
+    r.method = j.kind == Job::kLog ? kLogMethod : o->methods[j.method].Label();
+    r.k = j.k;
+    r.scenario = j.scenario;
+    r.seed = j.seed;
+    r.steps = 20;
+    recs.push_back(r);
+  }
+  EXPECT_EQ(ks["random"], (std::multiset<int>{10, 10, 10}));
+  EXPECT_EQ(ks["closest"], (std::multiset<int>{1, 1, 1, 4, 4, 4, 10, 10, 10}));
+  // 3 seeds × (log + closest, attribution, rdar at 3 ks + random at k = 10 + no filter).
+  EXPECT_EQ(jobs->size(), 3u * (1 + 3 * 3 + 1 + 1));
+  o->out_dir = dir + "/run";
+  o->complexity_ns.clear();
+  ASSERT_TRUE(WriteReportFolder(o.value(), recs).ok());
+  std::ifstream table(dir + "/run/report/table1.md");
+  std::string t((std::istreambuf_iterator<char>(table)), std::istreambuf_iterator<char>());
+  EXPECT_NE(t.find("random"), std::string::npos) << "its Table 1 row";
+  std::ifstream curves(dir + "/run/report/metrics_vs_k.csv");
+  std::string c((std::istreambuf_iterator<char>(curves)), std::istreambuf_iterator<char>());
+  EXPECT_NE(c.find("closest"), std::string::npos) << c;
+  EXPECT_EQ(c.find("random"), std::string::npos) << "no curve for a method without curves:\n" << c;
+  fs::remove_all(dir);
+}
+
 TEST(TinyEvaluation, ConfigErrorsNameTheKey) {
   const std::string dir = TmpDir("cfg");
   {

@@ -206,7 +206,7 @@ Result<std::vector<Job>> BuildJobs(const EvalOptions& o) {
         continue;
       }
       for (int k : o.ks) {
-        if (!curve && k != o.table_k) continue;
+        if ((!curve || !o.methods[m].curves) && k != o.table_k) continue;
         j.k = k;
         jobs.push_back(j);
       }
@@ -347,8 +347,13 @@ Status WriteReportFolder(const EvalOptions& o, const std::vector<EpisodeRecord>&
   in.table_k = o.table_k;
   for (const MethodOptions& m : o.methods) in.method_kinds[m.Label()] = m.kind;
   in.paired = PairedCollisions(records, o.table_k, PairedReferences(o));
-  if (o.curve_episodes >= 0) {
+  std::set<std::string> table_only;  // methods with curves: false have no curve against k
+  for (const MethodOptions& m : o.methods)
+    if (!m.curves) table_only.insert(m.Label());
+  if (o.curve_episodes >= 0 || !table_only.empty()) {
     RDAR_ASSIGN_OR_RETURN(auto subset, CurveRecords(o, records));
+    subset.erase(std::remove_if(subset.begin(), subset.end(), [&](const EpisodeRecord& r) { return table_only.count(r.method) > 0; }),
+                 subset.end());
     in.curve_stats = Aggregate(subset);
   }
   if (!o.complexity_ns.empty()) {

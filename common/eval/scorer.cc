@@ -255,6 +255,7 @@ Status MethodOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("weights", &weights));
   RDAR_RETURN_IF_ERROR(s.Read("seed", &seed));
   RDAR_RETURN_IF_ERROR(s.Read("attribution_batch", &attribution_batch));
+  RDAR_RETURN_IF_ERROR(s.Read("curves", &curves));
   if (s.Has("model")) {
     RDAR_ASSIGN_OR_RETURN(ConfigSection m, s.Section("model"));
     RDAR_RETURN_IF_ERROR(model.LoadFrom(m));

@@ -178,6 +178,9 @@ struct MethodOptions {
   rl::ModelOptions model;    // rdar: architecture (model.arch, d_model, …) matching the weights
   uint64_t seed = 7;         // random: base seed
   int attribution_batch = 256;  // attribution: scenes per π^D call
+  // false: run at the plan's table_k only (its Table 1 row, no curve against k): a method the
+  // table needs on every episode but whose curves would cost more than they tell.
+  bool curves = true;
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
   // The label: name, or "rdar_<arch>" (a learned kind) / kind.
