@@ -244,8 +244,14 @@ class LearnerService final : public service::Service {
     if (opt_.resubmit_idle_s <= 0) return Status::Ok();
     const double now = SystemClock::Get().NowSeconds();
     if (now - std::max(last_heard_s_, last_submit_s_) < opt_.resubmit_idle_s) return Status::Ok();
-    log::Info("no trajectory for {:.0f} s since v{} was submitted: submitting it again (learner.resubmit_idle_s)",
-              now - std::max(last_heard_s_, last_submit_s_), learner_->version());
+    // Logged once per version (a learner with no actor for a while would repeat the line every period).
+    const double quiet_s = now - std::max(last_heard_s_, last_submit_s_);
+    if (resubmitted_version_ != learner_->version())
+      log::Info("no trajectory for {:.0f} s since v{} was submitted: submitting it again (learner.resubmit_idle_s)", quiet_s,
+                learner_->version());
+    else
+      log::Debug("no trajectory for {:.0f} s since v{} was submitted again: submitting it again", quiet_s, learner_->version());
+    resubmitted_version_ = learner_->version();
     reporter_->Count("resubmits", 1);
     return Publish();
   }
@@ -289,6 +295,7 @@ class LearnerService final : public service::Service {
   bool unheard_ = false;  // the last Publish found no param server reader matched
   double last_submit_s_ = 0;  // SystemClock seconds of the last Publish
   double last_heard_s_ = 0;   // … of the last trajectory taken
+  uint64_t resubmitted_version_ = ~0ull;  // the version last sent again for want of trajectories
   std::unique_ptr<service::Reporter> reporter_;
 };
 
