@@ -501,6 +501,27 @@ TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
   EXPECT_EQ(cut.progress_n, 3);
   EXPECT_EQ(cut.progress_missing, 1);
   EXPECT_NEAR(cut.progress_ratio.value, (0.5 + 0.7 + 0.8) / 3, 1e-12);
+  // Ratios 0, 0, 3 (two episodes that never moved): the t interval reaches below 0, a ratio of
+  // distances does not (the clip came before the interval was computed and was lost).
+  std::vector<EpisodeRecord> spread;
+  for (uint64_t s = 0; s < 3; ++s) {
+    EpisodeRecord log;
+    log.method = kLogMethod;
+    log.scenario = "town";
+    log.seed = s;
+    log.progress_m = 10;
+    log.done_reason = "time_limit";
+    spread.push_back(log);
+    EpisodeRecord r = log;
+    r.method = "closest";
+    r.k = 10;
+    r.progress_m = s == 2 ? 30 : 0;
+    spread.push_back(r);
+  }
+  const MethodStats wide = Aggregate(spread)[0];
+  EXPECT_NEAR(wide.progress_ratio.value, 1.0, 1e-12);
+  EXPECT_EQ(wide.progress_ratio.low, 0.0);
+  EXPECT_GT(wide.progress_ratio.high, 3.0);
 }
 
 // The paired comparison from a hand-made episodes file: 14 pairs; RDAR collides alone on 10, no

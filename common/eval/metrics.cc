@@ -81,8 +81,8 @@ std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, co
     // Comfort lies in [0, 1]: a t interval from few episodes is clipped to the metric's range.
     m.comfort.low = std::max(0.0, m.comfort.low);
     m.comfort.high = std::min(1.0, m.comfort.high);
-    m.progress_ratio.low = std::max(0.0, m.progress_ratio.low);
     m.progress_ratio = MeanInterval(ratio);
+    m.progress_ratio.low = std::max(0.0, m.progress_ratio.low);  // a ratio of distances is never negative
     m.progress_n = static_cast<int>(ratio.size());
     if (m.episodes > 0) {
       m.mean_present = present / m.episodes;
