@@ -524,6 +524,55 @@ TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
   EXPECT_GT(wide.progress_ratio.high, 3.0);
 }
 
+// Table 1 per scenario: a section per network in order of appearance, the log's own counts first
+// (the reference a driving policy is held to), then the methods at table_k and k = all.
+TEST(Results, TableByScenarioHasTheLogAndEveryMethodPerNetwork) {
+  std::vector<EpisodeRecord> recs;
+  for (const char* sc : {"city_b", "city_a"})
+    for (uint64_t s = 0; s < 4; ++s) {
+      EpisodeRecord log;
+      log.method = kLogMethod;
+      log.scenario = sc;
+      log.seed = s;
+      log.progress_m = 40;
+      log.done_reason = "time_limit";
+      log.off_road = std::string(sc) == "city_b" && s == 3;
+      recs.push_back(log);
+      EpisodeRecord r = log;
+      r.off_road = false;
+      r.method = "closest";
+      r.k = 10;
+      r.collision = std::string(sc) == "city_a" && s < 2;
+      r.progress_m = 20;
+      recs.push_back(r);
+      EpisodeRecord curve = r;
+      curve.k = 4;  // not a Table 1 row
+      recs.push_back(curve);
+      EpisodeRecord all = r;
+      all.method = "no_filter";
+      all.k = kAllAgents;
+      all.collision = false;
+      all.red_light = s == 0;
+      recs.push_back(all);
+    }
+  const std::string dir = TmpDir("byscenario");
+  ASSERT_TRUE(WriteTable1ByScenario(recs, 10, dir + "/t.md").ok());
+  std::ifstream in(dir + "/t.md");
+  const std::string t((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const size_t b = t.find("## city_b"), a = t.find("## city_a");
+  ASSERT_NE(b, std::string::npos) << t;
+  ASSERT_NE(a, std::string::npos) << t;
+  EXPECT_LT(b, a) << "order of first appearance";
+  const std::string sec_b = t.substr(b, a - b), sec_a = t.substr(a);
+  EXPECT_NE(sec_b.find("| log | all | 4 | 0.00 [0.00, 48.99]"), std::string::npos) << sec_b;
+  EXPECT_NE(sec_b.find("(0) | 1 | 0 | 0 | 1 |"), std::string::npos) << "the log's off-road in city_b:\n" << sec_b;
+  EXPECT_NE(sec_a.find("| closest | 10 | 4 | 50.00"), std::string::npos) << sec_a;
+  EXPECT_NE(sec_a.find("(2) | 0 | 0 | 0 | 0.500"), std::string::npos) << sec_a;
+  EXPECT_NE(sec_a.find("| no_filter | all | 4 | 0.00"), std::string::npos) << sec_a;
+  EXPECT_EQ(sec_a.find("| closest | 4 |"), std::string::npos) << "only table_k and k = all:\n" << sec_a;
+  fs::remove_all(dir);
+}
+
 // The paired comparison from a hand-made episodes file: 14 pairs; RDAR collides alone on 10, no
 // filter alone on 1, both on 1; one pair failed for RDAR (not counted), one exists only for no
 // filter (not paired). Closest at k = 10 is a reference too; no filter's own row is compared

@@ -376,6 +376,7 @@ Status WriteReportFolder(const EvalOptions& o, const std::vector<EpisodeRecord>&
   }
   RDAR_RETURN_IF_ERROR(WriteTable1Markdown(in, dir + "/table1.md"));
   RDAR_RETURN_IF_ERROR(WriteTable1Csv(in, dir + "/table1.csv"));
+  RDAR_RETURN_IF_ERROR(WriteTable1ByScenario(records, o.table_k, dir + "/table1_by_scenario.md"));
   RDAR_RETURN_IF_ERROR(WritePairedCsv(in, dir + "/paired.csv"));
   RDAR_RETURN_IF_ERROR(WriteAllStatsCsv(in, dir + "/metrics_vs_k.csv"));
   Status fig = WriteMetricsVsK(in, dir + "/metrics_vs_k.png");

@@ -103,7 +103,7 @@ Result<std::unique_ptr<sim::Simulator>> MakeEvalSimulator(const EvalOptions& o);
 // registry ranks as a reference, in the registry's rank order.
 std::vector<std::string> PairedReferences(const EvalOptions& o);
 
-// Writes <out_dir>/report from the records: Table 1 (table1.md, table1.csv), paired.csv,
+// Writes <out_dir>/report from the records: Table 1 (table1.md, table1.csv; per scenario with the log run: table1_by_scenario.md), paired.csv,
 // metrics_vs_k.csv/.png (a figure that cannot be drawn is a warning) and, when complexity_ns is
 // set, complexity.csv/.png timing every method that sweeps k.
 Status WriteReportFolder(const EvalOptions& o, const std::vector<EpisodeRecord>& records);

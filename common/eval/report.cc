@@ -111,6 +111,54 @@ Status WriteTable1Markdown(const ReportInputs& in, const std::string& path) {
   return Status::Ok();
 }
 
+Status WriteTable1ByScenario(const std::vector<EpisodeRecord>& records, int table_k, const std::string& path) {
+  std::vector<std::string> order;
+  std::map<std::string, std::vector<EpisodeRecord>> of;
+  for (const EpisodeRecord& r : records) {
+    auto [it, fresh] = of.try_emplace(r.scenario);
+    if (fresh) order.push_back(r.scenario);
+    it->second.push_back(r);
+  }
+  std::ofstream f;
+  RDAR_RETURN_IF_ERROR(OpenOut(path, &f));
+  f << "# Table 1 per scenario (k = " << table_k << ")\n\n"
+    << "Counts of episodes with each event; collisions also in % with the 95 % Wilson interval. `log`: SUMO's own "
+       "driver drives the ego (the reference; its progress is the denominator of the relative progress).\n";
+  for (const std::string& sc : order) {
+    const std::vector<EpisodeRecord>& recs = of[sc];
+    f << "\n## " << sc << "\n\n| Method | k | Episodes | Collisions [%] | Off-road | Traffic light | Stop line | Rel. progress |\n"
+      << "|---|---|---|---|---|---|---|---|\n";
+    RateStat lc, lo, lr, ls;
+    int log_n = 0, log_failed = 0;
+    for (const EpisodeRecord& r : recs) {
+      if (r.method != kLogMethod) continue;
+      if (r.failed()) {
+        ++log_failed;
+        continue;
+      }
+      ++log_n;
+      lc.count += r.collision;
+      lo.count += r.off_road;
+      lr.count += r.red_light;
+      ls.count += r.stop_line;
+    }
+    if (log_n + log_failed > 0) {
+      lc.rate = Wilson(lc.count, log_n);
+      f << fmt::format("| {} | all | {}{} | {} | {} | {} | {} | 1 |\n", kLogMethod, log_n, log_failed ? fmt::format(" (+{} failed)", log_failed) : "",
+                       Pct(lc), lo.count, lr.count, ls.count);
+    }
+    ReportInputs in;
+    in.stats = Aggregate(recs);
+    in.table_k = table_k;
+    for (const MethodStats* m : TableRows(in))
+      f << fmt::format("| {} | {} | {}{} | {} | {} | {} | {} | {} (n={}) |\n", m->method, KName(m->k), m->episodes,
+                       m->failed ? fmt::format(" (+{} failed)", m->failed) : "", Pct(m->collision), m->off_road.count,
+                       m->red_light.count, m->stop_line.count, Iv(m->progress_ratio), m->progress_n);
+  }
+  if (!f) return Status::IoError(fmt::format("{}: write failed", path));
+  return Status::Ok();
+}
+
 Status WritePairedCsv(const ReportInputs& in, const std::string& path) {
   std::ofstream f;
   RDAR_RETURN_IF_ERROR(OpenOut(path, &f));

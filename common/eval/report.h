@@ -55,6 +55,12 @@ Status WriteTable1Markdown(const ReportInputs& in, const std::string& path);
 // Same as CSV with one numeric column per value (…_pct, …_lo, …_hi, …_count); its complexity
 // column is the class of the Markdown's.
 Status WriteTable1Csv(const ReportInputs& in, const std::string& path);
+// Table 1 per scenario (a real-city evaluation over several networks: where a method fails):
+// for each scenario, in the order of first appearance, the log run (SUMO drives the ego: the
+// reference a driving policy is held to) and every method at table_k and k = all, with episodes,
+// collision / off-road / traffic-light / stop-line counts (collisions also in %) and the relative
+// progress. Markdown.
+Status WriteTable1ByScenario(const std::vector<EpisodeRecord>& records, int table_k, const std::string& path);
 // The paired comparison alone (in.paired) as CSV.
 Status WritePairedCsv(const ReportInputs& in, const std::string& path);
 // Fig. 4: one panel per metric against k, one series per method (with CI band); methods with only

@@ -233,7 +233,7 @@ int main(int argc, char** argv) {
   CLI::App app{
       "Closed-loop evaluation of relevance methods (RDAR, closest-k, random-k, attribution, no filter) over k values and "
       "evaluation scenario seeds, in parallel worker processes, resumable; writes <out>/episodes.jsonl and <out>/report/ "
-      "(table1.md/.csv, metrics_vs_k.png/.csv, complexity.png/.csv, pictures/)."};
+      "(table1.md/.csv, table1_by_scenario.md, metrics_vs_k.png/.csv, complexity.png/.csv, pictures/)."};
   Cli cli;
   app.add_option("--config", cli.config, "YAML config (configs/eval.yaml documents every key)")->required()->check(CLI::ExistingFile);
   app.add_option("--out", cli.out, "run folder (overrides eval.out_dir); an existing one is resumed");
