@@ -183,4 +183,25 @@ bool DrivableArea::ContainsBox(const OrientedBox& b) const {
   return true;
 }
 
+std::vector<std::vector<Vec2>> SweptBoxesOutside(const Polyline& path, double length_m, double width_m, double step_m, double margin_m,
+                                                 const DrivableArea& area) {
+  std::vector<std::vector<Vec2>> out;
+  if (path.empty() || step_m <= 0 || path.length() < length_m) return out;
+  for (double s = length_m;; s = std::min(s + step_m, path.length())) {
+    const Vec2 front = path.PointAt(s), rear = path.PointAt(s - length_m);
+    const Vec2 d = front - rear;
+    const double yaw = d.norm() > 1e-6 ? std::atan2(d.y, d.x) : path.HeadingAt(s);
+    const Vec2 dir{std::cos(yaw), std::sin(yaw)};
+    const OrientedBox box{front - dir * (length_m / 2), yaw, length_m, width_m};
+    if (!area.ContainsBox(box)) {
+      const OrientedBox grown{box.centre, yaw, length_m + 2 * margin_m, width_m + 2 * margin_m};
+      Vec2 c[4];
+      grown.Corners(c);
+      out.push_back({c[0], c[1], c[2], c[3]});
+    }
+    if (s >= path.length()) break;
+  }
+  return out;
+}
+
 }  // namespace rdar::sim

@@ -131,4 +131,14 @@ class DrivableArea {
   std::unordered_map<int64_t, std::vector<int>> poly_grid_;
 };
 
+// The boxes a car's body sweeps where the area does not hold it, when its front follows `path`
+// and its rear follows the same path `length_m` behind (how SUMO moves a vehicle through a
+// junction: on the lane centrelines, the body turned from rear to front). For every `step_m` of
+// front travel from `length_m` to the path's end, the box of that pose that `area` does not
+// contain (centre and corners, as ContainsBox) is returned as its corner ring, grown by `margin_m`
+// on every side. A sharp turn on a short internal lane (OSM junctions) swings the rear out of the
+// lane and junction shapes; these boxes are what the drivable area must add for a car to drive it.
+std::vector<std::vector<Vec2>> SweptBoxesOutside(const Polyline& path, double length_m, double width_m, double step_m, double margin_m,
+                                                 const DrivableArea& area);
+
 }  // namespace rdar::sim

@@ -1,6 +1,8 @@
 // Geometry of event detection: box overlap, drivable area, stop-line crossing, ego frame.
 #include "common/sim/geometry.h"
 
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 #include "common/sim/ego_model.h"
@@ -64,6 +66,46 @@ TEST(Geometry, StopLineCrossing) {
   EXPECT_TRUE(CrossedLine(9.9, 12.0, 10.0));
   EXPECT_FALSE(CrossedLine(10.0, 12.0, 10.0));  // already past at the previous step
   EXPECT_FALSE(CrossedLine(8.0, 9.99, 10.0));
+}
+
+// A car whose front and rear follow a connection that turns by 135° within 3.7 m (as on OSM
+// junctions: a_lane → short internal lane → b_lane) swings its rear out of the lanes; the swept
+// boxes hold every pose of that drive (checked at 5 cm steps, finer than the 25 cm sampling),
+// and a straight connection needs none.
+TEST(Geometry, SweptBoxesHoldACarOnASharpConnection) {
+  const double L = 4.5, W = 1.8, tol = 0.3;
+  const double in = 215 * M_PI / 180, out = -10 * M_PI / 180;
+  const Vec2 j{0, 0};
+  const Vec2 a0 = j - Vec2{std::cos(in), std::sin(in)} * 30.0;
+  const Vec2 j2 = j + Vec2{3.67, -0.63};
+  const Vec2 b1 = j2 + Vec2{std::cos(out), std::sin(out)} * 30.0;
+  DrivableArea area(20.0, tol);
+  area.AddLane({a0, j}, 3.2);
+  area.AddLane({j, j2}, 3.2);
+  area.AddLane({j2, b1}, 3.2);
+  const Polyline path({a0, j, j2, b1});
+  auto pose_box = [&](double s) {
+    const Vec2 f = path.PointAt(s), r = path.PointAt(s - L), d = f - r;
+    const double yaw = std::atan2(d.y, d.x);
+    return OrientedBox{f - Vec2{std::cos(yaw), std::sin(yaw)} * (L / 2), yaw, L, W};
+  };
+  int outside = 0;
+  for (double s = L; s <= path.length(); s += 0.05) outside += !area.ContainsBox(pose_box(s));
+  ASSERT_GT(outside, 10) << "the sharp turn should swing the rear out of the lanes";
+  const auto boxes = SweptBoxesOutside(path, L, W, 0.25, tol, area);
+  ASSERT_FALSE(boxes.empty());
+  for (const auto& b : boxes) {
+    ASSERT_EQ(b.size(), 4u);
+    area.AddPolygon(b);
+  }
+  for (double s = L; s <= path.length(); s += 0.05) EXPECT_TRUE(area.ContainsBox(pose_box(s))) << "front at s = " << s;
+  EXPECT_TRUE(SweptBoxesOutside(path, L, W, 0.25, tol, area).empty()) << "nothing left to add";
+  // Straight: the lane holds the car everywhere.
+  DrivableArea straight(20.0, tol);
+  straight.AddLane({{0, 0}, {40, 0}}, 3.2);
+  EXPECT_TRUE(SweptBoxesOutside(Polyline({{0, 0}, {40, 0}}), L, W, 0.25, tol, straight).empty());
+  // A path shorter than the car: nothing to sweep.
+  EXPECT_TRUE(SweptBoxesOutside(Polyline({{0, 0}, {3, 0}}), L, W, 0.25, tol, straight).empty());
 }
 
 TEST(Geometry, DrivableAreaLanesAndJunctions) {

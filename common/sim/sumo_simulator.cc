@@ -1,6 +1,7 @@
 #include "common/sim/sumo_simulator.h"
 
 #include <algorithm>
+#include <set>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -338,9 +339,60 @@ Status SumoSimulator::BuildMap() {
   // Junction shapes and internal car lanes (sumo_road_geometry.h).
   const RoadGeometryStats geo = AddSumoJunctionGeometry(lanes, map_.get());
   if (car_edges_.empty()) return Status::InvalidArgument("network has no lane that passenger cars may use");
-  log::Debug("sim: map built: {} lanes, {} car edges, {} traffic lights, {} signals; drivable: {} junctions ({} degenerate), {} internal lanes",
+  // What an ego's body sweeps through each junction connection when SUMO drives it (log episodes:
+  // front and rear on the lane centrelines). On OSM junctions a short internal lane may turn by
+  // 100–160°, and the rear of a 4.5 m car swings out of every lane and junction shape: the log run
+  // was flagged off-road where SUMO drove correctly (3 of 500 city episodes). Added only where the
+  // lanes and junction shapes do not already hold the box, grown by the off-road tolerance.
+  size_t swept = 0;
+  const double L = opt_.ego.length_m;
+  auto head = [&](const std::vector<Vec2>& shape, double len, bool from_end) {
+    // The first (or last) `len` metres of a lane shape, in driving order.
+    std::vector<Vec2> pts = shape;
+    if (from_end) std::reverse(pts.begin(), pts.end());
+    std::vector<Vec2> out;
+    double acc = 0;
+    for (size_t i = 0; i < pts.size(); ++i) {
+      out.push_back(pts[i]);
+      if (i + 1 < pts.size()) acc += (pts[i + 1] - pts[i]).norm();
+      if (acc >= len) {
+        out.push_back(pts[i + 1]);
+        break;
+      }
+    }
+    if (from_end) std::reverse(out.begin(), out.end());
+    return out;
+  };
+  std::set<std::string> car_lanes;
+  for (const auto& [edge, v] : edge_car_lanes_) car_lanes.insert(v.begin(), v.end());
+  for (const std::string& from : lanes) {  // sorted: the same boxes in every process
+    if (from.empty() || from[0] == ':' || !car_lanes.count(from)) continue;
+    for (const LinkInfo& li : links_[from]) {
+      if (li.via.empty() || li.to.empty() || li.to[0] == ':') continue;
+      std::vector<Vec2> pts = head(lane_shape_[from], L, /*from_end=*/true);
+      // The internal lane, and the next ones of a split connection (a waiting position inside).
+      std::string cur = li.via;
+      for (int guard = 0; guard < 4 && !cur.empty() && cur[0] == ':'; ++guard) {
+        const auto& sh = lane_shape_[cur];
+        pts.insert(pts.end(), sh.begin(), sh.end());
+        const auto it = links_.find(cur);
+        cur = it != links_.end() && !it->second.empty() && it->second[0].to[0] == ':' ? it->second[0].to : "";
+      }
+      const auto tail = head(lane_shape_[li.to], L, /*from_end=*/false);
+      pts.insert(pts.end(), tail.begin(), tail.end());
+      std::vector<Vec2> clean;
+      for (const Vec2& p : pts)
+        if (clean.empty() || (p - clean.back()).norm() > 1e-3) clean.push_back(p);
+      for (auto& box : SweptBoxesOutside(Polyline(clean), L, opt_.ego.width_m, 0.25, opt_.events.offroad_tolerance_m, map_->drivable())) {
+        map_->AddJunction(box);
+        ++swept;
+      }
+    }
+  }
+  log::Debug("sim: map built: {} lanes, {} car edges, {} traffic lights, {} signals; drivable: {} junctions ({} degenerate), {} internal lanes, "
+             "{} swept boxes",
              map_->lanes().size(), car_edges_.size(), tls_ids_.size(), signals_.size(), geo.junctions, geo.degenerate_junctions,
-             geo.internal_lanes);
+             geo.internal_lanes, swept);
   return Status::Ok();
 }
 
