@@ -345,6 +345,7 @@ Status SumoSimulator::BuildMap() {
   // was flagged off-road where SUMO drove correctly (3 of 500 city episodes). Added only where the
   // lanes and junction shapes do not already hold the box, grown by the off-road tolerance.
   size_t swept = 0;
+  const auto sweep_t0 = std::chrono::steady_clock::now();
   const double L = opt_.ego.length_m;
   auto head = [&](const std::vector<Vec2>& shape, double len, bool from_end) {
     // The first (or last) `len` metres of a lane shape, in driving order.
@@ -390,9 +391,9 @@ Status SumoSimulator::BuildMap() {
     }
   }
   log::Debug("sim: map built: {} lanes, {} car edges, {} traffic lights, {} signals; drivable: {} junctions ({} degenerate), {} internal lanes, "
-             "{} swept boxes",
+             "{} swept boxes ({:.0f} ms)",
              map_->lanes().size(), car_edges_.size(), tls_ids_.size(), signals_.size(), geo.junctions, geo.degenerate_junctions,
-             geo.internal_lanes, swept);
+             geo.internal_lanes, swept, 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - sweep_t0).count());
   return Status::Ok();
 }
 
