@@ -454,16 +454,21 @@ TEST(Metrics, WilsonAndStudentIntervals) {
   EXPECT_NEAR(m.high - m.value, 2.776 * std::sqrt(2.5) / std::sqrt(5.0), 1e-3);
 }
 
+// A log run (SUMO drives the ego) that ran its course.
+EpisodeRecord LogRun(const std::string& scenario, uint64_t seed, double progress_m) {
+  EpisodeRecord log;
+  log.method = kLogMethod;
+  log.scenario = scenario;
+  log.seed = seed;
+  log.progress_m = progress_m;
+  log.done_reason = "time_limit";
+  return log;
+}
+
 TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
   std::vector<EpisodeRecord> recs;
   for (int s = 0; s < 4; ++s) {
-    EpisodeRecord log;
-    log.method = kLogMethod;
-    log.scenario = "town";
-    log.seed = s;
-    log.progress_m = 100;
-    log.done_reason = "time_limit";
-    recs.push_back(log);
+    recs.push_back(LogRun("town", s, 100));
     EpisodeRecord r;
     r.method = "closest";
     r.k = 10;
@@ -505,12 +510,7 @@ TEST(Metrics, AggregateCountsRatesAndProgressAgainstTheLog) {
   // distances does not (the clip came before the interval was computed and was lost).
   std::vector<EpisodeRecord> spread;
   for (uint64_t s = 0; s < 3; ++s) {
-    EpisodeRecord log;
-    log.method = kLogMethod;
-    log.scenario = "town";
-    log.seed = s;
-    log.progress_m = 10;
-    log.done_reason = "time_limit";
+    const EpisodeRecord log = LogRun("town", s, 10);
     spread.push_back(log);
     EpisodeRecord r = log;
     r.method = "closest";
@@ -530,12 +530,7 @@ TEST(Results, TableByScenarioHasTheLogAndEveryMethodPerNetwork) {
   std::vector<EpisodeRecord> recs;
   for (const char* sc : {"city_b", "city_a"})
     for (uint64_t s = 0; s < 4; ++s) {
-      EpisodeRecord log;
-      log.method = kLogMethod;
-      log.scenario = sc;
-      log.seed = s;
-      log.progress_m = 40;
-      log.done_reason = "time_limit";
+      EpisodeRecord log = LogRun(sc, s, 40);
       log.off_road = std::string(sc) == "city_b" && s == 3;
       recs.push_back(log);
       EpisodeRecord r = log;

@@ -51,7 +51,7 @@ std::vector<MethodStats> Aggregate(const std::vector<EpisodeRecord>& records, co
   auto korder = [](int k) { return k == kAllAgents ? std::numeric_limits<int>::max() : k; };
   std::map<std::pair<std::string, int>, std::vector<const EpisodeRecord*>> groups;
   for (const EpisodeRecord& r : records)
-    if (r.method != kLogMethod) groups[{r.method, korder(r.k)}].push_back(&r);
+    if (r.method != kLogMethod || options.log_row) groups[{r.method, korder(r.k)}].push_back(&r);
   std::vector<MethodStats> out;
   for (const auto& [key, recs] : groups) {
     MethodStats m;

@@ -44,6 +44,7 @@ struct MethodStats {
 
 struct AggregateOptions {
   double min_log_progress_m = 1.0;  // log runs that moved less are no reference (ratio skipped)
+  bool log_row = false;             // true: the log runs form a row of their own too (method kLogMethod)
 };
 
 // Paired comparison of one method with a reference on the episodes both ran on the same pairs

@@ -128,32 +128,22 @@ Status WriteTable1ByScenario(const std::vector<EpisodeRecord>& records, int tabl
     const std::vector<EpisodeRecord>& recs = of[sc];
     f << "\n## " << sc << "\n\n| Method | k | Episodes | Collisions [%] | Off-road | Traffic light | Stop line | Rel. progress |\n"
       << "|---|---|---|---|---|---|---|---|\n";
-    RateStat lc, lo, lr, ls;
-    int log_n = 0, log_failed = 0;
-    for (const EpisodeRecord& r : recs) {
-      if (r.method != kLogMethod) continue;
-      if (r.failed()) {
-        ++log_failed;
-        continue;
-      }
-      ++log_n;
-      lc.count += r.collision;
-      lo.count += r.off_road;
-      lr.count += r.red_light;
-      ls.count += r.stop_line;
-    }
-    if (log_n + log_failed > 0) {
-      lc.rate = Wilson(lc.count, log_n);
-      f << fmt::format("| {} | all | {}{} | {} | {} | {} | {} | 1 |\n", kLogMethod, log_n, log_failed ? fmt::format(" (+{} failed)", log_failed) : "",
-                       Pct(lc), lo.count, lr.count, ls.count);
-    }
     ReportInputs in;
-    in.stats = Aggregate(recs);
+    AggregateOptions with_log;
+    with_log.log_row = true;
+    in.stats = Aggregate(recs, with_log);
     in.table_k = table_k;
-    for (const MethodStats* m : TableRows(in))
+    for (const MethodStats& m : in.stats)
+      if (m.method == kLogMethod)
+        f << fmt::format("| {} | all | {}{} | {} | {} | {} | {} | 1 |\n", kLogMethod, m.episodes,
+                         m.failed ? fmt::format(" (+{} failed)", m.failed) : "", Pct(m.collision), m.off_road.count, m.red_light.count,
+                         m.stop_line.count);
+    for (const MethodStats* m : TableRows(in)) {
+      if (m->method == kLogMethod) continue;  // its own row above
       f << fmt::format("| {} | {} | {}{} | {} | {} | {} | {} | {} (n={}) |\n", m->method, KName(m->k), m->episodes,
                        m->failed ? fmt::format(" (+{} failed)", m->failed) : "", Pct(m->collision), m->off_road.count,
                        m->red_light.count, m->stop_line.count, Iv(m->progress_ratio), m->progress_n);
+    }
   }
   if (!f) return Status::IoError(fmt::format("{}: write failed", path));
   return Status::Ok();

@@ -241,7 +241,58 @@ Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
   return Status::Ok();
 }
 
+size_t SumoSimulator::AddSweptConnections(const std::vector<std::string>& lanes) {
+  // What an ego's body sweeps through each junction connection when SUMO drives it (log episodes:
+  // front and rear on the lane centrelines). On OSM junctions a short internal lane may turn by
+  // 100–160°, and the rear of a 4.5 m car swings out of every lane and junction shape: the log run
+  // was flagged off-road where SUMO drove correctly (3 of 500 city episodes). Added only where the
+  // lanes and junction shapes do not already hold the box, grown by the off-road tolerance.
+  size_t swept = 0;
+  const double L = opt_.ego.length_m;
+  auto head = [&](const std::vector<Vec2>& shape, double len, bool from_end) {
+    // The first (or last) `len` metres of a lane shape, in driving order.
+    std::vector<Vec2> pts = shape;
+    if (from_end) std::reverse(pts.begin(), pts.end());
+    std::vector<Vec2> out;
+    double acc = 0;
+    for (size_t i = 0; i < pts.size(); ++i) {
+      out.push_back(pts[i]);
+      if (i + 1 < pts.size()) acc += (pts[i + 1] - pts[i]).norm();
+      if (acc >= len && i + 1 < pts.size()) {
+        out.push_back(pts[i + 1]);
+        break;
+      }
+    }
+    if (from_end) std::reverse(out.begin(), out.end());
+    return out;
+  };
+  std::set<std::string> car_lanes;
+  for (const auto& [edge, v] : edge_car_lanes_) car_lanes.insert(v.begin(), v.end());
+  for (const std::string& from : lanes) {  // sorted: the same boxes in every process
+    if (from.empty() || from[0] == ':' || !car_lanes.count(from)) continue;
+    for (const LinkInfo& li : links_[from]) {
+      if (li.via.empty() || li.to.empty() || li.to[0] == ':') continue;
+      std::vector<Vec2> pts = head(lane_shape_[from], L, /*from_end=*/true);
+      for (const std::string& via : InternalLanesOf(li)) {
+        const auto& sh = lane_shape_[via];
+        pts.insert(pts.end(), sh.begin(), sh.end());
+      }
+      const auto tail = head(lane_shape_[li.to], L, /*from_end=*/false);
+      pts.insert(pts.end(), tail.begin(), tail.end());
+      std::vector<Vec2> clean;
+      for (const Vec2& p : pts)
+        if (clean.empty() || (p - clean.back()).norm() > 1e-3) clean.push_back(p);
+      for (auto& box : SweptBoxesOutside(Polyline(clean), L, opt_.ego.width_m, 0.25, opt_.events.offroad_tolerance_m, map_->drivable())) {
+        map_->AddJunction(box);
+        ++swept;
+      }
+    }
+  }
+  return swept;
+}
+
 Status SumoSimulator::BuildMap() {
+  const auto build_t0 = std::chrono::steady_clock::now();
   map_ = std::make_unique<StaticMap>(opt_.events.offroad_tolerance_m);
   links_.clear(); lane_length_.clear(); lane_speed_.clear(); lane_width_.clear(); lane_shape_.clear();
   edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
@@ -339,61 +390,14 @@ Status SumoSimulator::BuildMap() {
   // Junction shapes and internal car lanes (sumo_road_geometry.h).
   const RoadGeometryStats geo = AddSumoJunctionGeometry(lanes, map_.get());
   if (car_edges_.empty()) return Status::InvalidArgument("network has no lane that passenger cars may use");
-  // What an ego's body sweeps through each junction connection when SUMO drives it (log episodes:
-  // front and rear on the lane centrelines). On OSM junctions a short internal lane may turn by
-  // 100–160°, and the rear of a 4.5 m car swings out of every lane and junction shape: the log run
-  // was flagged off-road where SUMO drove correctly (3 of 500 city episodes). Added only where the
-  // lanes and junction shapes do not already hold the box, grown by the off-road tolerance.
-  size_t swept = 0;
   const auto sweep_t0 = std::chrono::steady_clock::now();
-  const double L = opt_.ego.length_m;
-  auto head = [&](const std::vector<Vec2>& shape, double len, bool from_end) {
-    // The first (or last) `len` metres of a lane shape, in driving order.
-    std::vector<Vec2> pts = shape;
-    if (from_end) std::reverse(pts.begin(), pts.end());
-    std::vector<Vec2> out;
-    double acc = 0;
-    for (size_t i = 0; i < pts.size(); ++i) {
-      out.push_back(pts[i]);
-      if (i + 1 < pts.size()) acc += (pts[i + 1] - pts[i]).norm();
-      if (acc >= len) {
-        out.push_back(pts[i + 1]);
-        break;
-      }
-    }
-    if (from_end) std::reverse(out.begin(), out.end());
-    return out;
-  };
-  std::set<std::string> car_lanes;
-  for (const auto& [edge, v] : edge_car_lanes_) car_lanes.insert(v.begin(), v.end());
-  for (const std::string& from : lanes) {  // sorted: the same boxes in every process
-    if (from.empty() || from[0] == ':' || !car_lanes.count(from)) continue;
-    for (const LinkInfo& li : links_[from]) {
-      if (li.via.empty() || li.to.empty() || li.to[0] == ':') continue;
-      std::vector<Vec2> pts = head(lane_shape_[from], L, /*from_end=*/true);
-      // The internal lane, and the next ones of a split connection (a waiting position inside).
-      std::string cur = li.via;
-      for (int guard = 0; guard < 4 && !cur.empty() && cur[0] == ':'; ++guard) {
-        const auto& sh = lane_shape_[cur];
-        pts.insert(pts.end(), sh.begin(), sh.end());
-        const auto it = links_.find(cur);
-        cur = it != links_.end() && !it->second.empty() && it->second[0].to[0] == ':' ? it->second[0].to : "";
-      }
-      const auto tail = head(lane_shape_[li.to], L, /*from_end=*/false);
-      pts.insert(pts.end(), tail.begin(), tail.end());
-      std::vector<Vec2> clean;
-      for (const Vec2& p : pts)
-        if (clean.empty() || (p - clean.back()).norm() > 1e-3) clean.push_back(p);
-      for (auto& box : SweptBoxesOutside(Polyline(clean), L, opt_.ego.width_m, 0.25, opt_.events.offroad_tolerance_m, map_->drivable())) {
-        map_->AddJunction(box);
-        ++swept;
-      }
-    }
-  }
+  const size_t swept = AddSweptConnections(lanes);
+  const double sweep_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - sweep_t0).count();
   log::Debug("sim: map built: {} lanes, {} car edges, {} traffic lights, {} signals; drivable: {} junctions ({} degenerate), {} internal lanes, "
-             "{} swept boxes ({:.0f} ms)",
+             "{} swept boxes ({:.0f} ms of the map's {:.0f} ms)",
              map_->lanes().size(), car_edges_.size(), tls_ids_.size(), signals_.size(), geo.junctions, geo.degenerate_junctions,
-             geo.internal_lanes, swept, 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - sweep_t0).count());
+             geo.internal_lanes, swept, sweep_ms,
+             1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - build_t0).count());
   return Status::Ok();
 }
 
@@ -438,21 +442,15 @@ Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edge
       r.stops.push_back(sl);
     }
     // Internal lanes through the junction.
-    std::string via = link->via;
     JunctionPass jp;
     jp.s_begin = r.line.length();
-    for (int guard = 0; !via.empty() && via[0] == ':' && guard < 8; ++guard) {
+    for (const std::string& via : InternalLanesOf(*link)) {
       if (auto it = lane_shape_.find(via); it != lane_shape_.end()) {
         r.speed_limits.emplace_back(r.line.length(), lane_speed_.at(via));
         for (const Vec2& p : it->second) r.line.Append(p);
       }
       if (auto f = internal_foes_.find(via); f != internal_foes_.end())
         jp.foe_lanes.insert(jp.foe_lanes.end(), f->second.begin(), f->second.end());
-      auto lit = links_.find(via);
-      if (lit == links_.end() || lit->second.empty()) break;
-      const LinkInfo& nx = lit->second[0];
-      via = nx.to == link->to ? std::string() : (nx.via.empty() ? nx.to : nx.via);
-      if (via == link->to) break;
     }
     std::sort(jp.foe_lanes.begin(), jp.foe_lanes.end());
     jp.foe_lanes.erase(std::unique(jp.foe_lanes.begin(), jp.foe_lanes.end()), jp.foe_lanes.end());
@@ -460,6 +458,20 @@ Result<RouteInfo> SumoSimulator::BuildRoute(const std::vector<std::string>& edge
     lane = link->to;
   }
   return r;
+}
+
+std::vector<std::string> SumoSimulator::InternalLanesOf(const LinkInfo& link) const {
+  std::vector<std::string> out;
+  std::string via = link.via;
+  for (int guard = 0; !via.empty() && via[0] == ':' && guard < 8; ++guard) {
+    out.push_back(via);
+    auto lit = links_.find(via);
+    if (lit == links_.end() || lit->second.empty()) break;
+    const LinkInfo& nx = lit->second[0];
+    via = nx.to == link.to ? std::string() : (nx.via.empty() ? nx.to : nx.via);
+    if (via == link.to) break;
+  }
+  return out;
 }
 
 Result<std::vector<std::string>> SumoSimulator::RandomRoute(std::mt19937_64& rng, int insert_attempt) const {

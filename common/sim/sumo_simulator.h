@@ -137,7 +137,13 @@ class SumoSimulator final : public Simulator {
   // The warm-start cache of sumo_.state_cache_dir (null when it is ""), made anew when it changes.
   StateStore* Store();
   Status BuildMap();
+  // Adds to the drivable area what the ego's body sweeps through every car connection when SUMO
+  // drives it (see the .cc); `lanes` sorted. Returns the number of boxes added.
+  size_t AddSweptConnections(const std::vector<std::string>& lanes);
   Result<RouteInfo> BuildRoute(const std::vector<std::string>& edges, int* depart_lane) const;
+  // The junction-internal lanes a connection drives through, in order (its via lane and the next
+  // ones of a split connection), up to 8.
+  std::vector<std::string> InternalLanesOf(const LinkInfo& link) const;
   Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng, int insert_attempt) const;
   Status InsertEgo(const EpisodeRequest& r, std::mt19937_64& rng);
   // `vehicle_ids`: this step's Vehicle::getIDList when the caller has it (else read here).

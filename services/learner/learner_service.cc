@@ -242,10 +242,9 @@ class LearnerService final : public service::Service {
       return Publish();
     }
     if (opt_.resubmit_idle_s <= 0) return Status::Ok();
-    const double now = SystemClock::Get().NowSeconds();
-    if (now - std::max(last_heard_s_, last_submit_s_) < opt_.resubmit_idle_s) return Status::Ok();
+    const double quiet_s = SystemClock::Get().NowSeconds() - std::max(last_heard_s_, last_submit_s_);
+    if (quiet_s < opt_.resubmit_idle_s) return Status::Ok();
     // Logged once per version (a learner with no actor for a while would repeat the line every period).
-    const double quiet_s = now - std::max(last_heard_s_, last_submit_s_);
     if (resubmitted_version_ != learner_->version())
       log::Info("no trajectory for {:.0f} s since v{} was submitted: submitting it again (learner.resubmit_idle_s)", quiet_s,
                 learner_->version());

@@ -99,7 +99,17 @@ TEST(LearnerProcess, StartsFromInitWeightsRefusesBadOnesAndPrefersItsCheckpoint)
   }
 }
 
-}  // namespace
+// A learner config of the experiment `ex` (small full-scene model) with `learner_yaml` appended,
+// written to <run_dir>/<name>.yaml; returns its path.
+std::string SmallLearnerConfig(const transport::ExperimentOptions& ex, const std::string& name, const std::string& learner_yaml = "") {
+  const std::string path = ex.run_dir + "/" + name + ".yaml";
+  testing::WriteFile(path, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
+                               "\n  run_dir: " + ex.run_dir +
+                               "\nrdar:\n  model: {arch: full_scene, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n" +
+                               learner_yaml);
+  return path;
+}
+
 // A param server that matches only after the learner submitted its first weights (a slow,
 // e.g. secure, discovery under load: the learner waits 10 s, then submits to no reader) still
 // gets them: the learner submits the version again once a reader matches. Before, the weights
@@ -108,10 +118,7 @@ TEST(LearnerProcess, StartsFromInitWeightsRefusesBadOnesAndPrefersItsCheckpoint)
 TEST(LearnerProcess, SubmitsItsWeightsAgainWhenTheParamServerMatchesLate) {
   auto ex = testing::LoopbackExperiment("learnerlate");
   const std::string dir = ex.run_dir;
-  const std::string config = dir + "/late.yaml";
-  testing::WriteFile(config, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
-                                 "\n  run_dir: " + dir +
-                                 "\nrdar:\n  model: {arch: full_scene, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n");
+  const std::string config = SmallLearnerConfig(ex, "late");
   testing::ChildProcess learner({testing::BinaryPath("learner"), "--config=" + config, "--log-level=info"}, dir + "/learner.log");
   ASSERT_TRUE(testing::WaitFor([&] { return learner.ReadLog().find("submitted v0") != std::string::npos || !learner.Running(); }, 60))
       << learner.ReadLog();
@@ -129,11 +136,6 @@ TEST(LearnerProcess, SubmitsItsWeightsAgainWhenTheParamServerMatchesLate) {
   EXPECT_EQ(learner.Stop(SIGTERM, 30), 0) << learner.ReadLog();
 }
 
-}  // namespace rdar
-
-namespace rdar {
-namespace {
-
 // A version that was delivered to the param server's reader yet reached no actor (lost later on
 // the way, as in rogue_test's secure deployment under a loaded parallel suite) must not stall
 // training: with no trajectory for learner.resubmit_idle_s after a submit, the learner submits the
@@ -141,11 +143,7 @@ namespace {
 TEST(LearnerProcess, SubmitsItsVersionAgainWhenNoTrajectoryComes) {
   auto ex = testing::LoopbackExperiment("learneridle");
   const std::string dir = ex.run_dir;
-  const std::string config = dir + "/idle.yaml";
-  testing::WriteFile(config, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
-                                 "\n  run_dir: " + dir +
-                                 "\nrdar:\n  model: {arch: full_scene, d_model: 16, heads: 2, mlp_hidden: 16, head_hidden: 16}\n"
-                                 "learner: {resubmit_idle_s: 2}\n");
+  const std::string config = SmallLearnerConfig(ex, "idle", "learner: {resubmit_idle_s: 2}\n");
   auto part = transport::Participant::Create(ex, "test").value();
   auto submitted =
       part->MakeReader<msg::WeightSnapshotPubSubType>(transport::topics::kWeightsSubmit, transport::profiles::kSubmitReader).value();
