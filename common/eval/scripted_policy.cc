@@ -112,6 +112,7 @@ double ScriptedDrivingPolicy::TargetAccel(const scene::Scene& sc) const {
     s0 = sim::kHoldGapM;
   }
   double acc = gap < 1e8 ? sim::IdmAccel(opt_.idm, v, v0, gap, v_lead, s0) : sim::IdmFreeAccel(opt_.idm, v, v0);
+  if (gap < 1e8 && sim::WaitsStanding(v, gap, v_lead, s0)) acc = std::min(acc, 0.0);  // waits, no inching up
   if (v < 0.05 && acc < 0) acc = 0;
   return acc;
 }

@@ -343,6 +343,55 @@ TEST(EpisodeCore, ExpertBrakesToAStandstillInsteadOfCreeping) {
   EXPECT_EQ(StepEgo(ego, hold, o.step_s, o.ego).speed, 0.0);
 }
 
+// A standing driver waits close behind a standing obstacle instead of inching up to it
+// (driving_rules.h kMoveUpGapM): the creep π^D learned from IDM's +1.5 m/s² label 1 m before a
+// red light's line took it over the line at walking pace. Further away, it moves up.
+TEST(EpisodeCore, ExpertWaitsAtARedLightInsteadOfInchingUp) {
+  SimOptions o;
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(2.75, 0), 0.0};  // front bumper at s = 5
+  ego.speed = 0.0;
+  WorldState world;
+  for (const double gap : {0.3, 1.0, 2.0, kHoldGapM + kMoveUpGapM + 0.5, 6.0}) {
+    RouteInfo route = StraightRoute();
+    StopLine red;
+    red.s = 5.0 + gap;
+    red.static_control = scene::kCtrlRed;
+    route.stops.push_back(red);
+    EpisodeCore core(o);
+    core.Begin(nullptr, route, ego, world, 100, 0.0);
+    const Action a = core.Expert(world);
+    if (gap < kHoldGapM + kMoveUpGapM) {
+      EXPECT_EQ(a.accel, -kHoldBrakeMps2) << "red line " << gap << " m ahead: waits";
+    } else {
+      EXPECT_GT(a.accel, 0.5) << "red line " << gap << " m ahead: moves up";
+    }
+  }
+  // Behind a standing car the same: waits within s0 + kMoveUpGapM, moves up beyond; and follows
+  // a car that drives off at once.
+  for (const double gap : {3.0, o.expert.idm.min_gap_m + kMoveUpGapM + 1.0}) {
+    for (const double v_lead : {0.0, 3.0}) {
+      WorldState w;
+      AgentState car;
+      car.key = "car";
+      car.centre = Pose{Vec2(5.0 + gap + 2.25, 0), 0.0};
+      car.speed = v_lead;
+      w.agents.push_back(car);
+      EpisodeCore core(o);
+      core.Begin(nullptr, StraightRoute(), ego, w, 100, 0.0);
+      const Action a = core.Expert(w);
+      if (v_lead == 0.0 && gap < o.expert.idm.min_gap_m + kMoveUpGapM) {
+        EXPECT_EQ(a.accel, -kHoldBrakeMps2) << "standing car " << gap << " m ahead";
+      } else {
+        EXPECT_GT(a.accel, 0.0) << "car " << gap << " m ahead at " << v_lead << " m/s";
+      }
+    }
+  }
+  EXPECT_TRUE(WaitsStanding(0.0, 1.0, 0.0, kHoldGapM));
+  EXPECT_FALSE(WaitsStanding(kHoldBelowMps, 1.0, 0.0, kHoldGapM));  // moving: IDM brakes it
+  EXPECT_FALSE(WaitsStanding(0.0, 1.0, 1.0, kHoldGapM));            // the leader drives off
+}
+
 // The IDM law shared by the expert, the scripted driver and the driving policy's features.
 TEST(DrivingRules, IdmEquilibriaAndHeadway) {
   IdmParams p;

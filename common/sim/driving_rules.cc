@@ -44,6 +44,10 @@ double IdmAccel(const IdmParams& p, double v, double v0, double gap, double v_le
   return IdmFreeAccel(p, v, v0) - p.max_accel_mps2 * std::pow(s_star / std::max(gap, 0.1), 2);
 }
 
+bool WaitsStanding(double v, double gap, double v_lead, double s0) {
+  return v < kHoldBelowMps && v_lead < kStandingLeadMps && gap < s0 + kMoveUpGapM;
+}
+
 bool HoldsAtYellow(const IdmParams& p, double v, double dist) { return v * v / (2 * std::max(dist, 0.1)) < p.comfort_decel_mps2; }
 
 }  // namespace rdar::sim

@@ -51,6 +51,16 @@ inline constexpr double kHoldGapM = 0.5;
 inline constexpr double kHoldBelowMps = 0.5;
 inline constexpr double kHoldBrakeMps2 = 1.2;
 
+// A driver standing (below kHoldBelowMps) behind a standing obstacle — a red light's stop line, a
+// junction entry it yields at, a stopped car or pedestrian — waits there unless the gap exceeds its
+// standstill gap s0 by more than kMoveUpGapM (m): it does not inch up to the line. IDM alone
+// labels +1.5 m/s² for a car standing 1 m before a red light's line (where SUMO's own driver
+// stops); π^D learned that creep, overshot the 0.5 m hold point at walking pace and crossed the
+// line on red (DRT osm net, seed 1002). Moving up a longer way, or behind a leader that drives
+// off, is unaffected.
+inline constexpr double kMoveUpGapM = 2.0;
+inline constexpr double kStandingLeadMps = 0.1;
+
 // IDM acceleration (m/s², unclamped) at speed `v` (m/s, ≥ 0) towards the desired speed `v0`
 // (m/s, > 0) on a free road.
 double IdmFreeAccel(const IdmParams& p, double v, double v0);
@@ -62,5 +72,10 @@ double IdmAccel(const IdmParams& p, double v, double v0, double gap, double v_le
 // Whether a driver at `v` m/s holds at a yellow light `dist` m ahead: when the deceleration to
 // stop there is below the comfortable one (otherwise it drives on through).
 bool HoldsAtYellow(const IdmParams& p, double v, double dist);
+
+// Whether a driver at `v` m/s waits behind an obstacle `gap` m ahead (bumper to bumper or to the
+// line) moving at `v_lead` m/s, whose standstill gap is `s0` m (the kMoveUpGapM rule above): then
+// its acceleration is at most 0, a hold.
+bool WaitsStanding(double v, double gap, double v_lead, double s0);
 
 }  // namespace rdar::sim

@@ -454,7 +454,9 @@ Action EpisodeCore::Expert(const WorldState& world) const {
       s0 = kHoldGapM;
     }
   }
-  const double acc = gap < 1e8 ? IdmAccel(e.idm, v, v0, gap, v_lead, s0) : IdmFreeAccel(e.idm, v, v0);
+  double acc = gap < 1e8 ? IdmAccel(e.idm, v, v0, gap, v_lead, s0) : IdmFreeAccel(e.idm, v, v0);
+  // Standing close behind a standing obstacle: wait, do not inch up (driving_rules.h kMoveUpGapM).
+  if (gap < 1e8 && WaitsStanding(v, gap, v_lead, s0)) acc = std::min(acc, -kHoldBrakeMps2);
   // Lower limits ahead: above the anticipated speed, brake as hard as reaching the binding limit
   // at its start needs (IDM alone, with v0 = the allowed speed, lags behind the braking curve).
   double acc_limit = acc;

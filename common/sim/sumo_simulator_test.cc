@@ -503,7 +503,8 @@ TEST(SumoSimulator, RandomEgoRoutesNeedNoLaneChange) {
 }
 
 TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
-  // A large dense town: most agents are far from the ego.
+  // A large dense town: most agents are far from the ego. Every agent read each step and those
+  // within 200 m give the same scenes, events, rewards and expert actions.
   TownOptions o;
   o.shapes = {"grid"};
   o.density = 1.05;
@@ -512,7 +513,7 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   auto town = GenerateTown(o, 21, dir + "/town");
   ASSERT_TRUE(town.ok()) << town.status();
   const std::string cache = dir + "/cache";
-  Sim()->SetStateCacheDir(cache);  // identical starts for both reads
+  Sim()->SetStateCacheDir(cache);  // identical starts for every read
   auto episode = [&](uint64_t seed, double radius, std::vector<std::vector<float>>* out, size_t* world_agents) {
     Sim()->SetReadRadius(radius);
     auto r = Sim()->Reset({town->dir, seed});
@@ -520,8 +521,11 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
     out->push_back(r->scene.agents);
     *world_agents = libsumo::Vehicle::getIDCount() + libsumo::Person::getIDCount();
     StepResult last = *r;
-    for (int i = 0; i < 40 && !last.done; ++i) {
-      auto s = Sim()->Step(Follow(last, 0.8));
+    for (int i = 0; i < 150 && !last.done; ++i) {
+      auto e = Sim()->ExpertAction();  // the expert drives: it reads every agent within 80 m
+      ASSERT_TRUE(e.ok()) << e.status();
+      out->push_back({static_cast<float>(e->accel), static_cast<float>(e->curvature)});
+      auto s = Sim()->Step(*e);
       ASSERT_TRUE(s.ok()) << s.status();
       last = *s;
       RecordStepResult(*s, out);
@@ -534,6 +538,7 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
     episode(seed, 0, &all, &n_all);
     episode(seed, 200, &near, &n_near);
     EXPECT_GT(n_all, 300u) << "the town should hold far more agents than the ego sees";
+    EXPECT_GT(all.size(), 150u) << "seed " << seed << ": the episode should run its 50 steps";
     EXPECT_EQ(all.size(), near.size()) << "seed " << seed;
     EXPECT_TRUE(all == near) << "seed " << seed;
   }

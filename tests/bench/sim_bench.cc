@@ -303,6 +303,7 @@ int main(int argc, char** argv) {
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
   std::printf("| town.density | agents in sim | ≤60 m (uncapped, bare run) | ≤60 m (TraCI peer) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
               "ours via DDS | TraCI getters | TraCI context sub. |\n|---|---|---|---|---|---|---|---|---|---|\n");
+  std::vector<std::string> breakdown;
   for (double d : levels) {
     const std::string dir = Town("grid", d, 7);
     EpisodeRequest req{dir, 1};
@@ -334,12 +335,12 @@ int main(int argc, char** argv) {
     // Ours, in process.
     auto r = sim->Reset(req);
     if (!r.ok()) return 1;
-    auto t0 = Clock::now();
     const std::vector<std::string> route = sim->route().edges;
     scene::Scene s = r->scene;
     long agents = 0;
     int n = 0;
-    t0 = Clock::now();
+    const TimeBudget before = *sim->budget();
+    const auto t0 = Clock::now();
     for (; n < steps; ++n) {
       auto st = sim->Step(Follow(s.ego, s.route, s.route_mask));
       if (!st.ok()) break;
@@ -348,6 +349,15 @@ int main(int argc, char** argv) {
       if (st->done) break;
     }
     const double ours = n / Since(t0);
+    {  // where our step's time goes, against the bare step (ms per step)
+      const TimeBudget& after = *sim->budget();
+      std::string parts;
+      for (const auto& ph : after.phases()) {
+        const double ms = 1e3 * (ph.seconds - before.Seconds(ph.name)) / std::max(1, n);
+        if (ms > 0.0005) parts += fmt::format(" {} {:.3f}", ph.name, ms);
+      }
+      breakdown.push_back(fmt::format("| {:.2f} | {:.3f} | {:.3f} |{} |", d, 1e3 / bare, 1e3 / ours, parts));
+    }
     // Through DDS from a sim_worker process (this process's SUMO idles meanwhile).
     const std::string tmp = testing::MakeTempDir("simbench_sets");
     (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
@@ -360,5 +370,8 @@ int main(int argc, char** argv) {
                 tc.first, tc.first / bare);
     std::fflush(stdout);
   }
+  std::printf("\nIn-process step, ms per step: bare SUMO step, ours, and our phases (SumoSimulator's time budget):\n\n"
+              "| town.density | bare | ours | phases |\n|---|---|---|---|\n");
+  for (const std::string& line : breakdown) std::printf("%s\n", line.c_str());
   return 0;
 }
