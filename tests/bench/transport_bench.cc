@@ -7,6 +7,7 @@
 // common/transport/experiment.h) against the default UDP loopback. Prints tables.
 // Usage: transport_bench [TRAJECTORIES=600] [plain]   ("plain": skip the security run)
 #include <algorithm>
+#include <csignal>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -14,6 +15,13 @@
 #include <regex>
 #include <thread>
 #include <vector>
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include "common/core/clock.h"
 #include "common/testing/testing.h"
@@ -89,6 +97,10 @@ struct SnapRow {
 struct Figures {
   double traj_bytes = 0, traj_rate = 0, traj_mbs = 0, send_s = 0, recv_s = 0;
   int received = 0;
+  // Lock-step DriveCommand → Observation round trips with a stand-in sim_worker (dds_peer
+  // echo-observations): bytes of one Observation, median and mean round trip (µs).
+  double obs_bytes = 0, rtt_median_us = 0, rtt_mean_us = 0;
+  int round_trips = 0;
   std::vector<SnapRow> rows;
 };
 
@@ -96,6 +108,7 @@ struct Figures {
 // writer is an actor, its sink the learner, the weights writer the param server, its sinks actors.
 Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectories, const std::string& tag) {
   const int kSnapshots = 12;
+  const int kRoundTrips = 2000;
   const bool sec = ex.security.enabled;
   const std::string p = ex.topic_prefix + "/local/";
   auto with_enclave = [&](transport::ExperimentOptions o, const std::string& who) {
@@ -145,6 +158,41 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
   f.traj_rate = f.received / f.send_s;
   f.traj_mbs = f.traj_rate * f.traj_bytes / 1e6;
 
+  // --- Lock-step round trips, as an actor steps a sim_worker: one command, one full-size answer.
+  {
+    RDAR_ASSIGN_OR_RETURN(auto cw, tpart->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("echo"),
+                                                                                  transport::profiles::kCommandWriter));
+    RDAR_ASSIGN_OR_RETURN(auto orr, tpart->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("echo"),
+                                                                                  transport::profiles::kCommandReader));
+    testing::ChildProcess echo(with({"--mode=echo-observations", "--id=echo", "--timeout-s=20"}, "sim_worker/echo"),
+                               ex.run_dir + "/echo_" + tag + ".log");
+    if (!cw->WaitForMatched(1, 30) || !orr->WaitForMatched(1, 30)) return Status::Timeout("echo peer did not match: " + echo.ReadLog());
+    msg::DriveCommand c;
+    c.worker_id("echo");
+    c.actor_id("bench");
+    c.kind(msg::CMD_STEP);
+    msg::Observation o;
+    std::vector<double> rtt;
+    for (int i = 0; i < kRoundTrips + 50; ++i) {
+      c.request_seq(i + 1);
+      const auto a = Clk::now();
+      RDAR_RETURN_IF_ERROR(cw->Write(c, 5));
+      bool got = false;
+      while (!got && std::chrono::duration<double>(Clk::now() - a).count() < 5)
+        if (orr->Wait(0.5))
+          while (orr->Take(&o)) got = got || o.request_seq() == c.request_seq();
+      if (!got) return Status::Timeout(fmt::format("round trip {} unanswered: {}", i, echo.ReadLog()));
+      if (i >= 50) rtt.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count());  // the first 50 warm up
+    }
+    f.obs_bytes = msg::Observation::getCdrSerializedSize(o);
+    f.round_trips = static_cast<int>(rtt.size());
+    f.rtt_median_us = Median(rtt);
+    double sum = 0;
+    for (double x : rtt) sum += x;
+    f.rtt_mean_us = sum / static_cast<double>(rtt.size());
+    echo.Stop(SIGTERM, 10);
+  }
+
   // --- 8 MB snapshots to 1 and 4 readers.
   const size_t kParams = 2 * 1024 * 1024;  // 8 MiB of floats
   RDAR_ASSIGN_OR_RETURN(auto ww, wpart->MakeWriter<msg::WeightSnapshotPubSubType>(transport::topics::kWeights,
@@ -186,6 +234,62 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
   return f;
 }
 
+// The bare thing the lock-step round trip wraps: a TCP loopback socket to another process (as a
+// TraCI client talks to its SUMO server), `cmd_bytes` out and `answer_bytes` back per round trip.
+// Returns the median and mean round trip (µs), or {-1, -1} if the socket could not be set up.
+std::pair<double, double> TcpRoundTrips(size_t cmd_bytes, size_t answer_bytes, int n) {
+  const int ls = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  addr.sin_port = 0;
+  socklen_t len = sizeof(addr);
+  if (ls < 0 || ::bind(ls, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0 || ::listen(ls, 1) != 0 ||
+      ::getsockname(ls, reinterpret_cast<sockaddr*>(&addr), &len) != 0)
+    return {-1, -1};
+  auto full = [](int fd, char* buf, size_t bytes, bool send) {
+    for (size_t done = 0; done < bytes;) {
+      const ssize_t k = send ? ::send(fd, buf + done, bytes - done, MSG_NOSIGNAL) : ::recv(fd, buf + done, bytes - done, 0);
+      if (k <= 0) return false;
+      done += static_cast<size_t>(k);
+    }
+    return true;
+  };
+  const int one = 1;
+  const pid_t child = ::fork();
+  if (child == 0) {  // the server: answers every command
+    const int fd = ::accept(ls, nullptr, nullptr);
+    ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+    std::vector<char> in(cmd_bytes), out(answer_bytes, 7);
+    while (full(fd, in.data(), cmd_bytes, false) && full(fd, out.data(), answer_bytes, true)) {
+    }
+    ::_exit(0);
+  }
+  ::close(ls);
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  std::pair<double, double> res{-1, -1};
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) == 0) {
+    ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+    std::vector<char> cmd(cmd_bytes, 1), answer(answer_bytes);
+    std::vector<double> t;
+    bool ok = true;
+    for (int i = 0; i < n + 50 && ok; ++i) {
+      const auto a = Clk::now();
+      ok = full(fd, cmd.data(), cmd_bytes, true) && full(fd, answer.data(), answer_bytes, false);
+      if (i >= 50) t.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count());
+    }
+    if (ok) {
+      double sum = 0;
+      for (double x : t) sum += x;
+      res = {Median(t), sum / static_cast<double>(t.size())};
+    }
+  }
+  ::close(fd);
+  ::kill(child, SIGTERM);
+  ::waitpid(child, nullptr, 0);
+  return res;
+}
+
 // A same-run comparison table: `other` against `base`, ratios other / base.
 void PrintAgainst(const char* title, const char* base_name, const char* other_name, const Figures& base, const Figures& other) {
   std::printf("\n%s\n\n| what | %s | %s | ratio (%s / %s) |\n|---|---|---|---|\n", title, base_name, other_name, other_name,
@@ -193,6 +297,9 @@ void PrintAgainst(const char* title, const char* base_name, const char* other_na
   std::printf("| Trajectory (%.0f KB): samples/s | %.0f | %.0f | %.3f |\n", base.traj_bytes / 1e3, base.traj_rate,
               other.traj_rate, other.traj_rate / base.traj_rate);
   std::printf("| Trajectory MB/s | %.0f | %.0f | %.3f |\n", base.traj_mbs, other.traj_mbs, other.traj_mbs / base.traj_mbs);
+  std::printf("| lock-step DriveCommand → Observation (%.0f KB) round trip: median µs (mean) | %.0f (%.0f) | %.0f (%.0f) | %.2f |\n",
+              base.obs_bytes / 1e3, base.rtt_median_us, base.rtt_mean_us, other.rtt_median_us, other.rtt_mean_us,
+              other.rtt_median_us / base.rtt_median_us);
   for (size_t i = 0; i < base.rows.size() && i < other.rows.size(); ++i) {
     std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.2f (%.2f) | %.2f |\n",
                 base.rows[i].readers, base.rows[i].median_ms, base.rows[i].max_ms, other.rows[i].median_ms, other.rows[i].max_ms,
@@ -227,6 +334,15 @@ int main(int argc, char** argv) {
   for (const auto& r : plain->rows) {
     std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.3f warm / %.3f fresh | %.0fx warm |\n",
                 r.readers, r.median_ms, r.max_ms, memcpy8_warm, memcpy8_cold, r.median_ms / memcpy8_warm);
+  }
+  {
+    msg::DriveCommand c;
+    c.worker_id("echo");
+    c.actor_id("bench");
+    const auto tcp = TcpRoundTrips(msg::DriveCommand::getCdrSerializedSize(c), static_cast<size_t>(plain->obs_bytes), plain->round_trips);
+    std::printf("| lock-step DriveCommand → Observation (%.0f KB), %d round trips: median µs (mean) | %.0f (%.0f) | TCP loopback to another process (as TraCI): %.0f (%.0f) | %.2f |\n",
+                plain->obs_bytes / 1e3, plain->round_trips, plain->rtt_median_us, plain->rtt_mean_us, tcp.first, tcp.second,
+                plain->rtt_median_us / tcp.first);
   }
   std::printf("\n(trajectories: %d sent, %d received; receiver-side span %.3f s; writer span %.3f s)\n", kTrajectories,
               plain->received, plain->recv_s, plain->send_s);

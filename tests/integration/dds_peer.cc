@@ -38,7 +38,9 @@ int main(int argc, char** argv) {
   int first_version = 1;
   unsigned long long arch = 0xabc;
   double period_ms = 0;
-  app.add_option("--mode", mode, "publish-weights | read-weights | sink-trajectories | sink-weights")->required();
+  app.add_option("--mode", mode, "publish-weights | read-weights | sink-trajectories | sink-weights | echo-observations")->required();
+  std::string worker_id = "echo";
+  app.add_option("--id", worker_id, "echo-observations: answer DriveCommands on sim/<id>/cmd with one full-size Observation each on sim/<id>/obs");
   app.add_option("--domain", domain, "DDS domain id");
   app.add_option("--prefix", prefix, "topic prefix");
   app.add_option("--qos", qos, "QoS XML file (default: the project's)");
@@ -167,6 +169,40 @@ int main(int argc, char** argv) {
     const double secs = std::chrono::duration<double>(last - first).count();
     std::printf("received %d bytes %.0f seconds %.6f\n", got, bytes, secs);
     return got == count ? 0 : 3;
+  }
+  if (mode == "echo-observations") {
+    // A stand-in sim_worker without a simulator: the lock-step round trip's transport alone.
+    auto r = p.MakeReader<msg::DriveCommandPubSubType>(topics::SimCommand(worker_id), profiles::kCommandReader);
+    auto w = p.MakeWriter<msg::ObservationPubSubType>(topics::SimObservation(worker_id), profiles::kCommandWriter);
+    if (!r.ok() || !w.ok()) { std::fprintf(stderr, "dds_peer: %s\n", (r.ok() ? w.status() : r.status()).ToString().c_str()); return 1; }
+    scene::SceneSpec spec;
+    scene::Scene sc = scene::Scene::Empty(spec);
+    for (int a = 0; a < spec.max_agents; ++a) {
+      sc.agent_mask[a] = 1;
+      sc.agent_ids[a] = a;
+      for (int f = 0; f < spec.agent_dim(); ++f) sc.agent(a, spec.agent_dim())[f] = 0.1f * f + a;
+    }
+    for (auto& m : sc.road_mask) m = 1;
+    msg::Observation o;
+    o.worker_id(worker_id);
+    SceneToMsg(sc, &o.scene());
+    std::printf("ready\n");
+    std::fflush(stdout);
+    msg::DriveCommand c;
+    int answered = 0;
+    auto last = std::chrono::steady_clock::now();
+    while (!g_stop && std::chrono::steady_clock::now() - last < std::chrono::duration<double>(timeout_s)) {
+      if (!(*r)->Wait(0.05)) continue;
+      while ((*r)->Take(&c)) {
+        o.actor_id(c.actor_id());
+        o.request_seq(c.request_seq());
+        if (Status st = (*w)->Write(o, 5.0); !st.ok()) std::fprintf(stderr, "dds_peer: %s\n", st.ToString().c_str());
+        ++answered;
+        last = std::chrono::steady_clock::now();
+      }
+    }
+    std::printf("answered %d\n", answered);
+    return 0;
   }
   std::fprintf(stderr, "dds_peer: unknown --mode '%s'\n", mode.c_str());
   return 2;
