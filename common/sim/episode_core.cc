@@ -4,6 +4,10 @@
 #include <cmath>
 
 namespace rdar::sim {
+namespace {
+// Centre distance (m) within which Contacts tests an agent's box against the ego's.
+double ContactReachM(const SimOptions& o) { return o.ego.length_m + 20.0; }
+}  // namespace
 
 using scene::Control;
 
@@ -135,7 +139,7 @@ void EpisodeCore::Begin(const StaticMap* map, RouteInfo route, const EgoKinemati
 
 std::vector<std::string> EpisodeCore::Contacts(const EgoKinematics& ego, const WorldState& world) const {
   const OrientedBox box = EgoBox(ego);
-  const double reach = opt_.ego.length_m + 20.0;
+  const double reach = ContactReachM(opt_);
   std::vector<std::string> keys;
   for (const AgentState& a : world.agents) {
     if ((a.centre.p - box.centre).norm() > reach) continue;
@@ -402,6 +406,15 @@ int EpisodeCore::NextJunctionIndex() const {
   return -1;
 }
 
+double EpisodeCore::DetailReachM() const {
+  return std::max({static_cast<double>(opt_.scene.agent_radius_m), kExpertHorizonM, ContactReachM(opt_)});
+}
+
+bool EpisodeCore::FarAgentMayConflict(double speed, bool internal, double to_lane_end_m) const {
+  const ExpertOptions& e = opt_.expert;
+  return e.yield_horizon_s > 0 && speed >= e.yield_min_speed_mps && (internal || to_lane_end_m < speed * e.yield_horizon_s);
+}
+
 bool EpisodeCore::Conflicts(const JunctionPass& j, const AgentState& a) const {
   const ExpertOptions& e = opt_.expert;
   if (a.lane.empty() || e.yield_horizon_s <= 0 || a.speed < e.yield_min_speed_mps) return false;
@@ -416,7 +429,7 @@ Action EpisodeCore::Expert(const WorldState& world) const {
   const double v0 = std::max(1.0, route_.AllowedSpeedAt(s_front_, e.limit_decel_mps2));
   // Nearest obstacle ahead along the route: (gap from the front, its speed along the route).
   double gap = 1e9, v_lead = 0, s0 = e.idm.min_gap_m;
-  const double horizon = 80.0;
+  const double horizon = kExpertHorizonM;
   for (const AgentState& a : world.agents) {
     if ((a.centre.p - ego_.centre.p).norm() > horizon) continue;
     const auto pr = route_.line.Project(a.centre.p, s_front_ - 2.0, s_front_ + horizon);

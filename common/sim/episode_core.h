@@ -70,6 +70,8 @@ struct JunctionPass {
 // The expert yields for the next junction only when its entry is this close (m); π^D's
 // right-of-way interaction features use the same range.
 inline constexpr double kYieldRangeM = 40.0;
+// The expert's look-ahead for the nearest agent on its path (m, centre to centre).
+inline constexpr double kExpertHorizonM = 80.0;
 
 struct RouteInfo {
   Polyline line;                      // centreline of the lanes the ego follows
@@ -148,6 +150,15 @@ class EpisodeCore {
   // none), and whether `a` conflicts with the ego's passage through it (expert right of way).
   int NextJunctionIndex() const;
   bool Conflicts(const JunctionPass& j, const AgentState& a) const;
+  // Centre distance from the ego's centre (m) beyond which an agent is neither observed (the
+  // scene's agent radius), followed by the expert (kExpertHorizonM) nor touched (Contacts): beyond
+  // it only Conflicts uses it. A simulator need not read more of such an agent than decides
+  // FarAgentMayConflict, nor report it when that is false: the episode is the same.
+  double DetailReachM() const;
+  // Whether an agent beyond DetailReachM can conflict with the ego's passage through a junction:
+  // a vehicle moving at `speed` (m/s) ≥ yield_min_speed_mps, on a junction-internal lane
+  // (`internal`) or within its yield horizon of its lane's end (`to_lane_end_m`).
+  bool FarAgentMayConflict(double speed, bool internal, double to_lane_end_m) const;
   // Ends the episode early with a reason (sim error).
   void Fail(const std::string& reason, StepResult* out);
 

@@ -43,8 +43,12 @@ struct SumoOptions {
   // 0 = read every agent of the network, one libsumo getter per value). What an episode uses
   // reaches ~180 m at most: the scene radius, the expert's 80 m look-ahead, and agents within their
   // 2.5 s yield horizon of a junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are
-  // the same either way (test). (libsumo context subscriptions on the ego instead of the getters
-  // were measured slower: sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.)
+  // the same either way (test). Within the radius, an agent whose centre is beyond what the
+  // episode observes or follows (EpisodeCore::DetailReachM, ~80 m) is read only as far as decides
+  // whether it may conflict at the ego's next junction — a person not at all after its position, a
+  // vehicle its speed, then its lane and lane position — and left out when it cannot (same test;
+  // read_world −26 % at density 0.30). (libsumo context subscriptions on the ego instead of the
+  // getters were measured slower: sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.)
   double read_radius_m = 250;
   // SUMO's own collision check as well (--collision.action warn, junctions included, min-gap
   // factor 0): only to read SUMO's collision list (e.g. libsumo::Simulation::getCollisions in a

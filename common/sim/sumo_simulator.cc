@@ -745,25 +745,48 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     listed = libsumo::Vehicle::getIDList();
     vehicle_ids = &listed;
   }
+  // Within the radius, an agent whose centre is beyond the core's detail reach matters only if it
+  // may conflict at the ego's next junction (EpisodeCore::DetailReachM, FarAgentMayConflict): a
+  // person never; a vehicle is read no further than that decides, and left out when it cannot.
+  // (With read_radius_m 0 every agent is read in full: the test's reference.)
+  const double detail_m = r2 > 0 ? core_.DetailReachM() : 1e300;
+  auto beyond_detail = [&](const libsumo::TraCIPosition& p, double length) {
+    // The centre is within length / 2 of the front: a lower bound of its distance.
+    return (Vec2(p.x, p.y) - ego_at).norm() - 0.5 * length > detail_m;
+  };
   for (const std::string& id : *vehicle_ids) {
     if (id == kEgo) continue;
     const auto p = libsumo::Vehicle::getPosition(id);
     if (far(p)) continue;
+    const TypeInfo& t = type_of(id, id, false);
+    double speed = -1, lane_pos = -1;
+    std::string lane;
+    if (beyond_detail(p, t.length)) {
+      speed = libsumo::Vehicle::getSpeed(id);
+      if (!core_.FarAgentMayConflict(speed, true, 0)) continue;  // too slow, or no right of way
+      lane = libsumo::Vehicle::getLaneID(id);
+      if (lane.empty()) continue;
+      if (lane[0] != ':') {
+        const auto len = lane_length_.find(lane);
+        if (len == lane_length_.end() || !links_.count(lane)) continue;  // no next junction link: no conflict
+        lane_pos = libsumo::Vehicle::getLanePosition(id);
+        if (!core_.FarAgentMayConflict(speed, false, len->second - lane_pos)) continue;
+      }
+    }
     AgentState a;
     a.key = id;
-    const TypeInfo& t = type_of(id, id, false);
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;
     a.centre.yaw = SumoAngleToYaw(libsumo::Vehicle::getAngle(id));
     a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
-    a.speed = libsumo::Vehicle::getSpeed(id);
-    a.lane = libsumo::Vehicle::getLaneID(id);
+    a.speed = speed >= 0 ? speed : libsumo::Vehicle::getSpeed(id);
+    a.lane = speed >= 0 ? std::move(lane) : libsumo::Vehicle::getLaneID(id);
     if (!a.lane.empty() && a.lane[0] != ':') {
       const auto len = lane_length_.find(a.lane);
       const auto lk = links_.find(a.lane);
       if (len != lane_length_.end() && lk != links_.end()) {
-        a.to_lane_end_m = len->second - libsumo::Vehicle::getLanePosition(id);
+        a.to_lane_end_m = len->second - (lane_pos >= 0 ? lane_pos : libsumo::Vehicle::getLanePosition(id));
         if (a.to_lane_end_m < a.speed * opt_.expert.yield_horizon_s) {
           // The link it takes towards the next edge of its route (read only when it is within the
           // expert's yield horizon of the lane end: EpisodeCore::Conflicts ignores it otherwise).
@@ -788,6 +811,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     AgentState a;
     a.key = "p:" + id;
     const TypeInfo& t = type_of(a.key, id, true);
+    if (beyond_detail(p, t.length)) continue;  // a person has no lane: no right-of-way conflict
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;

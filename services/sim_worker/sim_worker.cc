@@ -146,6 +146,16 @@ class SimWorkerService final : public service::Service {
       if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
     }
     (void)reporter_->Report(msg::HEALTH_STOPPING, "stopping");
+    // Where this worker's time went, per env step (the same phases the monitor's budget shows).
+    const double n = static_cast<double>(std::max<unsigned long long>(1, core_->counters().env_steps));
+    std::string phases;
+    auto add = [&](const TimeBudget& b) {
+      for (const auto& ph : b.phases()) phases += fmt::format(" {} {:.3f}", ph.name, 1e3 * ph.seconds / n);
+    };
+    add(budget);
+    add(core_->budget());
+    if (const TimeBudget* b = core_->simulator().budget()) add(*b);
+    log::Info("time budget, ms per env step over {} env steps:{}", core_->counters().env_steps, phases);
     return Status::Ok();
   }
 

@@ -112,6 +112,7 @@ int DensityTable(SumoSimulator& sim, int steps, const std::vector<std::string>& 
 struct DdsResult {
   double steps_per_s = 0, agents = 0;
   int steps = 0;
+  std::string worker_budget;  // the sim_worker's own time budget line (ms per env step), from its log
 };
 DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp) {
   DdsResult res;
@@ -121,7 +122,9 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
                                          "  scenarios: {}/sets.yaml\nsim:\n  start_jitter_s: 0\n  episode_steps: 100000\n"
                                          "  events: {{terminate_on_collision: false, terminate_on_offroad: false}}\n",
                                          ex.domain_id, ex.topic_prefix, ex.run_dir, tmp));
-  testing::ChildProcess w({testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b"}, ex.run_dir + "/worker.log");
+  std::vector<std::string> wargv = {testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b"};
+  if (const char* pin = std::getenv("SIMBENCH_PIN")) wargv.insert(wargv.begin(), {"/usr/bin/taskset", "-c", pin});
+  testing::ChildProcess w(wargv, ex.run_dir + "/worker.log");
   auto p = std::move(transport::Participant::Create(ex, "bench").value());
   auto cmd = std::move(p->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("b"), transport::profiles::kCommandWriter).value());
   auto obs = std::move(p->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("b"), transport::profiles::kCommandReader).value());
@@ -144,12 +147,17 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
     return false;
   };
   c.kind(msg::CMD_RESET);
-  c.request_seq(1);
   c.scenario_set(scenario);
   c.scenario_seed(1);
-  if (!call(120)) {
-    std::fprintf(stderr, "reset over DDS failed: %s %s\n", o.error().c_str(), w.ReadLog().c_str());
-    return res;
+  // Twice: the first warms up from scratch and caches the state, the second starts from it as
+  // the bare and in-process runs of this process do (a simulation restored from a state steps
+  // faster than the one that ran the warm-up itself).
+  for (unsigned long long seq : {1ull, 2ull}) {
+    c.request_seq(seq);
+    if (!call(120)) {
+      std::fprintf(stderr, "reset over DDS failed: %s %s\n", o.error().c_str(), w.ReadLog().c_str());
+      return res;
+    }
   }
   c.kind(msg::CMD_STEP);
   long agents = 0;
@@ -158,7 +166,7 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   for (int i = 0; i < steps; ++i) {
     route_mask.assign(o.scene().route_mask().begin(), o.scene().route_mask().end());
     const Action a = Follow(o.scene().ego(), o.scene().route(), route_mask);
-    c.request_seq(2 + i);
+    c.request_seq(3 + i);
     c.accel(static_cast<float>(a.accel));
     c.curvature(static_cast<float>(a.curvature));
     if (!call(30)) break;
@@ -169,6 +177,9 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   res.steps_per_s = res.steps / Since(t0);
   res.agents = res.steps ? double(agents) / res.steps : 0;
   w.Stop(SIGTERM, 20);
+  std::smatch m;
+  const std::string log = w.ReadLog();
+  if (std::regex_search(log, m, std::regex("time budget, ms per env step over \\d+ env steps:([^\\n]*)"))) res.worker_budget = m[1];
   return res;
 }
 
@@ -283,6 +294,10 @@ int main(int argc, char** argv) {
   app.add_option("--steps", steps, "steps per measurement");
   app.add_option("--levels", levels, "town.density of the grid towns of the speed table");
   std::vector<std::string> shapes = {"grid", "spider", "rand"};
+  std::string state_cache;
+  app.add_option("--state-cache", state_cache,
+                 "this process's episodes (bare and in-process) start from warm-up states in this folder, as the sim_worker's do "
+                 "(default: none, they warm up in process)");
   app.add_option("--shapes", shapes, "town shapes of the --density table");
   CLI11_PARSE(app, argc, argv);
   (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
@@ -290,7 +305,9 @@ int main(int argc, char** argv) {
   o.start_jitter_s = 0;  // warm-up = warmup_s exactly, so every peer starts from the same state
   o.events.terminate_on_collision = false;
   o.events.terminate_on_offroad = false;
-  auto sim = std::move(SumoSimulator::Create(o).value());
+  SumoOptions so;
+  so.state_cache_dir = state_cache;
+  auto sim = std::move(SumoSimulator::Create(o, so).value());
   if (density) return DensityTable(*sim, 50, shapes);
   if (resets > 0) {
     o.start_jitter_s = 30;
@@ -362,6 +379,8 @@ int main(int argc, char** argv) {
     const std::string tmp = testing::MakeTempDir("simbench_sets");
     (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
     const DdsResult dds = StepThroughDds(dir, steps, tmp);
+    breakdown.push_back(fmt::format("| {:.2f}, via DDS (the worker's phases; its SUMO step is the worker's own) | {:.3f} | {:.3f} |{} |", d, 1e3 / bare,
+                                    dds.steps_per_s > 0 ? 1e3 / dds.steps_per_s : 0.0, dds.worker_budget));
     const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters");
     const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context");
     std::printf("| %.2f | %d | %.0f | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) |\n", d, n_sim,
