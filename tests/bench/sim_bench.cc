@@ -114,7 +114,7 @@ struct DdsResult {
   int steps = 0;
   std::string worker_budget;  // the sim_worker's own time budget line (ms per env step), from its log
 };
-DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp) {
+DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp, int worker_cpu) {
   DdsResult res;
   auto ex = testing::LoopbackExperiment("simbench");
   const std::string config = ex.run_dir + "/exp.yaml";
@@ -122,9 +122,8 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
                                          "  scenarios: {}/sets.yaml\nsim:\n  start_jitter_s: 0\n  episode_steps: 100000\n"
                                          "  events: {{terminate_on_collision: false, terminate_on_offroad: false}}\n",
                                          ex.domain_id, ex.topic_prefix, ex.run_dir, tmp));
-  std::vector<std::string> wargv = {testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b"};
-  if (const char* pin = std::getenv("SIMBENCH_PIN")) wargv.insert(wargv.begin(), {"/usr/bin/taskset", "-c", pin});
-  testing::ChildProcess w(wargv, ex.run_dir + "/worker.log");
+  testing::ChildProcess w({testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b", "--cpu=" + std::to_string(worker_cpu)},
+                          ex.run_dir + "/worker.log");
   auto p = std::move(transport::Participant::Create(ex, "bench").value());
   auto cmd = std::move(p->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("b"), transport::profiles::kCommandWriter).value());
   auto obs = std::move(p->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("b"), transport::profiles::kCommandReader).value());
@@ -294,6 +293,9 @@ int main(int argc, char** argv) {
   app.add_option("--steps", steps, "steps per measurement");
   app.add_option("--levels", levels, "town.density of the grid towns of the speed table");
   std::vector<std::string> shapes = {"grid", "spider", "rand"};
+  int worker_cpu = 0;
+  app.add_option("--worker-cpu", worker_cpu,
+                 "the DDS sim_worker's --cpu: its simulator thread pinned as deploy/rdar pins a host's first worker (default 0; -1: not pinned)");
   std::string state_cache;
   app.add_option("--state-cache", state_cache,
                  "this process's episodes (bare and in-process) start from warm-up states in this folder, as the sim_worker's do "
@@ -378,7 +380,7 @@ int main(int argc, char** argv) {
     // Through DDS from a sim_worker process (this process's SUMO idles meanwhile).
     const std::string tmp = testing::MakeTempDir("simbench_sets");
     (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
-    const DdsResult dds = StepThroughDds(dir, steps, tmp);
+    const DdsResult dds = StepThroughDds(dir, steps, tmp, worker_cpu);
     breakdown.push_back(fmt::format("| {:.2f}, via DDS (the worker's phases; its SUMO step is the worker's own) | {:.3f} | {:.3f} |{} |", d, 1e3 / bare,
                                     dds.steps_per_s > 0 ? 1e3 / dds.steps_per_s : 0.0, dds.worker_budget));
     const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters");

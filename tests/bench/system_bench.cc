@@ -108,8 +108,10 @@ struct Config {
   int actors = 1, workers = 2;
   bool evaluator = false;
   bool sumo_collision_check = false;  // the sim_workers' SUMO also runs its own collision check (as before 2026-12-22)
+  bool pinned = false;                // each sim_worker's simulator thread on its own CPU (sim_worker --cpu i)
   std::string Name() const {
-    return fmt::format("{}×{}{}{}", actors, workers, evaluator ? " +eval" : "", sumo_collision_check ? " +SUMO collision check" : "");
+    return fmt::format("{}×{}{}{}{}", actors, workers, evaluator ? " +eval" : "", sumo_collision_check ? " +SUMO collision check" : "",
+                       pinned ? " pinned" : "");
   }
 };
 
@@ -122,8 +124,9 @@ Config ParseConfig(const std::string& s) {
   while (!flags.empty() && std::isdigit(static_cast<unsigned char>(flags.front()))) flags.erase(0, 1);
   c.evaluator = flags.find('e') != std::string::npos;
   c.sumo_collision_check = flags.find('c') != std::string::npos;
-  if (c.actors < 1 || c.workers < 1 || flags.find_first_not_of("ec") != std::string::npos) {
-    std::fprintf(stderr, "bad configuration '%s': expected AxM plus flags e (evaluator on) and c (SUMO's own collision check), e.g. 1x2, 1x2e, 2x2, 1x2c\n", s.c_str());
+  c.pinned = flags.find('p') != std::string::npos;
+  if (c.actors < 1 || c.workers < 1 || flags.find_first_not_of("ecp") != std::string::npos) {
+    std::fprintf(stderr, "bad configuration '%s': expected AxM plus flags e (evaluator on), c (SUMO's own collision check) and p (sim_workers pinned: --cpu), e.g. 1x2, 1x2e, 2x2, 1x2c, 1x2p\n", s.c_str());
     std::exit(2);
   }
   return c;
@@ -208,16 +211,21 @@ int main(int argc, char** argv) {
                                 sumo_yaml(c.sumo_collision_check) +
                                 "evaluator: {scenario_sets: " + dir + "/sets.yaml, episodes: 2, k: [6], report_period_s: 0.5}\n");
     std::vector<testing::ChildProcess> procs;
-    auto start = [&](const std::string& role, const std::string& id) {
-      procs.emplace_back(std::vector<std::string>{testing::BinaryPath(role), "--config=" + cfg, "--id=" + id},
-                         ex.run_dir + "/" + role + "-" + id + ".log");
+    auto start = [&](const std::string& role, const std::string& id, std::vector<std::string> extra = {}) {
+      std::vector<std::string> argv = {testing::BinaryPath(role), "--config=" + cfg, "--id=" + id};
+      argv.insert(argv.end(), extra.begin(), extra.end());
+      procs.emplace_back(argv, ex.run_dir + "/" + role + "-" + id + ".log");
     };
     procs.emplace_back(std::vector<std::string>{testing::BinaryPath("monitor"), "--config=" + cfg, "--jsonl=" + jsonl},
                        ex.run_dir + "/monitor.log");
     start("param_server", "0");
     start("learner", "0");
     for (int a = 0; a < c.actors; ++a) {
-      for (int w = 0; w < c.workers; ++w) start("sim_worker", fmt::format("a{}w{}", a, w));
+      for (int w = 0; w < c.workers; ++w) {
+        std::vector<std::string> extra;
+        if (c.pinned) extra = {"--cpu=" + std::to_string(a * c.workers + w)};
+        start("sim_worker", fmt::format("a{}w{}", a, w), extra);
+      }
       start("actor", std::to_string(a));
     }
     if (c.evaluator) start("evaluator", "0");

@@ -1,6 +1,7 @@
 // deploy/rdar: start a whole experiment from one config (fake simulators), see every
 // process up in `status`, a SIGKILLed sim_worker, learner and param server restarted by the supervisor, and `stop` end
 // everything cleanly with no stray process left.
+#include <sched.h>
 #include <signal.h>
 
 #include <chrono>
@@ -46,6 +47,27 @@ TEST(Deploy, StartStatusRestartStop) {
     return true;
   };
   ASSERT_TRUE(testing::WaitFor(all_up, 60, 0.2)) << out;
+  // deploy.pin_workers (default): the host's 4th worker's simulator thread (its main thread) runs
+  // on the host's 4th CPU, modulo their number.
+  {
+    std::smatch pm;
+    ASSERT_TRUE(std::regex_search(out, pm, std::regex("sim_worker/a1w1\\s+(\\d+)"))) << out;
+    const std::string pid = pm[1];
+    cpu_set_t allowed;
+    CPU_ZERO(&allowed);
+    ASSERT_EQ(sched_getaffinity(0, sizeof(allowed), &allowed), 0);
+    std::vector<int> cpus;
+    for (int c = 0; c < CPU_SETSIZE; ++c)
+      if (CPU_ISSET(c, &allowed)) cpus.push_back(c);
+    const std::string want = std::to_string(cpus[3 % cpus.size()]);
+    std::string got;
+    EXPECT_TRUE(testing::WaitFor([&] {
+      std::ifstream f("/proc/" + pid + "/task/" + pid + "/status");
+      for (std::string line; std::getline(f, line);)
+        if (line.rfind("Cpus_allowed_list:", 0) == 0) got = line.substr(line.find_first_not_of(" \t", 18));
+      return got == want;
+    }, 10, 0.2)) << "sim_worker a1w1's main thread allowed on '" << got << "', expected CPU " << want;
+  }
   // SIGKILL a worker: the supervisor restarts it.
   std::smatch m;
   ASSERT_TRUE(std::regex_search(out, m, std::regex("sim_worker/a0w1\\s+(\\d+)")));
