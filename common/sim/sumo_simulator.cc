@@ -1,6 +1,7 @@
 #include "common/sim/sumo_simulator.h"
 
 #include <algorithm>
+#include <optional>
 #include <set>
 #include <atomic>
 #include <chrono>
@@ -759,18 +760,19 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     const auto p = libsumo::Vehicle::getPosition(id);
     if (far(p)) continue;
     const TypeInfo& t = type_of(id, id, false);
-    double speed = -1, lane_pos = -1;
-    std::string lane;
+    // What the far test below read already (each getter is called once per agent and step).
+    std::optional<double> speed, lane_pos;
+    std::optional<std::string> lane;
     if (beyond_detail(p, t.length)) {
       speed = libsumo::Vehicle::getSpeed(id);
-      if (!core_.FarAgentMayConflict(speed, true, 0)) continue;  // too slow, or no right of way
+      if (!core_.FarAgentMayConflict(*speed, true, 0)) continue;  // too slow, or no right of way
       lane = libsumo::Vehicle::getLaneID(id);
-      if (lane.empty()) continue;
-      if (lane[0] != ':') {
-        const auto len = lane_length_.find(lane);
-        if (len == lane_length_.end() || !links_.count(lane)) continue;  // no next junction link: no conflict
+      if (lane->empty()) continue;
+      if ((*lane)[0] != ':') {
+        const auto len = lane_length_.find(*lane);
+        if (len == lane_length_.end() || !links_.count(*lane)) continue;  // no next junction link: no conflict
         lane_pos = libsumo::Vehicle::getLanePosition(id);
-        if (!core_.FarAgentMayConflict(speed, false, len->second - lane_pos)) continue;
+        if (!core_.FarAgentMayConflict(*speed, false, len->second - *lane_pos)) continue;
       }
     }
     AgentState a;
@@ -780,13 +782,13 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     a.width = t.width;
     a.centre.yaw = SumoAngleToYaw(libsumo::Vehicle::getAngle(id));
     a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
-    a.speed = speed >= 0 ? speed : libsumo::Vehicle::getSpeed(id);
-    a.lane = speed >= 0 ? std::move(lane) : libsumo::Vehicle::getLaneID(id);
+    a.speed = speed ? *speed : libsumo::Vehicle::getSpeed(id);
+    a.lane = lane ? std::move(*lane) : libsumo::Vehicle::getLaneID(id);
     if (!a.lane.empty() && a.lane[0] != ':') {
       const auto len = lane_length_.find(a.lane);
       const auto lk = links_.find(a.lane);
       if (len != lane_length_.end() && lk != links_.end()) {
-        a.to_lane_end_m = len->second - (lane_pos >= 0 ? lane_pos : libsumo::Vehicle::getLanePosition(id));
+        a.to_lane_end_m = len->second - (lane_pos ? *lane_pos : libsumo::Vehicle::getLanePosition(id));
         if (a.to_lane_end_m < a.speed * opt_.expert.yield_horizon_s) {
           // The link it takes towards the next edge of its route (read only when it is within the
           // expert's yield horizon of the lane end: EpisodeCore::Conflicts ignores it otherwise).
