@@ -121,6 +121,7 @@ class SumoSimulator::Engine final : public WarmupEngine {
   void LoadState(const std::string& file) override {
     auto timed = sim_->budget_.Time("load_state");
     libsumo::Simulation::loadState(file);
+    sim_->last_reset_state_file_ = file;
   }
   void Steps(int n) override {
     sim_->DefineEgoType();
@@ -656,6 +657,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     // From a cached state or a warm-up (warm_start.h), through this process's libsumo.
     last_reset_from_cache_ = false;
     last_reset_warmup_steps_ = 0;
+    last_reset_state_file_.clear();
     Engine engine(this, req);
     RecordPhase(SimPhase::kWarmStart);
     RDAR_ASSIGN_OR_RETURN(const WarmStartResult started, WarmStart(opt_, sumo_, Store(), &engine).Run(req.scenario, req.seed, warm));

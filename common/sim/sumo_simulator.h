@@ -103,6 +103,9 @@ class SumoSimulator final : public Simulator {
   // SUMO steps the last Reset simulated before inserting the ego (warm-up and checkpoints; 0 when
   // it started from a cached state): what the state cache saves, counted rather than timed.
   int last_reset_warmup_steps() const { return last_reset_warmup_steps_; }
+  // The warm-up state file the last Reset loaded ("" when it loaded none), e.g. for a benchmark's
+  // peer that starts a `sumo` from the same state.
+  const std::string& last_reset_state_file() const { return last_reset_state_file_; }
   // Ego insertion attempts of the last Reset (each costs at least one SUMO step).
   int last_reset_insert_attempts() const { return last_reset_insert_attempts_; }
   // Of those, the attempts whose random route the ego could not drive (not one chain of lane links).
@@ -208,6 +211,7 @@ class SumoSimulator final : public Simulator {
   TimeBudget budget_;
   bool last_reset_from_cache_ = false;
   int last_reset_warmup_steps_ = 0;
+  std::string last_reset_state_file_;
   int last_reset_insert_attempts_ = 0;
   int last_reset_route_refusals_ = 0;
   int last_reset_overlap_refusals_ = 0;

@@ -183,15 +183,18 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
 }
 
 // The TraCI peer binary; returns steps/s and agents within the radius (uncapped).
+// `state`: the peer's sumo starts from this state file (the one this process's episode loaded)
+// instead of warming up itself.
 std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<std::string>& route, int warm, int steps,
-                                    const std::string& mode) {
+                                    const std::string& mode, const std::string& state) {
   std::string edges;
   for (const auto& e : route) edges += (edges.empty() ? "" : ",") + e;
   const std::string log = fmt::format("{}/bench_scenarios/traci_{}.log", RDAR_BINARY_DIR, mode);
   std::filesystem::remove(log);
-  testing::ChildProcess t({std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
-                           fmt::format("--warm-steps={}", warm), fmt::format("--steps={}", steps), "--mode=" + mode},
-                          log);
+  std::vector<std::string> argv = {std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
+                                   fmt::format("--warm-steps={}", warm), fmt::format("--steps={}", steps), "--mode=" + mode};
+  if (!state.empty()) argv.push_back("--load-state=" + state);
+  testing::ChildProcess t(argv, log);
   t.Wait(600);
   std::smatch m;
   const std::string out = t.ReadLog();
@@ -298,8 +301,8 @@ int main(int argc, char** argv) {
                  "the DDS sim_worker's --cpu: its simulator thread pinned as deploy/rdar pins a host's first worker (default 0; -1: not pinned)");
   std::string state_cache;
   app.add_option("--state-cache", state_cache,
-                 "this process's episodes (bare and in-process) start from warm-up states in this folder, as the sim_worker's do "
-                 "(default: none, they warm up in process)");
+                 "this process's episodes (bare and in-process) start from warm-up states in this folder, as the sim_worker's do, "
+                 "and so does the TraCI peer's sumo (default: none, each warms up itself)");
   app.add_option("--shapes", shapes, "town shapes of the --density table");
   CLI11_PARSE(app, argc, argv);
   (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
@@ -321,7 +324,7 @@ int main(int argc, char** argv) {
 
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
   std::printf("| town.density | agents in sim | ≤60 m (uncapped, bare run) | ≤60 m (TraCI peer) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
-              "ours via DDS | TraCI getters | TraCI context sub. |\n|---|---|---|---|---|---|---|---|---|---|\n");
+              "ours via DDS | TraCI getters | TraCI context sub. | TraCI stepping only (the sumo server) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
   std::vector<std::string> breakdown;
   for (double d : levels) {
     const std::string dir = Town("grid", d, 7);
@@ -383,12 +386,15 @@ int main(int argc, char** argv) {
     const DdsResult dds = StepThroughDds(dir, steps, tmp, worker_cpu);
     breakdown.push_back(fmt::format("| {:.2f}, via DDS (the worker's phases; its SUMO step is the worker's own) | {:.3f} | {:.3f} |{} |", d, 1e3 / bare,
                                     dds.steps_per_s > 0 ? 1e3 / dds.steps_per_s : 0.0, dds.worker_budget));
-    const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters");
-    const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context");
-    std::printf("| %.2f | %d | %.0f | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) |\n", d, n_sim,
+    // With --state-cache the peer starts from the state this process's episodes loaded.
+    const std::string state = sim->last_reset_state_file();
+    const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters", state);
+    const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context", state);
+    const auto ts = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "step", state);
+    std::printf("| %.2f | %d | %.0f | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) | %.0f (%.2f) |\n", d, n_sim,
                 double(near) / steps, tg.second,
                 n ? double(agents) / n : 0.0, bare, ours, ours / bare, dds.steps_per_s, dds.steps_per_s / bare, tg.first, tg.first / bare,
-                tc.first, tc.first / bare);
+                tc.first, tc.first / bare, ts.first, ts.first / bare);
     std::fflush(stdout);
   }
   std::printf("\nIn-process step, ms per step: bare SUMO step, ours, and our phases (SumoSimulator's time budget):\n\n"

@@ -30,7 +30,9 @@ int main(int argc, char** argv) {
   app.add_option("--warm-steps", warm);
   app.add_option("--steps", steps);
   app.add_option("--radius", radius);
-  app.add_option("--mode", mode, "getters | context");
+  app.add_option("--mode", mode, "getters | context | step (no reading: the sumo server's own speed through TraCI)");
+  std::string state;
+  app.add_option("--load-state", state, "start from this SUMO state file (the one the bench's own episode loaded) instead of --warm-steps");
   CLI11_PARSE(app, argc, argv);
   std::vector<std::string> edges;
   {
@@ -38,10 +40,15 @@ int main(int argc, char** argv) {
     for (std::string e; std::getline(ss, e, ',');) edges.push_back(e);
   }
   try {
-    libtraci::Simulation::start({"sumo", "-c", cfg, "--step-length", std::to_string(step_s), "--seed", std::to_string(seed),
-                                 "--collision.action", "none", "--time-to-teleport", "120", "--no-step-log", "true", "--no-warnings", "true",
-                                 "--duration-log.disable", "true", "--end", "1e9"});
-    for (int i = 0; i < warm; ++i) libtraci::Simulation::step();
+    std::vector<std::string> cmd = {"sumo", "-c", cfg, "--step-length", std::to_string(step_s), "--seed", std::to_string(seed),
+                                    "--collision.action", "none", "--time-to-teleport", "120", "--no-step-log", "true", "--no-warnings", "true",
+                                    "--duration-log.disable", "true", "--end", "1e9"};
+    if (!state.empty()) cmd.insert(cmd.end(), {"--load-state", state});
+    libtraci::Simulation::start(cmd);
+    if (state.empty())
+      for (int i = 0; i < warm; ++i) libtraci::Simulation::step();
+    std::fprintf(stderr, "traci peer: at t=%.1f s %d vehicles, %d persons, %d more loaded and not yet departed\n", libtraci::Simulation::getTime(),
+                 libtraci::Vehicle::getIDCount(), libtraci::Person::getIDCount(), libtraci::Simulation::getMinExpectedNumber() - libtraci::Vehicle::getIDCount() - libtraci::Person::getIDCount());
     libtraci::Route::add("ego_route", edges);
     libtraci::Vehicle::add("ego", "ego_route", "DEFAULT_VEHTYPE", "now", "best", "free", "max");
     // Wait until SUMO has inserted the ego (on a busy first edge it stays pending for a while):
@@ -83,6 +90,7 @@ int main(int argc, char** argv) {
       bool gone = false;
       for (const auto& a : arrived) gone |= a == "ego";
       if (gone) break;
+      if (mode == "step") continue;  // the server's own speed through TraCI: no reading at all
       const auto e = libtraci::Vehicle::getPosition("ego");
       if (mode == "context") {
         for (const auto& [id, vars] : libtraci::Vehicle::getContextSubscriptionResults("ego")) {
