@@ -1,12 +1,12 @@
 #include "common/sim/sumo_simulator.h"
 
 #include <algorithm>
-#include <optional>
-#include <set>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <optional>
+#include <set>
 
 
 #include <fmt/format.h>

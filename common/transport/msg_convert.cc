@@ -6,6 +6,18 @@
 
 namespace rdar::transport {
 
+scene::Scene FullSizeScene(const scene::SceneSpec& spec) {
+  scene::Scene s = scene::Scene::Empty(spec);
+  for (int a = 0; a < spec.max_agents; ++a) {
+    s.agent_mask[a] = 1;
+    s.agent_ids[a] = a;
+    for (int f = 0; f < spec.agent_dim(); ++f) s.agent(a, spec.agent_dim())[f] = 0.1f * f + a;
+  }
+  for (auto& m : s.road_mask) m = 1;
+  for (size_t i = 0; i < s.road.size(); ++i) s.road[i] = 0.01f * i;
+  return s;
+}
+
 void SceneToMsg(const scene::Scene& s, msg::SceneTensors* out) {
   out->ego(s.ego);
   out->agents(s.agents);

@@ -15,6 +15,9 @@
 namespace rdar::transport {
 
 void SceneToMsg(const scene::Scene& s, msg::SceneTensors* out);
+// A scene of `spec` with every agent slot and road point used and made-up values: the largest
+// observation the contract allows, for transport benchmarks and test peers.
+scene::Scene FullSizeScene(const scene::SceneSpec& spec);
 // Copies every field, unchecked (the learner's ValidateUnroll checks unrolls with reasons).
 void CopySceneFromMsg(const msg::SceneTensors& m, scene::Scene* out);
 // Copies and validates against `spec` (sizes, finiteness, masks, ids).

@@ -157,9 +157,7 @@ class SimWorkerService final : public service::Service {
       reporter_->Count("resets", static_cast<double>(c.resets - last.resets));
       reporter_->Count("refused", static_cast<double>(c.refused - last.refused));
       last = c;
-      reporter_->SetBudget(budget);
-      reporter_->SetBudget(core_->budget());
-      if (const TimeBudget* b = core_->simulator().budget()) reporter_->SetBudget(*b);
+      for (const TimeBudget* b : Budgets(budget)) reporter_->SetBudget(*b);
       reporter_->Set("agents_in_view", c.agents_in_view);
       reporter_->Set("step_ms", c.step_ms);
       reporter_->Set("reset_ms", c.reset_ms);
@@ -179,18 +177,20 @@ class SimWorkerService final : public service::Service {
     // Where this worker's time went, per env step (the same phases the monitor's budget shows).
     const double n = static_cast<double>(std::max<unsigned long long>(1, core_->counters().env_steps));
     std::string phases;
-    auto add = [&](const TimeBudget& b) {
-      for (const auto& ph : b.phases()) phases += fmt::format(" {} {:.3f}", ph.name, 1e3 * ph.seconds / n);
-    };
-    add(budget);
-    add(core_->budget());
-    if (const TimeBudget* b = core_->simulator().budget()) add(*b);
+    for (const TimeBudget* b : Budgets(budget))
+      for (const auto& ph : b->phases()) phases += fmt::format(" {} {:.3f}", ph.name, 1e3 * ph.seconds / n);
     log::Info("time budget, ms per env step over {} env steps:{}", core_->counters().env_steps, phases);
     return Status::Ok();
   }
 
  private:
   explicit SimWorkerService(WorkerOptions opt) : opt_(std::move(opt)) {}
+  // This worker's time budgets: the service's own phases (`own`), the core's, the simulator's.
+  std::vector<const TimeBudget*> Budgets(const TimeBudget& own) const {
+    std::vector<const TimeBudget*> out = {&own, &core_->budget()};
+    if (const TimeBudget* b = core_->simulator().budget()) out.push_back(b);
+    return out;
+  }
   WorkerOptions opt_;
   std::unique_ptr<WorkerCore> core_;
   std::unique_ptr<transport::Participant> participant_;

@@ -148,9 +148,9 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   c.kind(msg::CMD_RESET);
   c.scenario_set(scenario);
   c.scenario_seed(1);
-  // Twice: the first warms up from scratch and caches the state, the second starts from it as
-  // the bare and in-process runs of this process do (a simulation restored from a state steps
-  // faster than the one that ran the warm-up itself).
+  // Twice: the first warms up from scratch and caches the state, the second starts from it, as
+  // every later episode of a deployed worker does (with --state-cache so do this process's bare
+  // and in-process runs; without it they warm up themselves).
   for (unsigned long long seq : {1ull, 2ull}) {
     c.request_seq(seq);
     if (!call(120)) {

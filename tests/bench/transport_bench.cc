@@ -66,14 +66,7 @@ msg::Trajectory MakeTrajectory(const scene::SceneSpec& spec, int T) {
   tr.unroll_length(T);
   tr.k_max(20);
   tr.spec_hash(spec.Hash());
-  scene::Scene s = scene::Scene::Empty(spec);
-  for (int a = 0; a < spec.max_agents; ++a) {
-    s.agent_mask[a] = 1;
-    s.agent_ids[a] = a;
-    for (int f = 0; f < spec.agent_dim(); ++f) s.agent(a, spec.agent_dim())[f] = 0.1f * f + a;
-  }
-  for (auto& m : s.road_mask) m = 1;
-  for (size_t i = 0; i < s.road.size(); ++i) s.road[i] = 0.01f * i;
+  const scene::Scene s = transport::FullSizeScene(spec);
   for (int t = 0; t <= T; ++t) {
     msg::SceneTensors st;
     transport::SceneToMsg(s, &st);

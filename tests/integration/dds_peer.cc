@@ -175,17 +175,9 @@ int main(int argc, char** argv) {
     auto r = p.MakeReader<msg::DriveCommandPubSubType>(topics::SimCommand(worker_id), profiles::kCommandReader);
     auto w = p.MakeWriter<msg::ObservationPubSubType>(topics::SimObservation(worker_id), profiles::kCommandWriter);
     if (!r.ok() || !w.ok()) { std::fprintf(stderr, "dds_peer: %s\n", (r.ok() ? w.status() : r.status()).ToString().c_str()); return 1; }
-    scene::SceneSpec spec;
-    scene::Scene sc = scene::Scene::Empty(spec);
-    for (int a = 0; a < spec.max_agents; ++a) {
-      sc.agent_mask[a] = 1;
-      sc.agent_ids[a] = a;
-      for (int f = 0; f < spec.agent_dim(); ++f) sc.agent(a, spec.agent_dim())[f] = 0.1f * f + a;
-    }
-    for (auto& m : sc.road_mask) m = 1;
     msg::Observation o;
     o.worker_id(worker_id);
-    SceneToMsg(sc, &o.scene());
+    SceneToMsg(FullSizeScene(scene::SceneSpec{}), &o.scene());
     std::printf("ready\n");
     std::fflush(stdout);
     msg::DriveCommand c;
