@@ -19,13 +19,14 @@ struct SumoOptions {
   // Warm-start cache: when non-empty, the state after the warm-up of each (scenario, seed, step
   // length, warm-up steps, SUMO args) is saved there once (saveState, written to a temporary file
   // and renamed, so several processes may share the folder) and every episode — the first one
-  // included — starts from load + loadState of it: reproducible and ~50 ms instead of the warm-up.
+  // included — starts from it (a load with --load-state, WarmupEngine::Start): reproducible and
+  // ~50 ms instead of the warm-up.
   std::string state_cache_dir;
   // Warm-up checkpoints (only with state_cache_dir): > 0 makes the warm-ups of one scenario share
   // their work. The traffic an episode starts in then depends on (scenario, seed % warmup_chains)
   // and the start time, not on the whole episode seed: per chain, a saved state every
   // warmup_checkpoint_s of simulated time from sim.warmup_s on, each computed from the previous
-  // one (load + loadState + steps, under a file lock, so processes sharing the folder compute each
+  // one (a start from it + steps, under a file lock, so processes sharing the folder compute each
   // checkpoint once and every process gets the same files). An episode's warm-up then costs at
   // most one interval of steps instead of warmup_s + jitter. Episodes of one chain differ by their
   // start time (warmup_s + the seed's jitter in [0, sim.start_jitter_s)) and the ego's random
@@ -33,7 +34,7 @@ struct SumoOptions {
   double warmup_checkpoint_s = 0;
   int warmup_chains = 1;                 // traffic realisations per scenario (≥ 1)
   // With warm-up checkpoints: true makes an episode start on its chain's newest checkpoint at or
-  // before its warm-up time (load with the episode's SUMO --seed + loadState of the checkpoint):
+  // before its warm-up time (started from the checkpoint with the episode's SUMO --seed):
   // no per-seed warm-up steps and no per-seed state file, so a seed's first episode costs what
   // every later one does. Starts per scenario: warmup_chains × (1 + start_jitter_s /
   // warmup_checkpoint_s); episodes from one start differ by the SUMO seed and the ego's route.

@@ -113,15 +113,12 @@ SumoSimulator::~SumoSimulator() {
 class SumoSimulator::Engine final : public WarmupEngine {
  public:
   Engine(SumoSimulator* sim, const EpisodeRequest& req) : sim_(sim), req_(req) {}
-  Status Load(uint64_t seed) override {
+  Status Start(uint64_t seed, const std::string& state_file) override {
     EpisodeRequest r = req_;
     r.seed = seed;
-    return sim_->LoadScenario(r);
-  }
-  void LoadState(const std::string& file) override {
-    auto timed = sim_->budget_.Time("load_state");
-    libsumo::Simulation::loadState(file);
-    sim_->last_reset_state_file_ = file;
+    RDAR_RETURN_IF_ERROR(sim_->LoadScenario(r, state_file));
+    sim_->last_reset_state_file_ = state_file;
+    return Status::Ok();
   }
   void Steps(int n) override {
     sim_->DefineEgoType();
@@ -221,16 +218,29 @@ std::string SumoSimulator::FreshSumoProgram() const {
   return fs::exists(home, ec) ? home : "sumo";
 }
 
-Status SumoSimulator::LoadScenario(const EpisodeRequest& r) {
-  auto timed = budget_.Time("load");
+Status SumoSimulator::LoadScenario(const EpisodeRequest& r, const std::string& state_file) {
+  auto timed = budget_.Time(state_file.empty() ? "load" : "load_state");
   std::vector<std::string> args;
   RDAR_RETURN_IF_ERROR(SumoArgs(r, &args));
+  if (!state_file.empty()) {
+    // As sumo --load-state starts: the state's vehicles and persons, and of the route files only
+    // what departs from the state's time on (WarmupEngine::Start).
+    RDAR_ASSIGN_OR_RETURN(const std::string t, StateFileTime(state_file));
+    for (size_t i = 0; i + 1 < args.size();) {
+      if (args[i] == "--begin" || args[i] == "-b" || args[i] == "--load-state")
+        args.erase(args.begin() + static_cast<std::ptrdiff_t>(i), args.begin() + static_cast<std::ptrdiff_t>(i) + 2);
+      else
+        ++i;
+    }
+    args.insert(args.end(), {"--load-state", state_file, "--begin", t});
+  }
   try {
     libsumo::Simulation::load(args);
     loaded_ = true;
   } catch (const std::exception& e) {
     loaded_key_.clear();
-    return Status::InvalidArgument(fmt::format("SUMO could not load scenario '{}': {}", r.scenario, e.what()));
+    return Status::InvalidArgument(fmt::format("SUMO could not load scenario '{}'{}: {}", r.scenario,
+                                               state_file.empty() ? "" : fmt::format(" from state file '{}'", state_file), e.what()));
   }
   if (loaded_key_ != r.scenario) {
     try {
@@ -648,7 +658,6 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   mode_ = req.mode;
   agent_types_.clear();
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
-  RDAR_RETURN_IF_ERROR(LoadScenario(req));
   try {
     // Warm-up: fixed part plus a seed-dependent jitter, in whole steps.
     const int jitter_steps = static_cast<int>(opt_.start_jitter_s / opt_.step_s);

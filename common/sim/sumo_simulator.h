@@ -129,7 +129,9 @@ class SumoSimulator final : public Simulator {
     double length, width;
     scene::AgentType type;
   };
-  Status LoadScenario(const EpisodeRequest& r);
+  // A fresh load of episode `r`'s scenario, at its begin or from `state_file` (WarmupEngine::Start);
+  // the map is rebuilt when the scenario changed.
+  Status LoadScenario(const EpisodeRequest& r, const std::string& state_file = "");
   // SUMO's command line for episode `r` (scenario files, extra demand, options).
   Status SumoArgs(const EpisodeRequest& r, std::vector<std::string>* args);
   // The state after `steps` steps of a fresh load of `r`, written to `file` by the sumo program in

@@ -9,7 +9,9 @@
 #include <filesystem>
 #include <chrono>
 #include <fstream>
+#include <iterator>
 #include <map>
+#include <regex>
 #include <set>
 
 #include <malloc.h>
@@ -22,6 +24,7 @@
 #include "common/sim/scenario_files.h"
 #include "common/sim/scenario_gen.h"
 #include "common/sim/sumo_leaks.h"
+#include "common/sim/warm_start.h"
 
 namespace rdar::sim {
 namespace {
@@ -389,6 +392,69 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
   Sim()->SetStateCacheDir("");
   fs::remove_all(base + "_a");
   fs::remove_all(base + "_b");
+}
+
+// A start from a saved state has the state's road users and, of the route files, only those due
+// from the state's time on (WarmupEngine::Start), as `sumo --load-state FILE --begin T` has.
+// libsumo's load + loadState kept every vehicle the route files had due before T — the scenario's
+// first departures, gone long before in the run that saved the state — and they all departed at
+// the episode's start (23 extra vehicles at 120 s on a generated town). Per-seed states and
+// checkpoint chains (each checkpoint continued from a start from the previous one).
+TEST(SumoSimulator, AStartFromAStateHasOnlyTheStatesTraffic) {
+  const std::string town = Town(11, "grid");
+  auto read = [](const fs::path& f) {
+    std::ifstream in(f);
+    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  };
+  // Every road user of the town's route files, with the time it is due.
+  std::map<std::string, double> due;
+  const std::regex user(R"re(<(?:vehicle|person) id="([^"]+)"[^>]*? depart="([0-9.]+)")re");
+  for (const auto& e : fs::directory_iterator(town)) {
+    const std::string name = e.path().filename().string();
+    if (name.size() < 8 || name.substr(name.size() - 8) != ".rou.xml") continue;
+    const std::string text = read(e.path());
+    for (std::sregex_iterator it(text.begin(), text.end(), user), end; it != end; ++it) due[(*it)[1]] = std::stod((*it)[2]);
+  }
+  ASSERT_GT(due.size(), 100u);
+  const std::string base = std::string(RDAR_BINARY_DIR) + "/test_state_traffic_" + std::to_string(::getpid());
+  Sim()->SetWarmup(120, 10);
+  for (const double checkpoint_s : {0.0, 20.0}) {
+    fs::remove_all(base);
+    Sim()->SetStateCacheDir(base);
+    Sim()->SetWarmupCheckpoints(checkpoint_s, 1);
+    for (const uint64_t seed : {1, 2}) {
+      SCOPED_TRACE("checkpoints every " + std::to_string(checkpoint_s) + " s, seed " + std::to_string(seed));
+      for (int pass = 0; pass < 2; ++pass) {  // the start that computed the state, then one from the cache
+        auto r = Sim()->Reset({town, seed});
+        ASSERT_TRUE(r.ok()) << r.status();
+        ASSERT_FALSE(Sim()->last_reset_state_file().empty());
+        auto time = StateFileTime(Sim()->last_reset_state_file());
+        ASSERT_TRUE(time.ok()) << time.status();
+        const double t = std::stod(*time);
+        EXPECT_GE(t, 120.0);
+        const std::string state = read(Sim()->last_reset_state_file());
+        std::vector<std::string> present = libsumo::Vehicle::getIDList();
+        for (const auto& p : libsumo::Person::getIDList()) present.push_back(p);
+        for (const auto& v : libsumo::Simulation::getPendingVehicles()) present.push_back(v);
+        std::vector<std::string> ghosts;
+        for (const std::string& id : present) {
+          const auto it = due.find(id);
+          if (it != due.end() && it->second < t - 1e-6 && state.find("id=\"" + id + "\"") == std::string::npos) ghosts.push_back(id);
+        }
+        EXPECT_TRUE(ghosts.empty()) << ghosts.size() << " road users due before " << t << " s that the state does not have, e.g. "
+                                    << (ghosts.empty() ? "" : ghosts.front());
+        // The test covers them: road users due before T that finished before it.
+        size_t gone = 0;
+        for (const auto& [id, at] : due) gone += at < t - 1e-6 && state.find("id=\"" + id + "\"") == std::string::npos;
+        EXPECT_GT(gone, 20u);
+        EXPECT_EQ(Sim()->last_reset_from_cache(), pass == 1);
+      }
+    }
+  }
+  Sim()->SetWarmupCheckpoints(0, 1);
+  Sim()->SetStateCacheDir("");
+  Sim()->SetWarmup(TestOptions().warmup_s, TestOptions().start_jitter_s);
+  fs::remove_all(base);
 }
 
 // SUMO runs with --collision.action none: collisions are EpisodeCore's to detect. Its own check

@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <exception>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 
 #include <fmt/format.h>
@@ -34,6 +36,11 @@ std::string StateName(const std::string& scenario, uint64_t content_hash, const 
   if (sumo.warmup_checkpoint_s > 0)
     key += fmt::format("|ck{}|{}|{}", std::lround(sumo.warmup_checkpoint_s / opt.step_s), sumo.warmup_chains,
                        static_cast<int>(opt.warmup_s / opt.step_s));
+  // States continued from a start from another state: "ls" since those starts load it with
+  // --load-state (WarmupEngine::Start); before, load + loadState carried the route files' early
+  // vehicles into every checkpoint as extra traffic. (A per-seed warm-up runs in a fresh process
+  // from the scenario's begin, unchanged.)
+  if (sumo.warmup_checkpoint_s > 0) key += "|ls";
   for (const auto& a : sumo.extra_args) key += "|" + a;
   // Extra demand: every kind's period and density, sidewalks, duration; with checkpoints the
   // demand is the chain's, not the episode seed's ("dchain").
@@ -45,6 +52,29 @@ std::string StateName(const std::string& scenario, uint64_t content_hash, const 
   }
   const uint64_t h = Fnv1a(key);  // stable across processes and builds
   return fmt::format("{}_{}{}_{:016x}.xml", sc.filename().string(), tag, seed, h);
+}
+
+Result<std::string> StateFileTime(const std::string& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) return Status::NotFound(fmt::format("SUMO state file '{}' cannot be opened", file));
+  // The <snapshot> element follows the XML header and the options comment (a few KB).
+  std::string head(1 << 16, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<size_t>(in.gcount()));
+  const size_t snap = head.find("<snapshot");
+  const size_t close = snap == std::string::npos ? snap : head.find('>', snap);
+  if (close == std::string::npos)
+    return Status::Corruption(fmt::format("'{}' is not a SUMO state file: no <snapshot> element in its first {} bytes", file, head.size()));
+  const std::string tag = head.substr(snap, close - snap);
+  const size_t at = tag.find(" time=\"");
+  const size_t end = at == std::string::npos ? at : tag.find('"', at + 7);
+  if (end == std::string::npos) return Status::Corruption(fmt::format("SUMO state file '{}': its <snapshot> has no time attribute", file));
+  std::string t = tag.substr(at + 7, end - at - 7);
+  char* stop = nullptr;
+  (void)std::strtod(t.c_str(), &stop);
+  if (t.empty() || *stop != '\0')
+    return Status::Corruption(fmt::format("SUMO state file '{}': snapshot time '{}' is not a number", file, t));
+  return t;
 }
 
 int WarmStart::CheckpointEvery() const { return std::max(1, static_cast<int>(std::lround(sumo_.warmup_checkpoint_s / opt_.step_s))); }
@@ -71,11 +101,10 @@ Result<WarmStartResult> WarmStart::Run(const std::string& scenario, uint64_t see
   content_ = ScenarioContentHash(scenario);
   if (sumo_.start_on_checkpoints && sumo_.warmup_checkpoint_s > 0 && store_) {
     // The episode starts on its chain's newest checkpoint at or before its warm-up time:
-    // load (episode seed) + loadState of that file, no per-seed steps or state file.
+    // started from that file with the episode's seed, no per-seed steps or state file.
     bool computed = false;
     RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(scenario, seed, warm, &computed));
-    if (computed) RDAR_RETURN_IF_ERROR(engine_->Load(seed));
-    engine_->LoadState(ck);
+    RDAR_RETURN_IF_ERROR(engine_->Start(seed, ck));
     result_.from_cache = !computed;
   } else {
     RDAR_RETURN_IF_ERROR(StartFromSeedState(scenario, seed, warm));
@@ -83,8 +112,8 @@ Result<WarmStartResult> WarmStart::Run(const std::string& scenario, uint64_t see
   return result_;
 }
 
-// The per-seed start: the state after this seed's own warm-up (cached per seed), loaded after a
-// fresh load with the episode's seed.
+// The per-seed start: the state after this seed's own warm-up (cached per seed), started from with
+// the episode's seed.
 Status WarmStart::StartFromSeedState(const std::string& scenario, uint64_t seed, int warm) {
   const std::string state = store_ ? Name(scenario, "s", seed, warm) : "";
   // A missing state is computed by one process at a time (the others wait, then load it): every
@@ -96,16 +125,15 @@ Status WarmStart::StartFromSeedState(const std::string& scenario, uint64_t seed,
   }
   bool cached = store_ && store_->Exists(state);
   if (cached) {
-    try {
-      engine_->LoadState(store_->PathOf(state));
+    const Status started = engine_->Start(seed, store_->PathOf(state));
+    if (started.ok()) {
       result_.from_cache = true;
-    } catch (const std::exception& e) {
+    } else {
       // Not written by a crashed run (files appear only by rename), but e.g. by another SUMO
-      // version: replace it with a fresh warm-up.
-      log::Warn("sim: cached state '{}' could not be loaded ({}): warming up again", store_->PathOf(state), e.what());
+      // version: replace it with a fresh warm-up (a scenario that does not load fails there).
+      log::Warn("sim: cached state '{}' could not be loaded ({}): warming up again", store_->PathOf(state), started.ToString());
       store_->Remove(state);
       cached = false;
-      RDAR_RETURN_IF_ERROR(engine_->Load(seed));
     }
   }
   if (!cached) {
@@ -117,14 +145,15 @@ Status WarmStart::StartFromSeedState(const std::string& scenario, uint64_t seed,
       RDAR_RETURN_IF_ERROR(SaveFresh(state, seed, warm));
       result_.warmup_steps += warm;
     } else {
-      engine_->Steps(warm);  // no cache: in this process (reproducible only in a fresh one)
+      // No cache: in this process (reproducible only in a fresh one).
+      RDAR_RETURN_IF_ERROR(engine_->Start(seed, ""));
+      engine_->Steps(warm);
       result_.warmup_steps += warm;
     }
     if (store_) {
       // Start from the file like every later episode will (a continuation after saveState is
-      // not bit-identical to a loadState of it).
-      RDAR_RETURN_IF_ERROR(engine_->Load(seed));
-      engine_->LoadState(store_->PathOf(state));
+      // not bit-identical to a start from it).
+      RDAR_RETURN_IF_ERROR(engine_->Start(seed, store_->PathOf(state)));
     }
   }
   return Status::Ok();
@@ -153,9 +182,8 @@ Result<std::string> WarmStart::EnsureCheckpoint(const std::string& scenario, uin
     have = 0;
   }
   for (int c = have + 1; c <= target; ++c) {
-    // From a fresh load + loadState of the previous file, like every later user of that file.
-    RDAR_RETURN_IF_ERROR(engine_->Load(chain));
-    engine_->LoadState(store_->PathOf(name(c - 1)));
+    // Started from the previous file, like every later user of that file.
+    RDAR_RETURN_IF_ERROR(engine_->Start(chain, store_->PathOf(name(c - 1))));
     engine_->Steps(every);
     result_.warmup_steps += every;
     RDAR_RETURN_IF_ERROR(Save(name(c)));
@@ -169,8 +197,7 @@ Status WarmStart::WarmFromCheckpoints(const std::string& scenario, uint64_t seed
   const int target = std::max(0, warm - base_steps) / every;
   bool computed = false;
   RDAR_ASSIGN_OR_RETURN(const std::string ck, EnsureCheckpoint(scenario, seed, warm, &computed));
-  RDAR_RETURN_IF_ERROR(engine_->Load(WarmupChainOf(seed, sumo_)));
-  engine_->LoadState(ck);
+  RDAR_RETURN_IF_ERROR(engine_->Start(WarmupChainOf(seed, sumo_), ck));
   const int rest = std::max(0, warm - base_steps - target * every);
   engine_->Steps(rest);
   result_.warmup_steps += rest;

@@ -17,15 +17,17 @@
 namespace rdar::sim {
 
 // The simulation a WarmStart drives: the episode's scenario, reloaded with a given SUMO seed.
-// Methods other than Load report SUMO errors as exceptions (libsumo's way), which WarmStart
-// lets through except where a cached state fails to load.
+// Start and FreshState report errors as values; the others SUMO's errors as exceptions
+// (libsumo's way), which WarmStart lets through.
 class WarmupEngine {
  public:
   virtual ~WarmupEngine() = default;
-  // A fresh load of the episode's scenario with SUMO --seed `seed`.
-  virtual Status Load(uint64_t seed) = 0;
-  // Replaces the simulation state by the one saved in `file`.
-  virtual void LoadState(const std::string& file) = 0;
+  // A fresh load of the episode's scenario with SUMO --seed `seed`: at the scenario's begin when
+  // `state_file` is empty, else at the state saved in it, as `sumo --load-state FILE --begin T`
+  // starts (T the state's time). Not load + loadState: that keeps every vehicle the route files
+  // have due before T (measured: 23 on a generated town at 120 s), and they all depart at once at
+  // the episode's start. An unreadable state file is an error.
+  virtual Status Start(uint64_t seed, const std::string& state_file) = 0;
   // Defines the ego's vehicle type, then simulates `n` steps (n ≥ 0).
   virtual void Steps(int n) = 0;
   // Saves the simulation state into `file`.
@@ -60,6 +62,10 @@ std::string StateName(const std::string& scenario, const char* tag, uint64_t see
 std::string StateName(const std::string& scenario, uint64_t content_hash, const char* tag, uint64_t seed, int warm_steps,
                       const SimOptions& opt, const SumoOptions& sumo);
 
+// The simulation time a SUMO state file was saved at (its <snapshot time="…"> attribute, as SUMO
+// wrote it, e.g. "240.00"): the --begin of a start from it. NotFound / Corruption name the file.
+Result<std::string> StateFileTime(const std::string& file);
+
 class WarmStart {
  public:
   // `store` null: no cache (every episode warms up from its load). Neither is owned.
@@ -67,8 +73,8 @@ class WarmStart {
       : opt_(opt), sumo_(sumo), store_(store), engine_(engine) {}
 
   // Leaves the engine at the start state of an episode of `scenario` with `seed` whose warm-up is
-  // `warm` steps; the engine must be freshly loaded with `seed`. Errors from the engine's Load and
-  // the store; SUMO errors as exceptions.
+  // `warm` steps, started (WarmupEngine::Start) with `seed`. Errors from the engine's Start and
+  // the store; SUMO errors in steps and saves as exceptions.
   Result<WarmStartResult> Run(const std::string& scenario, uint64_t seed, int warm);
 
  private:
