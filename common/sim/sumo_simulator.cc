@@ -29,6 +29,9 @@ namespace {
 std::atomic<bool> g_instance{false};
 const char* kEgo = "rdar_ego";
 const char* kEgoType = "rdar_ego_type";
+// The largest speed factor a walking person is assumed to have (SUMO's default distribution for
+// persons is capped at 2): its top speed is its type's times this (ReadWorld's far-agent bound).
+constexpr double kMaxPersonSpeedFactor = 2.5;
 
 std::vector<Vec2> ToVec(const libsumo::TraCIPositionVector& v) {
   std::vector<Vec2> out;
@@ -309,6 +312,8 @@ Status SumoSimulator::BuildMap() {
   links_.clear(); lane_length_.clear(); lane_speed_.clear(); lane_width_.clear(); lane_shape_.clear();
   edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
   signal_of_.clear(); types_.clear(); agent_types_.clear(); lane_preds_.clear();
+  far_speed_bound_mps_ = 0;  // from the types read from now on (TypeOf)
+  far_valid_ = false;
   // Signals first: (from, to) lane pairs controlled by a light.
   tls_ids_ = libsumo::TrafficLight::getIDList();
   std::sort(tls_ids_.begin(), tls_ids_.end());
@@ -657,6 +662,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   }
   mode_ = req.mode;
   agent_types_.clear();
+  far_valid_ = false;
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   try {
     // Warm-up: fixed part plus a seed-dependent jitter, in whole steps.
@@ -720,6 +726,9 @@ const SumoSimulator::TypeInfo& SumoSimulator::TypeOf(const std::string& type_id,
   t.length = libsumo::VehicleType::getLength(type_id);
   t.width = libsumo::VehicleType::getWidth(type_id);
   t.type = person ? scene::kTypePedestrian : ClassToType(libsumo::VehicleType::getVehicleClass(type_id));
+  // A concrete type (a road user's own): reading it draws no random number.
+  t.max_speed = libsumo::VehicleType::getMaxSpeed(type_id);
+  far_speed_bound_mps_ = std::max(far_speed_bound_mps_, t.max_speed * (person ? kMaxPersonSpeedFactor : 1.0));
   return types_.emplace(type_id, t).first->second;
 }
 
@@ -733,7 +742,7 @@ void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
   }
 }
 
-void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids) {
+void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids, bool use_schedule) {
   w->time = libsumo::Simulation::getTime();
   w->agents.clear();
   // Agents farther than sumo.read_radius_m from the ego are not read (one position call each
@@ -766,11 +775,48 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     // The centre is within length / 2 of the front: a lower bound of its distance.
     return (Vec2(p.x, p.y) - ego_at).norm() - 0.5 * length > detail_m;
   };
+  // An agent found beyond that reach (a vehicle: beyond the radius) is not read again until the
+  // ego and it may together have come within it (FarReadSchedule). Their joint movement since the
+  // previous read is bounded by the ego's displacement plus the top speed of the fastest type of
+  // any road user read since the map was built (TypeOf: SUMO caps a vehicle's speed at its type's;
+  // a riding person moves with its vehicle, a walking one at its type's top speed times its speed
+  // factor, taken as at most 2.5). Every road user is read when it first appears (it is not in a
+  // schedule), and the vehicles departing in this step are typed first, so the bound covers every
+  // road user that moved since. What may jump clears the schedules: a vehicle's teleport, more than
+  // one step since the last read (the ego's insertion), a new episode. The types come from the
+  // road users themselves: asking SUMO for its type list's speeds would draw from its random
+  // number generator (a vTypeDistribution's id samples a type) and change the traffic.
+  const bool schedule = r2 > 0 && use_schedule;
+  const long skipped_before = far_reads_skipped_;
+  if (schedule) {
+    const double dt = w->time - far_time_;
+    for (const std::string& id : libsumo::Simulation::getDepartedIDList())
+      if (id != kEgo) (void)type_of(id, id, false);
+    if (!far_valid_ || dt <= 0 || dt > 1.5 * opt_.step_s || libsumo::Simulation::getEndingTeleportNumber() > 0) {
+      far_vehicles_.Clear();
+      far_persons_.Clear();
+    } else {
+      const double moved = (ego_at - far_ego_).norm() + far_speed_bound_mps_ * dt;
+      far_vehicles_.Tick(moved);
+      far_persons_.Tick(moved);
+    }
+    far_valid_ = true;
+    far_time_ = w->time;
+    far_ego_ = ego_at;
+  }
+  const double radius_m = r2 > 0 ? std::sqrt(r2) : 0;
   for (const std::string& id : *vehicle_ids) {
     if (id == kEgo) continue;
+    if (schedule && far_vehicles_.Skip(id)) {
+      ++far_reads_skipped_;
+      continue;
+    }
     const auto p = libsumo::Vehicle::getPosition(id);
-    if (far(p)) continue;
     const TypeInfo& t = type_of(id, id, false);
+    if (far(p)) {
+      if (schedule) far_vehicles_.Note(id, (Vec2(p.x, p.y) - ego_at).norm() - radius_m);
+      continue;
+    }
     // What the far test below read already (each getter is called once per agent and step).
     std::optional<double> speed, lane_pos;
     std::optional<std::string> lane;
@@ -819,12 +865,19 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     w->agents.push_back(std::move(a));
   }
   for (const std::string& id : libsumo::Person::getIDList()) {
+    if (schedule && far_persons_.Skip(id)) {
+      ++far_reads_skipped_;
+      continue;
+    }
     const auto p = libsumo::Person::getPosition(id);
-    if (far(p)) continue;
     AgentState a;
     a.key = "p:" + id;
     const TypeInfo& t = type_of(a.key, id, true);
-    if (beyond_detail(p, t.length)) continue;  // a person has no lane: no right-of-way conflict
+    // A person has no lane: beyond the detail reach, no right-of-way conflict either.
+    if (far(p) || beyond_detail(p, t.length)) {
+      if (schedule) far_persons_.Note(id, (Vec2(p.x, p.y) - ego_at).norm() - std::min(radius_m, detail_m + 0.5 * t.length));
+      continue;
+    }
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;
@@ -834,6 +887,18 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     w->agents.push_back(std::move(a));
   }
   ReadSignals(&w->signals);
+  if (check_far_reads_ && schedule && far_reads_skipped_ > skipped_before) {
+    WorldState full;
+    ReadWorld(&full, vehicle_ids, false);
+    auto same = [](const AgentState& x, const AgentState& y) {
+      return x.key == y.key && x.centre.p.x == y.centre.p.x && x.centre.p.y == y.centre.p.y && x.speed == y.speed && x.lane == y.lane &&
+             x.next_internal == y.next_internal && x.to_lane_end_m == y.to_lane_end_m;
+    };
+    if (full.agents.size() != w->agents.size() || !std::equal(full.agents.begin(), full.agents.end(), w->agents.begin(), same)) {
+      ++far_read_mismatches_;
+      log::Warn("sim: far-agent reading check: {} agents read, {} in a full read at t = {:.1f} s", w->agents.size(), full.agents.size(), w->time);
+    }
+  }
 }
 
 void SumoSimulator::NoteEgoBack(const std::string& lane, double pos) {

@@ -570,7 +570,10 @@ TEST(SumoSimulator, RandomEgoRoutesNeedNoLaneChange) {
 
 TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   // A large dense town: most agents are far from the ego. Every agent read each step and those
-  // within 200 m give the same scenes, events, rewards and expert actions.
+  // within 200 m (far ones not read again until they may have come near: FarReadSchedule) give
+  // the same scenes, events, rewards and expert actions. Half the cars draw their type from a
+  // vTypeDistribution, as real-city demand does: a reader that asked SUMO about the distribution
+  // would draw from SUMO's random numbers and change the traffic.
   TownOptions o;
   o.shapes = {"grid"};
   o.density = 1.05;
@@ -578,6 +581,26 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   fs::remove_all(dir);
   auto town = GenerateTown(o, 21, dir + "/town");
   ASSERT_TRUE(town.ok()) << town.status();
+  {
+    const fs::path cars = fs::path(town->dir) / "car.rou.xml";
+    std::ifstream in(cars);
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    in.close();
+    const size_t routes = text.find("<routes");
+    ASSERT_NE(routes, std::string::npos);
+    text.insert(text.find('>', routes) + 1,
+                "\n    <vTypeDistribution id=\"rdar_test_mix\">\n      <vType id=\"mix_slow\" vClass=\"passenger\" maxSpeed=\"11\" "
+                "probability=\"0.5\"/>\n      <vType id=\"mix_fast\" vClass=\"passenger\" maxSpeed=\"45\" probability=\"0.5\"/>\n"
+                "    </vTypeDistribution>");
+    int n = 0, mixed = 0;
+    for (size_t at = text.find("type=\"car_passenger\" depart"); at != std::string::npos; at = text.find("type=\"car_passenger\" depart", at + 1))
+      if (++n % 2 == 0) {
+        text.replace(at, 20, "type=\"rdar_test_mix\"");
+        ++mixed;
+      }
+    ASSERT_GT(mixed, 50);
+    std::ofstream(cars) << text;
+  }
   const std::string cache = dir + "/cache";
   Sim()->SetStateCacheDir(cache);  // identical starts for every read
   auto episode = [&](uint64_t seed, double radius, std::vector<std::vector<float>>* out, size_t* world_agents) {
@@ -598,6 +621,8 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
     }
     Sim()->SetReadRadius(SumoOptions{}.read_radius_m);  // back to the default
   };
+  Sim()->SetCheckFarReads(true);  // and every step's agents are those of a full read
+  const long skipped = Sim()->far_reads_skipped(), mismatches = Sim()->far_read_mismatches();
   for (uint64_t seed : {1, 2}) {
     std::vector<std::vector<float>> all, near;
     size_t n_all = 0, n_near = 0;
@@ -608,6 +633,9 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
     EXPECT_EQ(all.size(), near.size()) << "seed " << seed;
     EXPECT_TRUE(all == near) << "seed " << seed;
   }
+  Sim()->SetCheckFarReads(false);
+  EXPECT_EQ(Sim()->far_read_mismatches(), mismatches);
+  EXPECT_GT(Sim()->far_reads_skipped() - skipped, 10000) << "far agents should be left unread for steps at a time";
   SumoOptions bad;
   bad.read_radius_m = 80;
   EXPECT_NE(bad.Validate().ToString().find("sumo.read_radius_m"), std::string::npos);
