@@ -15,6 +15,7 @@ sumo:
   quiet: true
   read_radius_m: 250              # agents beyond this from the ego are not read (0 = all; same observations)
   sumo_collision_check: false     # SUMO's own collision check too (costs 20–26 % of a SUMO step, changes nothing)
+  xml_validation: never           # SUMO schema checks of route/state files: never | local | auto (local: check a new scenario; costs 17 % of each episode start)
   # Extra cyclists / pedestrians for user scenarios (common/sim/README.md "Extra cyclists and
   # pedestrians"): s between departures over the whole net, 0 = off; pedestrians only on nets with
   # sidewalks/crossings. Generated once per (net, seed, periods) into extra_demand_dir.

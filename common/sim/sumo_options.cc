@@ -21,6 +21,7 @@ Status SumoOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("start_on_checkpoints", &start_on_checkpoints));
   RDAR_RETURN_IF_ERROR(s.Read("read_radius_m", &read_radius_m));
   RDAR_RETURN_IF_ERROR(s.Read("sumo_collision_check", &sumo_collision_check));
+  RDAR_RETURN_IF_ERROR(s.Read("xml_validation", &xml_validation));
   for (const ExtraUserKind& k : kExtraUserKinds) {
     RDAR_RETURN_IF_ERROR(s.Read(fmt::format("extra_{}_period_s", k.name), &(this->*k.period_s)));
     RDAR_RETURN_IF_ERROR(s.Read(fmt::format("extra_{}_per_km_h", k.name), &(this->*k.per_km_h)));
@@ -41,6 +42,8 @@ Status SumoOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_checkpoint_s", warmup_checkpoint_s, 0, 86400));
   RDAR_RETURN_IF_ERROR(CheckRange("sumo.warmup_chains", warmup_chains, 1, 1000000));
   if (read_radius_m != 0) RDAR_RETURN_IF_ERROR(CheckRange("sumo.read_radius_m", read_radius_m, 200, 1e6));
+  if (xml_validation != "never" && xml_validation != "local" && xml_validation != "auto")
+    return Status::InvalidArgument(fmt::format("sumo.xml_validation = '{}': expected never, local or auto", xml_validation));
   for (const ExtraUserKind& k : kExtraUserKinds) {
     const double period = this->*k.period_s, density = this->*k.per_km_h;
     if (period != 0) RDAR_RETURN_IF_ERROR(CheckRange(fmt::format("sumo.extra_{}_period_s", k.name), period, 0.05, 1e5));

@@ -50,12 +50,21 @@ struct SumoOptions {
   // vehicle its speed, then its lane and lane position — and left out when it cannot (same test;
   // read_world −26 % at density 0.30). (libsumo context subscriptions on the ego instead of the
   // getters were measured slower: sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.)
+  // A vehicle found beyond the radius, or a person beyond that reach, is not read again until it
+  // may have come within it (FarReadSchedule; the bound: the ego's displacement plus the fastest
+  // road-user type's top speed × time; test: every such read equals a full read).
   double read_radius_m = 250;
   // SUMO's own collision check as well (--collision.action warn, junctions included, min-gap
   // factor 0): only to read SUMO's collision list (e.g. libsumo::Simulation::getCollisions in a
   // debugger). Collisions of the episode are detected by EpisodeCore either way, and SUMO's check
   // changes no vehicle, person or event (test); it costs 20–26 % of a SUMO step (measured). false = --collision.action none.
   bool sumo_collision_check = false;
+  // SUMO's XML schema validation of route, additional and state files (--xml-validation and
+  // --xml-validation.routes): "never" (default), "local" or "auto". Checking every route and state
+  // file against its schema cost 17 % of an episode start from a state (measured: 430 → 360 ms on
+  // a generated town with 1200 vehicles under load; the start is half of a training worker's time)
+  // and changes no road user (test); "local" checks a new scenario's files strictly.
+  std::string xml_validation = "never";
   // Extra vulnerable road users for any scenario (meant for user scenarios — a .sumocfg or
   // net + routes — that bring no cyclists or pedestrians); 0 = off (default). When > 0,
   // randomTrips.py adds one departure every extra_bike_period_s (bicycles, vClass bicycle, on any

@@ -171,6 +171,7 @@ Status SumoSimulator::SumoArgs(const EpisodeRequest& r, std::vector<std::string>
   else
     args.insert(args.end(), {"--collision.action", "none"});
   if (sumo_.quiet) args.insert(args.end(), {"--no-warnings", "true"});
+  args.insert(args.end(), {"--xml-validation", sumo_.xml_validation, "--xml-validation.routes", sumo_.xml_validation});
   // Without --save-state.transportables SUMO's saveState drops every person: a warm start would
   // have no pedestrians until new ones depart (and a different busiest-edge ego start).
   if (!sumo_.state_cache_dir.empty()) args.insert(args.end(), {"--save-state.transportables", "true", "--save-state.rng", "true"});

@@ -75,6 +75,8 @@ class SumoSimulator final : public Simulator {
   void SetReadRadius(double m) { sumo_.read_radius_m = m; }
   // Changes SumoOptions::sumo_collision_check for the following Resets.
   void SetSumoCollisionCheck(bool on) { sumo_.sumo_collision_check = on; }
+  // Changes SumoOptions::xml_validation from the next Reset on.
+  void SetXmlValidation(std::string scheme) { sumo_.xml_validation = std::move(scheme); }
   // Changes SumoOptions::start_on_checkpoints for the following Resets.
   void SetStartOnCheckpoints(bool on) { sumo_.start_on_checkpoints = on; }
   // Changes the extra cyclist/pedestrian demand (SumoOptions::extra_*) for the following Resets.

@@ -492,6 +492,39 @@ TEST(SumoSimulator, SumosOwnCollisionCheckChangesNoEpisode) {
   EXPECT_GT(collisions_none, 0) << "the speeding egos should hit something: the test covers collisions";
 }
 
+// SUMO's schema validation of route and state files (sumo.xml_validation) checks, and changes no
+// road user: the same episodes, started from the same cached states, with it on and off.
+TEST(SumoSimulator, XmlValidationChangesNoEpisode) {
+  const std::string town = Town(11, "grid");
+  const std::string cache = std::string(RDAR_BINARY_DIR) + "/test_xml_validation_" + std::to_string(::getpid());
+  fs::remove_all(cache);
+  Sim()->SetStateCacheDir(cache);
+  auto episode = [&](uint64_t seed, std::vector<std::vector<float>>* out) {
+    auto r = Sim()->Reset({town, seed});
+    ASSERT_TRUE(r.ok()) << r.status();
+    out->push_back(r->scene.agents);
+    StepResult last = *r;
+    for (int i = 0; i < 30 && !last.done; ++i) {
+      auto e = Sim()->ExpertAction();
+      auto s = Sim()->Step({e.ok() ? e->accel : 0.0, e.ok() ? e->curvature : 0.0});
+      ASSERT_TRUE(s.ok()) << s.status();
+      last = *s;
+      RecordStepResult(*s, out);
+    }
+  };
+  std::map<uint64_t, std::vector<std::vector<float>>> never, local;
+  for (uint64_t seed : {1, 2, 3}) episode(seed, &never[seed]);  // computes the states, without validation
+  Sim()->SetXmlValidation("local");
+  for (uint64_t seed : {1, 2, 3}) episode(seed, &local[seed]);
+  Sim()->SetXmlValidation("never");
+  for (uint64_t seed : {1, 2, 3}) EXPECT_TRUE(never[seed] == local[seed]) << "seed " << seed;
+  SumoOptions bad;
+  bad.xml_validation = "sometimes";
+  EXPECT_NE(bad.Validate().ToString().find("sumo.xml_validation"), std::string::npos);
+  Sim()->SetStateCacheDir("");
+  fs::remove_all(cache);
+}
+
 // Episode starts do not leak (sumo_leaks.h): libsumo's load and loadState leaked every file name
 // they checked (~5 KB per episode start; the evaluator grew 10 % in a 1 h soak). Heap in use
 // (glibc's count of allocated bytes) after the same seed's start, 8 then 48 starts on
