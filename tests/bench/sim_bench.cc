@@ -18,6 +18,7 @@
 
 #include "common/sim/scenario_gen.h"
 #include "common/sim/sumo_simulator.h"
+#include "common/sim/warm_start.h"
 #include "common/testing/testing.h"
 #include "common/transport/dds.h"
 #include "idl/rdarPubSubTypes.h"
@@ -193,7 +194,11 @@ std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<st
   std::filesystem::remove(log);
   std::vector<std::string> argv = {std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
                                    fmt::format("--warm-steps={}", warm), fmt::format("--steps={}", steps), "--mode=" + mode};
-  if (!state.empty()) argv.push_back("--load-state=" + state);
+  if (!state.empty()) {
+    argv.push_back("--load-state=" + state);
+    // As our starts from it (WarmupEngine::Start): at the state's time.
+    if (auto t = StateFileTime(state); t.ok()) argv.push_back("--begin=" + *t);
+  }
   testing::ChildProcess t(argv, log);
   t.Wait(600);
   std::smatch m;

@@ -31,8 +31,10 @@ int main(int argc, char** argv) {
   app.add_option("--steps", steps);
   app.add_option("--radius", radius);
   app.add_option("--mode", mode, "getters | context | step (no reading: the sumo server's own speed through TraCI)");
-  std::string state;
+  std::string state, begin;
   app.add_option("--load-state", state, "start from this SUMO state file (the one the bench's own episode loaded) instead of --warm-steps");
+  app.add_option("--begin", begin, "with --load-state: the state's time (s, as in the file), SUMO's --begin: without it the clock starts at 0 "
+                                   "and the route files' road users due before the state's time depart again");
   CLI11_PARSE(app, argc, argv);
   std::vector<std::string> edges;
   {
@@ -44,6 +46,7 @@ int main(int argc, char** argv) {
                                     "--collision.action", "none", "--time-to-teleport", "120", "--no-step-log", "true", "--no-warnings", "true",
                                     "--duration-log.disable", "true", "--end", "1e9"};
     if (!state.empty()) cmd.insert(cmd.end(), {"--load-state", state});
+    if (!begin.empty()) cmd.insert(cmd.end(), {"--begin", begin});
     libtraci::Simulation::start(cmd);
     if (state.empty())
       for (int i = 0; i < warm; ++i) libtraci::Simulation::step();
