@@ -19,8 +19,9 @@ struct SumoOptions {
   // Warm-start cache: when non-empty, the state after the warm-up of each (scenario, seed, step
   // length, warm-up steps, SUMO args) is saved there once (saveState, written to a temporary file
   // and renamed, so several processes may share the folder) and every episode — the first one
-  // included — starts from it (a load with --load-state, WarmupEngine::Start): reproducible and
-  // ~50 ms instead of the warm-up.
+  // included — starts from it (a load with --load-state, WarmupEngine::Start): reproducible, and
+  // one load (~180 ms on a generated town with 1200 vehicles running, quiet machine) instead of
+  // the warm-up's steps.
   std::string state_cache_dir;
   // Warm-up checkpoints (only with state_cache_dir): > 0 makes the warm-ups of one scenario share
   // their work. The traffic an episode starts in then depends on (scenario, seed % warmup_chains)
