@@ -728,8 +728,7 @@ const SumoSimulator::TypeInfo& SumoSimulator::TypeOf(const std::string& type_id,
   t.width = libsumo::VehicleType::getWidth(type_id);
   t.type = person ? scene::kTypePedestrian : ClassToType(libsumo::VehicleType::getVehicleClass(type_id));
   // A concrete type (a road user's own): reading it draws no random number.
-  t.max_speed = libsumo::VehicleType::getMaxSpeed(type_id);
-  far_speed_bound_mps_ = std::max(far_speed_bound_mps_, t.max_speed * (person ? kMaxPersonSpeedFactor : 1.0));
+  far_speed_bound_mps_ = std::max(far_speed_bound_mps_, libsumo::VehicleType::getMaxSpeed(type_id) * (person ? kMaxPersonSpeedFactor : 1.0));
   return types_.emplace(type_id, t).first->second;
 }
 
@@ -750,10 +749,8 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   // instead of six getters): nothing the episode computes reaches that far.
   const double r2 = sumo_.read_radius_m > 0 ? sumo_.read_radius_m * sumo_.read_radius_m : -1;
   const Vec2 ego_at = ego_.centre.p;
-  auto far = [&](const libsumo::TraCIPosition& p) {
-    const Vec2 d = Vec2(p.x, p.y) - ego_at;
-    return r2 > 0 && d.dot(d) > r2;
-  };
+  // `rel`: an agent's front position relative to the ego's centre.
+  auto far = [&](const Vec2& rel) { return r2 > 0 && rel.dot(rel) > r2; };
   // A vehicle's or person's type is fixed for its life (nothing here sets it): read once per episode.
   auto type_of = [this](const std::string& key, const std::string& id, bool person) -> const TypeInfo& {
     const auto it = agent_types_.find(key);
@@ -772,10 +769,9 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   // person never; a vehicle is read no further than that decides, and left out when it cannot.
   // (With read_radius_m 0 every agent is read in full: the test's reference.)
   const double detail_m = r2 > 0 ? core_.DetailReachM() : 1e300;
-  auto beyond_detail = [&](const libsumo::TraCIPosition& p, double length) {
-    // The centre is within length / 2 of the front: a lower bound of its distance.
-    return (Vec2(p.x, p.y) - ego_at).norm() - 0.5 * length > detail_m;
-  };
+  // `dist`: the front's distance from the ego's centre; the agent's centre is within length / 2
+  // of the front, so dist − length / 2 is a lower bound of its distance.
+  auto beyond_detail = [&](double dist, double length) { return dist - 0.5 * length > detail_m; };
   // An agent found beyond that reach (a vehicle: beyond the radius) is not read again until the
   // ego and it may together have come within it (FarReadSchedule). Their joint movement since the
   // previous read is bounded by the ego's displacement plus the top speed of the fastest type of
@@ -814,14 +810,16 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     }
     const auto p = libsumo::Vehicle::getPosition(id);
     const TypeInfo& t = type_of(id, id, false);
-    if (far(p)) {
-      if (schedule) far_vehicles_.Note(id, (Vec2(p.x, p.y) - ego_at).norm() - radius_m);
+    const Vec2 rel = Vec2(p.x, p.y) - ego_at;
+    const double dist = rel.norm();
+    if (far(rel)) {
+      if (schedule) far_vehicles_.Note(id, dist - radius_m);
       continue;
     }
     // What the far test below read already (each getter is called once per agent and step).
     std::optional<double> speed, lane_pos;
     std::optional<std::string> lane;
-    if (beyond_detail(p, t.length)) {
+    if (beyond_detail(dist, t.length)) {
       speed = libsumo::Vehicle::getSpeed(id);
       if (!core_.FarAgentMayConflict(*speed, true, 0)) continue;  // too slow, or no right of way
       lane = libsumo::Vehicle::getLaneID(id);
@@ -874,9 +872,11 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     AgentState a;
     a.key = "p:" + id;
     const TypeInfo& t = type_of(a.key, id, true);
+    const Vec2 rel = Vec2(p.x, p.y) - ego_at;
+    const double dist = rel.norm();
     // A person has no lane: beyond the detail reach, no right-of-way conflict either.
-    if (far(p) || beyond_detail(p, t.length)) {
-      if (schedule) far_persons_.Note(id, (Vec2(p.x, p.y) - ego_at).norm() - std::min(radius_m, detail_m + 0.5 * t.length));
+    if (far(rel) || beyond_detail(dist, t.length)) {
+      if (schedule) far_persons_.Note(id, dist - std::min(radius_m, detail_m + 0.5 * t.length));
       continue;
     }
     a.type = t.type;

@@ -135,7 +135,6 @@ class SumoSimulator final : public Simulator {
   };
   struct TypeInfo {
     double length, width;
-    double max_speed;  // m/s, SUMO's cap of a vehicle of this type
     scene::AgentType type;
   };
   // A fresh load of episode `r`'s scenario, at its begin or from `state_file` (WarmupEngine::Start);

@@ -9,7 +9,6 @@
 #include <filesystem>
 #include <chrono>
 #include <fstream>
-#include <iterator>
 #include <map>
 #include <regex>
 #include <set>
@@ -80,6 +79,26 @@ Action Follow(const StepResult& r, double accel) {
 // Signed distance of the front past a stop line (along the approach heading).
 double PastLine(const StepResult& r, const RouteThrough& rt) {
   return (r.ego.front - rt.stop_point).dot(Vec2(std::cos(rt.stop_heading), std::sin(rt.stop_heading)));
+}
+
+// One episode of `scenario` with `seed`, at most `steps` steps, on the expert's curvature and its
+// acceleration (`accel` instead when > 0): the start (agents, time, ego front) and every step's
+// record (RecordStepResult) appended to `out`, its collisions added to `collisions` when given.
+void RecordExpertEpisode(const std::string& scenario, uint64_t seed, int steps, double accel, std::vector<std::vector<float>>* out,
+                         int* collisions = nullptr) {
+  auto r = Sim()->Reset({scenario, seed});
+  ASSERT_TRUE(r.ok()) << r.status();
+  out->push_back(r->scene.agents);
+  out->push_back({static_cast<float>(r->sim_time), static_cast<float>(r->ego.front.x), static_cast<float>(r->ego.front.y)});
+  StepResult last = *r;
+  for (int i = 0; i < steps && !last.done; ++i) {
+    auto e = Sim()->ExpertAction();
+    auto s = Sim()->Step({accel > 0 ? accel : (e.ok() ? e->accel : 0.0), e.ok() ? e->curvature : 0.0});
+    ASSERT_TRUE(s.ok()) << s.status();
+    last = *s;
+    RecordStepResult(*s, out);
+    if (collisions) *collisions += s->events.collision;
+  }
 }
 
 TEST(SumoSimulator, GeneratedTownsGiveValidScenesWithTraffic) {
@@ -402,17 +421,13 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
 // checkpoint chains (each checkpoint continued from a start from the previous one).
 TEST(SumoSimulator, AStartFromAStateHasOnlyTheStatesTraffic) {
   const std::string town = Town(11, "grid");
-  auto read = [](const fs::path& f) {
-    std::ifstream in(f);
-    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-  };
   // Every road user of the town's route files, with the time it is due.
   std::map<std::string, double> due;
   const std::regex user(R"re(<(?:vehicle|person) id="([^"]+)"[^>]*? depart="([0-9.]+)")re");
   for (const auto& e : fs::directory_iterator(town)) {
     const std::string name = e.path().filename().string();
     if (name.size() < 8 || name.substr(name.size() - 8) != ".rou.xml") continue;
-    const std::string text = read(e.path());
+    const std::string text = ReadTextFile(e.path().string());
     for (std::sregex_iterator it(text.begin(), text.end(), user), end; it != end; ++it) due[(*it)[1]] = std::stod((*it)[2]);
   }
   ASSERT_GT(due.size(), 100u);
@@ -432,7 +447,7 @@ TEST(SumoSimulator, AStartFromAStateHasOnlyTheStatesTraffic) {
         ASSERT_TRUE(time.ok()) << time.status();
         const double t = std::stod(*time);
         EXPECT_GE(t, 120.0);
-        const std::string state = read(Sim()->last_reset_state_file());
+        const std::string state = ReadTextFile(Sim()->last_reset_state_file());
         std::vector<std::string> present = libsumo::Vehicle::getIDList();
         for (const auto& p : libsumo::Person::getIDList()) present.push_back(p);
         for (const auto& v : libsumo::Simulation::getPendingVehicles()) present.push_back(v);
@@ -464,19 +479,7 @@ TEST(SumoSimulator, AStartFromAStateHasOnlyTheStatesTraffic) {
 TEST(SumoSimulator, SumosOwnCollisionCheckChangesNoEpisode) {
   const std::string town = Town(11, "grid");
   auto episode = [&](uint64_t seed, double accel, std::vector<std::vector<float>>* out, int* collisions) {
-    auto r = Sim()->Reset({town, seed});
-    ASSERT_TRUE(r.ok()) << r.status();
-    out->push_back(r->scene.agents);
-    out->push_back({static_cast<float>(r->sim_time), static_cast<float>(r->ego.front.x), static_cast<float>(r->ego.front.y)});
-    StepResult last = *r;
-    for (int i = 0; i < 40 && !last.done; ++i) {
-      auto e = Sim()->ExpertAction();
-      auto s = Sim()->Step({accel > 0 ? accel : (e.ok() ? e->accel : 0.0), e.ok() ? e->curvature : 0.0});
-      ASSERT_TRUE(s.ok()) << s.status();
-      last = *s;
-      RecordStepResult(*s, out);
-      *collisions += s->events.collision;
-    }
+    RecordExpertEpisode(town, seed, 40, accel, out, collisions);
   };
   std::map<std::pair<uint64_t, double>, std::vector<std::vector<float>>> none, checked;
   int collisions_none = 0, collisions_checked = 0;
@@ -499,19 +502,7 @@ TEST(SumoSimulator, XmlValidationChangesNoEpisode) {
   const std::string cache = std::string(RDAR_BINARY_DIR) + "/test_xml_validation_" + std::to_string(::getpid());
   fs::remove_all(cache);
   Sim()->SetStateCacheDir(cache);
-  auto episode = [&](uint64_t seed, std::vector<std::vector<float>>* out) {
-    auto r = Sim()->Reset({town, seed});
-    ASSERT_TRUE(r.ok()) << r.status();
-    out->push_back(r->scene.agents);
-    StepResult last = *r;
-    for (int i = 0; i < 30 && !last.done; ++i) {
-      auto e = Sim()->ExpertAction();
-      auto s = Sim()->Step({e.ok() ? e->accel : 0.0, e.ok() ? e->curvature : 0.0});
-      ASSERT_TRUE(s.ok()) << s.status();
-      last = *s;
-      RecordStepResult(*s, out);
-    }
-  };
+  auto episode = [&](uint64_t seed, std::vector<std::vector<float>>* out) { RecordExpertEpisode(town, seed, 30, 0, out); };
   std::map<uint64_t, std::vector<std::vector<float>>> never, local;
   for (uint64_t seed : {1, 2, 3}) episode(seed, &never[seed]);  // computes the states, without validation
   Sim()->SetXmlValidation("local");
@@ -616,9 +607,7 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   ASSERT_TRUE(town.ok()) << town.status();
   {
     const fs::path cars = fs::path(town->dir) / "car.rou.xml";
-    std::ifstream in(cars);
-    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    in.close();
+    std::string text = ReadTextFile(cars.string());
     const size_t routes = text.find("<routes");
     ASSERT_NE(routes, std::string::npos);
     text.insert(text.find('>', routes) + 1,
