@@ -267,6 +267,50 @@ TEST(EpisodeCore, ExpertYieldsToAVehicleOnAConflictingInternalLane) {
   EXPECT_DOUBLE_EQ(accel_with(&foe, ego), free_accel);
 }
 
+TEST(EpisodeCore, JunctionsInYieldReachHoldEveryJunctionTheExpertWeighs) {
+  // A simulator reads vehicles beyond the detail reach only at these junctions: each junction
+  // the expert may yield for at the next step (NextJunctionIndex within kYieldRangeM) must be
+  // among those listed before the step, and junctions behind the front or far ahead are not.
+  SimOptions o;
+  RouteInfo route = StraightRoute();
+  for (double s : {10.0, 40.0, 80.0, 95.0, 150.0, 260.0}) route.junctions.push_back({s, {":J_" + std::to_string(int(s)) + "_0"}});
+  EgoKinematics ego;
+  ego.centre = Pose{Vec2(17.75, 0), 0.0};  // front at s = 20
+  ego.speed = 8.0;
+  StaticMap map(o.events.offroad_tolerance_m);
+  LaneInfo lane;
+  lane.id = "road_0";
+  lane.centre = route.line;
+  map.AddLane(lane);
+  EpisodeCore core(o);
+  std::vector<int> in_reach;
+  EXPECT_FALSE(core.JunctionsInYieldReach(ego, &in_reach)) << "no episode running: every junction may count";
+  const WorldState world;
+  core.Begin(&map, route, ego, world, 1000, 0.0);
+  ASSERT_TRUE(core.JunctionsInYieldReach(ego, &in_reach));
+  EXPECT_EQ(in_reach, (std::vector<int>{1})) << "s = 40 only: 10 is behind, 80 beyond 20 + 10 + 3 × 1.6 + 40";
+  EgoKinematics fast = ego;
+  fast.speed = 20.0;
+  ASSERT_TRUE(core.JunctionsInYieldReach(fast, &in_reach));
+  EXPECT_EQ(in_reach, (std::vector<int>{1, 2})) << "a faster next state may bring s = 80 into reach";
+  // Driving along the route at up to 20 m/s: every junction the expert weighs after a step was listed before it.
+  int weighed = 0;
+  for (int step = 0; step < 60 && core.running(); ++step) {
+    EgoKinematics next = ego;
+    next.speed = std::min(20.0, ego.speed + 1.0);
+    next.centre.p.x += next.speed * o.step_s;
+    ASSERT_TRUE(core.JunctionsInYieldReach(next, &in_reach));
+    StepResult r;
+    core.Advance(next, world, {}, {1.0, 0.0}, &r);
+    ego = next;
+    const int jn = core.NextJunctionIndex();
+    if (jn < 0 || route.junctions[static_cast<size_t>(jn)].s_begin - core.route_s() > kYieldRangeM) continue;
+    ++weighed;
+    EXPECT_NE(std::find(in_reach.begin(), in_reach.end(), jn), in_reach.end()) << "step " << step << ", junction " << jn;
+  }
+  EXPECT_GT(weighed, 20);
+}
+
 TEST(EpisodeCore, ObservationFlagsTheAgentsTheExpertYieldsTo) {
   SimOptions o;
   RouteInfo route = StraightRoute();

@@ -159,6 +159,12 @@ class EpisodeCore {
   // a vehicle moving at `speed` (m/s) ≥ yield_min_speed_mps, on a junction-internal lane
   // (`internal`) or within its yield horizon of its lane's end (`to_lane_end_m`).
   bool FarAgentMayConflict(double speed, bool internal, double to_lane_end_m) const;
+  // The junctions (indices into route().junctions) whose right of way an expert action may weigh
+  // from now until the front has advanced to `next` (the ego's state after the coming step): the
+  // next junction the front has not entered, within kYieldRangeM, now or after Advance(next, …).
+  // Beyond DetailReachM an agent can change the episode only if it Conflicts with one of them.
+  // False (and `out` untouched) while no episode runs: then every junction may be weighed.
+  bool JunctionsInYieldReach(const EgoKinematics& next, std::vector<int>* out) const;
   // Ends the episode early with a reason (sim error).
   void Fail(const std::string& reason, StepResult* out);
 
@@ -171,6 +177,8 @@ class EpisodeCore {
   const SimOptions& options() const { return opt_; }
   // Takes effect from the next Begin/Advance (tolerance: from the next map build).
   void set_event_options(const EventOptions& e) { opt_.events = e; }
+  // Takes effect from the next Begin/Advance.
+  void set_expert_options(const ExpertOptions& e) { opt_.expert = e; }
   OrientedBox EgoBox(const EgoKinematics& e) const {
     return {e.centre.p, e.centre.yaw, opt_.ego.length_m, opt_.ego.width_m};
   }

@@ -46,14 +46,18 @@ struct SumoOptions {
   // reaches ~180 m at most: the scene radius, the expert's 80 m look-ahead, and agents within their
   // 2.5 s yield horizon of a junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are
   // the same either way (test). Within the radius, an agent whose centre is beyond what the
-  // episode observes or follows (EpisodeCore::DetailReachM, ~80 m) is read only as far as decides
-  // whether it may conflict at the ego's next junction — a person not at all after its position, a
-  // vehicle its speed, then its lane and lane position — and left out when it cannot (same test;
-  // read_world −26 % at density 0.30). (libsumo context subscriptions on the ego instead of the
-  // getters were measured slower: sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.)
-  // A vehicle found beyond the radius, or a person beyond that reach, is not read again until it
-  // may have come within it (FarReadSchedule; the bound: the ego's displacement plus the fastest
-  // road-user type's top speed × time; test: every such read equals a full read).
+  // episode observes or follows (EpisodeCore::DetailReachM, ~80 m) matters only by right of way
+  // at a junction the expert may weigh next (EpisodeCore::JunctionsInYieldReach): a person never;
+  // a vehicle only on one of such a junction's foe lanes or on a lane with a link into one. Those
+  // lanes' vehicles are listed from the lanes (Lane::getLastStepVehicleIDs) and read as far as
+  // decides whether they may conflict (speed, then lane and lane position); any other agent beyond
+  // the reach is left out after its position (same test; read_world at density 0.30 −26 % for
+  // reading no further, then −22 % more for leaving out the vehicles off the junctions' lanes).
+  // (libsumo context subscriptions on the ego instead of the getters were measured slower:
+  // sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.) An agent found beyond the
+  // radius, or left out beyond that reach, is not read again until it may have come within it
+  // (FarReadSchedule; the bound: the ego's displacement plus the fastest road-user type's top
+  // speed × time; test: every such read equals a full read).
   double read_radius_m = 250;
   // SUMO's own collision check as well (--collision.action warn, junctions included, min-gap
   // factor 0): only to read SUMO's collision list (e.g. libsumo::Simulation::getCollisions in a

@@ -802,9 +802,41 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     far_ego_ = ego_at;
   }
   const double radius_m = r2 > 0 ? std::sqrt(r2) : 0;
+  // Beyond the detail reach a vehicle matters only by right of way at a junction the next expert
+  // actions may weigh (EpisodeCore::JunctionsInYieldReach): Conflicts needs it on one of the
+  // junction's foe lanes, or on a lane with a link into one. Those lanes' vehicles are listed from
+  // the lanes themselves; any other vehicle beyond the reach is neither read further nor reported,
+  // and is scheduled like a far one, with its slack to the detail reach. The reference read
+  // (use_schedule false) decides by the vehicle's own lane instead, so the check compares both.
+  const bool by_junction = r2 > 0 && core_.JunctionsInYieldReach(ego_, &yield_junctions_);
+  if (by_junction) {
+    approach_lanes_.clear();
+    const auto& junctions = core_.route().junctions;
+    for (int j : yield_junctions_)
+      for (const std::string& foe : junctions[static_cast<size_t>(j)].foe_lanes) {
+        approach_lanes_.push_back(foe);
+        const auto pr = lane_preds_.find(foe);
+        if (pr == lane_preds_.end()) continue;
+        for (const std::string& from : pr->second) {
+          if (from.empty() || from[0] == ':') continue;
+          const auto lk = links_.find(from);
+          if (lk != links_.end() && std::any_of(lk->second.begin(), lk->second.end(), [&](const LinkInfo& l) { return l.via == foe; }))
+            approach_lanes_.push_back(from);
+        }
+      }
+    std::sort(approach_lanes_.begin(), approach_lanes_.end());
+    approach_lanes_.erase(std::unique(approach_lanes_.begin(), approach_lanes_.end()), approach_lanes_.end());
+    approach_vehicles_.clear();
+    if (schedule)
+      for (const std::string& lane : approach_lanes_)
+        for (std::string& v : libsumo::Lane::getLastStepVehicleIDs(lane)) approach_vehicles_.insert(std::move(v));
+  }
+  auto on_approach = [&](const std::string& id, const std::string& lane) {
+    return schedule ? approach_vehicles_.count(id) > 0 : std::binary_search(approach_lanes_.begin(), approach_lanes_.end(), lane);
+  };
   for (const std::string& id : *vehicle_ids) {
     if (id == kEgo) continue;
-    if (schedule && far_vehicles_.Skip(id)) {
+    if (schedule && far_vehicles_.Skip(id) && !(by_junction && approach_vehicles_.count(id))) {
       ++far_reads_skipped_;
       continue;
     }
@@ -820,16 +852,22 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     std::optional<double> speed, lane_pos;
     std::optional<std::string> lane;
     if (beyond_detail(dist, t.length)) {
+      if (by_junction && schedule && !approach_vehicles_.count(id)) {
+        far_vehicles_.Note(id, dist - 0.5 * t.length - detail_m);
+        continue;
+      }
       speed = libsumo::Vehicle::getSpeed(id);
       if (!core_.FarAgentMayConflict(*speed, true, 0)) continue;  // too slow, or no right of way
       lane = libsumo::Vehicle::getLaneID(id);
       if (lane->empty()) continue;
+      if (by_junction && !on_approach(id, *lane)) continue;
       if ((*lane)[0] != ':') {
         const auto len = lane_length_.find(*lane);
         if (len == lane_length_.end() || !links_.count(*lane)) continue;  // no next junction link: no conflict
         lane_pos = libsumo::Vehicle::getLanePosition(id);
         if (!core_.FarAgentMayConflict(*speed, false, len->second - *lane_pos)) continue;
       }
+      if (use_schedule) ++far_conflict_reads_;
     }
     AgentState a;
     a.key = id;

@@ -10,6 +10,7 @@
 #include <random>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include "common/core/config.h"
@@ -54,6 +55,8 @@ class SumoSimulator final : public Simulator {
   Result<RouteThrough> FindRouteThrough(scene::Control c, double run_up_m) const;
   // Changes event options (termination rules, stop zone) for the following steps and episodes.
   void SetEventOptions(const EventOptions& e) { opt_.events = e; core_.set_event_options(e); }
+  // Changes the expert's options (right of way, car following) from the next Reset on.
+  void SetExpertOptions(const ExpertOptions& e) { opt_.expert = e; core_.set_expert_options(e); }
   // The network map of the loaded scenario (lanes, drivable area).
   const StaticMap* map() const { return map_.get(); }
   const RouteInfo& route() const { return core_.route(); }
@@ -123,6 +126,9 @@ class SumoSimulator final : public Simulator {
   void SetCheckFarReads(bool on) { check_far_reads_ = on; }
   long far_read_mismatches() const { return far_read_mismatches_; }
   long far_reads_skipped() const { return far_reads_skipped_; }  // agent reads left out, in total
+  // Vehicles beyond the detail reach reported because they may conflict at a junction in yield
+  // reach, in total (ReadWorld; the reads that the far-agent tests must exercise).
+  long far_conflict_reads() const { return far_conflict_reads_; }
 
  private:
   class Engine;  // WarmupEngine over libsumo
@@ -206,8 +212,13 @@ class SumoSimulator final : public Simulator {
   double far_time_ = 0;     // that read's simulation time (s) and reference point
   Vec2 far_ego_;
   double far_speed_bound_mps_ = 0;  // the most any road user of a type read so far moves per second
+  // ReadWorld's scratch: the junctions in yield reach, the lanes on which a vehicle beyond the
+  // detail reach may conflict at one of them, and the vehicles on those lanes.
+  std::vector<int> yield_junctions_;
+  std::vector<std::string> approach_lanes_;
+  std::unordered_set<std::string> approach_vehicles_;
   bool check_far_reads_ = false;
-  long far_read_mismatches_ = 0, far_reads_skipped_ = 0;
+  long far_read_mismatches_ = 0, far_reads_skipped_ = 0, far_conflict_reads_ = 0;
   std::unique_ptr<DirectoryStateStore> store_;
   std::string sumo_home_;
   std::unique_ptr<CommandRunner> runner_;  // runs randomTrips.py for extra_demand_, sumo for FreshState

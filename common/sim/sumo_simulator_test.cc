@@ -645,7 +645,15 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   };
   Sim()->SetCheckFarReads(true);  // and every step's agents are those of a full read
   const long skipped = Sim()->far_reads_skipped(), mismatches = Sim()->far_read_mismatches();
-  for (uint64_t seed : {1, 2}) {
+  const long conflicts = Sim()->far_conflict_reads();
+  // Seeds 1 and 2 with the expert's right of way as configured; seeds 3 and 4 with a long yield
+  // horizon (8 s), so that vehicles beyond the detail reach often count at the junction ahead and
+  // the reading of only the junction's approach lanes beyond that reach is put to the test.
+  const ExpertOptions expert = TestOptions().expert;
+  for (uint64_t seed : {1, 2, 3, 4}) {
+    ExpertOptions e = expert;
+    if (seed > 2) e.yield_horizon_s = 8;
+    Sim()->SetExpertOptions(e);
     std::vector<std::vector<float>> all, near;
     size_t n_all = 0, n_near = 0;
     episode(seed, 0, &all, &n_all);
@@ -655,9 +663,11 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
     EXPECT_EQ(all.size(), near.size()) << "seed " << seed;
     EXPECT_TRUE(all == near) << "seed " << seed;
   }
+  Sim()->SetExpertOptions(expert);
   Sim()->SetCheckFarReads(false);
   EXPECT_EQ(Sim()->far_read_mismatches(), mismatches);
   EXPECT_GT(Sim()->far_reads_skipped() - skipped, 10000) << "far agents should be left unread for steps at a time";
+  EXPECT_GT(Sim()->far_conflict_reads() - conflicts, 20) << "vehicles beyond the detail reach should have counted at junctions";
   SumoOptions bad;
   bad.read_radius_m = 80;
   EXPECT_NE(bad.Validate().ToString().find("sumo.read_radius_m"), std::string::npos);
