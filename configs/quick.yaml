@@ -33,6 +33,10 @@ actor:
 
 sim_worker:
   scenarios: runs/quick/scenarios/sets.yaml
+  # Up to 4 training episodes after each start from a seed go on in the traffic the previous one
+  # left, with a new ego (no state load: system_bench 1x2 0.60 -> 0.79 of bare SUMO; eval
+  # episodes always start from their seed). 0: every episode from its seed.
+  continue_episodes: 4
 
 sim:
   backend: sumo              # every simulator of this config (sim_workers, evaluator): sumo | fake

@@ -31,6 +31,10 @@ actor:
   driving_action: mode
 sim_worker:
   scenarios: runs/train/scenarios/sets.yaml
+  # Up to 4 training episodes after each start from a seed go on in the traffic the previous one
+  # left, with a new ego (no state load: system_bench 1x2 0.60 -> 0.79 of bare SUMO; eval
+  # episodes always start from their seed). 0: every episode from its seed.
+  continue_episodes: 4
 # Every SUMO of this config (common/sim/sumo_simulator.h): one shared warm-up per town in 8 traffic
 # chains, episodes start on the chains' checkpoints (a new seed costs no warm-up), agents beyond
 # 250 m of the ego are not read (same observations, fewer libsumo calls).

@@ -30,6 +30,12 @@ struct EpisodeRequest {
   std::vector<std::string> ego_route;  // optional edge ids of the ego route (else random, seeded)
   double ego_depart_pos_m = -1;        // optional position on the first edge (else seeded)
   int episode_steps = -1;              // optional override of SimOptions::episode_steps
+  // The episode may begin in the traffic the previous one left (same scenario and mode, random
+  // ego route, the previous episode ended without a simulator error) with a new ego, instead of
+  // from the seed's start: a training worker's cheap start (sim_worker.continue_episodes). The
+  // seed then chooses only the ego's route, so the episode is not reproducible from its seed.
+  // Simulators without such starts ignore it.
+  bool continue_traffic = false;
 };
 
 // Per-step driving events, computed by our own geometry.

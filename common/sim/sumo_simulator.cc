@@ -665,21 +665,36 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   agent_types_.clear();
   far_valid_ = false;
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
+  const bool go_on = req.continue_traffic && can_continue_ && req.scenario == running_scenario_ && req.mode == running_mode_ &&
+                     req.ego_route.empty() && req.ego_depart_pos_m < 0;
+  can_continue_ = false;  // until this start has succeeded
+  last_reset_continued_ = false;
+  last_reset_from_cache_ = false;
+  last_reset_warmup_steps_ = 0;
+  last_reset_state_file_.clear();
   try {
-    // Warm-up: fixed part plus a seed-dependent jitter, in whole steps.
-    const int jitter_steps = static_cast<int>(opt_.start_jitter_s / opt_.step_s);
-    const uint64_t mix = req.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E5ull;
-    const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
-    // From a cached state or a warm-up (warm_start.h), through this process's libsumo.
-    last_reset_from_cache_ = false;
-    last_reset_warmup_steps_ = 0;
-    last_reset_state_file_.clear();
-    Engine engine(this, req);
-    RecordPhase(SimPhase::kWarmStart);
-    RDAR_ASSIGN_OR_RETURN(const WarmStartResult started, WarmStart(opt_, sumo_, Store(), &engine).Run(req.scenario, req.seed, warm));
-    last_reset_from_cache_ = started.from_cache;
-    last_reset_warmup_steps_ = started.warmup_steps;
-    DefineEgoType();
+    if (go_on && libsumo::Simulation::getMinExpectedNumber() > 0) {
+      // The traffic the previous episode left, without its ego (the id is free after a step).
+      auto timed = budget_.Time("continue_start");
+      const auto ids = libsumo::Vehicle::getIDList();
+      if (std::find(ids.begin(), ids.end(), kEgo) != ids.end()) {
+        libsumo::Vehicle::remove(kEgo);
+        libsumo::Simulation::step();
+      }
+      last_reset_continued_ = true;
+    } else {
+      // Warm-up: fixed part plus a seed-dependent jitter, in whole steps.
+      const int jitter_steps = static_cast<int>(opt_.start_jitter_s / opt_.step_s);
+      const uint64_t mix = req.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E5ull;
+      const int warm = static_cast<int>(opt_.warmup_s / opt_.step_s) + (jitter_steps > 0 ? static_cast<int>((mix >> 17) % jitter_steps) : 0);
+      // From a cached state or a warm-up (warm_start.h), through this process's libsumo.
+      Engine engine(this, req);
+      RecordPhase(SimPhase::kWarmStart);
+      RDAR_ASSIGN_OR_RETURN(const WarmStartResult started, WarmStart(opt_, sumo_, Store(), &engine).Run(req.scenario, req.seed, warm));
+      last_reset_from_cache_ = started.from_cache;
+      last_reset_warmup_steps_ = started.warmup_steps;
+      DefineEgoType();
+    }
     std::mt19937_64 rng(req.seed ^ 0xA5A5A5A5ull);
     auto timed = budget_.Time("insert_ego");
     RecordPhase(SimPhase::kInsertEgo);
@@ -688,6 +703,9 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   } catch (const std::exception& e) {
     return Status::Internal(fmt::format("SUMO error while starting an episode of '{}': {}", req.scenario, e.what()));
   }
+  can_continue_ = true;
+  running_scenario_ = req.scenario;
+  running_mode_ = req.mode;
   StepResult out;
   out.step = 0;
   out.sim_time = world_.time;
@@ -1041,6 +1059,7 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
     }
     // The episode ends at this step without an ego move to score: observe the world and fail it.
     auto end_episode = [&](const std::string& reason) {
+      if (reason.rfind("sim_error", 0) == 0) can_continue_ = false;  // the next episode starts afresh
       ReadWorld(&world_);
       read_timed.Stop();
       auto events_timed = budget_.Time("events");
@@ -1067,6 +1086,7 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
     auto events_timed = budget_.Time("events");
     core_.Advance(ego_, world_, signals_before, applied, &out);
   } catch (const std::exception& e) {
+    can_continue_ = false;
     core_.Fail(fmt::format("sim_error: {}", e.what()), &out);
     out.step = core_.step();
     log::Warn("sim: episode ended by a SUMO error: {}", e.what());

@@ -106,6 +106,8 @@ class SumoSimulator final : public Simulator {
   }
   // Whether the last Reset started from a cached state file (false: it ran the warm-up).
   bool last_reset_from_cache() const { return last_reset_from_cache_; }
+  // Whether the last Reset began in the previous episode's traffic (EpisodeRequest::continue_traffic).
+  bool last_reset_continued() const { return last_reset_continued_; }
   // SUMO steps the last Reset simulated before inserting the ego (warm-up and checkpoints; 0 when
   // it started from a cached state): what the state cache saves, counted rather than timed.
   int last_reset_warmup_steps() const { return last_reset_warmup_steps_; }
@@ -241,6 +243,12 @@ class SumoSimulator final : public Simulator {
   double last_sumo_step_s_ = 0;
   TimeBudget budget_;
   bool last_reset_from_cache_ = false;
+  bool last_reset_continued_ = false;
+  // The simulation holds a started episode's traffic that a continue_traffic Reset may go on
+  // with: of this scenario and mode (false after a failed start or a simulator error).
+  bool can_continue_ = false;
+  std::string running_scenario_;
+  EgoMode running_mode_ = EgoMode::kPolicy;
   int last_reset_warmup_steps_ = 0;
   std::string last_reset_state_file_;
   int last_reset_insert_attempts_ = 0;

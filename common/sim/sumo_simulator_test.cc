@@ -419,6 +419,54 @@ TEST(SumoSimulator, StartsOnCheckpointsAreReproducibleAndCostNoWarmup) {
 // first departures, gone long before in the run that saved the state — and they all departed at
 // the episode's start (23 extra vehicles at 120 s on a generated town). Per-seed states and
 // checkpoint chains (each checkpoint continued from a start from the previous one).
+TEST(SumoSimulator, AContinuedStartGoesOnInThePreviousEpisodesTraffic) {
+  // continue_traffic: the next episode of the same scenario begins where the previous one left
+  // its traffic (no load: the clock goes on, its road users are still there), with one new ego
+  // on the route the seed draws, and it runs like any other. Not after a simulator error, not
+  // in another scenario, not without the flag (then the seed's own start, as before).
+  const std::string town = Town(11, "grid");
+  auto run = [](int steps) {
+    for (int i = 0; i < steps && Sim()->episode_running(); ++i) {
+      auto e = Sim()->ExpertAction();
+      ASSERT_TRUE(e.ok()) << e.status();
+      ASSERT_TRUE(Sim()->Step(*e).ok());
+    }
+  };
+  auto r = Sim()->Reset({town, 3});
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_FALSE(Sim()->last_reset_continued());
+  const double seed_start = r->sim_time;
+  run(20);
+  const double left_at = libsumo::Simulation::getTime();
+  std::vector<std::string> before = libsumo::Vehicle::getIDList();
+  before.erase(std::remove(before.begin(), before.end(), std::string("rdar_ego")), before.end());
+  sim::EpisodeRequest next{town, 4};
+  next.continue_traffic = true;
+  for (int round = 0; round < 2; ++round) {
+    auto c = Sim()->Reset(next);
+    ASSERT_TRUE(c.ok()) << c.status();
+    EXPECT_TRUE(Sim()->last_reset_continued()) << "round " << round;
+    EXPECT_GT(c->sim_time, left_at) << "the clock went on";
+    const auto ids = libsumo::Vehicle::getIDList();
+    EXPECT_EQ(std::count(ids.begin(), ids.end(), std::string("rdar_ego")), 1);
+    if (round == 0) {
+      size_t kept = 0;
+      for (const auto& id : before) kept += std::find(ids.begin(), ids.end(), id) != ids.end();
+      EXPECT_GT(kept, before.size() * 8 / 10) << "the previous episode's road users are still on the road";
+    }
+    EXPECT_TRUE(c->scene.CheckAgainst(Sim()->spec()).ok());
+    run(10);
+    EXPECT_GT(Sim()->Summary().progress_m, 0.0);
+  }
+  auto fresh = Sim()->Reset({town, 3});
+  ASSERT_TRUE(fresh.ok()) << fresh.status();
+  EXPECT_FALSE(Sim()->last_reset_continued());
+  EXPECT_DOUBLE_EQ(fresh->sim_time, seed_start) << "without the flag: the seed's own start";
+  auto other = Sim()->Reset({Town(11, "spider"), 4, EgoMode::kPolicy, {}, -1, -1, true});
+  ASSERT_TRUE(other.ok()) << other.status();
+  EXPECT_FALSE(Sim()->last_reset_continued()) << "another scenario: its own start";
+}
+
 TEST(SumoSimulator, AStartFromAStateHasOnlyTheStatesTraffic) {
   const std::string town = Town(11, "grid");
   // Every road user of the town's route files, with the time it is due.

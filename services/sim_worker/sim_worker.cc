@@ -102,6 +102,7 @@ class SimWorkerService final : public service::Service {
     }
     auto svc = std::unique_ptr<SimWorkerService>(new SimWorkerService(opt));
     svc->core_ = std::make_unique<WorkerCore>(ctx.id, std::move(sim), std::move(catalog), opt.owner_timeout_s);
+    svc->core_->set_continue_episodes(opt.continue_episodes);
     RDAR_ASSIGN_OR_RETURN(svc->participant_, transport::Participant::Create(ctx.experiment, ctx.name()));
     RDAR_ASSIGN_OR_RETURN(svc->cmd_, svc->participant_->MakeReader<msg::DriveCommandPubSubType>(
                                          transport::topics::SimCommand(ctx.id), transport::profiles::kCommandReader));

@@ -27,6 +27,7 @@ Status WorkerOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("owner_timeout_s", &owner_timeout_s));
   RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("state_cache", &state_cache));
+  RDAR_RETURN_IF_ERROR(s.Read("continue_episodes", &continue_episodes));
   RDAR_RETURN_IF_ERROR(s.Read("default_train_towns", &default_train_towns));
   RDAR_RETURN_IF_ERROR(s.Read("default_eval_towns", &default_eval_towns));
   RDAR_RETURN_IF_ERROR(s.Read("default_eval_seeds", &default_eval_seeds));
@@ -48,6 +49,7 @@ Status WorkerOptions::LoadFrom(ConfigSection& s) {
 Status WorkerOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.owner_timeout_s", owner_timeout_s, 0.1, 86400));
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.report_period_s", report_period_s, 0.01, 3600));
+  RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.continue_episodes", continue_episodes, 0, 1000));
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.default_train_towns", default_train_towns, 1, 1000));
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.default_eval_towns", default_eval_towns, 1, 1000));
   RDAR_RETURN_IF_ERROR(CheckRange("sim_worker.default_eval_seeds", default_eval_seeds, 1, 1000));
@@ -153,15 +155,27 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
       return;
     case msg::CMD_RESET: {
       const bool claim = owner_.empty();
-      auto where = catalog_.Resolve(cmd.scenario_set(), cmd.scenario_seed());
-      if (!where.ok()) {
-        if (!claim) owner_last_s_ = now_s;
-        Refuse(where.status(), msg::REFUSAL_FAILED, out);
-        return;
-      }
       sim::EpisodeRequest req;
-      req.scenario = where->first;
-      req.seed = where->second;
+      const bool train = cmd.scenario_set() == "train";
+      if (train && continue_episodes_ > 0 && !continue_town_.empty() && continued_ < continue_episodes_) {
+        // In the traffic of the town this worker started last (WorkerOptions::continue_episodes).
+        ++continued_;
+        req.scenario = continue_town_;
+        req.seed = cmd.scenario_seed();
+        req.continue_traffic = true;
+      } else {
+        auto where = catalog_.Resolve(cmd.scenario_set(), cmd.scenario_seed());
+        if (!where.ok()) {
+          if (!claim) owner_last_s_ = now_s;
+          continue_town_.clear();
+          Refuse(where.status(), msg::REFUSAL_FAILED, out);
+          return;
+        }
+        req.scenario = where->first;
+        req.seed = where->second;
+        continue_town_ = train && continue_episodes_ > 0 ? req.scenario : "";
+        continued_ = 0;
+      }
       const auto t0 = std::chrono::steady_clock::now();
       Result<sim::StepResult> r = Status::Internal("no result");
       try {
@@ -173,6 +187,7 @@ void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observa
       budget_.Add("sim_reset", counters_.reset_ms / 1e3);
       ++counters_.resets;
       if (!r.ok()) {
+        continue_town_.clear();  // the next train episode starts from its seed
         // A failed reset claims nothing; an owner keeps the worker but has no episode.
         if (!claim) {
           owner_last_s_ = now_s;

@@ -38,6 +38,13 @@ struct WorkerOptions {
   // (town, seed) instead of re-running the warm-up. Folder: sumo.state_cache_dir, or
   // <run_dir>/state_cache when that is empty. false: every reset runs the warm-up.
   bool state_cache = true;
+  // Cheap starts for training: after a train episode started from its seed's start, up to this
+  // many following train episodes begin in the traffic the previous one left, in the same town,
+  // with a new ego on a route their seed draws (EpisodeRequest::continue_traffic; SumoSimulator
+  // skips the load of a saved state, ~200 ms, for a removal and an insertion, ~10 ms). Their
+  // traffic is then not reproducible from the seed; eval and scenario-path episodes always start
+  // from their seed. 0: every episode starts from its seed.
+  int continue_episodes = 0;
   // Old places of the top-level `sumo:` and `fake:` sections (which the evaluator reads too):
   // still read, with a deprecation warning; an error when both places are given.
   sim::SumoOptions sumo;             // nested `sumo:` section
@@ -83,6 +90,8 @@ class WorkerCore {
   };
 
   WorkerCore(std::string worker_id, std::unique_ptr<sim::Simulator> sim, ScenarioCatalog catalog, double owner_timeout_s);
+  // WorkerOptions::continue_episodes (≥ 0) for the following resets.
+  void set_continue_episodes(int n) { continue_episodes_ = n; }
 
   // Answers one command into *out (always fully overwritten). `now_s` is a monotonic time.
   void Handle(const msg::DriveCommand& cmd, double now_s, msg::Observation* out);
@@ -114,6 +123,11 @@ class WorkerCore {
   double owner_last_s_ = 0;
   uint64_t episode_id_ = 0;
   bool have_episode_ = false;  // an episode of the owner was started (and not dropped)
+  int continue_episodes_ = 0;
+  // The train town of the last start from a seed, and how many episodes went on in its traffic
+  // since ("" once another kind of episode or a failed start came between).
+  std::string continue_town_;
+  int continued_ = 0;
   Counters counters_;
   TimeBudget budget_;
 };

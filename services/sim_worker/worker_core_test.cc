@@ -31,6 +31,68 @@ std::unique_ptr<WorkerCore> MakeCore(int fail_at_step = -1, double timeout = 10)
   return std::make_unique<WorkerCore>("w0", std::move(sim::FakeSimulator::Create(o, f).value()), ScenarioCatalog(), timeout);
 }
 
+// The fake simulator, recording every episode request it gets; `fail_seed` fails that reset.
+class RecordingSimulator : public sim::Simulator {
+ public:
+  explicit RecordingSimulator(std::vector<sim::EpisodeRequest>* log, uint64_t fail_seed = ~0ull) : log_(log), fail_seed_(fail_seed) {
+    sim::SimOptions o;
+    o.episode_steps = 5;
+    fake_ = std::move(sim::FakeSimulator::Create(o, sim::FakeOptions{}).value());
+  }
+  Result<sim::StepResult> Reset(const sim::EpisodeRequest& r) override {
+    log_->push_back(r);
+    if (r.seed == fail_seed_) return Status::Unavailable("no free spot for the ego");
+    return fake_->Reset(r);
+  }
+  Result<sim::StepResult> Step(const sim::Action& a) override { return fake_->Step(a); }
+  Result<sim::Action> ExpertAction() const override { return fake_->ExpertAction(); }
+  sim::EpisodeSummary Summary() const override { return fake_->Summary(); }
+  const scene::SceneSpec& spec() const override { return fake_->spec(); }
+  bool episode_running() const override { return fake_->episode_running(); }
+
+ private:
+  std::vector<sim::EpisodeRequest>* log_;
+  uint64_t fail_seed_;
+  std::unique_ptr<sim::FakeSimulator> fake_;
+};
+
+TEST(WorkerCore, TrainEpisodesGoOnInTheTrafficOfTheTownStartedLast) {
+  // continue_episodes 2: after a start from its seed, two train episodes may go on in its
+  // traffic (same town, continue_traffic), then the next starts from its seed again. An eval
+  // episode or a failed start in between: the next train episode starts from its seed.
+  std::vector<sim::EpisodeRequest> log;
+  WorkerCore core("w0", std::make_unique<RecordingSimulator>(&log, 9), ScenarioCatalog(), 10);
+  core.set_continue_episodes(2);
+  msg::Observation o;
+  uint64_t seq = 0;
+  auto reset = [&](const std::string& set, uint64_t seed) {
+    auto c = Cmd("a", msg::CMD_RESET, ++seq);
+    c.scenario_set(set);
+    c.scenario_seed(seed);
+    core.Handle(c, 0, &o);
+  };
+  for (uint64_t seed : {3, 4, 5, 6, 7}) reset("train", seed);
+  reset("eval", 8);
+  reset("train", 10);
+  reset("train", 9);  // fails
+  reset("train", 11);
+  reset("train", 12);
+  ASSERT_EQ(log.size(), 10u);
+  const std::vector<bool> goes_on = {false, true, true, false, true, false, false, true, false, true};
+  for (size_t i = 0; i < log.size(); ++i) {
+    EXPECT_EQ(log[i].continue_traffic, goes_on[i]) << "reset " << i << " (seed " << log[i].seed << ")";
+    EXPECT_EQ(log[i].seed, std::vector<uint64_t>({3, 4, 5, 6, 7, 8, 10, 9, 11, 12})[i]) << "the seed still draws the ego's route";
+  }
+  core.set_continue_episodes(0);
+  reset("train", 13);
+  reset("train", 14);
+  EXPECT_FALSE(log[10].continue_traffic);
+  EXPECT_FALSE(log[11].continue_traffic) << "0: every episode from its seed";
+  WorkerOptions bad;
+  bad.continue_episodes = -1;
+  EXPECT_NE(bad.Validate().ToString().find("sim_worker.continue_episodes"), std::string::npos);
+}
+
 TEST(WorkerCore, ResetStepsEchoIdsAndEndsEpisode) {
   auto core = MakeCore();
   msg::Observation o;

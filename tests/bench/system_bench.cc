@@ -6,7 +6,7 @@
 // Configurations (--configs): A actors × M sim_workers each, evaluator on or off (default 1×2, 1×2 with
 // the evaluator, 2×2); each row also prints the time budget per env step of every role (phases and
 // CPU time, from the processes' own counters: services/monitor/budget_table.h).
-// Usage: system_bench [seconds per configuration, default 60] [--configs 1x2 1x2e 2x2 1x2c] [--per-seed-starts]
+// Usage: system_bench [seconds per configuration, default 60] [--configs 1x2 1x2e 2x2 1x2c 1x2r] [--per-seed-starts]
 //        [--shared-memory]
 #include <algorithm>
 #include <cctype>
@@ -109,9 +109,10 @@ struct Config {
   bool evaluator = false;
   bool sumo_collision_check = false;  // the sim_workers' SUMO also runs its own collision check (as before 2026-12-22)
   bool pinned = false;                // each sim_worker's simulator thread on its own CPU (sim_worker --cpu i)
+  bool go_on = false;                 // sim_worker.continue_episodes 4: training episodes go on in the previous one's traffic
   std::string Name() const {
-    return fmt::format("{}×{}{}{}{}", actors, workers, evaluator ? " +eval" : "", sumo_collision_check ? " +SUMO collision check" : "",
-                       pinned ? " pinned" : "");
+    return fmt::format("{}×{}{}{}{}{}", actors, workers, evaluator ? " +eval" : "", sumo_collision_check ? " +SUMO collision check" : "",
+                       pinned ? " pinned" : "", go_on ? " +continued starts" : "");
   }
 };
 
@@ -125,8 +126,9 @@ Config ParseConfig(const std::string& s) {
   c.evaluator = flags.find('e') != std::string::npos;
   c.sumo_collision_check = flags.find('c') != std::string::npos;
   c.pinned = flags.find('p') != std::string::npos;
-  if (c.actors < 1 || c.workers < 1 || flags.find_first_not_of("ecp") != std::string::npos) {
-    std::fprintf(stderr, "bad configuration '%s': expected AxM plus flags e (evaluator on), c (SUMO's own collision check) and p (sim_workers pinned: --cpu), e.g. 1x2, 1x2e, 2x2, 1x2c, 1x2p\n", s.c_str());
+  c.go_on = flags.find('r') != std::string::npos;
+  if (c.actors < 1 || c.workers < 1 || flags.find_first_not_of("ecpr") != std::string::npos) {
+    std::fprintf(stderr, "bad configuration '%s': expected AxM plus flags e (evaluator on), c (SUMO's own collision check), p (sim_workers pinned: --cpu) and r (sim_worker.continue_episodes 4), e.g. 1x2, 1x2e, 2x2, 1x2c, 1x2p, 1x2r\n", s.c_str());
     std::exit(2);
   }
   return c;
@@ -143,8 +145,9 @@ int main(int argc, char** argv) {
   bool per_seed = false;
   app.add_option("seconds", secs, "measured seconds per configuration (after a warm-up)");
   app.add_option("--configs", configs,
-                 "configurations AxM[e][c]: A actors with M sim_workers each, e = evaluator on, c = SUMO's own collision check on "
-                 "(sumo.sumo_collision_check, the setting before 2026-12-22)");
+                 "configurations AxM[e][c][p][r]: A actors with M sim_workers each, e = evaluator on, c = SUMO's own collision check on "
+                 "(sumo.sumo_collision_check, the setting before 2026-12-22), p = sim_workers pinned, r = sim_worker.continue_episodes 4 "
+                 "(training episodes go on in the previous one's traffic)");
   app.add_flag("--per-seed-starts", per_seed, "per-seed warm-up states instead of starts on the warm-up checkpoints");
   bool shared_memory = false;
   app.add_flag("--shared-memory", shared_memory, "experiment.shared_memory: true (Fast DDS SHM next to UDP; off by default)");
@@ -206,7 +209,7 @@ int main(int argc, char** argv) {
                                 "  model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, head_hidden: 32}\n"
                                 "learner: {batch_size: 4, learning_rate: 3.0e-4, publish_every: 1, report_period_s: 0.5}\n"
                                 "actor: {max_workers: " + std::to_string(c.workers) + ", report_period_s: 0.5}\n"
-                                "sim_worker: {scenarios: " + dir + "/sets.yaml, report_period_s: 0.5}\n"
+                                "sim_worker: {scenarios: " + dir + "/sets.yaml, report_period_s: 0.5" + (c.go_on ? ", continue_episodes: 4" : "") + "}\n"
                                 "sim: {backend: sumo, warmup_s: 60, start_jitter_s: 20}\n" +
                                 sumo_yaml(c.sumo_collision_check) +
                                 "evaluator: {scenario_sets: " + dir + "/sets.yaml, episodes: 2, k: [6], report_period_s: 0.5}\n");
