@@ -25,6 +25,10 @@ learner:
   checkpoint_every: 20
   # entropy_weight 0.004, not the paper's 0.2: our reward is per episode (docs/path_scorer_2026-12-15: 30 % vs 79 % collisions)
   loss: {critic_weight: 0.1, entropy_weight: 0.004, smooth_weight: 0.05, discount: 0.99}
+  # Sample reuse, an extension (common/rl/rl_options.h): replay updates per fresh update, run
+  # in the learner's idle time on the last replay_buffer_unrolls trained unrolls. 0 = the
+  # paper's single pass. REPLAY_RATIO=r deploy/train_rdar.sh … trains with it in its own folder.
+  replay_ratio: 0
 actor:
   scenario_set: train
   max_workers: 2

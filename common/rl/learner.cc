@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <random>
 #include <sstream>
 
 #include <fmt/format.h>
@@ -110,7 +111,43 @@ Result<UpdateStats> Learner::Update() {
   }
   std::vector<const Unroll*> ptrs;
   for (const auto& u : batch) ptrs.push_back(&u);
-  return TrainOn(ptrs);
+  UpdateStats st = TrainOn(ptrs);
+  if (options_.replay_ratio > 0) {
+    for (Unroll& u : batch) replay_.push_back(std::move(u));
+    while (replay_.size() > static_cast<size_t>(options_.replay_buffer_unrolls)) replay_.pop_front();
+  }
+  return st;
+}
+
+bool Learner::ReplayDue() const {
+  return options_.replay_ratio > 0 && replay_.size() >= static_cast<size_t>(options_.batch_size) &&
+         static_cast<double>(stats_.replay_updates) < options_.replay_ratio * static_cast<double>(fresh_updates_);
+}
+
+Result<UpdateStats> Learner::ReplayUpdate() {
+  if (options_.max_policy_lag > 0)
+    replay_.erase(std::remove_if(replay_.begin(), replay_.end(),
+                                 [&](const Unroll& u) { return version_ - u.policy_version > static_cast<uint64_t>(options_.max_policy_lag); }),
+                  replay_.end());
+  const size_t n = replay_.size(), b = static_cast<size_t>(options_.batch_size);
+  if (options_.replay_ratio <= 0 || n < b) return Status::Unavailable(fmt::format("learner: {} unrolls kept for replay, a batch is {}", n, b));
+  // batch_size distinct indices, uniformly (a partial Fisher–Yates shuffle).
+  std::mt19937_64 rng(0x5eed0000ull + replay_draws_++);
+  std::vector<size_t> idx(n);
+  for (size_t i = 0; i < n; ++i) idx[i] = i;
+  std::vector<const Unroll*> ptrs;
+  for (size_t i = 0; i < b; ++i) {
+    std::uniform_int_distribution<size_t> pick(i, n - 1);
+    std::swap(idx[i], idx[pick(rng)]);
+    ptrs.push_back(&replay_[idx[i]]);
+  }
+  UpdateStats st = TrainOn(ptrs);
+  // TrainOn counted it as fresh; it is a replay.
+  --fresh_updates_;
+  ++stats_.replay_updates;
+  st.replay = true;
+  stats_.last = st;
+  return st;
 }
 
 template <typename T>
@@ -231,6 +268,7 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   st.samples_per_s = st.seconds > 0 ? st.samples / st.seconds : 0;
   ++stats_.updates;
+  ++fresh_updates_;
   stats_.samples_trained += st.samples;
   stats_.update_seconds += st.seconds;
   stats_.last = st;
@@ -327,6 +365,7 @@ LearnerStats Learner::stats() const {
   LearnerStats s = stats_;
   s.version = version_;
   s.queued = queue_.size();
+  s.replay_buffered = replay_.size();
   s.samples_per_s = s.update_seconds > 0 ? s.samples_trained / s.update_seconds : 0;
   s.updates_per_s = s.update_seconds > 0 ? s.updates / s.update_seconds : 0;
   return s;

@@ -35,6 +35,7 @@ struct UpdateStats {
   double samples_per_s = 0;      // samples / seconds
   double mean_policy_lag = 0;    // learner version − behaviour version, over the batch
   uint64_t max_policy_lag = 0;
+  bool replay = false;           // a replay update (ReplayUpdate), not one on fresh unrolls
 };
 
 struct LearnerStats {
@@ -44,6 +45,8 @@ struct LearnerStats {
   uint64_t rejected = 0;
   std::array<uint64_t, static_cast<size_t>(UnrollDefect::kNumDefects)> rejected_by{};  // by UnrollDefect
   uint64_t samples_trained = 0;
+  uint64_t replay_updates = 0;   // of `updates`, those on replayed unrolls (ReplayUpdate)
+  size_t replay_buffered = 0;    // unrolls kept for replay
   double update_seconds = 0;     // time spent inside updates
   double samples_per_s = 0;      // samples_trained / update_seconds
   double updates_per_s = 0;      // updates / update_seconds
@@ -74,8 +77,17 @@ class Learner {
   static constexpr size_t kSeqWindow = 4096;
   static constexpr size_t kMaxActors = 1024;
   size_t queued() const { return queue_.size(); }
-  // One update on the oldest batch_size queued unrolls; Unavailable if fewer are queued.
+  // One update on the oldest batch_size queued unrolls; Unavailable if fewer are queued. With
+  // replay on (LearnerOptions::replay_ratio), the batch's unrolls then go to the replay buffer.
   Result<UpdateStats> Update();
+  // Whether a replay update is allowed now: replay on, a batch in the buffer, and fewer replay
+  // updates so far than replay_ratio × fresh updates. The caller runs them only while fewer than
+  // a batch of fresh unrolls are queued (the learner service does).
+  bool ReplayDue() const;
+  // One update on batch_size distinct unrolls drawn uniformly from the replay buffer (the draw is
+  // seeded: the same calls give the same batches); those older than max_policy_lag (when set)
+  // leave the buffer first. Unavailable if it holds fewer than a batch.
+  Result<UpdateStats> ReplayUpdate();
   // One update on exactly these unrolls (each must have passed ValidateUnroll for this learner).
   UpdateStats TrainOn(const std::vector<const Unroll*>& batch);
 
@@ -124,6 +136,9 @@ class Learner {
   nn::Adam adam_;
   std::unique_ptr<nn::ThreadPool> pool_;
   std::deque<Unroll> queue_;
+  std::deque<Unroll> replay_;        // the last replay_buffer_unrolls unrolls trained on, oldest first
+  uint64_t fresh_updates_ = 0;       // updates on fresh unrolls (Update / TrainOn), for ReplayDue
+  uint64_t replay_draws_ = 0;        // seeds the replay batch draws
   std::map<std::string, std::set<uint64_t>> accepted_seqs_;  // actor_id → recent accepted seqs
   uint64_t version_ = 0;
   LearnerStats stats_;

@@ -153,6 +153,146 @@ TEST_P(LearningWorks, GreedyTopKConvergesToTheRelevantAgents) {
   EXPECT_EQ(L.version(), static_cast<uint64_t>(kUpdates));
 }
 
+// The bandit above, `fresh` updates of fresh unrolls with `lo`; with lo.replay_ratio > 0 the
+// replay updates ReplayDue allows run after each fresh one. Returns the greedy hit rate.
+double BanditRun(const std::string& arch, LearnerOptions lo, int fresh, uint64_t seed) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  ModelOptions mo;
+  mo.arch = arch;
+  mo.d_model = 16;
+  mo.heads = 2;
+  mo.mlp_hidden = 32;
+  mo.latent_tokens = 4;
+  mo.head_hidden = 16;
+  auto L = std::move(Learner::Create(lo, mo, spec).value());
+  const RdarModel& m = L->model();
+  Rng rng(seed);
+  std::vector<scene::Scene> eval;
+  for (int i = 0; i < 200; ++i) eval.push_back(BanditScene(spec, rng));
+  uint64_t seq = 0;
+  for (int it = 0; it < fresh; ++it) {
+    for (int b = 0; b < lo.batch_size; ++b) {
+      Unroll u;
+      u.actor_id = "bandit";
+      u.trajectory_seq = seq++;
+      u.policy_version = L->version();
+      u.arch_hash = m.arch_hash();
+      u.spec_hash = spec.Hash();
+      u.unroll_length = lo.unroll_length;
+      u.k_max = 3;
+      for (int t = 0; t <= lo.unroll_length; ++t) u.scenes.push_back(BanditScene(spec, rng));
+      std::vector<const scene::Scene*> ptrs;
+      for (int t = 0; t < lo.unroll_length; ++t) ptrs.push_back(&u.scenes[t]);
+      nn::MatF logits;
+      m.Score(L->params(), PackScenes<float>(spec, ptrs), &logits);
+      for (int t = 0; t < lo.unroll_length; ++t) {
+        const int k = SampleK(2, 3, rng);
+        Eigen::VectorXd phi = logits.row(t).cast<double>().transpose();
+        KSample a = SampleAction(phi, u.scenes[t].agent_mask.data(), k, rng);
+        u.k.push_back(static_cast<int32_t>(a.agents.size()));
+        for (int j = 0; j < 3; ++j) u.sample_idx.push_back(j < static_cast<int>(a.agents.size()) ? a.agents[j] : -1);
+        u.behaviour_logp.push_back(static_cast<float>(a.logp));
+        u.reward.push_back(static_cast<float>(Hits(u.scenes[t], a.agents)));
+        u.done.push_back(1);
+        u.truncated.push_back(0);
+        u.episode_id.push_back(u.trajectory_seq * 10 + t);
+      }
+      EXPECT_TRUE(L->Submit(std::move(u)).ok());
+    }
+    EXPECT_TRUE(L->Update().ok());
+    while (L->ReplayDue()) EXPECT_TRUE(L->ReplayUpdate().ok());
+  }
+  return GreedyHitRate(m, L->params(), eval);
+}
+
+TEST(Replay, ReusesSamplesForMoreLearningPerFreshSample) {
+  // Sample efficiency on the bandit, with the same fresh samples: a few dozen fresh updates are
+  // too few for the single pass; replaying each batch (V-trace corrects the older behaviour
+  // policy) learns more from them. Printed for three seeds; the mean must be clearly higher.
+  LearnerOptions lo;
+  lo.batch_size = 8;
+  lo.learning_rate = 3e-3;
+  lo.unroll_length = 4;
+  LearnerOptions re = lo;
+  re.replay_ratio = 3;
+  re.replay_buffer_unrolls = 64;
+  const int kFresh = 30;
+  double single = 0, replay = 0;
+  for (uint64_t seed : {11, 12, 13}) {
+    const double a = BanditRun("agent_encoder", lo, kFresh, seed), b = BanditRun("agent_encoder", re, kFresh, seed);
+    std::printf("[replay] seed %llu, %d fresh updates: greedy hit single pass %.3f, replay ratio 3 %.3f\n",
+                static_cast<unsigned long long>(seed), kFresh, a, b);
+    single += a / 3;
+    replay += b / 3;
+  }
+  std::fflush(stdout);
+  EXPECT_GT(replay, single + 0.05);
+}
+
+TEST(Replay, RunsOnlyWhenDueOnABoundedBufferOfTrainedUnrolls) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  const ModelOptions mo = testing::SmallModelOptions("agent_encoder");
+  LearnerOptions lo;
+  lo.batch_size = 2;
+  lo.learning_rate = 1e-3;
+  uint64_t seed = 7;
+  auto make = [&](const Learner& l) {
+    testing::RandomUnrollOptions o;
+    o.T = 4;
+    o.k_max = 3;
+    o.arch_hash = l.model().arch_hash();
+    o.policy_version = l.version();
+    return testing::MakeRandomUnroll(spec, o, seed++);
+  };
+  {  // Off (the faithful single pass): never due, and refused.
+    auto l = std::move(Learner::Create(lo, mo, spec).value());
+    for (int i = 0; i < 2; ++i) ASSERT_TRUE(l->Submit(make(*l)).ok());
+    ASSERT_TRUE(l->Update().ok());
+    EXPECT_FALSE(l->ReplayDue());
+    EXPECT_TRUE(l->ReplayUpdate().status().IsUnavailable());
+    EXPECT_EQ(l->stats().replay_buffered, 0u);
+  }
+  lo.replay_ratio = 1.5;
+  lo.replay_buffer_unrolls = 3;
+  auto l = std::move(Learner::Create(lo, mo, spec).value());
+  EXPECT_FALSE(l->ReplayDue()) << "nothing trained yet";
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(l->Submit(make(*l)).ok());
+  ASSERT_TRUE(l->Update().ok());
+  ASSERT_TRUE(l->Update().ok());
+  EXPECT_EQ(l->stats().replay_buffered, 3u) << "the last 3 trained unrolls";
+  int replays = 0;
+  for (; l->ReplayDue() && replays < 10; ++replays) {
+    const uint64_t v = l->version();
+    auto st = l->ReplayUpdate();
+    ASSERT_TRUE(st.ok()) << st.status();
+    EXPECT_TRUE(st->replay);
+    EXPECT_EQ(st->version, v + 1);
+    EXPECT_EQ(st->samples, 2 * 4);
+  }
+  EXPECT_EQ(replays, 3) << "1.5 replay updates per fresh update, 2 fresh updates";
+  EXPECT_EQ(l->stats().replay_updates, 3u);
+  EXPECT_EQ(l->stats().updates, 5u);
+  EXPECT_EQ(l->stats().replay_buffered, 3u) << "replay takes nothing out";
+  // Unrolls beyond max_policy_lag leave the buffer: too few for a batch.
+  LearnerOptions lagged = lo;
+  lagged.max_policy_lag = 1;
+  auto m = std::move(Learner::Create(lagged, mo, spec).value());
+  for (int round = 0; round < 2; ++round) {  // two unrolls of v0, then two of v1
+    for (int i = 0; i < 2; ++i) ASSERT_TRUE(m->Submit(make(*m)).ok());
+    ASSERT_TRUE(m->Update().ok());
+  }
+  ASSERT_TRUE(m->ReplayUpdate().ok()) << "at v2 the v0 unroll is dropped, the two of v1 make a batch";
+  EXPECT_EQ(m->stats().replay_buffered, 2u);
+  EXPECT_TRUE(m->ReplayUpdate().status().IsUnavailable()) << "at v3 the v1 unrolls are 2 behind too";
+  EXPECT_EQ(m->stats().replay_buffered, 0u);
+  LearnerOptions bad = lo;
+  bad.replay_buffer_unrolls = 1;
+  EXPECT_NE(bad.Validate().ToString().find("replay_buffer_unrolls"), std::string::npos);
+  bad = lo;
+  bad.replay_ratio = 20;
+  EXPECT_NE(bad.Validate().ToString().find("replay_ratio"), std::string::npos);
+}
+
 INSTANTIATE_TEST_SUITE_P(Archs, LearningWorks, ::testing::Values("agent_features", "agent_encoder", "full_scene"));
 
 }  // namespace

@@ -1,5 +1,7 @@
 #include "common/rl/rl_options.h"
 
+#include <fmt/format.h>
+
 namespace rdar::rl {
 
 Status SamplingOptions::LoadFrom(ConfigSection& s) {
@@ -49,6 +51,8 @@ Status LearnerOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("unroll_length", &unroll_length));
   RDAR_RETURN_IF_ERROR(s.Read("threads", &threads));
   RDAR_RETURN_IF_ERROR(s.Read("max_scenes_per_chunk", &max_scenes_per_chunk));
+  RDAR_RETURN_IF_ERROR(s.Read("replay_ratio", &replay_ratio));
+  RDAR_RETURN_IF_ERROR(s.Read("replay_buffer_unrolls", &replay_buffer_unrolls));
   RDAR_ASSIGN_OR_RETURN(ConfigSection loss_section, s.Section("loss"));
   RDAR_RETURN_IF_ERROR(loss.LoadFrom(loss_section));
   RDAR_RETURN_IF_ERROR(loss_section.Finish());
@@ -66,6 +70,11 @@ Status LearnerOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("unroll_length", unroll_length, 0, 1 << 20));
   RDAR_RETURN_IF_ERROR(CheckRange("threads", threads, 1, 64));
   RDAR_RETURN_IF_ERROR(CheckRange("max_scenes_per_chunk", max_scenes_per_chunk, 1, 1 << 20));
+  RDAR_RETURN_IF_ERROR(CheckRange("replay_ratio", replay_ratio, 0, 16));
+  RDAR_RETURN_IF_ERROR(CheckRange("replay_buffer_unrolls", replay_buffer_unrolls, 0, 1 << 20));
+  if (replay_ratio > 0 && replay_buffer_unrolls < batch_size)
+    return Status::InvalidArgument(fmt::format("replay_buffer_unrolls = {}: with replay_ratio > 0 it must hold a batch (batch_size = {})",
+                                               replay_buffer_unrolls, batch_size));
   return loss.Validate();
 }
 

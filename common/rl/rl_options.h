@@ -50,6 +50,14 @@ struct LearnerOptions {
                                    // one): bounds activation memory; each chunk runs forward,
                                    // loss and backward in turn, nothing is recomputed
   LossOptions loss;                // section "loss"
+  // Sample reuse (an extension of the paper's single pass, as LASER's replay): every unroll a
+  // fresh update trained on is kept among the last replay_buffer_unrolls; while fewer than a
+  // batch of fresh unrolls wait, the learner may run replay updates on batches drawn uniformly
+  // from that buffer (V-trace corrects for their older behaviour policy with its ρ̄/c̄
+  // clipping), at most replay_ratio of them per fresh update. Replay uses only the learner's idle
+  // time, so fresh samples are never delayed. 0 = the faithful single pass.
+  double replay_ratio = 0;         // replay updates per fresh update, 0..16
+  int replay_buffer_unrolls = 256; // unrolls kept for replay (≥ batch_size when replay_ratio > 0)
 
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;

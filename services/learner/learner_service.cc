@@ -134,7 +134,8 @@ class LearnerService final : public service::Service {
     while (!stop.requested()) {
       bool any = false;
       auto idle = budget_.Time("idle");
-      const bool woke = traj_->Wait(learner_->queued() >= static_cast<size_t>(learner_->options().batch_size) ? 0.0 : 0.05);
+      const bool batch_waits = learner_->queued() >= static_cast<size_t>(learner_->options().batch_size);
+      const bool woke = traj_->Wait(batch_waits || learner_->ReplayDue() ? 0.0 : 0.05);
       idle.Stop();
       if (woke) {
         auto take_timed = budget_.Time("take_validate");
@@ -168,14 +169,23 @@ class LearnerService final : public service::Service {
       }
       (void)any;
       RDAR_RETURN_IF_ERROR(MaybeResubmit());
-      if (learner_->queued() >= static_cast<size_t>(learner_->options().batch_size)) {
-        auto update_timed = budget_.Time("update");
-        auto up = learner_->Update();
+      const bool fresh = learner_->queued() >= static_cast<size_t>(learner_->options().batch_size);
+      // Replay (learner.replay_ratio) only while no fresh batch waits: it never delays one.
+      if (fresh || learner_->ReplayDue()) {
+        auto update_timed = budget_.Time(fresh ? "update" : "replay_update");
+        auto up = fresh ? learner_->Update() : learner_->ReplayUpdate();
         update_timed.Stop();
         if (!up.ok()) return up.status();
-        reporter_->Count("updates", 1);
-        reporter_->Count("samples", static_cast<double>(up->samples));
+        reporter_->Count(fresh ? "updates" : "replay_updates", 1);
+        reporter_->Count(fresh ? "samples" : "replayed_samples", static_cast<double>(up->samples));
+        // Losses from either; policy lag from fresh batches only (a replayed one is old by design).
+        const double lag = last_.mean_policy_lag;
+        const uint64_t lag_max = last_.max_policy_lag;
         last_ = *up;
+        if (!fresh) {
+          last_.mean_policy_lag = lag;
+          last_.max_policy_lag = lag_max;
+        }
         const bool publish = learner_->version() % opt_.publish_every == 0;
         if ((publish && opt_.checkpoint_on_publish) ||
             learner_->version() - last_ckpt >= static_cast<uint64_t>(opt_.checkpoint_every)) {
