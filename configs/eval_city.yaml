@@ -42,7 +42,7 @@ methods:                        # one entry per method; `name` defaults to rdar_
   # file (snapshot or params file) or a run's weights folder (its newest snapshot is taken).
   # The committed models (configs/models/README.md; paths relative to the working directory). To evaluate a run of
   # your own instead, point weights at its folder, e.g. runs/train/weights (the newest snapshot).
-  - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_1224.bin}
+  - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_1224b.bin}
   # The paper's method in its other two architectures, at k = 10 only (curves: false).
   - {kind: rdar, name: rdar_agent_encoder, curves: false, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder.bin}
   - {kind: rdar, name: rdar_agent_features, curves: false, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features.bin}

@@ -40,6 +40,7 @@ methods:
   - {kind: rdar, name: rdar_agent_encoder, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder.bin}
   - {kind: rdar, name: rdar_agent_features, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features.bin}
   - {kind: rdar, name: rdar_full_scene_45min_1224, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_1224.bin}
+  - {kind: rdar, name: rdar_full_scene_80min_1224, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_1224b.bin}
   # Extension (not the paper's method): distilled from the path scorer, then RL.
   - {kind: rdar, name: "ext_distill_rl_full_scene", model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill_rl.bin}
   - {kind: closest}
