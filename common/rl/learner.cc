@@ -112,6 +112,7 @@ Result<UpdateStats> Learner::Update() {
   std::vector<const Unroll*> ptrs;
   for (const auto& u : batch) ptrs.push_back(&u);
   UpdateStats st = TrainOn(ptrs);
+  ++fresh_updates_;
   if (options_.replay_ratio > 0) {
     for (Unroll& u : batch) replay_.push_back(std::move(u));
     while (replay_.size() > static_cast<size_t>(options_.replay_buffer_unrolls)) replay_.pop_front();
@@ -142,8 +143,6 @@ Result<UpdateStats> Learner::ReplayUpdate() {
     ptrs.push_back(&replay_[idx[i]]);
   }
   UpdateStats st = TrainOn(ptrs);
-  // TrainOn counted it as fresh; it is a replay.
-  --fresh_updates_;
   ++stats_.replay_updates;
   st.replay = true;
   stats_.last = st;
@@ -268,7 +267,6 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   st.samples_per_s = st.seconds > 0 ? st.samples / st.seconds : 0;
   ++stats_.updates;
-  ++fresh_updates_;
   stats_.samples_trained += st.samples;
   stats_.update_seconds += st.seconds;
   stats_.last = st;

@@ -137,7 +137,7 @@ class Learner {
   std::unique_ptr<nn::ThreadPool> pool_;
   std::deque<Unroll> queue_;
   std::deque<Unroll> replay_;        // the last replay_buffer_unrolls unrolls trained on, oldest first
-  uint64_t fresh_updates_ = 0;       // updates on fresh unrolls (Update / TrainOn), for ReplayDue
+  uint64_t fresh_updates_ = 0;       // Update calls since this learner was made (not checkpointed), for ReplayDue
   uint64_t replay_draws_ = 0;        // seeds the replay batch draws
   std::map<std::string, std::set<uint64_t>> accepted_seqs_;  // actor_id → recent accepted seqs
   uint64_t version_ = 0;

@@ -76,17 +76,58 @@ double GreedyHitRate(const RdarModel& m, const nn::Params<float>& p, const std::
   return hits / eval.size();
 }
 
-class LearningWorks : public ::testing::TestWithParam<std::string> {};
-
-TEST_P(LearningWorks, GreedyTopKConvergesToTheRelevantAgents) {
-  scene::SceneSpec spec = testing::SmallSpec(12);
+// The small model of these tests, of architecture `arch`.
+ModelOptions BanditModel(const std::string& arch) {
   ModelOptions mo;
-  mo.arch = GetParam();
+  mo.arch = arch;
   mo.d_model = 16;
   mo.heads = 2;
   mo.mlp_hidden = 32;
   mo.latent_tokens = 4;
   mo.head_hidden = 16;
+  return mo;
+}
+
+// One actor unroll of lo.unroll_length independent bandit steps (done every step), sampled with
+// Gumbel top-k from L's current weights, k per "scenario" in [2, 3]; its rewards are added to
+// *reward_sum.
+Unroll BanditUnroll(const Learner& L, const LearnerOptions& lo, uint64_t seq, Rng& rng, double* reward_sum) {
+  const RdarModel& m = L.model();
+  const scene::SceneSpec& spec = m.spec();
+  Unroll u;
+  u.actor_id = "bandit";
+  u.trajectory_seq = seq;
+  u.policy_version = L.version();
+  u.arch_hash = m.arch_hash();
+  u.spec_hash = spec.Hash();
+  u.unroll_length = lo.unroll_length;
+  u.k_max = 3;
+  for (int t = 0; t <= lo.unroll_length; ++t) u.scenes.push_back(BanditScene(spec, rng));
+  std::vector<const scene::Scene*> ptrs;
+  for (int t = 0; t < lo.unroll_length; ++t) ptrs.push_back(&u.scenes[t]);
+  nn::MatF logits;
+  m.Score(L.params(), PackScenes<float>(spec, ptrs), &logits);
+  for (int t = 0; t < lo.unroll_length; ++t) {
+    const int k = SampleK(2, 3, rng);
+    Eigen::VectorXd phi = logits.row(t).cast<double>().transpose();
+    KSample a = SampleAction(phi, u.scenes[t].agent_mask.data(), k, rng);
+    u.k.push_back(static_cast<int32_t>(a.agents.size()));
+    for (int j = 0; j < 3; ++j) u.sample_idx.push_back(j < static_cast<int>(a.agents.size()) ? a.agents[j] : -1);
+    u.behaviour_logp.push_back(static_cast<float>(a.logp));
+    u.reward.push_back(static_cast<float>(Hits(u.scenes[t], a.agents)));
+    *reward_sum += u.reward.back();
+    u.done.push_back(1);
+    u.truncated.push_back(0);
+    u.episode_id.push_back(u.trajectory_seq * 10 + t);
+  }
+  return u;
+}
+
+class LearningWorks : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(LearningWorks, GreedyTopKConvergesToTheRelevantAgents) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  const ModelOptions mo = BanditModel(GetParam());
   LearnerOptions lo;
   lo.batch_size = 8;
   lo.learning_rate = 3e-3;  // paper: 2e-5 over millions of steps; the test has a few hundred
@@ -108,33 +149,7 @@ TEST_P(LearningWorks, GreedyTopKConvergesToTheRelevantAgents) {
   for (int it = 1; it <= kUpdates; ++it) {
     double reward_sum = 0;
     for (int b = 0; b < lo.batch_size; ++b) {
-      // One actor unroll of T independent bandit steps (done every step), k per "scenario" in [2, 3].
-      Unroll u;
-      u.actor_id = "bandit";
-      u.trajectory_seq = seq++;
-      u.policy_version = L.version();
-      u.arch_hash = m.arch_hash();
-      u.spec_hash = spec.Hash();
-      u.unroll_length = lo.unroll_length;
-      u.k_max = 3;
-      for (int t = 0; t <= lo.unroll_length; ++t) u.scenes.push_back(BanditScene(spec, rng));
-      std::vector<const scene::Scene*> ptrs;
-      for (int t = 0; t < lo.unroll_length; ++t) ptrs.push_back(&u.scenes[t]);
-      nn::MatF logits;
-      m.Score(L.params(), PackScenes<float>(spec, ptrs), &logits);
-      for (int t = 0; t < lo.unroll_length; ++t) {
-        const int k = SampleK(2, 3, rng);
-        Eigen::VectorXd phi = logits.row(t).cast<double>().transpose();
-        KSample a = SampleAction(phi, u.scenes[t].agent_mask.data(), k, rng);
-        u.k.push_back(static_cast<int32_t>(a.agents.size()));
-        for (int j = 0; j < 3; ++j) u.sample_idx.push_back(j < static_cast<int>(a.agents.size()) ? a.agents[j] : -1);
-        u.behaviour_logp.push_back(static_cast<float>(a.logp));
-        u.reward.push_back(static_cast<float>(Hits(u.scenes[t], a.agents)));
-        reward_sum += u.reward.back();
-        u.done.push_back(1);
-        u.truncated.push_back(0);
-        u.episode_id.push_back(u.trajectory_seq * 10 + t);
-      }
+      Unroll u = BanditUnroll(L, lo, seq++, rng, &reward_sum);
       auto v = L.Submit(std::move(u));
       ASSERT_TRUE(v.ok()) << v.status;
     }
@@ -157,52 +172,18 @@ TEST_P(LearningWorks, GreedyTopKConvergesToTheRelevantAgents) {
 // replay updates ReplayDue allows run after each fresh one. Returns the greedy hit rate.
 double BanditRun(const std::string& arch, LearnerOptions lo, int fresh, uint64_t seed) {
   scene::SceneSpec spec = testing::SmallSpec(12);
-  ModelOptions mo;
-  mo.arch = arch;
-  mo.d_model = 16;
-  mo.heads = 2;
-  mo.mlp_hidden = 32;
-  mo.latent_tokens = 4;
-  mo.head_hidden = 16;
-  auto L = std::move(Learner::Create(lo, mo, spec).value());
-  const RdarModel& m = L->model();
+  auto L = std::move(Learner::Create(lo, BanditModel(arch), spec).value());
   Rng rng(seed);
   std::vector<scene::Scene> eval;
   for (int i = 0; i < 200; ++i) eval.push_back(BanditScene(spec, rng));
   uint64_t seq = 0;
+  double rewards = 0;
   for (int it = 0; it < fresh; ++it) {
-    for (int b = 0; b < lo.batch_size; ++b) {
-      Unroll u;
-      u.actor_id = "bandit";
-      u.trajectory_seq = seq++;
-      u.policy_version = L->version();
-      u.arch_hash = m.arch_hash();
-      u.spec_hash = spec.Hash();
-      u.unroll_length = lo.unroll_length;
-      u.k_max = 3;
-      for (int t = 0; t <= lo.unroll_length; ++t) u.scenes.push_back(BanditScene(spec, rng));
-      std::vector<const scene::Scene*> ptrs;
-      for (int t = 0; t < lo.unroll_length; ++t) ptrs.push_back(&u.scenes[t]);
-      nn::MatF logits;
-      m.Score(L->params(), PackScenes<float>(spec, ptrs), &logits);
-      for (int t = 0; t < lo.unroll_length; ++t) {
-        const int k = SampleK(2, 3, rng);
-        Eigen::VectorXd phi = logits.row(t).cast<double>().transpose();
-        KSample a = SampleAction(phi, u.scenes[t].agent_mask.data(), k, rng);
-        u.k.push_back(static_cast<int32_t>(a.agents.size()));
-        for (int j = 0; j < 3; ++j) u.sample_idx.push_back(j < static_cast<int>(a.agents.size()) ? a.agents[j] : -1);
-        u.behaviour_logp.push_back(static_cast<float>(a.logp));
-        u.reward.push_back(static_cast<float>(Hits(u.scenes[t], a.agents)));
-        u.done.push_back(1);
-        u.truncated.push_back(0);
-        u.episode_id.push_back(u.trajectory_seq * 10 + t);
-      }
-      EXPECT_TRUE(L->Submit(std::move(u)).ok());
-    }
+    for (int b = 0; b < lo.batch_size; ++b) EXPECT_TRUE(L->Submit(BanditUnroll(*L, lo, seq++, rng, &rewards)).ok());
     EXPECT_TRUE(L->Update().ok());
     while (L->ReplayDue()) EXPECT_TRUE(L->ReplayUpdate().ok());
   }
-  return GreedyHitRate(m, L->params(), eval);
+  return GreedyHitRate(L->model(), L->params(), eval);
 }
 
 TEST(Replay, ReusesSamplesForMoreLearningPerFreshSample) {

@@ -420,8 +420,8 @@ bool EpisodeCore::JunctionsInYieldReach(const EgoKinematics& next, std::vector<i
   out->clear();
   // The front's arc length never decreases (Advance) and grows at most by ProjectFront's reach.
   const double from = s_front_ - 0.2, to = s_front_ + 10.0 + 3.0 * next.speed * opt_.step_s + kYieldRangeM;
-  for (size_t i = 0; i < route_.junctions.size(); ++i)
-    if (route_.junctions[i].s_begin >= from && route_.junctions[i].s_begin <= to + 0.2) out->push_back(static_cast<int>(i));
+  for (size_t i = 0; i < route_.junctions.size() && route_.junctions[i].s_begin <= to + 0.2; ++i)  // sorted by s_begin
+    if (route_.junctions[i].s_begin >= from) out->push_back(static_cast<int>(i));
   return true;
 }
 

@@ -663,6 +663,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   }
   mode_ = req.mode;
   agent_types_.clear();
+  junction_approach_.clear();  // the new episode's route has other junctions
   far_valid_ = false;
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   const bool go_on = req.continue_traffic && can_continue_ && req.scenario == running_scenario_ && req.mode == running_mode_ &&
@@ -828,30 +829,41 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   // (use_schedule false) decides by the vehicle's own lane instead, so the check compares both.
   const bool by_junction = r2 > 0 && core_.JunctionsInYieldReach(ego_, &yield_junctions_);
   if (by_junction) {
-    approach_lanes_.clear();
+    // The route's junctions are this episode's: their approach lanes are found once per episode.
     const auto& junctions = core_.route().junctions;
-    for (int j : yield_junctions_)
-      for (const std::string& foe : junctions[static_cast<size_t>(j)].foe_lanes) {
-        approach_lanes_.push_back(foe);
-        const auto pr = lane_preds_.find(foe);
-        if (pr == lane_preds_.end()) continue;
-        for (const std::string& from : pr->second) {
-          if (from.empty() || from[0] == ':') continue;
-          const auto lk = links_.find(from);
-          if (lk != links_.end() && std::any_of(lk->second.begin(), lk->second.end(), [&](const LinkInfo& l) { return l.via == foe; }))
-            approach_lanes_.push_back(from);
+    if (junction_approach_.size() != junctions.size()) {
+      junction_approach_.assign(junctions.size(), {});
+      for (size_t j = 0; j < junctions.size(); ++j) {
+        std::vector<std::string>& lanes = junction_approach_[j];
+        for (const std::string& foe : junctions[j].foe_lanes) {
+          lanes.push_back(foe);
+          const auto pr = lane_preds_.find(foe);
+          if (pr == lane_preds_.end()) continue;
+          for (const std::string& from : pr->second) {
+            if (from.empty() || from[0] == ':') continue;
+            const auto lk = links_.find(from);
+            if (lk != links_.end() && std::any_of(lk->second.begin(), lk->second.end(), [&](const LinkInfo& l) { return l.via == foe; }))
+              lanes.push_back(from);
+          }
         }
+        std::sort(lanes.begin(), lanes.end());
+        lanes.erase(std::unique(lanes.begin(), lanes.end()), lanes.end());
       }
-    std::sort(approach_lanes_.begin(), approach_lanes_.end());
-    approach_lanes_.erase(std::unique(approach_lanes_.begin(), approach_lanes_.end()), approach_lanes_.end());
+    }
+    approach_lanes_.clear();
+    for (int j : yield_junctions_) {
+      const auto& lanes = junction_approach_[static_cast<size_t>(j)];
+      approach_lanes_.insert(approach_lanes_.end(), lanes.begin(), lanes.end());
+    }
+    if (yield_junctions_.size() > 1) {
+      std::sort(approach_lanes_.begin(), approach_lanes_.end());
+      approach_lanes_.erase(std::unique(approach_lanes_.begin(), approach_lanes_.end()), approach_lanes_.end());
+    }
     approach_vehicles_.clear();
     if (schedule)
       for (const std::string& lane : approach_lanes_)
         for (std::string& v : libsumo::Lane::getLastStepVehicleIDs(lane)) approach_vehicles_.insert(std::move(v));
   }
-  auto on_approach = [&](const std::string& id, const std::string& lane) {
-    return schedule ? approach_vehicles_.count(id) > 0 : std::binary_search(approach_lanes_.begin(), approach_lanes_.end(), lane);
-  };
   for (const std::string& id : *vehicle_ids) {
     if (id == kEgo) continue;
     if (schedule && far_vehicles_.Skip(id) && !(by_junction && approach_vehicles_.count(id))) {
@@ -878,7 +890,9 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
       if (!core_.FarAgentMayConflict(*speed, true, 0)) continue;  // too slow, or no right of way
       lane = libsumo::Vehicle::getLaneID(id);
       if (lane->empty()) continue;
-      if (by_junction && !on_approach(id, *lane)) continue;
+      // (In the scheduled read a vehicle off those lanes was left out above; the reference read
+      // decides by its own lane.)
+      if (by_junction && !schedule && !std::binary_search(approach_lanes_.begin(), approach_lanes_.end(), *lane)) continue;
       if ((*lane)[0] != ':') {
         const auto len = lane_length_.find(*lane);
         if (len == lane_length_.end() || !links_.count(*lane)) continue;  // no next junction link: no conflict

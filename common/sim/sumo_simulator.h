@@ -214,8 +214,12 @@ class SumoSimulator final : public Simulator {
   double far_time_ = 0;     // that read's simulation time (s) and reference point
   Vec2 far_ego_;
   double far_speed_bound_mps_ = 0;  // the most any road user of a type read so far moves per second
-  // ReadWorld's scratch: the junctions in yield reach, the lanes on which a vehicle beyond the
-  // detail reach may conflict at one of them, and the vehicles on those lanes.
+  // Per junction of this episode's route (empty until ReadWorld needs them; cleared by Reset):
+  // the lanes on which a vehicle may conflict there, sorted: its foe lanes and the lanes with a
+  // link into one.
+  std::vector<std::vector<std::string>> junction_approach_;
+  // ReadWorld's scratch: the junctions in yield reach, their approach lanes, and the vehicles on
+  // those lanes.
   std::vector<int> yield_junctions_;
   std::vector<std::string> approach_lanes_;
   std::unordered_set<std::string> approach_vehicles_;
