@@ -9,11 +9,12 @@ eval:
   # scenarios: [../shared/scenarios/ingolstadt7/ingolstadt7.sumocfg]  # …or explicit scenarios
   # seeds_per_scenario: 5       #    with episode seeds seed_base, seed_base + 1, …
   # seed_base: 1000
-  max_episodes: -1              # first n scenario seeds only (-1: all)
+  max_episodes: 2000            # first n scenario seeds only (-1: all); the sets list is town by town in turn, so 100 per town
   episode_steps: -1             # override of sim.episode_steps (-1: keep; 50 steps = 10 s)
   ks: [1, 2, 4, 6, 8, 10, 15, 20]   # agents shown to π^D (no_filter runs once, k = all)
   table_k: 10                   # k of Table 1
   curve_episodes: 200           # other ks only on the first n scenario seeds (-1: all); Fig. 4 uses those n
+  table_first: true             # Table 1's jobs of every seed before the other ks (a run cut short has Table 1 on its finished pairs)
   action: mode                  # π^D action: mode (greedy) | sample
   retries: 1                    # re-runs of a job whose worker process died (SUMO aborts)
   state_cache: true             # SUMO warm-start states in <out_dir>/state_cache (sumo.state_cache_dir overrides)
@@ -40,11 +41,11 @@ methods:                        # one entry per method; `name` defaults to rdar_
   - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_1224b.bin}
   - {kind: rdar, name: rdar_agent_encoder, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder.bin}
   - {kind: rdar, name: rdar_agent_features, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features.bin}
-  # Extensions, not the paper's method (distillation from the path scorer; their own rows):
-  - {kind: rdar, name: ext_distill_rl_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill_rl.bin}
-  - {kind: rdar, name: ext_distill_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill.bin}
-  - {kind: rdar, name: ext_distill_agent_encoder, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder_distill.bin}
-  - {kind: rdar, name: ext_distill_agent_features, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features_distill.bin}
+  # Extensions, not the paper's method (distillation from the path scorer; their own Table 1 rows, no curves):
+  - {kind: rdar, name: ext_distill_rl_full_scene, curves: false, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill_rl.bin}
+  - {kind: rdar, name: ext_distill_full_scene, curves: false, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill.bin}
+  - {kind: rdar, name: ext_distill_agent_encoder, curves: false, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder_distill.bin}
+  - {kind: rdar, name: ext_distill_agent_features, curves: false, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features_distill.bin}
   - {kind: closest}
   - {kind: random, seed: 7}
   - {kind: attribution, attribution_batch: 256}

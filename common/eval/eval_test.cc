@@ -956,6 +956,33 @@ TEST(TinyEvaluation, CurvesOnASubsetTableOnAll) {
   fs::remove_all(dir);
 }
 
+// table_first (the default): every episode's Table 1 jobs come before any other k, so a run cut
+// short has Table 1 on all its finished pairs; the same jobs either way, only the order differs.
+TEST(TinyEvaluation, TableJobsOfEveryEpisodeComeFirst) {
+  const std::string dir = TmpDir("order");
+  auto o = EvalOptions::LoadFile(WriteFakeConfig(dir, 3, 20));
+  ASSERT_TRUE(o.ok()) << o.status();
+  ASSERT_TRUE(o->table_first);
+  auto first = BuildJobs(o.value());
+  ASSERT_TRUE(first.ok()) << first.status();
+  auto is_table = [&](const Job& j) { return j.kind == Job::kLog || j.k == kAllAgents || j.k == o->table_k; };
+  const size_t n_table = static_cast<size_t>(std::count_if(first->begin(), first->end(), is_table));
+  ASSERT_EQ(n_table, 3u * (1 + 4 + 1));
+  for (size_t i = 0; i < first->size(); ++i) EXPECT_EQ(is_table((*first)[i]), i < n_table) << "job " << i;
+  // Within the table part, episode by episode (the warm-up state of a seed is reused at once).
+  EXPECT_EQ((*first)[0].seed, (*first)[5].seed);
+  EXPECT_NE((*first)[0].seed, (*first)[6].seed);
+  o->table_first = false;
+  auto mixed = BuildJobs(o.value());
+  ASSERT_TRUE(mixed.ok());
+  EXPECT_FALSE(is_table((*mixed)[2])) << "episode-major: the first seed's other ks come before the second seed";
+  std::multiset<std::string> a, b;
+  for (const Job& j : first.value()) a.insert(j.Key(o.value()));
+  for (const Job& j : mixed.value()) b.insert(j.Key(o.value()));
+  EXPECT_EQ(a, b);
+  fs::remove_all(dir);
+}
+
 // A method with `curves: false` runs at table_k only, on every scenario seed (its Table 1 row), and
 // has no curve against k in the report: the curve subset leaves it out.
 TEST(TinyEvaluation, AMethodWithoutCurvesRunsAtTheTableKOnly) {

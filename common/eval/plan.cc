@@ -59,6 +59,7 @@ Result<EvalOptions> EvalOptions::LoadFile(const std::string& path) {
     RDAR_RETURN_IF_ERROR(e.Read("seed_base", &o.seed_base));
     RDAR_RETURN_IF_ERROR(e.Read("max_episodes", &o.max_episodes));
     RDAR_RETURN_IF_ERROR(e.Read("curve_episodes", &o.curve_episodes));
+    RDAR_RETURN_IF_ERROR(e.Read("table_first", &o.table_first));
     RDAR_RETURN_IF_ERROR(e.Read("episode_steps", &o.episode_steps));
     RDAR_RETURN_IF_ERROR(e.Read("action", &o.action));
     RDAR_RETURN_IF_ERROR(e.Read("complexity_ns", &o.complexity_ns));
@@ -212,6 +213,8 @@ Result<std::vector<Job>> BuildJobs(const EvalOptions& o) {
       }
     }
   }
+  if (o.table_first)
+    std::stable_partition(jobs.begin(), jobs.end(), [&](const Job& j) { return j.kind == Job::kLog || j.k == kAllAgents || j.k == o.table_k; });
   return jobs;
 }
 

@@ -50,6 +50,10 @@ struct EvalOptions {
   // The ks other than table_k run on the first curve_episodes scenario seeds only (-1: on all):
   // Table 1 on many episodes, the curves against k on a subset; Fig. 4 uses that subset for every k.
   int curve_episodes = -1;
+  // Job order: true runs Table 1's jobs (k = table_k, no filter, the log) of every episode before
+  // the other ks, so a run cut short has Table 1 on all its finished pairs; false runs each episode's
+  // jobs together (episode-major). Jobs are keyed by name, so switching it keeps finished episodes.
+  bool table_first = true;
   int episode_steps = -1;                      // override of sim.episode_steps (-1: keep)
   std::string action = "mode";                 // π^D action: "mode" | "sample"
   std::vector<int> complexity_ns = {8, 16, 32, 64, 96, 128};  // N of the complexity plot
