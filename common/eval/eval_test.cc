@@ -611,11 +611,39 @@ TEST(Results, PairedCollisionsFromAnEpisodesFile) {
   EXPECT_EQ(r->method_only, 10);
   EXPECT_EQ(r->reference_only, 1);
   EXPECT_NEAR(r->p_value, 2.0 * 12 / 2048, 1e-12);  // P(X ≤ 1), X ~ Bin(11, 1/2), two-sided
+  // Rates on the 14 pairs: 11 / 14 against 2 / 14; Var(ln R) = (10 + 1) / (11 · 2).
+  EXPECT_EQ(r->both, 1);
+  EXPECT_NEAR(r->ratio, 5.5, 1e-12);
+  EXPECT_NEAR(r->ratio_low, 5.5 * std::exp(-1.96 * std::sqrt(0.5)), 2e-4);
+  EXPECT_NEAR(r->ratio_high, 5.5 * std::exp(1.96 * std::sqrt(0.5)), 2e-3);
   const PairedStat* c = find("rdar_full_scene", "closest");
   ASSERT_NE(c, nullptr);
   EXPECT_EQ(c->method_only, 0);
   EXPECT_EQ(c->reference_only, 1);  // seed 10
   EXPECT_DOUBLE_EQ(c->p_value, 1.0);
+  EXPECT_NEAR(c->ratio, 11.0 / 12, 1e-12);
+  EXPECT_LT(c->ratio_low, c->ratio);
+  EXPECT_GT(c->ratio_high, c->ratio);
+  EXPECT_LT(c->ratio_high, 1.2) << "the pairs agree but on one: a narrow interval";
+  // No discordant pair: the interval keeps a width (0.5 added to both discordant counts).
+  PairedStat same;
+  same.pairs = 100;
+  same.both = 5;
+  SetPairedRatio(&same);
+  EXPECT_DOUBLE_EQ(same.ratio, 1.0);
+  EXPECT_NEAR(same.ratio_low, std::exp(-1.96 * std::sqrt(1.0 / (5.5 * 5.5))), 1e-3);
+  EXPECT_GT(same.ratio_high, 1.3);
+  // Undefined ratios: a reference that never collided; a method that never did (no interval).
+  PairedStat none;
+  none.pairs = 5;
+  none.method_only = 2;
+  SetPairedRatio(&none);
+  EXPECT_TRUE(std::isnan(none.ratio));
+  none.method_only = 0;
+  none.reference_only = 3;
+  SetPairedRatio(&none);
+  EXPECT_DOUBLE_EQ(none.ratio, 0.0);
+  EXPECT_TRUE(std::isnan(none.ratio_low));
   const PairedStat* n = find("no_filter", "closest");
   ASSERT_NE(n, nullptr);
   EXPECT_EQ(n->pairs, 14);  // seeds 0–13: closest has no seed 20 or 21
@@ -633,9 +661,11 @@ TEST(Results, PairedCollisionsFromAnEpisodesFile) {
   ASSERT_TRUE(WritePairedCsv(in, dir + "/paired.csv").ok());
   std::ifstream md(dir + "/table1.md");
   const std::string text((std::istreambuf_iterator<char>(md)), std::istreambuf_iterator<char>());
-  EXPECT_NE(text.find("| rdar_full_scene | 10 | no_filter | 14 | 10 | 1 | 0.0117 |"), std::string::npos) << text;
+  EXPECT_NE(text.find("| rdar_full_scene | 10 | no_filter | 14 | 10 | 1 | 0.0117 | 5.50 [1.38, 21.99] |"), std::string::npos) << text;
   const auto csv = ReadCsv(dir + "/paired.csv");
   ASSERT_EQ(csv.size(), paired.size() + 1);
+  ASSERT_EQ(csv[0].size(), 11u);
+  EXPECT_EQ(csv[0][8], "ratio");
 }
 
 TEST(Results, JsonLinesRoundTripAndTornTail) {

@@ -106,6 +106,22 @@ double SignTestP(int b, int c) {
   return std::min(1.0, 2.0 * tail);
 }
 
+void SetPairedRatio(PairedStat* p) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double m = p->both + p->method_only, r = p->both + p->reference_only;
+  p->ratio = p->ratio_low = p->ratio_high = nan;
+  if (r <= 0) return;
+  p->ratio = m / r;
+  if (m <= 0) return;
+  // With no discordant pair on one side the plain variance understates the spread (none at all
+  // when both sides are 0): add 0.5 to both discordant counts in it, as for an empty cell.
+  const double half = p->method_only == 0 || p->reference_only == 0 ? 0.5 : 0.0;
+  const double b = p->method_only + half, c = p->reference_only + half;
+  const double se = std::sqrt((b + c) / ((p->both + b) * (p->both + c)));
+  p->ratio_low = p->ratio * std::exp(-1.959963984540054 * se);
+  p->ratio_high = p->ratio * std::exp(1.959963984540054 * se);
+}
+
 std::vector<PairedStat> PairedCollisions(const std::vector<EpisodeRecord>& records, int k,
                                          const std::vector<std::string>& references) {
   // (method, k) → (scenario, seed) → collided, valid episodes only.
@@ -130,10 +146,12 @@ std::vector<PairedStat> PairedCollisions(const std::vector<EpisodeRecord>& recor
         auto q = it->second.find(pair);
         if (q == it->second.end()) continue;
         ++p.pairs;
+        p.both += collided && q->second;
         p.method_only += collided && !q->second;
         p.reference_only += !collided && q->second;
       }
       p.p_value = SignTestP(p.method_only, p.reference_only);
+      SetPairedRatio(&p);
       out.push_back(p);
     }
   }

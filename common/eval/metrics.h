@@ -49,15 +49,25 @@ struct AggregateOptions {
 
 // Paired comparison of one method with a reference on the episodes both ran on the same pairs
 // (scenario, seed), neither failed: discordant collision counts and the exact two-sided sign test
-// (binomial, p = 1/2) on them.
+// (binomial, p = 1/2) on them, and the ratio of the two collision rates on those pairs with its
+// 95 % interval (the bar of a method is stated as such a ratio, e.g. ≤ 1.10 × no filter).
 struct PairedStat {
   std::string method, reference;
   int k = kAllAgents;            // the method's k (the reference: its row at the same k, or no filter)
   int pairs = 0;                 // pairs both ran
+  int both = 0;                  // pairs where both collided
   int method_only = 0;           // pairs where the method collided and the reference did not
   int reference_only = 0;        // the other way round
   double p_value = 1;            // exact sign test on the discordant pairs
+  // Collision rate ratio method / reference on the pairs, (both + method_only) / (both +
+  // reference_only), and its 95 % interval: log scale, matched-pairs delta method,
+  // Var(ln R) = (method_only + reference_only) / ((both + method_only)(both + reference_only)),
+  // with 0.5 added to both discordant counts in it when one of them is 0. NaN where undefined (the reference never collided; the interval also when the method never did).
+  double ratio = 0, ratio_low = 0, ratio_high = 0;
 };
+
+// Fills ratio, ratio_low, ratio_high of p from its counts.
+void SetPairedRatio(PairedStat* p);
 
 // Two-sided exact binomial test of b successes in b + c trials at p = 1/2.
 double SignTestP(int b, int c);

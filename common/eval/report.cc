@@ -21,6 +21,13 @@ namespace {
 std::string Pct(const RateStat& r) {
   return fmt::format("{:.2f} [{:.2f}, {:.2f}] ({})", 100 * r.rate.value, 100 * r.rate.low, 100 * r.rate.high, r.count);
 }
+// "1.33 [0.62, 2.85]"; "-" where the ratio is undefined, "0.00 [-]" where only its interval is.
+std::string RatioCell(const PairedStat& p) {
+  if (!std::isfinite(p.ratio)) return "-";
+  if (!std::isfinite(p.ratio_low)) return fmt::format("{:.2f} [-]", p.ratio);
+  return fmt::format("{:.2f} [{:.2f}, {:.2f}]", p.ratio, p.ratio_low, p.ratio_high);
+}
+
 std::string Iv(const Interval& i, int prec = 3) {
   if (std::isnan(i.value)) return "n/a";
   return fmt::format("{:.{}f} [{:.{}f}, {:.{}f}]", i.value, prec, i.low, prec, i.high, prec);
@@ -101,11 +108,14 @@ Status WriteTable1Markdown(const ReportInputs& in, const std::string& path) {
   }
   if (!in.paired.empty()) {
     f << "\nPaired collisions on the same pairs (scenario, seed) against each reference: pairs both ran, "
-         "pairs where only the method collided / only the reference did, exact two-sided sign test.\n\n";
-    f << "| Method | k | Reference | Pairs | Method only | Reference only | p (sign test) |\n|---|---|---|---|---|---|---|\n";
+         "pairs where only the method collided / only the reference did, exact two-sided sign test; the ratio of the "
+         "two collision rates on those pairs with its 95 % interval (matched-pairs delta method on the log scale; "
+         "'-' where the reference never collided).\n\n";
+    f << "| Method | k | Reference | Pairs | Method only | Reference only | p (sign test) | Collision ratio |\n"
+         "|---|---|---|---|---|---|---|---|\n";
     for (const PairedStat& p : in.paired)
-      f << fmt::format("| {} | {} | {} | {} | {} | {} | {:.3g} |\n", p.method, KName(p.k), p.reference, p.pairs, p.method_only,
-                       p.reference_only, p.p_value);
+      f << fmt::format("| {} | {} | {} | {} | {} | {} | {:.3g} | {} |\n", p.method, KName(p.k), p.reference, p.pairs, p.method_only,
+                       p.reference_only, p.p_value, RatioCell(p));
   }
   if (!f) return Status::IoError(fmt::format("{}: write failed", path));
   return Status::Ok();
@@ -152,9 +162,11 @@ Status WriteTable1ByScenario(const std::vector<EpisodeRecord>& records, int tabl
 Status WritePairedCsv(const ReportInputs& in, const std::string& path) {
   std::ofstream f;
   RDAR_RETURN_IF_ERROR(OpenOut(path, &f));
-  f << "method,k,reference,pairs,method_only,reference_only,p_value\n";
+  f << "method,k,reference,pairs,both,method_only,reference_only,p_value,ratio,ratio_low,ratio_high\n";
+  auto num = [](double v) { return std::isfinite(v) ? fmt::format("{:.6g}", v) : std::string(); };
   for (const PairedStat& p : in.paired)
-    f << fmt::format("{},{},{},{},{},{},{:.6g}\n", p.method, KName(p.k), p.reference, p.pairs, p.method_only, p.reference_only, p.p_value);
+    f << fmt::format("{},{},{},{},{},{},{},{:.6g},{},{},{}\n", p.method, KName(p.k), p.reference, p.pairs, p.both, p.method_only,
+                     p.reference_only, p.p_value, num(p.ratio), num(p.ratio_low), num(p.ratio_high));
   if (!f) return Status::IoError(fmt::format("{}: write failed", path));
   return Status::Ok();
 }
