@@ -9,7 +9,8 @@ eval:
   # scenarios: [../shared/scenarios/ingolstadt7/ingolstadt7.sumocfg]  # …or explicit scenarios
   # seeds_per_scenario: 5       #    with episode seeds seed_base, seed_base + 1, …
   # seed_base: 1000
-  max_episodes: 2000            # first n scenario seeds only (-1: all); the sets list is town by town in turn, so 100 per town
+  max_episodes: 2200            # first n scenario seeds only (-1: all); the sets list is town by town in turn, so 110 per town
+                                # (~4 % of seeds cannot insert the ego in these dense towns, a sim_error in every method: ≥ 2000 pairs remain)
   episode_steps: -1             # override of sim.episode_steps (-1: keep; 50 steps = 10 s)
   ks: [1, 2, 4, 6, 8, 10, 15, 20]   # agents shown to π^D (no_filter runs once, k = all)
   table_k: 10                   # k of Table 1
