@@ -14,7 +14,7 @@ eval:
   episode_steps: -1             # override of sim.episode_steps (-1: keep; 50 steps = 10 s)
   ks: [1, 2, 4, 6, 8, 10, 15, 20]   # agents shown to π^D (no_filter runs once, k = all)
   table_k: 10                   # k of Table 1
-  curve_episodes: 200           # other ks only on the first n scenario seeds (-1: all); Fig. 4 uses those n
+  curve_episodes: 210           # other ks only on the first n scenario seeds (-1: all); Fig. 4 uses those n (≥ 200 valid: ~4 % cannot insert the ego)
   table_first: true             # Table 1's jobs of every seed before the other ks (a run cut short has Table 1 on its finished pairs)
   action: mode                  # π^D action: mode (greedy) | sample
   retries: 1                    # re-runs of a job whose worker process died (SUMO aborts)
