@@ -33,6 +33,9 @@ actor:
   scenario_set: train
   max_workers: 2
   driving_action: mode
+  # Extension (a), not the paper's method: each reward minus this × JS(π^D on the filtered scene ‖
+  # π^D on the full scene), reward per nat (DIVERGENCE_SHAPING=w deploy/train_rdar.sh). 0 = off.
+  divergence_shaping: 0
 sim_worker:
   scenarios: runs/train/scenarios/sets.yaml
   # Up to 4 training episodes after each start from a seed go on in the traffic the previous one

@@ -20,6 +20,7 @@ Status ActorOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("max_workers", &max_workers));
   RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
   RDAR_RETURN_IF_ERROR(s.Read("sent_log", &sent_log));
+  RDAR_RETURN_IF_ERROR(s.Read("divergence_shaping", &divergence_shaping));
   return Status::Ok();
 }
 
@@ -29,6 +30,7 @@ Status ActorOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckRange("actor.stall_timeout_s", stall_timeout_s, 0.5, 3600));
   RDAR_RETURN_IF_ERROR(CheckRange("actor.max_workers", max_workers, 1, 256));
   RDAR_RETURN_IF_ERROR(CheckRange("actor.report_period_s", report_period_s, 0.05, 60));
+  RDAR_RETURN_IF_ERROR(CheckRange("actor.divergence_shaping", divergence_shaping, 0, 1e3));
   if (driving_action != "mode" && driving_action != "sample") {
     return Status::InvalidArgument(fmt::format("key 'actor.driving_action' = '{}': expected 'mode' or 'sample'", driving_action));
   }
@@ -136,7 +138,8 @@ void ActorCore::OnAnswer(Slot* s, EnvObservation&& o, std::vector<rl::Unroll>* o
   } else {
     ++stats_.env_steps;
     const size_t t = s->buf.k.size() - 1;  // the action this answers
-    s->buf.reward[t] = static_cast<float>(o.reward);
+    s->buf.reward[t] = static_cast<float>(o.reward + s->pending_shaping);  // the env's reward (monitored below) plus the shaping
+    s->pending_shaping = 0;
     s->buf.done[t] = o.done ? 1 : 0;
     s->buf.truncated[t] = o.done && o.truncated ? 1 : 0;
     if (s->buf.truncated[t]) {
@@ -233,6 +236,18 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     log::Error("driving policy failed: {}", st.ToString());
     return answered;
   }
+  std::vector<double> shaping(ready.size(), 0.0);
+  if (opt_.divergence_shaping > 0) {
+    // Extension (a): π^D on the full scenes too, and the divergence of its decision from the filtered one's.
+    auto full_timed = budget_.Time("pi_d_full_scene");
+    std::vector<driving::ActionProbs> full;
+    Status fs = driver_->Distribution(scenes, &full);
+    if (!fs.ok()) {
+      log::Error("driving policy failed on the full scenes: {}", fs.ToString());
+      return answered;
+    }
+    for (size_t i = 0; i < ready.size(); ++i) shaping[i] = -opt_.divergence_shaping * driving::JensenShannon(probs[i], full[i]);
+  }
   const auto choice = opt_.driving_action == "sample" ? driving::ActionChoice::kSample : driving::ActionChoice::kMode;
   auto send_timed = budget_.Time("assemble_send");
   for (size_t i = 0; i < ready.size(); ++i) {
@@ -248,6 +263,7 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     u.done.push_back(0);
     u.truncated.push_back(0);
     u.episode_id.push_back(s->episode);
+    s->pending_shaping = shaping[i];
     Status sent = s->ep->SendStep(driving::DriveAction(*driver_, visible[i], probs[i], choice, &rng_));
     s->has_scene = false;
     s->awaiting = true;

@@ -35,6 +35,12 @@ struct ActorOptions {
   double report_period_s = 1.0;        // s between Throughput/Health reports (service)
   std::string sent_log;                // "" = none; else "<actor_id> <trajectory_seq>" per published
                                        // trajectory, one a line (service; audit, tests)
+  // Extension (a) of the issue "RDAR learns what matters", not the paper's method: dense
+  // counterfactual shaping. Each step's reward minus this weight × the Jensen–Shannon divergence
+  // (nats, in [0, ln 2]) between π^D's action distributions on the filtered and on the full scene,
+  // so the scorer is told at once when what it hides changes the driver's decision. Reward units
+  // per nat; 0 (the default) = off, the faithful method. It costs a second π^D pass per step.
+  double divergence_shaping = 0;
 
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;
@@ -93,6 +99,7 @@ class ActorCore {
     rl::Unroll buf;
     uint64_t first_version = 0;
     int reset_failures = 0;      // consecutive; the endpoint is dropped after kMaxResetFailures
+    double pending_shaping = 0;  // divergence_shaping's term of the action awaiting its answer
   };
   static constexpr int kMaxResetFailures = 3;
   void StartEpisode(Slot* s);

@@ -37,6 +37,29 @@ class BrakeIfAhead final : public driving::DrivingPolicy {
   scene::SceneSpec spec_;
 };
 
+// A π^D whose decision depends on how many agents it sees: p(brake) = n / (n + 1), so hiding any
+// agent changes its distribution (a test of the counterfactual shaping).
+class CountsVisible final : public driving::DrivingPolicy {
+ public:
+  explicit CountsVisible(scene::SceneSpec spec) : spec_(spec) {}
+  std::string name() const override { return "counts_visible"; }
+  uint64_t arch_hash() const override { return 0; }
+  const scene::SceneSpec& spec() const override { return spec_; }
+  int num_actions() const override { return 2; }
+  Status Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<driving::ActionProbs>* out) const override {
+    out->clear();
+    for (const auto* s : scenes) {
+      const float n = static_cast<float>(s->num_agents());
+      out->push_back(driving::ActionProbs{n / (n + 1), 1 / (n + 1)});
+    }
+    return Status::Ok();
+  }
+  sim::Action ActionOf(const scene::Scene&, int index) const override { return {index == 0 ? -1.0 : 0.5, 0.0}; }
+
+ private:
+  scene::SceneSpec spec_;
+};
+
 // Never answers: the actor must drop it after the stall timeout.
 class SilentEndpoint final : public EnvEndpoint {
  public:
@@ -144,6 +167,53 @@ TEST(ActorCore, AssemblesValidUnrollsAcrossEpisodesAndSwapsWeights) {
   const auto st = actor.stats();
   EXPECT_GT(st.episodes, 2u);
   EXPECT_GT(st.env_steps, 40u);
+}
+
+// Extension (a), dense counterfactual shaping: with actor.divergence_shaping = w, each step's reward
+// is the env's minus w × JS(π^D on the scene the scorer left, π^D on the full scene); the same seeds
+// give the same choices, so the two actors' unrolls differ in that term alone, and it is not 0
+// where the hidden agents change π^D's decision.
+TEST(ActorCore, DivergenceShapingSubtractsTheDriversDivergenceFromEachReward) {
+  Fixture f;
+  f.driver = std::make_shared<CountsVisible>(f.spec);
+  auto p = f.model->InitParams();
+  auto run = [&](double w) {
+    ActorOptions o;
+    o.divergence_shaping = w;
+    EXPECT_TRUE(o.Validate().ok());
+    FakeClock clock;
+    ActorCore actor(o, f.model, f.driver, 1, 3, 8, "actor/0", clock);
+    EXPECT_TRUE(actor.AddEndpoint(f.Fake("w0", 30)).ok());
+    EXPECT_TRUE(actor.SetWeights(Snap(p, 1)).ok());
+    std::vector<rl::Unroll> out;
+    for (int i = 0; i < 200 && out.size() < 6; ++i) actor.Tick(&out);
+    return out;
+  };
+  const auto plain = run(0.0), shaped = run(2.0);
+  ASSERT_GE(plain.size(), 6u);
+  ASSERT_GE(shaped.size(), 6u);
+  int nonzero = 0, steps = 0;
+  for (size_t u = 0; u < 6; ++u) {
+    ASSERT_EQ(plain[u].sample_idx, shaped[u].sample_idx) << "the same choices";
+    ASSERT_EQ(plain[u].reward.size(), shaped[u].reward.size());
+    const int kmax = static_cast<int>(plain[u].sample_idx.size() / plain[u].reward.size());
+    for (size_t t = 0; t < plain[u].reward.size(); ++t) {
+      std::vector<int> shown;
+      for (int j = 0; j < plain[u].k[t]; ++j) shown.push_back(plain[u].sample_idx[t * kmax + j]);
+      const scene::Scene vis = driving::ApplyVisibility(plain[u].scenes[t], shown);
+      std::vector<driving::ActionProbs> a, b;
+      ASSERT_TRUE(f.driver->Distribution({&vis}, &a).ok());
+      ASSERT_TRUE(f.driver->Distribution({&plain[u].scenes[t]}, &b).ok());
+      const double js = driving::JensenShannon(a[0], b[0]);
+      EXPECT_NEAR(shaped[u].reward[t], plain[u].reward[t] - 2.0 * js, 1e-5) << "unroll " << u << " step " << t;
+      nonzero += js > 1e-3;
+      ++steps;
+    }
+  }
+  EXPECT_GT(nonzero, steps / 2) << "of " << steps << " steps: hiding agents changes π^D's decision";
+  ActorOptions bad;
+  bad.divergence_shaping = -1;
+  EXPECT_FALSE(bad.Validate().ok());
 }
 
 TEST(ActorCore, RefusesSnapshotsOfAnotherArchitectureAndKeepsItsWeights) {
