@@ -117,9 +117,10 @@ void SetPairedRatio(PairedStat* p) {
   // when both sides are 0): add 0.5 to both discordant counts in it, as for an empty cell.
   const double half = p->method_only == 0 || p->reference_only == 0 ? 0.5 : 0.0;
   const double b = p->method_only + half, c = p->reference_only + half;
+  const double z = 1.959963984540054;  // the normal distribution's 97.5 % quantile
   const double se = std::sqrt((b + c) / ((p->both + b) * (p->both + c)));
-  p->ratio_low = p->ratio * std::exp(-1.959963984540054 * se);
-  p->ratio_high = p->ratio * std::exp(1.959963984540054 * se);
+  p->ratio_low = p->ratio * std::exp(-z * se);
+  p->ratio_high = p->ratio * std::exp(z * se);
 }
 
 std::vector<PairedStat> PairedCollisions(const std::vector<EpisodeRecord>& records, int k,

@@ -62,7 +62,8 @@ struct PairedStat {
   // Collision rate ratio method / reference on the pairs, (both + method_only) / (both +
   // reference_only), and its 95 % interval: log scale, matched-pairs delta method,
   // Var(ln R) = (method_only + reference_only) / ((both + method_only)(both + reference_only)),
-  // with 0.5 added to both discordant counts in it when one of them is 0. NaN where undefined (the reference never collided; the interval also when the method never did).
+  // with 0.5 added to both discordant counts in it when one of them is 0. NaN where undefined:
+  // all three when the reference never collided, the interval when the method never did.
   double ratio = 0, ratio_low = 0, ratio_high = 0;
 };
 

@@ -236,7 +236,6 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     log::Error("driving policy failed: {}", st.ToString());
     return answered;
   }
-  std::vector<double> shaping(ready.size(), 0.0);
   if (opt_.divergence_shaping > 0) {
     // Extension (a): π^D on the full scenes too, and the divergence of its decision from the filtered one's.
     auto full_timed = budget_.Time("pi_d_full_scene");
@@ -246,7 +245,8 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
       log::Error("driving policy failed on the full scenes: {}", fs.ToString());
       return answered;
     }
-    for (size_t i = 0; i < ready.size(); ++i) shaping[i] = -opt_.divergence_shaping * driving::JensenShannon(probs[i], full[i]);
+    // Added to the reward when the step's answer comes (OnAnswer); 0 there without shaping.
+    for (size_t i = 0; i < ready.size(); ++i) ready[i]->pending_shaping = -opt_.divergence_shaping * driving::JensenShannon(probs[i], full[i]);
   }
   const auto choice = opt_.driving_action == "sample" ? driving::ActionChoice::kSample : driving::ActionChoice::kMode;
   auto send_timed = budget_.Time("assemble_send");
@@ -263,7 +263,6 @@ int ActorCore::Tick(std::vector<rl::Unroll>* out) {
     u.done.push_back(0);
     u.truncated.push_back(0);
     u.episode_id.push_back(s->episode);
-    s->pending_shaping = shaping[i];
     Status sent = s->ep->SendStep(driving::DriveAction(*driver_, visible[i], probs[i], choice, &rng_));
     s->has_scene = false;
     s->awaiting = true;

@@ -1,5 +1,9 @@
 #include <gtest/gtest.h>
 
+#include <functional>
+#include <memory>
+#include <string>
+
 #include "common/core/clock.h"
 #include "common/driving/rollout.h"
 #include "common/eval/runner.h"
@@ -11,54 +15,49 @@
 namespace rdar::actor {
 namespace {
 
-// A small π^D for the test: brake hard if any visible agent is ahead within 20 m, else cruise.
-class BrakeIfAhead final : public driving::DrivingPolicy {
+// Test doubles of π^D with two actions, brake (−4 m/s²) and cruise (0.5 m/s²), whose
+// distribution is a function of the scene.
+class TwoActionPolicy final : public driving::DrivingPolicy {
  public:
-  explicit BrakeIfAhead(scene::SceneSpec spec) : spec_(spec) {}
-  std::string name() const override { return "brake_if_ahead"; }
+  using Probs = std::function<driving::ActionProbs(const scene::Scene&)>;
+  TwoActionPolicy(scene::SceneSpec spec, std::string name, Probs probs) : spec_(spec), name_(std::move(name)), probs_(std::move(probs)) {}
+  std::string name() const override { return name_; }
   uint64_t arch_hash() const override { return 0; }
   const scene::SceneSpec& spec() const override { return spec_; }
   int num_actions() const override { return 2; }
   Status Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<driving::ActionProbs>* out) const override {
     out->clear();
-    for (const auto* s : scenes) {
-      bool ahead = false;
-      for (int a = 0; a < spec_.max_agents; ++a) {
-        const float* f = s->agent(a, spec_.agent_dim());
-        ahead |= s->agent_mask[a] && f[scene::kAgX] > 0 && f[scene::kAgX] < 20 && std::abs(f[scene::kAgY]) < 2;
-      }
-      out->push_back(ahead ? driving::ActionProbs{0.9f, 0.1f} : driving::ActionProbs{0.1f, 0.9f});
-    }
+    for (const auto* s : scenes) out->push_back(probs_(*s));
     return Status::Ok();
   }
   sim::Action ActionOf(const scene::Scene&, int index) const override { return {index == 0 ? -4.0 : 0.5, 0.0}; }
 
  private:
   scene::SceneSpec spec_;
+  std::string name_;
+  Probs probs_;
 };
 
-// A π^D whose decision depends on how many agents it sees: p(brake) = n / (n + 1), so hiding any
-// agent changes its distribution (a test of the counterfactual shaping).
-class CountsVisible final : public driving::DrivingPolicy {
- public:
-  explicit CountsVisible(scene::SceneSpec spec) : spec_(spec) {}
-  std::string name() const override { return "counts_visible"; }
-  uint64_t arch_hash() const override { return 0; }
-  const scene::SceneSpec& spec() const override { return spec_; }
-  int num_actions() const override { return 2; }
-  Status Distribution(const std::vector<const scene::Scene*>& scenes, std::vector<driving::ActionProbs>* out) const override {
-    out->clear();
-    for (const auto* s : scenes) {
-      const float n = static_cast<float>(s->num_agents());
-      out->push_back(driving::ActionProbs{n / (n + 1), 1 / (n + 1)});
+// Brakes hard if any visible agent is ahead within 20 m, else cruises.
+std::shared_ptr<const driving::DrivingPolicy> BrakeIfAhead(const scene::SceneSpec& spec) {
+  return std::make_shared<TwoActionPolicy>(spec, "brake_if_ahead", [spec](const scene::Scene& s) {
+    bool ahead = false;
+    for (int a = 0; a < spec.max_agents; ++a) {
+      const float* f = s.agent(a, spec.agent_dim());
+      ahead |= s.agent_mask[a] && f[scene::kAgX] > 0 && f[scene::kAgX] < 20 && std::abs(f[scene::kAgY]) < 2;
     }
-    return Status::Ok();
-  }
-  sim::Action ActionOf(const scene::Scene&, int index) const override { return {index == 0 ? -1.0 : 0.5, 0.0}; }
+    return ahead ? driving::ActionProbs{0.9f, 0.1f} : driving::ActionProbs{0.1f, 0.9f};
+  });
+}
 
- private:
-  scene::SceneSpec spec_;
-};
+// p(brake) = n / (n + 1) of the n agents it sees, so hiding any agent changes its distribution
+// (a test of the counterfactual shaping).
+std::shared_ptr<const driving::DrivingPolicy> CountsVisible(const scene::SceneSpec& spec) {
+  return std::make_shared<TwoActionPolicy>(spec, "counts_visible", [](const scene::Scene& s) {
+    const float n = static_cast<float>(s.num_agents());
+    return driving::ActionProbs{n / (n + 1), 1 / (n + 1)};
+  });
+}
 
 // Never answers: the actor must drop it after the stall timeout.
 class SilentEndpoint final : public EnvEndpoint {
@@ -116,7 +115,7 @@ struct Fixture {
   Fixture() {
     const rl::ModelOptions mo = rl::testing::SmallModelOptions("agent_features");
     model = rl::RdarModel::Create(mo, spec).value();
-    driver = std::make_shared<BrakeIfAhead>(spec);
+    driver = BrakeIfAhead(spec);
   }
   std::unique_ptr<EnvEndpoint> Fake(const std::string& id, int steps) {
     sim::SimOptions so;
@@ -175,7 +174,7 @@ TEST(ActorCore, AssemblesValidUnrollsAcrossEpisodesAndSwapsWeights) {
 // where the hidden agents change π^D's decision.
 TEST(ActorCore, DivergenceShapingSubtractsTheDriversDivergenceFromEachReward) {
   Fixture f;
-  f.driver = std::make_shared<CountsVisible>(f.spec);
+  f.driver = CountsVisible(f.spec);
   auto p = f.model->InitParams();
   auto run = [&](double w) {
     ActorOptions o;
