@@ -29,6 +29,9 @@ learner:
   # in the learner's idle time on the last replay_buffer_unrolls trained unrolls. 0 = the
   # paper's single pass. REPLAY_RATIO=r deploy/train_rdar.sh … trains with it in its own folder.
   replay_ratio: 0
+  # Return normalisation, an extension (PopArt: the critic in units of the v-targets' running mean
+  # and sd, common/rl/rl_options.h). false = the paper's critic.
+  return_norm: false
 actor:
   scenario_set: train
   max_workers: 2

@@ -1,6 +1,7 @@
 #include "common/rl/learner.h"
 
 #include <charconv>
+#include <cstdlib>
 
 #include <filesystem>
 #include <fstream>
@@ -214,7 +215,7 @@ LossTerms Learner::LossAndGradient(const nn::Params<T>& params, const std::vecto
       }
       std::vector<UnrollTargets> tg;
       if (fixed_targets) tg.assign(fixed_targets->begin() + u0, fixed_targets->begin() + u1);
-      else tg = ComputeTargets(part, fwd, options_.loss);
+      else tg = ComputeTargets(part, fwd, options_.loss, value_norm_);
       LossGradients lg;
       part_loss[c] = ComputeRdarLossWithTargets(part, fwd, tg, options_.loss, grads ? &lg : nullptr, &norm);
       for (int u = u0; u < u1; ++u) targets[u] = std::move(tg[u - u0]);
@@ -254,7 +255,8 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
     st.max_policy_lag = std::max(st.max_policy_lag, lag);
   }
   nn::Params<float> grads(params_.layout_ptr());
-  st.loss = LossAndGradient<float>(params_, batch, &grads);
+  std::vector<UnrollTargets> targets;
+  st.loss = LossAndGradient<float>(params_, batch, &grads, nullptr, options_.return_norm ? &targets : nullptr);
   if (!std::isfinite(st.loss.total) || !grads.AllFinite()) {
     // Never apply a non-finite step; the version does not advance.
     log::Warn("learner: non-finite loss {} or gradient at version {}; update skipped", st.loss.total, version_);
@@ -262,7 +264,10 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
     st.learning_rate = adam_.Step(grads, &params_);
     st.grad_norm = adam_.last_grad_norm();
     ++version_;
+    if (options_.return_norm) UpdateValueNorm(targets);
   }
+  st.value_mean = value_norm_.mean;
+  st.value_scale = value_norm_.scale;
   st.version = version_;
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   st.samples_per_s = st.seconds > 0 ? st.samples / st.seconds : 0;
@@ -271,6 +276,33 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
   stats_.update_seconds += st.seconds;
   stats_.last = st;
   return st;
+}
+
+void Learner::UpdateValueNorm(const std::vector<UnrollTargets>& targets) {
+  double s1 = 0, s2 = 0;
+  long n = 0;
+  for (const UnrollTargets& tg : targets)
+    for (double v : tg.vs) {
+      const double r = value_norm_.mean + value_norm_.scale * v;  // reward units
+      s1 += r;
+      s2 += r * r;
+      ++n;
+    }
+  if (n == 0) return;
+  const double b = options_.return_norm_decay;
+  norm_m1_ = (1 - b) * norm_m1_ + b * (s1 / n);
+  norm_m2_ = (1 - b) * norm_m2_ + b * (s2 / n);
+  norm_weight_ = (1 - b) * norm_weight_ + b;
+  const double mean = norm_m1_ / norm_weight_;
+  const double var = norm_m2_ / norm_weight_ - mean * mean;
+  const ValueNorm next{mean, std::max(options_.return_norm_min_scale, std::sqrt(std::max(var, 0.0)))};
+  // Preserve the outputs (PopArt's ART step): mean + scale·(w·h + b) is unchanged for every h.
+  const nn::Linear& out = model_->value_output_layer();
+  const double ratio = value_norm_.scale / next.scale;
+  params_[out.weight()] *= static_cast<float>(ratio);
+  auto bias = params_[out.bias()];
+  bias.array() = ((value_norm_.scale * bias.array().cast<double>() + value_norm_.mean - next.mean) / next.scale).cast<float>();
+  value_norm_ = next;
 }
 
 Status Learner::CheckNotBehind(const std::string& dir, const std::string& served_dir) const {
@@ -302,6 +334,10 @@ Status Learner::SaveCheckpoint(const std::string& dir) const {
       "arch_hash {}\nparams {}\nadam {}\n",
       version_, stats_.updates, stats_.accepted, stats_.rejected, stats_.samples_trained, model_->arch_hash(),
       params_file, adam_file);
+  // Return normalisation's estimate (the value head's outputs are in its units); absent = none.
+  if (options_.return_norm)
+    body += fmt::format("norm_m1 {:.17g}\nnorm_m2 {:.17g}\nnorm_weight {:.17g}\nnorm_mean {:.17g}\nnorm_scale {:.17g}\n", norm_m1_,
+                        norm_m2_, norm_weight_, value_norm_.mean, value_norm_.scale);
   body += fmt::format("checksum {}\n", Checksum64(body.data(), body.size()));
   RDAR_RETURN_IF_ERROR(WriteFileAtomic(CheckpointMarker(dir), body, Durability::kRenameOnly));
   for (const auto& e : fs::directory_iterator(dir, ec)) {
@@ -347,6 +383,24 @@ Status Learner::LoadCheckpoint(const std::string& dir) {
     if (kv[k].empty() || kv[k].find('/') != std::string::npos || kv[k] == "." || kv[k] == "..")
       return Status::Corruption(fmt::format("learner checkpoint '{}': key '{}' = '{}' is not a file of the folder", marker, k, kv[k]));
   }
+  double norm[5] = {0, 0, 0, 0, 1};
+  const char* norm_keys[5] = {"norm_m1", "norm_m2", "norm_weight", "norm_mean", "norm_scale"};
+  const bool has_norm = kv.count("norm_weight") > 0;
+  for (int i = 0; i < 5 && has_norm; ++i) {
+    const std::string& v = kv[norm_keys[i]];
+    char* end = nullptr;
+    norm[i] = v.empty() ? std::nan("") : std::strtod(v.c_str(), &end);
+    if (v.empty() || end != v.c_str() + v.size() || !std::isfinite(norm[i]))
+      return Status::Corruption(fmt::format("learner checkpoint '{}': key '{}' = '{}' is not a number", marker, norm_keys[i], v));
+  }
+  if (has_norm && (norm[2] < 0 || norm[4] <= 0))
+    return Status::Corruption(fmt::format("learner checkpoint '{}': return normalisation's weight {} must be ≥ 0 and its scale {} > 0", marker,
+                                          norm[2], norm[4]));
+  if (has_norm != options_.return_norm)
+    return Status::Mismatch(fmt::format(
+        "learner checkpoint '{}' was trained {} return normalisation (learner.return_norm), this learner is {}: its value head's "
+        "units would be misread; train in another run folder",
+        marker, has_norm ? "with" : "without", options_.return_norm ? "with it" : "without it"));
   nn::Params<float> p = model_->InitParams();
   RDAR_RETURN_IF_ERROR(nn::LoadParams(dir + "/" + kv["params"], &p));
   RDAR_RETURN_IF_ERROR(adam_.LoadFromFile(dir + "/" + kv["adam"]));
@@ -356,6 +410,10 @@ Status Learner::LoadCheckpoint(const std::string& dir) {
   stats_.accepted = num["accepted"];
   stats_.rejected = num["rejected"];
   stats_.samples_trained = num["samples_trained"];
+  norm_m1_ = norm[0];
+  norm_m2_ = norm[1];
+  norm_weight_ = norm[2];
+  value_norm_ = ValueNorm{norm[3], norm[4]};
   return Status::Ok();
 }
 

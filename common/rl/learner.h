@@ -34,6 +34,8 @@ struct UpdateStats {
   double seconds = 0;            // wall time of the update
   double samples_per_s = 0;      // samples / seconds
   double mean_policy_lag = 0;    // learner version − behaviour version, over the batch
+  double value_mean = 0;         // ValueNorm after the update (0 / 1 without return_norm)
+  double value_scale = 1;
   uint64_t max_policy_lag = 0;
   bool replay = false;           // a replay update (ReplayUpdate), not one on fresh unrolls
 };
@@ -126,6 +128,9 @@ class Learner {
   const nn::Params<float>& params() const { return params_; }
   const LearnerOptions& options() const { return options_; }
   LearnerStats stats() const;
+  // The critic's units (LearnerOptions::return_norm; the identity when it is off or before the
+  // first update).
+  const ValueNorm& value_norm() const { return value_norm_; }
 
  private:
   Learner(const LearnerOptions& o, std::shared_ptr<const RdarModel> model);
@@ -142,6 +147,14 @@ class Learner {
   std::map<std::string, std::set<uint64_t>> accepted_seqs_;  // actor_id → recent accepted seqs
   uint64_t version_ = 0;
   LearnerStats stats_;
+  // Return normalisation: exponential moving first and second moments of the v-targets (reward
+  // units) and the sum of their weights (debiasing), and the units they give.
+  double norm_m1_ = 0, norm_m2_ = 0, norm_weight_ = 0;
+  ValueNorm value_norm_;
+  // After an update: folds the batch's v-targets (critic units at the old value_norm_) into the
+  // moments, sets value_norm_ from them and rescales the value head's last layer so that V in
+  // reward units is unchanged.
+  void UpdateValueNorm(const std::vector<UnrollTargets>& targets);
 };
 
 }  // namespace rdar::rl

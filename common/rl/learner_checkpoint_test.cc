@@ -48,6 +48,59 @@ TEST(LearnerCheckpoint, RestartResumesWeightsOptimizerAndVersion) {
   EXPECT_TRUE(b->LoadCheckpoint(dir).IsCorruption());
 }
 
+// Return normalisation's estimate is part of the checkpoint (the value head's outputs are in its
+// units): restored exactly, and a checkpoint made with it is refused by a learner without it and
+// the other way round (Mismatch, naming learner.return_norm), so units are never misread.
+TEST(LearnerCheckpoint, KeepsTheReturnNormalisationAndRefusesOtherUnits) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  const ModelOptions mo = testing::SmallModelOptions("agent_encoder");
+  LearnerOptions lo;
+  lo.batch_size = 2;
+  lo.learning_rate = 1e-3;
+  lo.return_norm = true;
+  lo.return_norm_decay = 0.3;
+  auto a = Learner::Create(lo, mo, spec).value();
+  const std::string dir = ::testing::TempDir() + "/learner_norm_" + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  uint64_t seed = 21;
+  auto make = [&](uint64_t version) {
+    testing::RandomUnrollOptions o;
+    o.T = 4;
+    o.arch_hash = a->model().arch_hash();
+    o.policy_version = version;
+    Unroll u = testing::MakeRandomUnroll(spec, o, seed++);
+    for (float& r : u.reward) r = 3.0f + 2.0f * r;
+    return u;
+  };
+  for (int i = 0; i < 3; ++i) {
+    auto u1 = make(a->version()), u2 = make(a->version());
+    a->TrainOn({&u1, &u2});
+  }
+  ASSERT_NE(a->value_norm().scale, 1.0);
+  ASSERT_TRUE(a->SaveCheckpoint(dir).ok());
+  auto b = Learner::Create(lo, mo, spec).value();
+  ASSERT_TRUE(b->LoadCheckpoint(dir).ok());
+  EXPECT_EQ(b->value_norm().mean, a->value_norm().mean);
+  EXPECT_EQ(b->value_norm().scale, a->value_norm().scale);
+  auto u1 = make(3), u2 = make(3);
+  a->TrainOn({&u1, &u2});
+  b->TrainOn({&u1, &u2});
+  EXPECT_EQ(a->ExportWeights().params, b->ExportWeights().params) << "same moments, same next update";
+  EXPECT_EQ(a->value_norm().scale, b->value_norm().scale);
+  LearnerOptions plain = lo;
+  plain.return_norm = false;
+  auto c = Learner::Create(plain, mo, spec).value();
+  const Status st = c->LoadCheckpoint(dir);
+  EXPECT_TRUE(st.IsMismatch()) << st;
+  EXPECT_NE(st.ToString().find("return_norm"), std::string::npos) << st;
+  const std::string plain_dir = dir + "_plain";
+  std::filesystem::remove_all(plain_dir);
+  ASSERT_TRUE(c->SaveCheckpoint(plain_dir).ok());
+  EXPECT_TRUE(b->LoadCheckpoint(plain_dir).IsMismatch());
+  std::filesystem::remove_all(dir);
+  std::filesystem::remove_all(plain_dir);
+}
+
 // A marker whose checksum is right but whose counters are missing or not numbers, or whose file
 // names leave the folder, is Corruption (found by the fuzz_learner_checkpoint harness: an
 // uncaught std::invalid_argument aborted the learner at start).

@@ -276,5 +276,62 @@ TEST(Replay, RunsOnlyWhenDueOnABoundedBufferOfTrainedUnrolls) {
 
 INSTANTIATE_TEST_SUITE_P(Archs, LearningWorks, ::testing::Values("agent_features", "agent_encoder", "full_scene"));
 
+// Return normalisation (an extension): after an update the critic's units are the running moments
+// of the v-targets (with decay 1: exactly the batch's mean and standard deviation in reward units),
+// and the value head's last layer is rescaled so that V in reward units stays what it was (with a
+// learning rate of 1e-12 the Adam step itself changes nothing that matters). Off, the units stay
+// the identity.
+TEST(ReturnNorm, TracksTheTargetsAndKeepsTheValuesInRewardUnits) {
+  scene::SceneSpec spec = testing::SmallSpec(12);
+  const ModelOptions mo = testing::SmallModelOptions("full_scene");
+  LearnerOptions lo;
+  lo.batch_size = 2;
+  lo.learning_rate = 1e-12;
+  lo.return_norm = true;
+  lo.return_norm_decay = 1;
+  auto l = std::move(Learner::Create(lo, mo, spec).value());
+  std::vector<Unroll> batch;
+  for (uint64_t seed : {3, 4}) {
+    testing::RandomUnrollOptions o;
+    o.T = 6;
+    o.arch_hash = l->model().arch_hash();
+    batch.push_back(testing::MakeRandomUnroll(spec, o, seed));
+    for (float& r : batch.back().reward) r = 40.0f + 25.0f * r;  // returns far from N(0, 1)
+  }
+  const std::vector<const Unroll*> ptrs{&batch[0], &batch[1]};
+  std::vector<const scene::Scene*> probe;
+  for (const auto& s : batch[0].scenes) probe.push_back(&s);
+  auto values = [&](const nn::Params<float>& p) {
+    nn::Mat<float> logits, v;
+    l->model().Forward<float>(p, PackScenes<float>(spec, probe), &logits, &v, nullptr, true);
+    return v;
+  };
+  std::vector<UnrollTargets> tg;
+  l->LossAndGradient<float>(l->params(), ptrs, nullptr, nullptr, &tg);
+  double s1 = 0, s2 = 0, n = 0;
+  for (const auto& t : tg)
+    for (double v : t.vs) s1 += v, s2 += v * v, ++n;
+  const double mean = s1 / n, sd = std::sqrt(s2 / n - mean * mean);
+  ASSERT_GT(sd, 5.0);
+  const nn::Mat<float> before = values(l->params());
+  l->TrainOn(ptrs);
+  EXPECT_NEAR(l->value_norm().mean, mean, 1e-6 * std::abs(mean));  // float forward passes
+  EXPECT_NEAR(l->value_norm().scale, sd, 1e-6 * sd);
+  const nn::Mat<float> raw = values(l->params());
+  for (int i = 0; i < before.rows(); ++i) {
+    EXPECT_NEAR(l->value_norm().mean + l->value_norm().scale * raw(i, 0), before(i, 0), 1e-4 * (1 + std::abs(before(i, 0)))) << i;
+    EXPECT_GT(std::abs(raw(i, 0) - before(i, 0)), 1.0) << "the raw output moved to the new units";
+  }
+  // Off: the identity, whatever the rewards.
+  lo.return_norm = false;
+  auto off = std::move(Learner::Create(lo, mo, spec).value());
+  off->TrainOn(ptrs);
+  EXPECT_EQ(off->value_norm().mean, 0.0);
+  EXPECT_EQ(off->value_norm().scale, 1.0);
+  LearnerOptions bad = lo;
+  bad.return_norm_decay = 0;
+  EXPECT_NE(bad.Validate().ToString().find("return_norm_decay"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace rdar::rl

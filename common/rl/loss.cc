@@ -10,8 +10,8 @@
 namespace rdar::rl {
 
 std::vector<UnrollTargets> ComputeTargets(const std::vector<const Unroll*>& batch, const std::vector<UnrollForward>& fwd,
-                                          const LossOptions& opt) {
-  assert(batch.size() == fwd.size());
+                                          const LossOptions& opt, const ValueNorm& vn) {
+  assert(batch.size() == fwd.size() && vn.scale > 0);
   const VTraceParams vp{opt.discount, opt.rho_bar, opt.c_bar, opt.pg_rho_bar};
   std::vector<UnrollTargets> out(batch.size());
   for (size_t b = 0; b < batch.size(); ++b) {
@@ -25,15 +25,20 @@ std::vector<UnrollTargets> ComputeTargets(const std::vector<const Unroll*>& batc
     vin.behaviour_logp.assign(u.behaviour_logp.begin(), u.behaviour_logp.end());
     vin.reward.assign(u.reward.begin(), u.reward.end());
     vin.done = u.done;
-    vin.values.assign(f.values.data(), f.values.data() + T + 1);
+    vin.values.resize(T + 1);
+    for (int t = 0; t <= T; ++t) vin.values[t] = vn.mean + vn.scale * f.values[t];
     if (!u.final_scenes.empty()) {
       assert(static_cast<size_t>(f.final_values.size()) == u.final_scenes.size());
       vin.truncated = u.truncated;
       vin.final_values.assign(T, 0.0);
       for (int t = 0, i = 0; t < T; ++t)
-        if (u.truncated[t]) vin.final_values[t] = f.final_values[i++];
+        if (u.truncated[t]) vin.final_values[t] = vn.mean + vn.scale * f.final_values[i++];
     }
     VTraceOutput vt = ComputeVTrace(vin, vp);
+    if (vn.mean != 0 || vn.scale != 1) {
+      for (double& v : vt.vs) v = (v - vn.mean) / vn.scale;
+      for (double& a : vt.pg_advantages) a /= vn.scale;
+    }
     out[b].target_logp = std::move(vin.target_logp);
     out[b].vs = std::move(vt.vs);
     out[b].pg_advantages = std::move(vt.pg_advantages);

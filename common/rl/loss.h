@@ -37,8 +37,8 @@ struct LossTerms {
   // Diagnostics.
   double mean_entropy = 0;   // mean H(p), nats
   double mean_rho = 0;       // mean clipped importance weight
-  double mean_advantage = 0; // mean Â_t
-  double mean_vs = 0;        // mean v-target
+  double mean_advantage = 0; // mean Â_t (critic units: ÷ ValueNorm::scale under return normalisation)
+  double mean_vs = 0;        // mean v-target (critic units)
   double mean_log_ratio = 0; // mean log π/μ of the taken k-samples
   long steps = 0;            // Σ T over the batch
   long smooth_pairs = 0;     // step pairs that entered L_smooth
@@ -57,9 +57,20 @@ struct UnrollTargets {
   std::vector<double> rho;            // T: min(ρ̄, π/μ)
 };
 
-// Runs V-trace on each unroll with the current scores and values.
+// The critic's units (return normalisation, an extension: LearnerOptions::return_norm). The model's
+// value output v is the normalised value: V = mean + scale · v in reward units. The identity
+// (mean 0, scale 1, the default) is the paper's critic, bit for bit.
+struct ValueNorm {
+  double mean = 0;   // reward units
+  double scale = 1;  // reward units per critic unit, > 0
+};
+
+// Runs V-trace on each unroll with the current scores and values. With `vn`, the values are
+// de-normalised for V-trace (which runs in reward units) and the targets returned in the critic's
+// units: vs = (v_t − mean) / scale, pg_advantages = Â_t / scale (so the policy gradient's size
+// does not depend on the reward's scale).
 std::vector<UnrollTargets> ComputeTargets(const std::vector<const Unroll*>& batch, const std::vector<UnrollForward>& fwd,
-                                          const LossOptions& opt);
+                                          const LossOptions& opt, const ValueNorm& vn = {});
 
 // The denominators of the batch means: Σ T over the batch and the number of step pairs that can
 // enter L_smooth. Computed from the unrolls alone (no model output), so a batch can be processed

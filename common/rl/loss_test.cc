@@ -108,6 +108,48 @@ TEST(RdarLoss, FullGradientMatchesFiniteDifferencesWithDefaultsAndOffPolicyClipp
   CheckGradients(LossOptions{}, 6);
 }
 
+// Return normalisation's units (ValueNorm): V-trace runs on mean + scale · v and its targets come
+// back in the critic's units, the advantages divided by the scale; the identity is the paper's
+// critic bit for bit, and a problem whose rewards and values are scaled by c has, with scale c,
+// exactly the targets and advantages of the unscaled one.
+TEST(RdarLoss, ValueNormGivesTheTargetsInTheCriticsUnits) {
+  LossOptions opt;
+  opt.rho_bar = 0.8;
+  Batch b = MakeBatch(3, 7, 41);
+  const auto ref = ComputeTargets(b.ptrs, b.fwd, opt);
+  const auto same = ComputeTargets(b.ptrs, b.fwd, opt, ValueNorm{0, 1});
+  const ValueNorm vn{2.5, 4.0};
+  // The same values in reward units, stored normalised.
+  std::vector<UnrollForward> nf = b.fwd;
+  for (auto& f : nf) {
+    f.values = (f.values.array() - vn.mean) / vn.scale;
+    f.final_values = (f.final_values.array() - vn.mean) / vn.scale;
+  }
+  const auto norm = ComputeTargets(b.ptrs, nf, opt, vn);
+  // Rewards and values × c, scale c.
+  const double c = 37.0;
+  std::vector<Unroll> scaled = b.unrolls;
+  std::vector<const Unroll*> sp;
+  for (auto& u : scaled) {
+    for (float& r : u.reward) r *= static_cast<float>(c);
+    sp.push_back(&u);
+  }
+  const auto big = ComputeTargets(sp, b.fwd, opt, ValueNorm{0, c});
+  long n = 0;
+  for (size_t u = 0; u < ref.size(); ++u)
+    for (size_t t = 0; t < ref[u].vs.size(); ++t, ++n) {
+      EXPECT_EQ(same[u].vs[t], ref[u].vs[t]);
+      EXPECT_EQ(same[u].pg_advantages[t], ref[u].pg_advantages[t]);
+      EXPECT_NEAR(norm[u].vs[t], (ref[u].vs[t] - vn.mean) / vn.scale, 1e-12) << u << " " << t;
+      EXPECT_NEAR(norm[u].pg_advantages[t], ref[u].pg_advantages[t] / vn.scale, 1e-12);
+      EXPECT_EQ(norm[u].rho[t], ref[u].rho[t]);
+      // (the scaled rewards are floats: relative rounding ~6e-8)
+      EXPECT_NEAR(big[u].vs[t], ref[u].vs[t], 1e-6 * (1 + std::abs(ref[u].vs[t])));
+      EXPECT_NEAR(big[u].pg_advantages[t], ref[u].pg_advantages[t], 1e-6 * (1 + std::abs(ref[u].pg_advantages[t])));
+    }
+  EXPECT_EQ(n, 21);
+}
+
 TEST(RdarLoss, TermsAreReportedAndCombined) {
   Batch b = MakeBatch(4, 8, 9);
   LossOptions opt;

@@ -95,6 +95,8 @@ class RdarModel {
   const scene::SceneSpec& spec() const { return spec_; }
   std::shared_ptr<const nn::ParamLayout> layout() const { return layout_; }
   uint64_t arch_hash() const { return layout_->ArchHash(); }
+  // The value head's last layer (hidden → 1, with bias): return normalisation rescales it.
+  const nn::Linear& value_output_layer() const { return value_head_.layers().back(); }
   // Multiply-adds ×2 of one scene's Forward (all slots, present or not: masked tokens are computed
   // too). scores_only counts the want_values = false path. Backward costs about twice this.
   double ForwardFlopsPerScene(bool scores_only = false) const;

@@ -53,6 +53,9 @@ Status LearnerOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("max_scenes_per_chunk", &max_scenes_per_chunk));
   RDAR_RETURN_IF_ERROR(s.Read("replay_ratio", &replay_ratio));
   RDAR_RETURN_IF_ERROR(s.Read("replay_buffer_unrolls", &replay_buffer_unrolls));
+  RDAR_RETURN_IF_ERROR(s.Read("return_norm", &return_norm));
+  RDAR_RETURN_IF_ERROR(s.Read("return_norm_decay", &return_norm_decay));
+  RDAR_RETURN_IF_ERROR(s.Read("return_norm_min_scale", &return_norm_min_scale));
   RDAR_ASSIGN_OR_RETURN(ConfigSection loss_section, s.Section("loss"));
   RDAR_RETURN_IF_ERROR(loss.LoadFrom(loss_section));
   RDAR_RETURN_IF_ERROR(loss_section.Finish());
@@ -75,6 +78,8 @@ Status LearnerOptions::Validate() const {
   if (replay_ratio > 0 && replay_buffer_unrolls < batch_size)
     return Status::InvalidArgument(fmt::format("replay_buffer_unrolls = {}: with replay_ratio > 0 it must hold a batch (batch_size = {})",
                                                replay_buffer_unrolls, batch_size));
+  RDAR_RETURN_IF_ERROR(CheckRange("return_norm_decay", return_norm_decay, 1e-9, 1));
+  RDAR_RETURN_IF_ERROR(CheckRange("return_norm_min_scale", return_norm_min_scale, 1e-12, 1e12));
   return loss.Validate();
 }
 

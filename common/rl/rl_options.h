@@ -58,6 +58,16 @@ struct LearnerOptions {
   // time, so fresh samples are never delayed. 0 = the faithful single pass.
   double replay_ratio = 0;         // replay updates per fresh update, 0..16
   int replay_buffer_unrolls = 256; // unrolls kept for replay (≥ batch_size when replay_ratio > 0)
+  // Return normalisation (an extension, PopArt, van Hasselt et al. 2016): the critic predicts
+  // values in units of a running estimate of the v-targets' mean and standard deviation
+  // (exponential moving moments over updates, debiased, decay return_norm_decay per update);
+  // V-trace runs on the de-normalised values, the critic is fitted to normalised targets, the
+  // policy gradient's advantages are divided by the scale; when the estimate moves, the value
+  // head's last layer is rescaled so that its outputs in reward units are preserved. The
+  // estimate is checkpointed. false = the paper's critic.
+  bool return_norm = false;
+  double return_norm_decay = 0.01; // weight of each update's batch moments, (0, 1]
+  double return_norm_min_scale = 1e-2;  // floor of the scale, reward units (> 0)
 
   Status LoadFrom(ConfigSection& s);
   Status Validate() const;

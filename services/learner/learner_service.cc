@@ -212,6 +212,10 @@ class LearnerService final : public service::Service {
       reporter_->Set("loss_entropy", last_.loss.entropy);
       reporter_->Set("loss_smooth", last_.loss.smooth);
       reporter_->Set("grad_norm", last_.grad_norm);
+      if (learner_->options().return_norm) {
+        reporter_->Set("value_mean", learner_->value_norm().mean);
+        reporter_->Set("value_scale", learner_->value_norm().scale);
+      }
       Status r = reporter_->MaybeReport(opt_.report_period_s);
       if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
     }
