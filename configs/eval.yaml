@@ -42,11 +42,13 @@ methods:                        # one entry per method; `name` defaults to rdar_
   - {kind: rdar, name: rdar_full_scene, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_1224b.bin}
   - {kind: rdar, name: rdar_agent_encoder, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder.bin}
   - {kind: rdar, name: rdar_agent_features, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features.bin}
-  # Extensions, not the paper's method (distillation from the path scorer; their own Table 1 rows, no curves):
+  # Extensions, not the paper's method (distillation from the path scorer; dense counterfactual shaping;
+  # their own Table 1 rows, no curves):
   - {kind: rdar, name: ext_distill_rl_full_scene, curves: false, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill_rl.bin}
   - {kind: rdar, name: ext_distill_full_scene, curves: false, model: {arch: full_scene, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_full_scene_distill.bin}
   - {kind: rdar, name: ext_distill_agent_encoder, curves: false, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder_distill.bin}
   - {kind: rdar, name: ext_distill_agent_features, curves: false, model: {arch: agent_features, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_features_distill.bin}
+  - {kind: rdar, name: ext_shaping05_agent_encoder, curves: false, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: configs/models/rdar_agent_encoder_shaping05.bin}
   - {kind: closest}
   - {kind: random, seed: 7}
   - {kind: attribution, attribution_batch: 256}
