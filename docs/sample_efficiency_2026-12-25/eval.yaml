@@ -37,6 +37,7 @@ methods:
   # (docs/sample_efficiency_2026-12-25/README.md); the first 600 seeds of configs/eval.yaml.
   - {kind: rdar, name: ae18_single_pass, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/cmp_faithful_ae/weights}
   - {kind: rdar, name: ae18_single_pass_b, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/cmp_faithful2_ae/weights}
+  - {kind: rdar, name: ae18_single_pass_c, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/cmp_faithful3_ae/weights}
   - {kind: rdar, name: ae18_ext_replay2, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/cmp_replay2_ae/weights}
   - {kind: rdar, name: ae18_ext_shaping05, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/cmp_shaping05_ae/weights}
   - {kind: rdar, name: ae18_ext_return_norm, model: {arch: agent_encoder, d_model: 32, heads: 4, mlp_hidden: 64, latent_tokens: 8, head_hidden: 32}, weights: runs/cmp_retnorm_ae/weights}
