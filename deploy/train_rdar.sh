@@ -70,15 +70,15 @@ arch, run, root, init, replay, shaping, overrides = sys.argv[1:]
 c = yaml.safe_load(open("configs/train.yaml"))
 for item in overrides.split():
     key, eq, value = item.partition("=")
-    path = key.split(".")
-    node = c
-    for part in path[:-1]:
-        node = node.get(part) if isinstance(node, dict) else None
-        if not isinstance(node, dict):
-            sys.exit("error: TRAIN_SET '%s': configs/train.yaml has no section '%s'" % (item, key.rpartition(".")[0]))
-    if not eq or len(path) < 2 or not path[-1]:
+    section, _, name = key.rpartition(".")
+    if not (eq and section and name):
         sys.exit("error: TRAIN_SET '%s': expected <section>.<key>=<value>" % item)
-    node[path[-1]] = yaml.safe_load(value)  # a key the section does not know is refused by the services' config check
+    node = c
+    for part in section.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    if not isinstance(node, dict):
+        sys.exit("error: TRAIN_SET '%s': configs/train.yaml has no section '%s'" % (item, section))
+    node[name] = yaml.safe_load(value)  # a key the section does not know is refused by the services' config check
 offset = {"full_scene": 0, "agent_encoder": 1, "agent_features": 2}[arch] + (3 if init else 0)
 if replay:
     offset += 9  # a replay run: its own domain, beside the faithful and RUN_NAME runs

@@ -1,7 +1,6 @@
 #include "common/rl/learner.h"
 
 #include <charconv>
-#include <cstdlib>
 
 #include <filesystem>
 #include <fstream>
@@ -266,8 +265,6 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
     ++version_;
     if (options_.return_norm) UpdateValueNorm(targets);
   }
-  st.value_mean = value_norm_.mean;
-  st.value_scale = value_norm_.scale;
   st.version = version_;
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   st.samples_per_s = st.seconds > 0 ? st.samples / st.seconds : 0;
@@ -276,6 +273,13 @@ UpdateStats Learner::TrainOn(const std::vector<const Unroll*>& batch) {
   stats_.update_seconds += st.seconds;
   stats_.last = st;
   return st;
+}
+
+ValueNorm Learner::UnitsFromMoments() const {
+  if (norm_weight_ <= 0) return ValueNorm{};
+  const double mean = norm_m1_ / norm_weight_;
+  const double var = norm_m2_ / norm_weight_ - mean * mean;
+  return ValueNorm{mean, std::max(options_.return_norm_min_scale, std::sqrt(std::max(var, 0.0)))};
 }
 
 void Learner::UpdateValueNorm(const std::vector<UnrollTargets>& targets) {
@@ -293,9 +297,7 @@ void Learner::UpdateValueNorm(const std::vector<UnrollTargets>& targets) {
   norm_m1_ = (1 - b) * norm_m1_ + b * (s1 / n);
   norm_m2_ = (1 - b) * norm_m2_ + b * (s2 / n);
   norm_weight_ = (1 - b) * norm_weight_ + b;
-  const double mean = norm_m1_ / norm_weight_;
-  const double var = norm_m2_ / norm_weight_ - mean * mean;
-  const ValueNorm next{mean, std::max(options_.return_norm_min_scale, std::sqrt(std::max(var, 0.0)))};
+  const ValueNorm next = UnitsFromMoments();
   // Preserve the outputs (PopArt's ART step): mean + scale·(w·h + b) is unchanged for every h.
   const nn::Linear& out = model_->value_output_layer();
   const double ratio = value_norm_.scale / next.scale;
@@ -334,10 +336,9 @@ Status Learner::SaveCheckpoint(const std::string& dir) const {
       "arch_hash {}\nparams {}\nadam {}\n",
       version_, stats_.updates, stats_.accepted, stats_.rejected, stats_.samples_trained, model_->arch_hash(),
       params_file, adam_file);
-  // Return normalisation's estimate (the value head's outputs are in its units); absent = none.
+  // Return normalisation's moments (the value head's outputs are in the units they give); absent = none.
   if (options_.return_norm)
-    body += fmt::format("norm_m1 {:.17g}\nnorm_m2 {:.17g}\nnorm_weight {:.17g}\nnorm_mean {:.17g}\nnorm_scale {:.17g}\n", norm_m1_,
-                        norm_m2_, norm_weight_, value_norm_.mean, value_norm_.scale);
+    body += fmt::format("norm_m1 {:.17g}\nnorm_m2 {:.17g}\nnorm_weight {:.17g}\n", norm_m1_, norm_m2_, norm_weight_);
   body += fmt::format("checksum {}\n", Checksum64(body.data(), body.size()));
   RDAR_RETURN_IF_ERROR(WriteFileAtomic(CheckpointMarker(dir), body, Durability::kRenameOnly));
   for (const auto& e : fs::directory_iterator(dir, ec)) {
@@ -383,19 +384,17 @@ Status Learner::LoadCheckpoint(const std::string& dir) {
     if (kv[k].empty() || kv[k].find('/') != std::string::npos || kv[k] == "." || kv[k] == "..")
       return Status::Corruption(fmt::format("learner checkpoint '{}': key '{}' = '{}' is not a file of the folder", marker, k, kv[k]));
   }
-  double norm[5] = {0, 0, 0, 0, 1};
-  const char* norm_keys[5] = {"norm_m1", "norm_m2", "norm_weight", "norm_mean", "norm_scale"};
+  // Return normalisation's moments: finite numbers, a weight ≥ 0 (the same parse as the counters).
+  double norm[3] = {0, 0, 0};
+  const char* norm_keys[3] = {"norm_m1", "norm_m2", "norm_weight"};
   const bool has_norm = kv.count("norm_weight") > 0;
-  for (int i = 0; i < 5 && has_norm; ++i) {
+  for (int i = 0; i < 3 && has_norm; ++i) {
     const std::string& v = kv[norm_keys[i]];
-    char* end = nullptr;
-    norm[i] = v.empty() ? std::nan("") : std::strtod(v.c_str(), &end);
-    if (v.empty() || end != v.c_str() + v.size() || !std::isfinite(norm[i]))
-      return Status::Corruption(fmt::format("learner checkpoint '{}': key '{}' = '{}' is not a number", marker, norm_keys[i], v));
+    const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), norm[i]);
+    if (v.empty() || ec != std::errc() || end != v.data() + v.size() || !std::isfinite(norm[i]) || (i == 2 && norm[i] < 0))
+      return Status::Corruption(fmt::format("learner checkpoint '{}': key '{}' = '{}' is not a {}", marker, norm_keys[i], v,
+                                            i == 2 ? "weight ≥ 0" : "finite number"));
   }
-  if (has_norm && (norm[2] < 0 || norm[4] <= 0))
-    return Status::Corruption(fmt::format("learner checkpoint '{}': return normalisation's weight {} must be ≥ 0 and its scale {} > 0", marker,
-                                          norm[2], norm[4]));
   if (has_norm != options_.return_norm)
     return Status::Mismatch(fmt::format(
         "learner checkpoint '{}' was trained {} return normalisation (learner.return_norm), this learner is {}: its value head's "
@@ -413,7 +412,7 @@ Status Learner::LoadCheckpoint(const std::string& dir) {
   norm_m1_ = norm[0];
   norm_m2_ = norm[1];
   norm_weight_ = norm[2];
-  value_norm_ = ValueNorm{norm[3], norm[4]};
+  value_norm_ = UnitsFromMoments();
   return Status::Ok();
 }
 

@@ -34,8 +34,6 @@ struct UpdateStats {
   double seconds = 0;            // wall time of the update
   double samples_per_s = 0;      // samples / seconds
   double mean_policy_lag = 0;    // learner version − behaviour version, over the batch
-  double value_mean = 0;         // ValueNorm after the update (0 / 1 without return_norm)
-  double value_scale = 1;
   uint64_t max_policy_lag = 0;
   bool replay = false;           // a replay update (ReplayUpdate), not one on fresh unrolls
 };
@@ -148,9 +146,11 @@ class Learner {
   uint64_t version_ = 0;
   LearnerStats stats_;
   // Return normalisation: exponential moving first and second moments of the v-targets (reward
-  // units) and the sum of their weights (debiasing), and the units they give.
+  // units) and the sum of their weights (debiasing; 0 before the first update). value_norm_ is
+  // derived from them (UnitsFromMoments), kept because every chunk of every update reads it.
   double norm_m1_ = 0, norm_m2_ = 0, norm_weight_ = 0;
   ValueNorm value_norm_;
+  ValueNorm UnitsFromMoments() const;
   // After an update: folds the batch's v-targets (critic units at the old value_norm_) into the
   // moments, sets value_norm_ from them and rescales the value head's last layer so that V in
   // reward units is unchanged.

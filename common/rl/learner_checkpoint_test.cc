@@ -22,14 +22,7 @@ TEST(LearnerCheckpoint, RestartResumesWeightsOptimizerAndVersion) {
   std::filesystem::remove_all(dir);
   EXPECT_TRUE(b->LoadCheckpoint(dir).IsNotFound());
   uint64_t seed = 5;
-  auto make = [&](uint64_t version) {
-    testing::RandomUnrollOptions o;
-    o.T = 4;
-    o.k_max = 3;
-    o.arch_hash = a->model().arch_hash();
-    o.policy_version = version;
-    return testing::MakeRandomUnroll(spec, o, seed++);
-  };
+  auto make = [&](uint64_t version) { return testing::MakeRandomUnrollFor(spec, a->model().arch_hash(), version, seed++, 4, 3); };
   for (int i = 0; i < 6; ++i) ASSERT_TRUE(a->Submit(make(a->version())).ok()) << a->Submit(make(a->version())).status;
   ASSERT_TRUE(a->Update().ok());
   ASSERT_TRUE(a->Update().ok());
@@ -64,11 +57,7 @@ TEST(LearnerCheckpoint, KeepsTheReturnNormalisationAndRefusesOtherUnits) {
   std::filesystem::remove_all(dir);
   uint64_t seed = 21;
   auto make = [&](uint64_t version) {
-    testing::RandomUnrollOptions o;
-    o.T = 4;
-    o.arch_hash = a->model().arch_hash();
-    o.policy_version = version;
-    Unroll u = testing::MakeRandomUnroll(spec, o, seed++);
+    Unroll u = testing::MakeRandomUnrollFor(spec, a->model().arch_hash(), version, seed++, 4);
     for (float& r : u.reward) r = 3.0f + 2.0f * r;
     return u;
   };

@@ -217,14 +217,7 @@ TEST(Replay, RunsOnlyWhenDueOnABoundedBufferOfTrainedUnrolls) {
   lo.batch_size = 2;
   lo.learning_rate = 1e-3;
   uint64_t seed = 7;
-  auto make = [&](const Learner& l) {
-    testing::RandomUnrollOptions o;
-    o.T = 4;
-    o.k_max = 3;
-    o.arch_hash = l.model().arch_hash();
-    o.policy_version = l.version();
-    return testing::MakeRandomUnroll(spec, o, seed++);
-  };
+  auto make = [&](const Learner& l) { return testing::MakeRandomUnrollFor(spec, l.model().arch_hash(), l.version(), seed++, 4, 3); };
   {  // Off (the faithful single pass): never due, and refused.
     auto l = std::move(Learner::Create(lo, mo, spec).value());
     for (int i = 0; i < 2; ++i) ASSERT_TRUE(l->Submit(make(*l)).ok());
@@ -292,10 +285,7 @@ TEST(ReturnNorm, TracksTheTargetsAndKeepsTheValuesInRewardUnits) {
   auto l = std::move(Learner::Create(lo, mo, spec).value());
   std::vector<Unroll> batch;
   for (uint64_t seed : {3, 4}) {
-    testing::RandomUnrollOptions o;
-    o.T = 6;
-    o.arch_hash = l->model().arch_hash();
-    batch.push_back(testing::MakeRandomUnroll(spec, o, seed));
+    batch.push_back(testing::MakeRandomUnrollFor(spec, l->model().arch_hash(), 0, seed, 6));
     for (float& r : batch.back().reward) r = 40.0f + 25.0f * r;  // returns far from N(0, 1)
   }
   const std::vector<const Unroll*> ptrs{&batch[0], &batch[1]};

@@ -35,10 +35,9 @@ std::vector<UnrollTargets> ComputeTargets(const std::vector<const Unroll*>& batc
         if (u.truncated[t]) vin.final_values[t] = vn.mean + vn.scale * f.final_values[i++];
     }
     VTraceOutput vt = ComputeVTrace(vin, vp);
-    if (vn.mean != 0 || vn.scale != 1) {
-      for (double& v : vt.vs) v = (v - vn.mean) / vn.scale;
-      for (double& a : vt.pg_advantages) a /= vn.scale;
-    }
+    // Back to the critic's units (exact for the identity: (v − 0) / 1 = v).
+    for (double& v : vt.vs) v = (v - vn.mean) / vn.scale;
+    for (double& a : vt.pg_advantages) a /= vn.scale;
     out[b].target_logp = std::move(vin.target_logp);
     out[b].vs = std::move(vt.vs);
     out[b].pg_advantages = std::move(vt.pg_advantages);

@@ -127,4 +127,16 @@ inline Unroll MakeRandomUnroll(const scene::SceneSpec& spec, const RandomUnrollO
   return u;
 }
 
+// A random unroll that a learner of `arch_hash` at `policy_version` accepts (the other options at
+// their defaults).
+inline Unroll MakeRandomUnrollFor(const scene::SceneSpec& spec, uint64_t arch_hash, uint64_t policy_version, uint64_t seed,
+                                  int T, int k_max = RandomUnrollOptions{}.k_max) {
+  RandomUnrollOptions o;
+  o.T = T;
+  o.k_max = k_max;
+  o.arch_hash = arch_hash;
+  o.policy_version = policy_version;
+  return MakeRandomUnroll(spec, o, seed);
+}
+
 }  // namespace rdar::rl::testing
