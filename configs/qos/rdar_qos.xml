@@ -137,11 +137,18 @@
       </qos>
     </data_reader>
 
-    <!-- actor ⇄ sim_worker request/answer topics (DriveCommand, Observation). -->
+    <!-- actor ⇄ sim_worker request/answer topics (DriveCommand, Observation): BEST_EFFORT. One
+         request is in flight per worker, and a request unanswered for actor.resend_after_s is
+         written again unchanged (services/actor/dds_endpoint.h); the worker answers a repeated
+         request_seq from its last answer, so nothing is done twice (services/sim_worker/worker_core.h).
+         RELIABLE works the same, but each reliable write restarts the writer's heartbeat timer and
+         wakes Fast DDS's event thread; measured here, a DriveCommand → 16 KB Observation round trip
+         took about twice as long (docs/throughput_2026-12-25). On a lossy network RELIABLE may be
+         preferable: set it on both profiles (a best-effort writer does not match a reliable reader). -->
     <data_writer profile_name="command_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos></topic>
       <qos>
-        <reliability><kind>RELIABLE</kind><max_blocking_time><sec>1</sec></max_blocking_time></reliability>
+        <reliability><kind>BEST_EFFORT</kind></reliability>
         <durability><kind>VOLATILE</kind></durability>
       </qos>
       <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
@@ -149,7 +156,7 @@
     <data_reader profile_name="command_reader">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos></topic>
       <qos>
-        <reliability><kind>RELIABLE</kind></reliability>
+        <reliability><kind>BEST_EFFORT</kind></reliability>
         <durability><kind>VOLATILE</kind></durability>
       </qos>
       <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>

@@ -16,6 +16,7 @@ Status ActorOptions::LoadFrom(ConfigSection& s) {
   RDAR_RETURN_IF_ERROR(s.Read("seed", &seed));
   RDAR_RETURN_IF_ERROR(s.Read("scenario_seeds", &scenario_seeds));
   RDAR_RETURN_IF_ERROR(s.Read("stall_timeout_s", &stall_timeout_s));
+  RDAR_RETURN_IF_ERROR(s.Read("resend_after_s", &resend_after_s));
   RDAR_RETURN_IF_ERROR(s.Read("driving_action", &driving_action));
   RDAR_RETURN_IF_ERROR(s.Read("max_workers", &max_workers));
   RDAR_RETURN_IF_ERROR(s.Read("report_period_s", &report_period_s));
@@ -28,6 +29,7 @@ Status ActorOptions::Validate() const {
   RDAR_RETURN_IF_ERROR(CheckNonEmpty("actor.scenario_set", scenario_set));
   RDAR_RETURN_IF_ERROR(CheckRange("actor.scenario_seeds", static_cast<double>(scenario_seeds), 1, 1e12));
   RDAR_RETURN_IF_ERROR(CheckRange("actor.stall_timeout_s", stall_timeout_s, 0.5, 3600));
+  RDAR_RETURN_IF_ERROR(CheckRange("actor.resend_after_s", resend_after_s, 0.005, 60));
   RDAR_RETURN_IF_ERROR(CheckRange("actor.max_workers", max_workers, 1, 256));
   RDAR_RETURN_IF_ERROR(CheckRange("actor.report_period_s", report_period_s, 0.05, 60));
   RDAR_RETURN_IF_ERROR(CheckRange("actor.divergence_shaping", divergence_shaping, 0, 1e3));

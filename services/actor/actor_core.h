@@ -30,6 +30,11 @@ struct ActorOptions {
   long long seed = 1;                  // RNG seed (mixed with the actor id): k, Gumbel noise, seeds
   long long scenario_seeds = 1000;     // scenario seeds drawn uniformly from [0, scenario_seeds)
   double stall_timeout_s = 20.0;       // an endpoint silent this long on a request is dropped, s
+  // A request unanswered this long is sent again, unchanged (same request_seq: the sim_worker
+  // answers a repeat from its last answer, nothing is done twice); each further resend waits twice
+  // as long, up to 2 s (or this, if longer). The command topics are best-effort
+  // (configs/qos/rdar_qos.xml), so a lost command or answer costs this wait, not the episode. s.
+  double resend_after_s = 0.2;
   std::string driving_action = "mode"; // π^D action: "mode" | "sample"
   int max_workers = 8;                 // sim_workers this actor claims at most (M)
   double report_period_s = 1.0;        // s between Throughput/Health reports (service)

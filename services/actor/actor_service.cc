@@ -56,7 +56,7 @@ class ActorService final : public service::Service {
   Status Run(const service::StopFlag& stop) override {
     std::vector<rl::Unroll> unrolls;
     msg::Trajectory out;
-    uint64_t steps_before = 0, episodes_before = 0;
+    uint64_t steps_before = 0, episodes_before = 0, resent_before = 0;
     TimeBudget budget;  // the service's own phases (the core's are in core_->budget())
     while (!stop.requested()) {
       {
@@ -96,6 +96,8 @@ class ActorService final : public service::Service {
       reporter_->Count("episodes", static_cast<double>(st.episodes - episodes_before));
       steps_before = st.env_steps;
       episodes_before = st.episodes;
+      reporter_->Count("resent_commands", static_cast<double>(*resent_ - resent_before));
+      resent_before = *resent_;
       reporter_->Set("version", static_cast<double>(st.version));
       reporter_->Set("workers", st.endpoints);
       reporter_->Set("mean_episode_return", st.mean_episode_return);
@@ -161,7 +163,8 @@ class ActorService final : public service::Service {
       }
       if (mine || h.state() == msg::HEALTH_STOPPING) continue;
       if (static_cast<int>(core_->EndpointIds().size()) >= opt_.max_workers) continue;
-      auto ep = DdsEnvEndpoint::Create(*participant_, id, name_, spec_, wake_);
+      auto ep = DdsEnvEndpoint::Create(*participant_, id, name_, spec_, wake_, SystemClock::Get(),
+                                       ResendPolicy{opt_.resend_after_s, 2.0, resent_});
       if (!ep.ok()) {
         log::Warn("cannot connect to sim worker '{}': {}", id, ep.status().ToString());
         continue;
@@ -178,6 +181,7 @@ class ActorService final : public service::Service {
   std::unique_ptr<ActorCore> core_;
   msg::WeightSnapshot snap_;
   uint64_t latest_seen_ = 0;
+  std::shared_ptr<uint64_t> resent_ = std::make_shared<uint64_t>(0);  // requests written again (all endpoints)
   size_t num_params_ = 0;
   std::FILE* sent_log_ = nullptr;  // of this actor's model: a snapshot of another size is refused as "size"
   std::map<std::string, long> claimed_pid_;  // worker id → pid it had when claimed

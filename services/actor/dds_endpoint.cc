@@ -1,5 +1,7 @@
 #include "services/actor/dds_endpoint.h"
 
+#include <algorithm>
+
 #include <fmt/format.h>
 
 #include "common/transport/msg_convert.h"
@@ -8,12 +10,14 @@ namespace rdar::actor {
 
 Result<std::unique_ptr<DdsEnvEndpoint>> DdsEnvEndpoint::Create(transport::Participant& p, const std::string& worker_id,
                                                                const std::string& actor_id, const scene::SceneSpec& spec,
-                                                               std::shared_ptr<WakeSignal> on_answer, const Clock& clock) {
+                                                               std::shared_ptr<WakeSignal> on_answer, const Clock& clock,
+                                                               ResendPolicy resend) {
   std::unique_ptr<DdsEnvEndpoint> e(new DdsEnvEndpoint());
   e->worker_ = worker_id;
   e->actor_ = actor_id;
   e->spec_ = spec;
   e->clock_ = &clock;
+  e->resend_ = std::move(resend);
   // Request numbers start high and fresh per endpoint: a late answer to a previous connection
   // to the same worker can never match a new request.
   e->seq_ = static_cast<uint64_t>(clock.UnixNanos());
@@ -50,7 +54,12 @@ Status DdsEnvEndpoint::Flush() {
   if (!unsent_) return Status::Ok();
   if (cmd_->matched() == 0 || obs_->matched() == 0) return Status::Ok();  // not connected yet: keep it
   Status st = cmd_->Write(*unsent_, 0.5);
-  if (st.ok()) unsent_.reset();
+  if (st.ok()) {
+    last_ = std::move(*unsent_);
+    unsent_.reset();
+    written_at_ = clock_->NowSeconds();
+    resend_wait_ = resend_.first_s;
+  }
   return st;
 }
 
@@ -119,6 +128,20 @@ bool DdsEnvEndpoint::Poll(EnvObservation* out, Status* error) {
     out->events.comfort = in_.events().comfort();
     out->events.progress_m = in_.events().progress_m();
     return true;
+  }
+  // Unanswered for resend_wait_: the command or its answer may be lost (best-effort topics).
+  const double now = clock_->NowSeconds();
+  if (now - written_at_ >= resend_wait_) {
+    Status st = cmd_->Write(last_, 0.5);
+    if (!st.ok()) {
+      pending_ = false;
+      *error = st;
+      return true;
+    }
+    ++resent_;
+    if (resend_.count) ++*resend_.count;
+    written_at_ = now;
+    resend_wait_ = std::min(2 * resend_wait_, std::max(resend_.max_s, resend_.first_s));
   }
   return false;
 }

@@ -2,7 +2,10 @@
 // (DriveCommand) and sim/<id>/obs (Observation). A command is held until both directions have
 // matched (a reliable VOLATILE reader that has not matched yet would never see it), answers are
 // matched to requests by request_seq, and answers meant for other actors or older requests are
-// ignored. Driven by one thread (the actor's loop); the destructor releases the worker.
+// ignored. The command topics are best-effort: a request unanswered for ResendPolicy::first_s is written
+// again unchanged, then after twice that, and so on up to ResendPolicy::max_s (the worker answers a
+// repeated request_seq from its last answer). Driven by one thread (the actor's loop); the
+// destructor releases the worker.
 #pragma once
 
 #include <memory>
@@ -17,12 +20,20 @@
 
 namespace rdar::actor {
 
+// When DdsEnvEndpoint writes an unanswered request again (ActorOptions::resend_after_s).
+struct ResendPolicy {
+  double first_s = 0.2;  // after the first write, s
+  double max_s = 2.0;    // the doubling wait stops growing here, s
+  // Incremented on every resend when set (shared by an actor's endpoints; one thread).
+  std::shared_ptr<uint64_t> count;
+};
+
 class DdsEnvEndpoint final : public EnvEndpoint {
  public:
   static Result<std::unique_ptr<DdsEnvEndpoint>> Create(transport::Participant& p, const std::string& worker_id,
                                                         const std::string& actor_id, const scene::SceneSpec& spec,
                                                         std::shared_ptr<WakeSignal> on_answer = nullptr,
-                                                        const Clock& clock = SystemClock::Get());
+                                                        const Clock& clock = SystemClock::Get(), ResendPolicy resend = {});
   ~DdsEnvEndpoint() override;
 
   const std::string& id() const override { return worker_; }
@@ -31,6 +42,7 @@ class DdsEnvEndpoint final : public EnvEndpoint {
   bool Poll(EnvObservation* out, Status* error) override;
   double PendingSeconds() const override;
   size_t bytes_in() const { return bytes_in_; }
+  uint64_t resent() const { return resent_; }
 
  private:
   DdsEnvEndpoint() = default;
@@ -43,6 +55,10 @@ class DdsEnvEndpoint final : public EnvEndpoint {
   std::unique_ptr<transport::Writer<msg::DriveCommandPubSubType>> cmd_;
   std::unique_ptr<transport::Reader<msg::ObservationPubSubType>> obs_;
   std::optional<msg::DriveCommand> unsent_;
+  msg::DriveCommand last_;      // the pending request as written (resent unchanged)
+  ResendPolicy resend_;
+  double written_at_ = 0, resend_wait_ = 0;
+  uint64_t resent_ = 0;
   uint64_t seq_ = 0, episode_ = 0;
   bool pending_ = false;
   double sent_at_ = 0;

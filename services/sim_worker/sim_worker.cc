@@ -157,6 +157,7 @@ class SimWorkerService final : public service::Service {
       reporter_->Count("episodes", static_cast<double>(c.episodes - last.episodes));
       reporter_->Count("resets", static_cast<double>(c.resets - last.resets));
       reporter_->Count("refused", static_cast<double>(c.refused - last.refused));
+      reporter_->Count("repeated", static_cast<double>(c.repeated - last.repeated));
       last = c;
       for (const TimeBudget* b : Budgets(budget)) reporter_->SetBudget(*b);
       reporter_->Set("agents_in_view", c.agents_in_view);

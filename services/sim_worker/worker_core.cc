@@ -126,9 +126,56 @@ void WorkerCore::Fill(const sim::StepResult& r, msg::Observation* out) {
   }
 }
 
+namespace {
+// Every field of *o back to its default; the sequences keep their capacity (no allocation per step).
+void ClearAnswer(msg::Observation* o) {
+  o->worker_id().clear();
+  o->actor_id().clear();
+  o->request_seq(0);
+  o->episode_id(0);
+  o->step(0);
+  o->spec_hash(0);
+  msg::SceneTensors& s = o->scene();
+  s.ego().clear();
+  s.agents().clear();
+  s.agent_mask().clear();
+  s.agent_ids().clear();
+  s.road().clear();
+  s.road_mask().clear();
+  s.route().clear();
+  s.route_mask().clear();
+  o->reward(0);
+  o->done(false);
+  o->truncated(false);
+  o->done_reason().clear();
+  o->events(msg::DrivingEvents());
+  o->refusal(msg::REFUSAL_NONE);
+  o->error().clear();
+}
+}  // namespace
+
 void WorkerCore::Handle(const msg::DriveCommand& cmd, double now_s, msg::Observation* out) {
   ++counters_.commands;
-  *out = msg::Observation();
+  if (!last_actor_.empty() && cmd.actor_id() == last_actor_ && cmd.request_seq() == last_seq_ && cmd.worker_id() == id_) {
+    // A resend: its first copy was carried out, its answer lost on the way.
+    ++counters_.repeated;
+    if (cmd.actor_id() == owner_) owner_last_s_ = now_s;
+    *out = last_answer_;
+    return;
+  }
+  const std::string owner_before = owner_;
+  Carry(cmd, now_s, out);
+  // Only the owner's answers are kept (and a release's, by the actor that held the worker): an
+  // answer to another actor must not replace the one its owner may ask for again.
+  if (!cmd.actor_id().empty() && (cmd.actor_id() == owner_ || cmd.actor_id() == owner_before)) {
+    last_actor_ = cmd.actor_id();
+    last_seq_ = cmd.request_seq();
+    last_answer_ = *out;
+  }
+}
+
+void WorkerCore::Carry(const msg::DriveCommand& cmd, double now_s, msg::Observation* out) {
+  ClearAnswer(out);
   out->worker_id(id_);
   out->actor_id(cmd.actor_id());
   out->request_seq(cmd.request_seq());

@@ -1,7 +1,9 @@
 // The sim_worker protocol without DDS: ownership (claimed by the first RESET, refused to other
 // actors, freed by RELEASE or an owner silent for owner_timeout_s), scenario-set resolution, and
 // exactly one Observation per DriveCommand (echoing worker_id, actor_id, request_seq, episode_id).
-// The service (sim_worker.cc) only moves messages between the topics and this class.
+// A command that repeats the request_seq of the owner's last answered one (the actor sends it again
+// when the answer was lost: the command topics are best-effort) is answered with that same answer,
+// nothing done twice. The service (sim_worker.cc) only moves messages between the topics and this class.
 // Not thread-safe: one thread drives a WorkerCore (and its Simulator).
 #pragma once
 
@@ -84,6 +86,7 @@ class WorkerCore {
  public:
   struct Counters {
     uint64_t commands = 0, env_steps = 0, episodes = 0, resets = 0, refused = 0, sim_errors = 0, expired = 0;
+    uint64_t repeated = 0;    // commands answered again from the last answer (a resent request)
     int agents_in_view = 0;   // of the last answered scene
     double step_ms = 0;       // wall time of the last Step/Reset call into the simulator
     double reset_ms = 0;
@@ -93,7 +96,9 @@ class WorkerCore {
   // WorkerOptions::continue_episodes (≥ 0) for the following resets.
   void set_continue_episodes(int n) { continue_episodes_ = n; }
 
-  // Answers one command into *out (always fully overwritten). `now_s` is a monotonic time.
+  // Answers one command into *out (always fully overwritten; its sequences keep their capacity).
+  // `now_s` is a monotonic time. The owner's command with the request_seq of its last answered one
+  // gets that answer again (Counters::repeated); every other command is carried out.
   void Handle(const msg::DriveCommand& cmd, double now_s, msg::Observation* out);
   // Frees the worker (dropping its episode) if the owner sent nothing for owner_timeout_s.
   // Returns true if it did.
@@ -111,6 +116,7 @@ class WorkerCore {
  private:
   // Answers with refusal code `why` and the status in words (counted as refused).
   void Refuse(const Status& s, msg::Refusal why, msg::Observation* out);
+  void Carry(const msg::DriveCommand& cmd, double now_s, msg::Observation* out);
   void Fill(const sim::StepResult& r, msg::Observation* out);
   void Release();
 
@@ -128,6 +134,11 @@ class WorkerCore {
   // since ("" once another kind of episode or a failed start came between).
   std::string continue_town_;
   int continued_ = 0;
+  // The last answer to the owner (or to the actor whose RELEASE it was), kept to answer a resend
+  // of that request; last_actor_ "" when none.
+  std::string last_actor_;
+  uint64_t last_seq_ = 0;
+  msg::Observation last_answer_;
   Counters counters_;
   TimeBudget budget_;
 };

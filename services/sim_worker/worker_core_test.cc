@@ -123,6 +123,52 @@ TEST(WorkerCore, ResetStepsEchoIdsAndEndsEpisode) {
   EXPECT_EQ(core->counters().episodes, 1u);
 }
 
+TEST(WorkerCore, AResentCommandGetsTheSameAnswerAndNothingIsDoneTwice) {
+  // The command topics are best-effort: an actor whose answer was lost sends the same command again.
+  auto core = MakeCore();
+  msg::Observation first, again;
+  core->Handle(Cmd("a", msg::CMD_RESET, 1), 0, &first);
+  ASSERT_EQ(first.error(), "");
+  core->Handle(Cmd("a", msg::CMD_RESET, 1), 0.1, &again);  // the reset is not started twice
+  EXPECT_EQ(again, first);
+  EXPECT_EQ(core->counters().resets, 1u);
+  auto step = Cmd("a", msg::CMD_STEP, 2);
+  step.accel(0.5f);
+  core->Handle(step, 1, &first);
+  ASSERT_EQ(first.error(), "");
+  ASSERT_EQ(first.step(), 1u);
+  // Another actor's command comes between: refused, and it does not displace the owner's answer.
+  core->Handle(Cmd("b", msg::CMD_RESET, 2), 1.1, &again);
+  EXPECT_EQ(again.refusal(), msg::REFUSAL_OWNED);
+  core->Handle(step, 1.2, &again);
+  EXPECT_EQ(again, first);
+  EXPECT_EQ(core->counters().env_steps, 1u);
+  EXPECT_EQ(core->counters().repeated, 2u);
+  // The next request is carried out; so is a resent refusal's command once the owner changed it.
+  auto next = Cmd("a", msg::CMD_STEP, 3);
+  next.accel(0.5f);
+  core->Handle(next, 2, &again);
+  ASSERT_EQ(again.error(), "");
+  EXPECT_EQ(again.step(), 2u);
+  EXPECT_EQ(again.request_seq(), 3u);
+  EXPECT_EQ(core->counters().env_steps, 2u);
+  // A refusal to the owner is its answer too: resent, it is refused again without a second look.
+  core->Handle(Cmd("a", msg::CMD_STEP, 4, /*episode=*/99), 3, &first);
+  EXPECT_EQ(first.refusal(), msg::REFUSAL_BAD_COMMAND);
+  core->Handle(Cmd("a", msg::CMD_STEP, 4, 99), 3.1, &again);
+  EXPECT_EQ(again, first);
+  EXPECT_EQ(core->counters().refused, 2u);  // b's and the first of the two
+  // A resend keeps the owner alive: the owner timeout counts from it.
+  EXPECT_FALSE(core->ExpireOwner(3.1 + 9.95));  // 10.05 s after the last new command
+  // A release is answered again too, and the worker stays free.
+  core->Handle(Cmd("a", msg::CMD_RELEASE, 5), 4, &first);
+  EXPECT_EQ(core->owner(), "");
+  core->Handle(Cmd("a", msg::CMD_RELEASE, 5), 4.1, &again);
+  EXPECT_EQ(again, first);
+  EXPECT_EQ(core->owner(), "");
+  EXPECT_EQ(core->counters().repeated, 4u);
+}
+
 TEST(WorkerCore, OwnershipRefusalReleaseAndTimeout) {
   auto core = MakeCore(-1, 2.0);
   msg::Observation o;

@@ -137,13 +137,19 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   c.actor_id("bench");
   c.episode_id(1);
   msg::Observation o;
+  // One request → answer; written again after each 0.5 s without its answer (best-effort topics,
+  // as the actor's endpoint does; the worker answers a repeat from its last answer).
   auto call = [&](double timeout_s) {
     if (!cmd->Write(c).ok()) return false;
     const auto end = Clock::now() + std::chrono::duration<double>(timeout_s);
-    while (Clock::now() < end)
-      if (obs->Wait(0.5))
+    while (Clock::now() < end) {
+      if (obs->Wait(0.5)) {
         while (obs->Take(&o))
           if (o.request_seq() == c.request_seq()) return o.error().empty();
+      } else if (!cmd->Write(c).ok()) {
+        return false;
+      }
+    }
     return false;
   };
   c.kind(msg::CMD_RESET);

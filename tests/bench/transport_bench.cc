@@ -171,9 +171,13 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
       const auto a = Clk::now();
       RDAR_RETURN_IF_ERROR(cw->Write(c, 5));
       bool got = false;
-      while (!got && std::chrono::duration<double>(Clk::now() - a).count() < 5)
-        if (orr->Wait(0.5))
+      while (!got && std::chrono::duration<double>(Clk::now() - a).count() < 5) {
+        if (orr->Wait(0.5)) {
           while (orr->Take(&o)) got = got || o.request_seq() == c.request_seq();
+        } else {
+          RDAR_RETURN_IF_ERROR(cw->Write(c, 5));  // best-effort: written again, as the actor does
+        }
+      }
       if (!got) return Status::Timeout(fmt::format("round trip {} unanswered: {}", i, echo.ReadLog()));
       if (i >= 50) rtt.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count());  // the first 50 warm up
     }

@@ -62,14 +62,20 @@ class Driver {
     c.scenario_seed(5);
     return c;
   }
-  // Sends and waits for the answer with the same (actor, request_seq); false on time-out.
+  // Sends and waits for the answer with the same (actor, request_seq), writing the command again
+  // every 0.5 s while unanswered (best-effort topics, as an actor does); false on time-out.
   bool Call(const msg::DriveCommand& c, msg::Observation* out, double timeout_s = 20) {
     if (!cmd_->Write(c).ok()) return false;
     const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    auto resend_at = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
     while (std::chrono::steady_clock::now() < end) {
       if (obs_->Wait(0.1)) {
         while (obs_->Take(out))
           if (out->actor_id() == c.actor_id() && out->request_seq() == c.request_seq()) return true;
+      }
+      if (std::chrono::steady_clock::now() >= resend_at) {
+        if (!cmd_->Write(c).ok()) return false;
+        resend_at = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
       }
     }
     return false;
@@ -136,6 +142,17 @@ TEST(SimWorkerProcess, FakeBackendProtocol) {
       EXPECT_GT(o.reward(), 0.f);
       EXPECT_FALSE(o.done());
     }
+    // A request written again (its answer lost, as far as the sender knows) gets the same answer:
+    // the worker does not step a second time.
+    {
+      auto s = d.Make("actorA", msg::CMD_STEP, 41);
+      s.accel(1.0f);
+      ASSERT_TRUE(d.Call(s, &o));
+      ASSERT_EQ(o.step(), 6u);
+      msg::Observation again;
+      ASSERT_TRUE(d.Call(s, &again));
+      EXPECT_EQ(again, o);
+    }
     // A second actor is refused while A owns the worker.
     auto intruder = d.Make("actorB", msg::CMD_RESET, 7);
     ASSERT_TRUE(d.Call(intruder, &o));
@@ -150,7 +167,7 @@ TEST(SimWorkerProcess, FakeBackendProtocol) {
     auto ok = d.Make("actorA", msg::CMD_STEP, 41);
     ASSERT_TRUE(d.Call(ok, &o));
     EXPECT_EQ(o.error(), "");
-    EXPECT_EQ(o.step(), 6u);
+    EXPECT_EQ(o.step(), 7u);
     // A missing user scenario is refused (NotFound); a train reset then works again.
     auto missing = d.Make("actorA", msg::CMD_RESET, 42);
     missing.scenario_set(e.dir + "/no_such.sumocfg");
