@@ -121,6 +121,7 @@ class SimWorkerService final : public service::Service {
     msg::Observation out;  // reused: scene sequences keep their capacity
     WorkerCore::Counters last = core_->counters();
     std::string reported_owner = "-";
+    double last_report_s = -1e300;
     TimeBudget budget;  // the service's own phases: waiting for, taking and writing messages
     while (!stop.requested()) {
       auto idle = budget.Time("idle");
@@ -151,7 +152,13 @@ class SimWorkerService final : public service::Service {
           if (!w.ok()) log::Warn("answer to '{}' seq {} not written: {}", cmd.actor_id(), cmd.request_seq(), w.ToString());
         }
       }
-      core_->ExpireOwner(clock.NowSeconds());
+      const double now = clock.NowSeconds();
+      core_->ExpireOwner(now);
+      // The stats are gathered only when they are published (every report_period_s, and at once
+      // on an ownership change), not after every command: that is ~6 µs per env step.
+      const bool owner_changed = core_->owner() != reported_owner;
+      if (!owner_changed && now - last_report_s < opt_.report_period_s) continue;
+      last_report_s = now;
       const auto& c = core_->counters();
       reporter_->Count("env_steps", static_cast<double>(c.env_steps - last.env_steps));
       reporter_->Count("episodes", static_cast<double>(c.episodes - last.episodes));
@@ -166,13 +173,8 @@ class SimWorkerService final : public service::Service {
       reporter_->Set("sim_errors", static_cast<double>(c.sim_errors));
       reporter_->Set("owned", core_->owner().empty() ? 0.0 : 1.0);
       reporter_->SetOwner(core_->owner());
-      Status r;
-      if (core_->owner() != reported_owner) {  // ownership changes are published at once
-        reported_owner = core_->owner();
-        r = reporter_->Report(msg::HEALTH_OK, reported_owner.empty() ? "free" : "owned");
-      } else {
-        r = reporter_->MaybeReport(opt_.report_period_s, msg::HEALTH_OK, reported_owner.empty() ? "free" : "owned");
-      }
+      reported_owner = core_->owner();
+      const Status r = reporter_->Report(msg::HEALTH_OK, reported_owner.empty() ? "free" : "owned");
       if (!r.ok()) log::Debug("stats not published: {}", r.ToString());
     }
     (void)reporter_->Report(msg::HEALTH_STOPPING, "stopping");
