@@ -314,7 +314,11 @@ Status SumoSimulator::BuildMap() {
   edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
   signal_of_.clear(); types_.clear(); agent_types_.clear(); lane_preds_.clear();
   far_speed_bound_mps_ = 0;  // from the types read from now on (TypeOf)
+  person_length_max_ = 0;
   far_valid_ = false;
+  persons_typed_ = false;
+  near_lanes_.clear();
+  near_grid_.clear();
   // Signals first: (from, to) lane pairs controlled by a light.
   tls_ids_ = libsumo::TrafficLight::getIDList();
   std::sort(tls_ids_.begin(), tls_ids_.end());
@@ -355,6 +359,37 @@ Status SumoSimulator::BuildMap() {
       internal_foes_[id] = std::move(foes);
     }
   }
+  // PersonsNear's index. A person is on its edge's lanes: walking within the lane's width (the
+  // striping model), on a walking area anywhere inside its polygon, riding with its vehicle. The
+  // box of a walking area's shape is grown by half its diagonal, which covers the area around it.
+  for (const std::string& id : lanes) {
+    const std::vector<Vec2>& shape = lane_shape_[id];
+    if (shape.empty()) continue;
+    NearLane nl;
+    nl.edge = EdgeOfLane(id);
+    nl.x0 = nl.x1 = shape[0].x;
+    nl.y0 = nl.y1 = shape[0].y;
+    for (const Vec2& q : shape) {
+      nl.x0 = std::min(nl.x0, q.x);
+      nl.x1 = std::max(nl.x1, q.x);
+      nl.y0 = std::min(nl.y0, q.y);
+      nl.y1 = std::max(nl.y1, q.y);
+    }
+    double grow = 0.5 * lane_width_[id] + 2.5;
+    if (id[0] == ':' && id.find("_w") != std::string::npos)
+      grow = std::max(grow, 0.5 * std::hypot(nl.x1 - nl.x0, nl.y1 - nl.y0) + 2.5);
+    nl.x0 -= grow;
+    nl.y0 -= grow;
+    nl.x1 += grow;
+    nl.y1 += grow;
+    const int k = static_cast<int>(near_lanes_.size());
+    for (int64_t ix = static_cast<int64_t>(std::floor(nl.x0 / kNearCellM)); ix <= static_cast<int64_t>(std::floor(nl.x1 / kNearCellM)); ++ix)
+      for (int64_t iy = static_cast<int64_t>(std::floor(nl.y0 / kNearCellM)); iy <= static_cast<int64_t>(std::floor(nl.y1 / kNearCellM)); ++iy)
+        near_grid_[(ix << 32) ^ (iy & 0xffffffff)].push_back(k);
+    near_lanes_.push_back(std::move(nl));
+  }
+  near_stamp_.assign(near_lanes_.size(), 0);
+  near_query_ = 0;
   for (auto& [lane, from] : lane_preds_) {
     std::sort(from.begin(), from.end());
     from.erase(std::unique(from.begin(), from.end()), from.end());
@@ -665,6 +700,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   agent_types_.clear();
   junction_approach_.clear();  // the new episode's route has other junctions
   far_valid_ = false;
+  persons_typed_ = false;
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   const bool go_on = req.continue_traffic && can_continue_ && req.scenario == running_scenario_ && req.mode == running_mode_ &&
                      req.ego_route.empty() && req.ego_depart_pos_m < 0;
@@ -748,6 +784,7 @@ const SumoSimulator::TypeInfo& SumoSimulator::TypeOf(const std::string& type_id,
   t.type = person ? scene::kTypePedestrian : ClassToType(libsumo::VehicleType::getVehicleClass(type_id));
   // A concrete type (a road user's own): reading it draws no random number.
   far_speed_bound_mps_ = std::max(far_speed_bound_mps_, libsumo::VehicleType::getMaxSpeed(type_id) * (person ? kMaxPersonSpeedFactor : 1.0));
+  if (person) person_length_max_ = std::max(person_length_max_, t.length);
   return types_.emplace(type_id, t).first->second;
 }
 
@@ -759,6 +796,30 @@ void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
     for (size_t j = 0; j < m.size() && j < st.size(); ++j)
       if (m[j] >= 0) (*s)[m[j]] = CharToControl(st[j]);
   }
+}
+
+void SumoSimulator::PersonsNear(const Vec2& p, double r, std::vector<std::string>* out) {
+  out->clear();
+  ++near_query_;
+  std::vector<const std::string*> edges;
+  for (int64_t ix = static_cast<int64_t>(std::floor((p.x - r) / kNearCellM)); ix <= static_cast<int64_t>(std::floor((p.x + r) / kNearCellM)); ++ix)
+    for (int64_t iy = static_cast<int64_t>(std::floor((p.y - r) / kNearCellM)); iy <= static_cast<int64_t>(std::floor((p.y + r) / kNearCellM)); ++iy) {
+      const auto cell = near_grid_.find((ix << 32) ^ (iy & 0xffffffff));
+      if (cell == near_grid_.end()) continue;
+      for (int k : cell->second) {
+        if (near_stamp_[static_cast<size_t>(k)] == near_query_) continue;
+        near_stamp_[static_cast<size_t>(k)] = near_query_;
+        const NearLane& nl = near_lanes_[static_cast<size_t>(k)];
+        const double dx = std::max({nl.x0 - p.x, 0.0, p.x - nl.x1}), dy = std::max({nl.y0 - p.y, 0.0, p.y - nl.y1});
+        if (dx * dx + dy * dy <= r * r) edges.push_back(&nl.edge);
+      }
+    }
+  std::sort(edges.begin(), edges.end(), [](const std::string* a, const std::string* b) { return *a < *b; });
+  edges.erase(std::unique(edges.begin(), edges.end(), [](const std::string* a, const std::string* b) { return *a == *b; }), edges.end());
+  for (const std::string* e : edges)
+    for (const std::string& id : libsumo::Edge::getLastStepPersonIDs(*e)) out->push_back(id);
+  std::sort(out->begin(), out->end());
+  out->erase(std::unique(out->begin(), out->end()), out->end());
 }
 
 void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids, bool use_schedule) {
@@ -933,8 +994,30 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     }
     w->agents.push_back(std::move(a));
   }
-  for (const std::string& id : libsumo::Person::getIDList()) {
-    if (schedule && far_persons_.Skip(id)) {
+  // In an episode, persons are listed from the edges around the ego (PersonsNear): those beyond
+  // the detail reach do not count (see below), and a person's centre within it puts its front
+  // within detail reach + half the longest person type of the ego's centre. Every person present
+  // is typed once per episode, and every departing one as it departs, so that bound holds. Else
+  // (no episode: every person may count) every person is listed, with far_persons_.
+  const bool persons_near = schedule && by_junction;
+  std::vector<std::string> person_ids;
+  if (persons_near) {
+    if (!persons_typed_) {
+      for (const std::string& id : libsumo::Person::getIDList()) (void)type_of("p:" + id, id, true);
+      persons_typed_ = true;
+    } else {
+      for (const std::string& id : libsumo::Simulation::getDepartedPersonIDList()) (void)type_of("p:" + id, id, true);
+    }
+    PersonsNear(ego_at, detail_m + 0.5 * person_length_max_ + 1.0, &person_ids);
+    far_persons_valid_ = false;
+    if (check_far_reads_) far_reads_skipped_ += std::max<long>(0, libsumo::Person::getIDCount() - static_cast<long>(person_ids.size()));
+  } else {
+    person_ids = libsumo::Person::getIDList();
+    if (schedule && !far_persons_valid_) far_persons_.Clear();
+    far_persons_valid_ = schedule;
+  }
+  for (const std::string& id : person_ids) {
+    if (schedule && !persons_near && far_persons_.Skip(id)) {
       ++far_reads_skipped_;
       continue;
     }
@@ -946,7 +1029,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     const double dist = rel.norm();
     // A person has no lane: beyond the detail reach, no right-of-way conflict either.
     if (far(rel) || beyond_detail(dist, t.length)) {
-      if (schedule) far_persons_.Note(id, dist - std::min(radius_m, detail_m + 0.5 * t.length));
+      if (schedule && !persons_near) far_persons_.Note(id, dist - std::min(radius_m, detail_m + 0.5 * t.length));
       continue;
     }
     a.type = t.type;

@@ -223,6 +223,24 @@ class SumoSimulator final : public Simulator {
   std::vector<int> yield_junctions_;
   std::vector<std::string> approach_lanes_;
   std::unordered_set<std::string> approach_vehicles_;
+  // Persons near the ego, from the edges around it (ReadWorld in an episode): every lane's box,
+  // grown by how far a person on it may be from its centreline, in a grid of kNearCellM cells.
+  struct NearLane {
+    std::string edge;
+    double x0, y0, x1, y1;  // the grown box
+  };
+  static constexpr double kNearCellM = 50.0;
+  std::vector<NearLane> near_lanes_;
+  std::unordered_map<int64_t, std::vector<int>> near_grid_;
+  std::vector<int> near_stamp_;  // near_lanes_ index → the query that saw it last
+  int near_query_ = 0;
+  // The ids of the persons on the edges of the lanes whose grown box is within r of p, sorted as
+  // Person::getIDList sorts them (by id).
+  void PersonsNear(const Vec2& p, double r, std::vector<std::string>* out);
+  // Whether this episode's persons were all typed (the longest person type bounds the query of
+  // PersonsNear), and whether far_persons_ holds the previous read's persons.
+  bool persons_typed_ = false, far_persons_valid_ = false;
+  double person_length_max_ = 0;  // the longest type of any person typed (TypeOf), m
   bool check_far_reads_ = false;
   long far_read_mismatches_ = 0, far_reads_skipped_ = 0, far_conflict_reads_ = 0;
   std::unique_ptr<DirectoryStateStore> store_;
