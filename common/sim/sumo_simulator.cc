@@ -314,9 +314,9 @@ Status SumoSimulator::BuildMap() {
   edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
   signal_of_.clear(); types_.clear(); agent_types_.clear(); lane_preds_.clear();
   far_speed_bound_mps_ = 0;  // from the types read from now on (TypeOf)
-  person_length_max_ = 0;
+  person_length_max_ = vehicle_length_max_ = 0;
   far_valid_ = false;
-  persons_typed_ = false;
+  near_valid_ = false;
   near_lanes_.clear();
   near_grid_.clear();
   // Signals first: (from, to) lane pairs controlled by a light.
@@ -700,7 +700,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   agent_types_.clear();
   junction_approach_.clear();  // the new episode's route has other junctions
   far_valid_ = false;
-  persons_typed_ = false;
+  near_valid_ = false;
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   const bool go_on = req.continue_traffic && can_continue_ && req.scenario == running_scenario_ && req.mode == running_mode_ &&
                      req.ego_route.empty() && req.ego_depart_pos_m < 0;
@@ -784,7 +784,7 @@ const SumoSimulator::TypeInfo& SumoSimulator::TypeOf(const std::string& type_id,
   t.type = person ? scene::kTypePedestrian : ClassToType(libsumo::VehicleType::getVehicleClass(type_id));
   // A concrete type (a road user's own): reading it draws no random number.
   far_speed_bound_mps_ = std::max(far_speed_bound_mps_, libsumo::VehicleType::getMaxSpeed(type_id) * (person ? kMaxPersonSpeedFactor : 1.0));
-  if (person) person_length_max_ = std::max(person_length_max_, t.length);
+  (person ? person_length_max_ : vehicle_length_max_) = std::max(person ? person_length_max_ : vehicle_length_max_, t.length);
   return types_.emplace(type_id, t).first->second;
 }
 
@@ -798,10 +798,9 @@ void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
   }
 }
 
-void SumoSimulator::PersonsNear(const Vec2& p, double r, std::vector<std::string>* out) {
-  out->clear();
+void SumoSimulator::EdgesNear(const Vec2& p, double r, std::vector<const std::string*>* edges) {
+  edges->clear();
   ++near_query_;
-  std::vector<const std::string*> edges;
   for (int64_t ix = static_cast<int64_t>(std::floor((p.x - r) / kNearCellM)); ix <= static_cast<int64_t>(std::floor((p.x + r) / kNearCellM)); ++ix)
     for (int64_t iy = static_cast<int64_t>(std::floor((p.y - r) / kNearCellM)); iy <= static_cast<int64_t>(std::floor((p.y + r) / kNearCellM)); ++iy) {
       const auto cell = near_grid_.find((ix << 32) ^ (iy & 0xffffffff));
@@ -811,15 +810,29 @@ void SumoSimulator::PersonsNear(const Vec2& p, double r, std::vector<std::string
         near_stamp_[static_cast<size_t>(k)] = near_query_;
         const NearLane& nl = near_lanes_[static_cast<size_t>(k)];
         const double dx = std::max({nl.x0 - p.x, 0.0, p.x - nl.x1}), dy = std::max({nl.y0 - p.y, 0.0, p.y - nl.y1});
-        if (dx * dx + dy * dy <= r * r) edges.push_back(&nl.edge);
+        if (dx * dx + dy * dy <= r * r) edges->push_back(&nl.edge);
       }
     }
-  std::sort(edges.begin(), edges.end(), [](const std::string* a, const std::string* b) { return *a < *b; });
-  edges.erase(std::unique(edges.begin(), edges.end(), [](const std::string* a, const std::string* b) { return *a == *b; }), edges.end());
-  for (const std::string* e : edges)
-    for (const std::string& id : libsumo::Edge::getLastStepPersonIDs(*e)) out->push_back(id);
-  std::sort(out->begin(), out->end());
-  out->erase(std::unique(out->begin(), out->end()), out->end());
+  std::sort(edges->begin(), edges->end(), [](const std::string* a, const std::string* b) { return *a < *b; });
+  edges->erase(std::unique(edges->begin(), edges->end(), [](const std::string* a, const std::string* b) { return *a == *b; }),
+               edges->end());
+}
+
+void SumoSimulator::ListNear(const Vec2& p, double r, std::vector<std::string>* vehicles, std::vector<std::string>* persons) {
+  EdgesNear(p, r, &near_edges_);
+  vehicles->clear();
+  persons->clear();
+  for (const std::string* e : near_edges_) {
+    for (const std::string& id : libsumo::Edge::getLastStepVehicleIDs(*e))
+      if (id != kEgo) vehicles->push_back(id);
+    for (const std::string& id : libsumo::Edge::getLastStepPersonIDs(*e)) persons->push_back(id);
+  }
+  for (const std::string& id : approach_vehicles_) vehicles->push_back(id);
+  for (const std::string& id : parked_) vehicles->push_back(id);
+  for (auto* v : {vehicles, persons}) {
+    std::sort(v->begin(), v->end());
+    v->erase(std::unique(v->begin(), v->end()), v->end());
+  }
 }
 
 void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids, bool use_schedule) {
@@ -839,11 +852,15 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     agent_types_.emplace(key, &t);
     return t;
   };
+  // Every vehicle (the caller's list, or SUMO's), listed when needed.
   std::vector<std::string> listed;
-  if (!vehicle_ids) {
-    listed = libsumo::Vehicle::getIDList();
-    vehicle_ids = &listed;
-  }
+  auto all_vehicles = [&]() -> const std::vector<std::string>& {
+    if (!vehicle_ids) {
+      listed = libsumo::Vehicle::getIDList();
+      vehicle_ids = &listed;
+    }
+    return *vehicle_ids;
+  };
   // Within the radius, an agent whose centre is beyond the core's detail reach matters only if it
   // may conflict at the ego's next junction (EpisodeCore::DetailReachM, FarAgentMayConflict): a
   // person never; a vehicle is read no further than that decides, and left out when it cannot.
@@ -865,22 +882,6 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   // number generator (a vTypeDistribution's id samples a type) and change the traffic.
   const bool schedule = r2 > 0 && use_schedule;
   const long skipped_before = far_reads_skipped_;
-  if (schedule) {
-    const double dt = w->time - far_time_;
-    for (const std::string& id : libsumo::Simulation::getDepartedIDList())
-      if (id != kEgo) (void)type_of(id, id, false);
-    if (!far_valid_ || dt <= 0 || dt > 1.5 * opt_.step_s || libsumo::Simulation::getEndingTeleportNumber() > 0) {
-      far_vehicles_.Clear();
-      far_persons_.Clear();
-    } else {
-      const double moved = (ego_at - far_ego_).norm() + far_speed_bound_mps_ * dt;
-      far_vehicles_.Tick(moved);
-      far_persons_.Tick(moved);
-    }
-    far_valid_ = true;
-    far_time_ = w->time;
-    far_ego_ = ego_at;
-  }
   const double radius_m = r2 > 0 ? std::sqrt(r2) : 0;
   // Beyond the detail reach a vehicle matters only by right of way at a junction the next expert
   // actions may weigh (EpisodeCore::JunctionsInYieldReach): Conflicts needs it on one of the
@@ -925,9 +926,65 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
       for (const std::string& lane : approach_lanes_)
         for (std::string& v : libsumo::Lane::getLastStepVehicleIDs(lane)) approach_vehicles_.insert(std::move(v));
   }
-  for (const std::string& id : *vehicle_ids) {
+  const bool near = schedule && by_junction;  // (ListNear below)
+  if (schedule && !near) {
+    const double dt = w->time - far_time_;
+    for (const std::string& id : libsumo::Simulation::getDepartedIDList())
+      if (id != kEgo) (void)type_of(id, id, false);
+    if (!far_valid_ || dt <= 0 || dt > 1.5 * opt_.step_s || libsumo::Simulation::getEndingTeleportNumber() > 0) {
+      far_vehicles_.Clear();
+      far_persons_.Clear();
+    } else {
+      const double moved = (ego_at - far_ego_).norm() + far_speed_bound_mps_ * dt;
+      far_vehicles_.Tick(moved);
+      far_persons_.Tick(moved);
+    }
+    far_valid_ = true;
+    far_time_ = w->time;
+    far_ego_ = ego_at;
+  }
+  // In an episode (the junctions the expert may weigh are known), the road users are listed from
+  // the edges around the ego instead (ListNear): every vehicle and person whose centre is within
+  // the detail reach has its front within the reach + half the longest type of the ego's centre,
+  // on one of those edges (a vehicle parked off its lane is in parked_); beyond that reach only
+  // the approach vehicles may count, and they are listed too. Every road user is typed when the
+  // listing starts (once per episode) and every departing one as it departs; parking starts and
+  // ends are applied as they happen. A gap in the reads (more than one step) starts it afresh.
+  // Nothing far is scheduled then: far_valid_ is cleared, and a read without an episode starts
+  // the schedules afresh.
+  if (near) {
+    far_valid_ = false;
+    const double dt = w->time - near_time_;
+    if (!near_valid_ || dt <= 0 || dt > 1.5 * opt_.step_s) {
+      parked_.clear();
+      for (const std::string& id : all_vehicles()) {
+        if (id == kEgo) continue;
+        (void)type_of(id, id, false);
+        if ((libsumo::Vehicle::getStopState(id) & 2) != 0) parked_.insert(id);  // parking: off its lane
+      }
+      for (const std::string& id : libsumo::Person::getIDList()) (void)type_of("p:" + id, id, true);
+      near_valid_ = true;
+    } else {
+      for (const std::string& id : libsumo::Simulation::getDepartedIDList())
+        if (id != kEgo) (void)type_of(id, id, false);
+      for (const std::string& id : libsumo::Simulation::getDepartedPersonIDList()) (void)type_of("p:" + id, id, true);
+      for (const std::string& id : libsumo::Simulation::getParkingStartingVehiclesIDList()) parked_.insert(id);
+      for (const std::string& id : libsumo::Simulation::getParkingEndingVehiclesIDList()) parked_.erase(id);
+      for (const std::string& id : libsumo::Simulation::getArrivedIDList()) parked_.erase(id);
+    }
+    near_time_ = w->time;
+    ListNear(ego_at, detail_m + 0.5 * std::max(vehicle_length_max_, person_length_max_) + 1.0, &near_vehicle_ids_, &near_person_ids_);
+    if (check_far_reads_) {
+      // (The check below compares with a full read whenever something was left out.)
+      far_reads_skipped_ += std::max<long>(0, libsumo::Vehicle::getIDCount() - 1 - static_cast<long>(near_vehicle_ids_.size()));
+      far_reads_skipped_ += std::max<long>(0, libsumo::Person::getIDCount() - static_cast<long>(near_person_ids_.size()));
+    }
+  } else {
+    near_valid_ = false;
+  }
+  for (const std::string& id : near ? near_vehicle_ids_ : all_vehicles()) {
     if (id == kEgo) continue;
-    if (schedule && far_vehicles_.Skip(id) && !(by_junction && approach_vehicles_.count(id))) {
+    if (schedule && !near && far_vehicles_.Skip(id) && !(by_junction && approach_vehicles_.count(id))) {
       ++far_reads_skipped_;
       continue;
     }
@@ -936,7 +993,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     const Vec2 rel = Vec2(p.x, p.y) - ego_at;
     const double dist = rel.norm();
     if (far(rel)) {
-      if (schedule) far_vehicles_.Note(id, dist - radius_m);
+      if (schedule && !near) far_vehicles_.Note(id, dist - radius_m);
       continue;
     }
     // What the far test below read already (each getter is called once per agent and step).
@@ -944,7 +1001,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     std::optional<std::string> lane;
     if (beyond_detail(dist, t.length)) {
       if (by_junction && schedule && !approach_vehicles_.count(id)) {
-        far_vehicles_.Note(id, dist - 0.5 * t.length - detail_m);
+        if (!near) far_vehicles_.Note(id, dist - 0.5 * t.length - detail_m);
         continue;
       }
       speed = libsumo::Vehicle::getSpeed(id);
@@ -994,30 +1051,13 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     }
     w->agents.push_back(std::move(a));
   }
-  // In an episode, persons are listed from the edges around the ego (PersonsNear): those beyond
-  // the detail reach do not count (see below), and a person's centre within it puts its front
-  // within detail reach + half the longest person type of the ego's centre. Every person present
-  // is typed once per episode, and every departing one as it departs, so that bound holds. Else
-  // (no episode: every person may count) every person is listed, with far_persons_.
-  const bool persons_near = schedule && by_junction;
-  std::vector<std::string> person_ids;
-  if (persons_near) {
-    if (!persons_typed_) {
-      for (const std::string& id : libsumo::Person::getIDList()) (void)type_of("p:" + id, id, true);
-      persons_typed_ = true;
-    } else {
-      for (const std::string& id : libsumo::Simulation::getDepartedPersonIDList()) (void)type_of("p:" + id, id, true);
-    }
-    PersonsNear(ego_at, detail_m + 0.5 * person_length_max_ + 1.0, &person_ids);
-    far_persons_valid_ = false;
-    if (check_far_reads_) far_reads_skipped_ += std::max<long>(0, libsumo::Person::getIDCount() - static_cast<long>(person_ids.size()));
-  } else {
-    person_ids = libsumo::Person::getIDList();
-    if (schedule && !far_persons_valid_) far_persons_.Clear();
-    far_persons_valid_ = schedule;
-  }
+  // Persons beyond the detail reach do not count (below): in an episode they are those ListNear
+  // found; else every person, with far_persons_.
+  std::vector<std::string> all_persons;
+  if (!near) all_persons = libsumo::Person::getIDList();
+  const std::vector<std::string>& person_ids = near ? near_person_ids_ : all_persons;
   for (const std::string& id : person_ids) {
-    if (schedule && !persons_near && far_persons_.Skip(id)) {
+    if (schedule && !near && far_persons_.Skip(id)) {
       ++far_reads_skipped_;
       continue;
     }
@@ -1029,7 +1069,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     const double dist = rel.norm();
     // A person has no lane: beyond the detail reach, no right-of-way conflict either.
     if (far(rel) || beyond_detail(dist, t.length)) {
-      if (schedule && !persons_near) far_persons_.Note(id, dist - std::min(radius_m, detail_m + 0.5 * t.length));
+      if (schedule && !near) far_persons_.Note(id, dist - std::min(radius_m, detail_m + 0.5 * t.length));
       continue;
     }
     a.type = t.type;

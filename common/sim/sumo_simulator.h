@@ -234,13 +234,21 @@ class SumoSimulator final : public Simulator {
   std::unordered_map<int64_t, std::vector<int>> near_grid_;
   std::vector<int> near_stamp_;  // near_lanes_ index → the query that saw it last
   int near_query_ = 0;
-  // The ids of the persons on the edges of the lanes whose grown box is within r of p, sorted as
-  // Person::getIDList sorts them (by id).
-  void PersonsNear(const Vec2& p, double r, std::vector<std::string>* out);
-  // Whether this episode's persons were all typed (the longest person type bounds the query of
-  // PersonsNear), and whether far_persons_ holds the previous read's persons.
-  bool persons_typed_ = false, far_persons_valid_ = false;
-  double person_length_max_ = 0;  // the longest type of any person typed (TypeOf), m
+  // The edges of the lanes whose grown box is within r of p, sorted by id, unique.
+  void EdgesNear(const Vec2& p, double r, std::vector<const std::string*>* edges);
+  // The vehicles (but the ego) and the persons on those edges, with every approach vehicle
+  // (approach_vehicles_) and every parked one (parked_), each list sorted by id as
+  // Vehicle::getIDList and Person::getIDList sort them.
+  void ListNear(const Vec2& p, double r, std::vector<std::string>* vehicles, std::vector<std::string>* persons);
+  std::vector<const std::string*> near_edges_;
+  std::vector<std::string> near_vehicle_ids_, near_person_ids_;
+  // ReadWorld's near listing: whether every road user of this episode was typed (the longest
+  // types bound the query of ListNear) and the parked vehicles found, and the simulation time of
+  // the last near read (the departures and parking changes of every step since are applied).
+  bool near_valid_ = false;
+  double near_time_ = 0;
+  std::unordered_set<std::string> parked_;  // vehicles parked off their lane (not on any edge's list)
+  double vehicle_length_max_ = 0, person_length_max_ = 0;  // the longest type of any road user typed (TypeOf), m
   bool check_far_reads_ = false;
   long far_read_mismatches_ = 0, far_reads_skipped_ = 0, far_conflict_reads_ = 0;
   std::unique_ptr<DirectoryStateStore> store_;
