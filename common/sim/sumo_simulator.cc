@@ -1188,11 +1188,26 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
     auto read_timed = budget_.Time("read_world");
     const auto arrived = libsumo::Simulation::getArrivedIDList();
     const bool gone = std::find(arrived.begin(), arrived.end(), kEgo) != arrived.end();
+    // Whether the ego is still in SUMO's vehicle list (Vehicle::getIDList: visible, i.e. on the
+    // road, parking, or moved by TraCI in the last step), without listing every vehicle: the
+    // policy ego is moved by moveToXY at every step, so it is visible while it exists; another
+    // ego while it is on a lane or parking. (The far-read check compares with the list.)
     bool present = false;
-    std::vector<std::string> ids;  // read once: the ego's presence, then ReadWorld
     if (!gone) {
-      ids = libsumo::Vehicle::getIDList();
-      present = std::find(ids.begin(), ids.end(), kEgo) != ids.end();
+      try {
+        const std::string lane = libsumo::Vehicle::getLaneID(kEgo);  // throws if SUMO removed it
+        present = mode_ == EgoMode::kPolicy || !lane.empty() || (libsumo::Vehicle::getStopState(kEgo) & 2) != 0;
+      } catch (const libsumo::TraCIException&) {
+        present = false;
+      }
+      if (check_far_reads_) {
+        const auto ids = libsumo::Vehicle::getIDList();
+        if (present != (std::find(ids.begin(), ids.end(), kEgo) != ids.end())) {
+          ++far_read_mismatches_;
+          log::Warn("sim: ego presence check: {} without the vehicle list, {} in it at t = {:.1f} s", present, !present,
+                    libsumo::Simulation::getTime());
+        }
+      }
     }
     // The episode ends at this step without an ego move to score: observe the world and fail it.
     auto end_episode = [&](const std::string& reason) {
@@ -1217,8 +1232,7 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
       applied = InverseEgo(ego_, next, opt_.step_s);
     }
     ego_ = next;
-    // KeepEgoBackSafe's moveTo pair leaves the same vehicles in the network.
-    ReadWorld(&world_, &ids);
+    ReadWorld(&world_);
     read_timed.Stop();
     auto events_timed = budget_.Time("events");
     core_.Advance(ego_, world_, signals_before, applied, &out);
