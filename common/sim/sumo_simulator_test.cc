@@ -723,6 +723,58 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   fs::remove_all(dir);
 }
 
+TEST(SumoSimulator, AVehicleParkedOffItsLaneNearTheEgoIsStillRead) {
+  // A parked vehicle is on no lane's list: the near listing keeps it from the parking start to its
+  // end. Vehicles near the ego are told to park off their lane 25–40 m further on for 6 s, and
+  // every read of the episode is compared with a full read of the same state.
+  const std::string town = Town(5, "grid");
+  EpisodeRequest req{town, 3};
+  req.episode_steps = 200;
+  auto r = Sim()->Reset(req);
+  ASSERT_TRUE(r.ok()) << r.status();
+  Sim()->SetCheckFarReads(true);
+  const long mismatches = Sim()->far_read_mismatches(), skipped = Sim()->far_reads_skipped();
+  std::set<std::string> told;
+  int parked_near = 0, unparked = 0;  // steps on which a vehicle parked within 60 m of the ego; parkings ended
+  StepResult last = *r;
+  for (int i = 0; i < 200 && !last.done; ++i) {
+    const auto ego = libsumo::Vehicle::getPosition("rdar_ego");
+    for (const std::string& id : libsumo::Vehicle::getIDList()) {
+      if (id == "rdar_ego" || told.count(id) || told.size() >= 6) continue;
+      const auto p = libsumo::Vehicle::getPosition(id);
+      const std::string lane = libsumo::Vehicle::getLaneID(id);
+      if (lane.empty() || lane[0] == ':' || std::hypot(p.x - ego.x, p.y - ego.y) > 50) continue;
+      const double at = libsumo::Vehicle::getLanePosition(id) + 40, len = libsumo::Lane::getLength(lane);
+      if (at > len - 1) continue;
+      try {
+        libsumo::Vehicle::setStop(id, libsumo::Lane::getEdgeID(lane), at, libsumo::Vehicle::getLaneIndex(id), 6, /*parking*/ 1, at - 15);  // 6 s: the parking ends too
+        told.insert(id);
+      } catch (const libsumo::TraCIException&) {  // cannot brake in time: another one
+      }
+    }
+    for (const std::string& id : told) {
+      if (libsumo::Vehicle::getIDCount() == 0) break;
+      try {
+        const auto p = libsumo::Vehicle::getPosition(id);
+        if ((libsumo::Vehicle::getStopState(id) & 2) != 0 && std::hypot(p.x - ego.x, p.y - ego.y) < 60) ++parked_near;
+        for (const std::string& v : libsumo::Simulation::getParkingEndingVehiclesIDList()) unparked += v == id;
+      } catch (const libsumo::TraCIException&) {  // arrived
+      }
+    }
+    auto e = Sim()->ExpertAction();
+    ASSERT_TRUE(e.ok()) << e.status();
+    auto s = Sim()->Step(*e);
+    ASSERT_TRUE(s.ok()) << s.status();
+    last = *s;
+  }
+  Sim()->SetCheckFarReads(false);
+  EXPECT_GT(told.size(), 0u);
+  EXPECT_GT(parked_near, 5) << "a vehicle should have been parked near the ego for a while";
+  EXPECT_GT(unparked, 0) << "a parking should have ended (" << last.step << " steps, " << last.done_reason << ")";
+  EXPECT_GT(Sim()->far_reads_skipped(), skipped) << "the reads should have left far agents out";
+  EXPECT_EQ(Sim()->far_read_mismatches(), mismatches);
+}
+
 TEST(SumoSimulator, RunningARedLightIsDetectedAtTheCrossingStep) {
   const std::string town = Town(11, "grid");
   ASSERT_TRUE(Sim()->Reset({town, 1}).ok());
