@@ -113,6 +113,9 @@ class ActorService final : public service::Service {
         wake_->WaitFor(0.005);
       }
     }
+    // A reliable sample not yet acknowledged is lost when the writer goes with the process: every
+    // trajectory written (and in the sent log) is delivered first, if the learner is there to take it.
+    if (Status st = traj_->WaitForAcks(5.0); !st.ok()) log::Warn("at exit: {}", st.ToString());
     return Status::Ok();
   }
 
