@@ -152,16 +152,19 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
   f.traj_mbs = f.traj_rate * f.traj_bytes / 1e6;
 
   // --- Lock-step round trips, as an actor steps a sim_worker: one command, one full-size answer.
+  // The stand-in worker is actor 0's first worker (a0w0), whose enclave and topics the secure
+  // run's keystore has (deploy.workers_per_actor 1).
   {
-    RDAR_ASSIGN_OR_RETURN(auto cw, tpart->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("echo"),
+    const std::string worker = "a0w0";
+    RDAR_ASSIGN_OR_RETURN(auto cw, tpart->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand(worker),
                                                                                   transport::profiles::kCommandWriter));
-    RDAR_ASSIGN_OR_RETURN(auto orr, tpart->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("echo"),
+    RDAR_ASSIGN_OR_RETURN(auto orr, tpart->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation(worker),
                                                                                   transport::profiles::kCommandReader));
-    testing::ChildProcess echo(with({"--mode=echo-observations", "--id=echo", "--timeout-s=20"}, "sim_worker/echo"),
+    testing::ChildProcess echo(with({"--mode=echo-observations", "--id=" + worker, "--timeout-s=20"}, "sim_worker/" + worker),
                                ex.run_dir + "/echo_" + tag + ".log");
     if (!cw->WaitForMatched(1, 30) || !orr->WaitForMatched(1, 30)) return Status::Timeout("echo peer did not match: " + echo.ReadLog());
     msg::DriveCommand c;
-    c.worker_id("echo");
+    c.worker_id(worker);
     c.actor_id("bench");
     c.kind(msg::CMD_STEP);
     msg::Observation o;
@@ -376,7 +379,7 @@ int main(int argc, char** argv) {
   const std::string cfg = sx.run_dir + "/bench_security.yaml";
   testing::WriteFile(cfg, "experiment: {domain_id: " + std::to_string(sx.domain_id) + ", topic_prefix: " + sx.topic_prefix +
                               ", run_dir: " + sx.run_dir + ", security: {enabled: true, keystore: " + sx.security.keystore +
-                              "}}\ndeploy: {actors: 1, workers_per_actor: 0, evaluators: 0}\n");
+                              "}}\ndeploy: {actors: 1, workers_per_actor: 1, evaluators: 0}\n");
   testing::ChildProcess ks({std::string(RDAR_SOURCE_DIR) + "/deploy/rdar", "keystore", cfg}, sx.run_dir + "/keystore.log");
   if (ks.Wait(300) != 0) {
     std::fprintf(stderr, "deploy/rdar keystore failed: %s\n", ks.ReadLog().c_str());
