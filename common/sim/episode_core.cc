@@ -14,31 +14,14 @@ using scene::Control;
 void StaticMap::AddLane(LaneInfo lane) {
   const int idx = static_cast<int>(lanes_.size());
   const auto& pts = lane.centre.points();
-  for (size_t i = 0; i + 1 < pts.size(); ++i) {
-    const int64_t x0 = static_cast<int64_t>(std::floor(std::min(pts[i].x, pts[i + 1].x) / kCell));
-    const int64_t x1 = static_cast<int64_t>(std::floor(std::max(pts[i].x, pts[i + 1].x) / kCell));
-    const int64_t y0 = static_cast<int64_t>(std::floor(std::min(pts[i].y, pts[i + 1].y) / kCell));
-    const int64_t y1 = static_cast<int64_t>(std::floor(std::max(pts[i].y, pts[i + 1].y) / kCell));
-    for (int64_t ix = x0; ix <= x1; ++ix)
-      for (int64_t iy = y0; iy <= y1; ++iy) {
-        auto& v = grid_[Key(ix, iy)];
-        if (v.empty() || v.back() != idx) v.push_back(idx);
-      }
-  }
+  for (size_t i = 0; i + 1 < pts.size(); ++i)
+    grid_.Add(idx, std::min(pts[i].x, pts[i + 1].x), std::min(pts[i].y, pts[i + 1].y), std::max(pts[i].x, pts[i + 1].x),
+              std::max(pts[i].y, pts[i + 1].y));
   if (lane.kind == scene::kLaneCar) drivable_.AddLane(pts, lane.width);
   lanes_.push_back(std::move(lane));
 }
 
-void StaticMap::LanesNear(const Vec2& p, double r, std::vector<int>* out) const {
-  out->clear();
-  const int64_t x0 = static_cast<int64_t>(std::floor((p.x - r) / kCell)), x1 = static_cast<int64_t>(std::floor((p.x + r) / kCell));
-  const int64_t y0 = static_cast<int64_t>(std::floor((p.y - r) / kCell)), y1 = static_cast<int64_t>(std::floor((p.y + r) / kCell));
-  for (int64_t ix = x0; ix <= x1; ++ix)
-    for (int64_t iy = y0; iy <= y1; ++iy)
-      if (auto it = grid_.find(Key(ix, iy)); it != grid_.end()) out->insert(out->end(), it->second.begin(), it->second.end());
-  std::sort(out->begin(), out->end());
-  out->erase(std::unique(out->begin(), out->end()), out->end());
-}
+void StaticMap::LanesNear(const Vec2& p, double r, std::vector<int>* out) const { grid_.Near(p, r, out); }
 
 double RouteInfo::SpeedLimitAt(double s) const {
   double v = speed_limits.empty() ? 13.89 : speed_limits.front().second;

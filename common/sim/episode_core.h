@@ -33,7 +33,7 @@ struct LaneInfo {
 // Lanes, a grid over them, and the drivable area. Built once per network.
 class StaticMap {
  public:
-  explicit StaticMap(double offroad_tolerance_m) : drivable_(20.0, offroad_tolerance_m) {}
+  explicit StaticMap(double offroad_tolerance_m) : drivable_(20.0, offroad_tolerance_m), grid_(kCell) {}
   // Adds a lane; car lanes also join the drivable area.
   void AddLane(LaneInfo lane);
   void AddJunction(const std::vector<Vec2>& polygon) { drivable_.AddPolygon(polygon); }
@@ -46,10 +46,9 @@ class StaticMap {
 
  private:
   static constexpr double kCell = 30.0;
-  int64_t Key(int64_t ix, int64_t iy) const { return (ix << 32) ^ (iy & 0xffffffff); }
   std::vector<LaneInfo> lanes_;
   DrivableArea drivable_;
-  std::unordered_map<int64_t, std::vector<int>> grid_;
+  BoxGrid grid_;
 };
 
 // A stop line on the ego route, at arc length s (the end of an incoming lane).

@@ -204,4 +204,21 @@ std::vector<std::vector<Vec2>> SweptBoxesOutside(const Polyline& path, double le
   return out;
 }
 
+void BoxGrid::Add(int idx, double x0, double y0, double x1, double y1) {
+  for (int64_t ix = CellOf(x0); ix <= CellOf(x1); ++ix)
+    for (int64_t iy = CellOf(y0); iy <= CellOf(y1); ++iy) {
+      auto& v = cells_[Key(ix, iy)];
+      if (v.empty() || v.back() != idx) v.push_back(idx);
+    }
+}
+
+void BoxGrid::Near(const Vec2& p, double r, std::vector<int>* out) const {
+  out->clear();
+  for (int64_t ix = CellOf(p.x - r); ix <= CellOf(p.x + r); ++ix)
+    for (int64_t iy = CellOf(p.y - r); iy <= CellOf(p.y + r); ++iy)
+      if (auto it = cells_.find(Key(ix, iy)); it != cells_.end()) out->insert(out->end(), it->second.begin(), it->second.end());
+  std::sort(out->begin(), out->end());
+  out->erase(std::unique(out->begin(), out->end()), out->end());
+}
+
 }  // namespace rdar::sim

@@ -102,6 +102,25 @@ class Polyline {
 // True when the arc-length coordinate moved across `s_line` this step (prev < s_line <= now).
 inline bool CrossedLine(double s_prev, double s_now, double s_line) { return s_prev < s_line && s_now >= s_line; }
 
+// A uniform grid of square cells indexing items (ints) by the boxes they cover, for coarse
+// "what may be near this point" queries (callers check distances). Add is not thread-safe; Near
+// (const) may run from several threads once the grid is built.
+class BoxGrid {
+ public:
+  explicit BoxGrid(double cell_m) : cell_(cell_m) {}
+  // Item `idx` covers [x0, x1] × [y0, y1] (added again with another box, it covers both).
+  void Add(int idx, double x0, double y0, double x1, double y1);
+  // Every item in a cell that meets [p − r, p + r]², sorted, each once.
+  void Near(const Vec2& p, double r, std::vector<int>* out) const;
+  void Clear() { cells_.clear(); }
+
+ private:
+  static int64_t Key(int64_t ix, int64_t iy) { return (ix << 32) ^ (iy & 0xffffffff); }
+  int64_t CellOf(double v) const { return static_cast<int64_t>(std::floor(v / cell_)); }
+  double cell_;
+  std::unordered_map<int64_t, std::vector<int>> cells_;
+};
+
 // The drivable area: the union of car lanes (a point within half the lane width plus a tolerance
 // of its centreline) and junction polygons. A uniform grid indexes segments and polygons.
 class DrivableArea {

@@ -318,7 +318,7 @@ Status SumoSimulator::BuildMap() {
   far_valid_ = false;
   near_valid_ = false;
   near_lanes_.clear();
-  near_grid_.clear();
+  near_grid_.Clear();
   // Signals first: (from, to) lane pairs controlled by a light.
   tls_ids_ = libsumo::TrafficLight::getIDList();
   std::sort(tls_ids_.begin(), tls_ids_.end());
@@ -359,9 +359,10 @@ Status SumoSimulator::BuildMap() {
       internal_foes_[id] = std::move(foes);
     }
   }
-  // PersonsNear's index. A person is on its edge's lanes: walking within the lane's width (the
-  // striping model), on a walking area anywhere inside its polygon, riding with its vehicle. The
-  // box of a walking area's shape is grown by half its diagonal, which covers the area around it.
+  // ListNear's index of every lane's box, grown by how far a road user on the lane may be from its
+  // centreline: a vehicle or a walking person within the lane's width (the striping model), a rider
+  // with its vehicle; on a walking area anywhere inside its polygon, which the shape's box grown by
+  // half its diagonal covers.
   for (const std::string& id : lanes) {
     const std::vector<Vec2>& shape = lane_shape_[id];
     if (shape.empty()) continue;
@@ -382,14 +383,9 @@ Status SumoSimulator::BuildMap() {
     nl.y0 -= grow;
     nl.x1 += grow;
     nl.y1 += grow;
-    const int k = static_cast<int>(near_lanes_.size());
-    for (int64_t ix = static_cast<int64_t>(std::floor(nl.x0 / kNearCellM)); ix <= static_cast<int64_t>(std::floor(nl.x1 / kNearCellM)); ++ix)
-      for (int64_t iy = static_cast<int64_t>(std::floor(nl.y0 / kNearCellM)); iy <= static_cast<int64_t>(std::floor(nl.y1 / kNearCellM)); ++iy)
-        near_grid_[(ix << 32) ^ (iy & 0xffffffff)].push_back(k);
+    near_grid_.Add(static_cast<int>(near_lanes_.size()), nl.x0, nl.y0, nl.x1, nl.y1);
     near_lanes_.push_back(std::move(nl));
   }
-  near_stamp_.assign(near_lanes_.size(), 0);
-  near_query_ = 0;
   for (auto& [lane, from] : lane_preds_) {
     std::sort(from.begin(), from.end());
     from.erase(std::unique(from.begin(), from.end()), from.end());
@@ -784,7 +780,8 @@ const SumoSimulator::TypeInfo& SumoSimulator::TypeOf(const std::string& type_id,
   t.type = person ? scene::kTypePedestrian : ClassToType(libsumo::VehicleType::getVehicleClass(type_id));
   // A concrete type (a road user's own): reading it draws no random number.
   far_speed_bound_mps_ = std::max(far_speed_bound_mps_, libsumo::VehicleType::getMaxSpeed(type_id) * (person ? kMaxPersonSpeedFactor : 1.0));
-  (person ? person_length_max_ : vehicle_length_max_) = std::max(person ? person_length_max_ : vehicle_length_max_, t.length);
+  double& longest = person ? person_length_max_ : vehicle_length_max_;
+  longest = std::max(longest, t.length);
   return types_.emplace(type_id, t).first->second;
 }
 
@@ -799,20 +796,13 @@ void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
 }
 
 void SumoSimulator::EdgesNear(const Vec2& p, double r, std::vector<const std::string*>* edges) {
+  near_grid_.Near(p, r, &near_candidates_);
   edges->clear();
-  ++near_query_;
-  for (int64_t ix = static_cast<int64_t>(std::floor((p.x - r) / kNearCellM)); ix <= static_cast<int64_t>(std::floor((p.x + r) / kNearCellM)); ++ix)
-    for (int64_t iy = static_cast<int64_t>(std::floor((p.y - r) / kNearCellM)); iy <= static_cast<int64_t>(std::floor((p.y + r) / kNearCellM)); ++iy) {
-      const auto cell = near_grid_.find((ix << 32) ^ (iy & 0xffffffff));
-      if (cell == near_grid_.end()) continue;
-      for (int k : cell->second) {
-        if (near_stamp_[static_cast<size_t>(k)] == near_query_) continue;
-        near_stamp_[static_cast<size_t>(k)] = near_query_;
-        const NearLane& nl = near_lanes_[static_cast<size_t>(k)];
-        const double dx = std::max({nl.x0 - p.x, 0.0, p.x - nl.x1}), dy = std::max({nl.y0 - p.y, 0.0, p.y - nl.y1});
-        if (dx * dx + dy * dy <= r * r) edges->push_back(&nl.edge);
-      }
-    }
+  for (int k : near_candidates_) {
+    const NearLane& nl = near_lanes_[static_cast<size_t>(k)];
+    const double dx = std::max({nl.x0 - p.x, 0.0, p.x - nl.x1}), dy = std::max({nl.y0 - p.y, 0.0, p.y - nl.y1});
+    if (dx * dx + dy * dy <= r * r) edges->push_back(&nl.edge);
+  }
   std::sort(edges->begin(), edges->end(), [](const std::string* a, const std::string* b) { return *a < *b; });
   edges->erase(std::unique(edges->begin(), edges->end(), [](const std::string* a, const std::string* b) { return *a == *b; }),
                edges->end());
@@ -969,8 +959,10 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
         if (id != kEgo) (void)type_of(id, id, false);
       for (const std::string& id : libsumo::Simulation::getDepartedPersonIDList()) (void)type_of("p:" + id, id, true);
       for (const std::string& id : libsumo::Simulation::getParkingStartingVehiclesIDList()) parked_.insert(id);
-      for (const std::string& id : libsumo::Simulation::getParkingEndingVehiclesIDList()) parked_.erase(id);
-      for (const std::string& id : libsumo::Simulation::getArrivedIDList()) parked_.erase(id);
+      if (!parked_.empty()) {  // (nothing to end or remove otherwise: two list reads saved per step)
+        for (const std::string& id : libsumo::Simulation::getParkingEndingVehiclesIDList()) parked_.erase(id);
+        for (const std::string& id : libsumo::Simulation::getArrivedIDList()) parked_.erase(id);
+      }
     }
     near_time_ = w->time;
     ListNear(ego_at, detail_m + 0.5 * std::max(vehicle_length_max_, person_length_max_) + 1.0, &near_vehicle_ids_, &near_person_ids_);

@@ -223,17 +223,16 @@ class SumoSimulator final : public Simulator {
   std::vector<int> yield_junctions_;
   std::vector<std::string> approach_lanes_;
   std::unordered_set<std::string> approach_vehicles_;
-  // Persons near the ego, from the edges around it (ReadWorld in an episode): every lane's box,
-  // grown by how far a person on it may be from its centreline, in a grid of kNearCellM cells.
+  // The road users near the ego, from the edges around it (ReadWorld in an episode): every lane's
+  // box, grown by how far a road user on it may be from its centreline (BuildMap), in a grid.
   struct NearLane {
     std::string edge;
     double x0, y0, x1, y1;  // the grown box
   };
   static constexpr double kNearCellM = 50.0;
   std::vector<NearLane> near_lanes_;
-  std::unordered_map<int64_t, std::vector<int>> near_grid_;
-  std::vector<int> near_stamp_;  // near_lanes_ index → the query that saw it last
-  int near_query_ = 0;
+  BoxGrid near_grid_{kNearCellM};  // near_lanes_ indices
+  std::vector<int> near_candidates_;  // EdgesNear's scratch
   // The edges of the lanes whose grown box is within r of p, sorted by id, unique.
   void EdgesNear(const Vec2& p, double r, std::vector<const std::string*>* edges);
   // The vehicles (but the ego) and the persons on those edges, with every approach vehicle

@@ -23,6 +23,13 @@ msg::DriveCommand Cmd(const std::string& actor, msg::CommandKind kind, uint64_t 
   return c;
 }
 
+// A STEP of `actor` with a gentle acceleration.
+msg::DriveCommand StepCmd(const std::string& actor, uint64_t seq) {
+  msg::DriveCommand c = Cmd(actor, msg::CMD_STEP, seq);
+  c.accel(0.5f);
+  return c;
+}
+
 std::unique_ptr<WorkerCore> MakeCore(int fail_at_step = -1, double timeout = 10) {
   sim::SimOptions o;
   o.episode_steps = 5;
@@ -107,9 +114,7 @@ TEST(WorkerCore, ResetStepsEchoIdsAndEndsEpisode) {
   EXPECT_GT(o.scene().agent_mask().size(), 0u);
   EXPECT_EQ(core->owner(), "a");
   for (int i = 1; i <= 5; ++i) {
-    auto c = Cmd("a", msg::CMD_STEP, 1 + i);
-    c.accel(0.5f);
-    core->Handle(c, i, &o);
+    core->Handle(StepCmd("a", 1 + i), i, &o);
     ASSERT_EQ(o.error(), "") << i;
     EXPECT_EQ(o.step(), static_cast<uint32_t>(i));
     EXPECT_EQ(o.request_seq(), static_cast<uint64_t>(1 + i));
@@ -132,8 +137,7 @@ TEST(WorkerCore, AResentCommandGetsTheSameAnswerAndNothingIsDoneTwice) {
   core->Handle(Cmd("a", msg::CMD_RESET, 1), 0.1, &again);  // the reset is not started twice
   EXPECT_EQ(again, first);
   EXPECT_EQ(core->counters().resets, 1u);
-  auto step = Cmd("a", msg::CMD_STEP, 2);
-  step.accel(0.5f);
+  const auto step = StepCmd("a", 2);
   core->Handle(step, 1, &first);
   ASSERT_EQ(first.error(), "");
   ASSERT_EQ(first.step(), 1u);
@@ -144,10 +148,8 @@ TEST(WorkerCore, AResentCommandGetsTheSameAnswerAndNothingIsDoneTwice) {
   EXPECT_EQ(again, first);
   EXPECT_EQ(core->counters().env_steps, 1u);
   EXPECT_EQ(core->counters().repeated, 2u);
-  // The next request is carried out; so is a resent refusal's command once the owner changed it.
-  auto next = Cmd("a", msg::CMD_STEP, 3);
-  next.accel(0.5f);
-  core->Handle(next, 2, &again);
+  // The next request is carried out.
+  core->Handle(StepCmd("a", 3), 2, &again);
   ASSERT_EQ(again.error(), "");
   EXPECT_EQ(again.step(), 2u);
   EXPECT_EQ(again.request_seq(), 3u);
