@@ -114,6 +114,9 @@ struct DdsResult {
   double steps_per_s = 0, agents = 0;
   int steps = 0;
   std::string worker_budget;  // the sim_worker's own time budget line (ms per env step), from its log
+  // This process's side of a step, ms per step: writing the request, and from its write until the
+  // answer is taken (the worker's phases plus both transfers and the wake-ups).
+  double request_write_ms = 0, request_to_answer_ms = 0;
 };
 DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp, int worker_cpu) {
   DdsResult res;
@@ -139,13 +142,19 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   msg::Observation o;
   // One request → answer; written again after each 0.5 s without its answer (best-effort topics,
   // as the actor's endpoint does; the worker answers a repeat from its last answer).
+  double write_s = 0, answer_s = 0;  // (the steps' only: reset before them)
   auto call = [&](double timeout_s) {
+    const auto sent = Clock::now();
     if (!cmd->Write(c).ok()) return false;
+    write_s += Since(sent);
     const auto end = Clock::now() + std::chrono::duration<double>(timeout_s);
     while (Clock::now() < end) {
       if (obs->Wait(0.5)) {
         while (obs->Take(&o))
-          if (o.request_seq() == c.request_seq()) return o.error().empty();
+          if (o.request_seq() == c.request_seq()) {
+            answer_s += Since(sent);
+            return o.error().empty();
+          }
       } else if (!cmd->Write(c).ok()) {
         return false;
       }
@@ -168,6 +177,7 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   c.kind(msg::CMD_STEP);
   long agents = 0;
   std::vector<uint8_t> route_mask;
+  write_s = answer_s = 0;
   const auto t0 = Clock::now();
   for (int i = 0; i < steps; ++i) {
     route_mask.assign(o.scene().route_mask().begin(), o.scene().route_mask().end());
@@ -182,6 +192,8 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   }
   res.steps_per_s = res.steps / Since(t0);
   res.agents = res.steps ? double(agents) / res.steps : 0;
+  res.request_write_ms = 1e3 * write_s / std::max(1, res.steps);
+  res.request_to_answer_ms = 1e3 * answer_s / std::max(1, res.steps);
   w.Stop(SIGTERM, 20);
   std::smatch m;
   const std::string log = w.ReadLog();
@@ -396,7 +408,9 @@ int main(int argc, char** argv) {
     (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
     const DdsResult dds = StepThroughDds(dir, steps, tmp, worker_cpu);
     breakdown.push_back(fmt::format("| {:.2f}, via DDS (the worker's phases; its SUMO step is the worker's own) | {:.3f} | {:.3f} |{} |", d, 1e3 / bare,
-                                    dds.steps_per_s > 0 ? 1e3 / dds.steps_per_s : 0.0, dds.worker_budget));
+                                    dds.steps_per_s > 0 ? 1e3 / dds.steps_per_s : 0.0,
+                                    dds.worker_budget + fmt::format(" — this process: request_write {:.3f} request_to_answer {:.3f}",
+                                                                    dds.request_write_ms, dds.request_to_answer_ms)));
     // With --state-cache the peer starts from the state this process's episodes loaded.
     const std::string state = sim->last_reset_state_file();
     const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters", state);

@@ -87,6 +87,11 @@ struct SnapRow {
   int readers;
   double median_ms, max_ms;
 };
+// The lock-step round trip's second form: the answer comes kWorkUs after the command, as a
+// sim_worker's does after a SUMO step (2 ms: a step of the town.density 0.30 grid town).
+constexpr double kWorkUs = 2000;
+constexpr int kGapRoundTrips = 400;
+
 struct Figures {
   double traj_bytes = 0, traj_rate = 0, traj_mbs = 0, send_s = 0, recv_s = 0;
   int received = 0;
@@ -94,6 +99,10 @@ struct Figures {
   // echo-observations): bytes of one Observation, median and mean round trip (µs).
   double obs_bytes = 0, rtt_median_us = 0, rtt_mean_us = 0;
   int round_trips = 0;
+  // The same with the stand-in busy for kWorkUs before each answer (a SUMO step): median and mean
+  // round trip minus that work (µs).
+  double gap_median_us = 0, gap_mean_us = 0;
+  int gap_round_trips = 0;
   std::vector<SnapRow> rows;
 };
 
@@ -153,15 +162,18 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
 
   // --- Lock-step round trips, as an actor steps a sim_worker: one command, one full-size answer.
   // The stand-in worker is actor 0's first worker (a0w0), whose enclave and topics the secure
-  // run's keystore has (deploy.workers_per_actor 1).
-  {
+  // run's keystore has (deploy.workers_per_actor 1). First answered at once, then after kWorkUs
+  // of work each (both sides' threads sleep meanwhile, as they do while SUMO steps).
+  for (const double work_us : {0.0, kWorkUs}) {
+    const int n = work_us > 0 ? kGapRoundTrips : kRoundTrips;
     const std::string worker = "a0w0";
     RDAR_ASSIGN_OR_RETURN(auto cw, tpart->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand(worker),
                                                                                   transport::profiles::kCommandWriter));
     RDAR_ASSIGN_OR_RETURN(auto orr, tpart->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation(worker),
                                                                                   transport::profiles::kCommandReader));
-    testing::ChildProcess echo(with({"--mode=echo-observations", "--id=" + worker, "--timeout-s=20"}, "sim_worker/" + worker),
-                               ex.run_dir + "/echo_" + tag + ".log");
+    testing::ChildProcess echo(with({"--mode=echo-observations", "--id=" + worker, "--timeout-s=20", fmt::format("--work-us={}", work_us)},
+                                    "sim_worker/" + worker),
+                               ex.run_dir + "/echo_" + tag + (work_us > 0 ? "_gap" : "") + ".log");
     if (!cw->WaitForMatched(1, 30) || !orr->WaitForMatched(1, 30)) return Status::Timeout("echo peer did not match: " + echo.ReadLog());
     msg::DriveCommand c;
     c.worker_id(worker);
@@ -169,7 +181,7 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
     c.kind(msg::CMD_STEP);
     msg::Observation o;
     std::vector<double> rtt;
-    for (int i = 0; i < kRoundTrips + 50; ++i) {
+    for (int i = 0; i < n + 50; ++i) {
       c.request_seq(i + 1);
       const auto a = Clk::now();
       RDAR_RETURN_IF_ERROR(cw->Write(c, 5));
@@ -182,14 +194,20 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
         }
       }
       if (!got) return Status::Timeout(fmt::format("round trip {} unanswered: {}", i, echo.ReadLog()));
-      if (i >= 50) rtt.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count());  // the first 50 warm up
+      if (i >= 50) rtt.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count() - work_us);  // the first 50 warm up
     }
-    f.obs_bytes = msg::Observation::getCdrSerializedSize(o);
-    f.round_trips = static_cast<int>(rtt.size());
-    f.rtt_median_us = Median(rtt);
     double sum = 0;
     for (double x : rtt) sum += x;
-    f.rtt_mean_us = sum / static_cast<double>(rtt.size());
+    if (work_us > 0) {
+      f.gap_round_trips = static_cast<int>(rtt.size());
+      f.gap_median_us = Median(rtt);
+      f.gap_mean_us = sum / static_cast<double>(rtt.size());
+    } else {
+      f.obs_bytes = msg::Observation::getCdrSerializedSize(o);
+      f.round_trips = static_cast<int>(rtt.size());
+      f.rtt_median_us = Median(rtt);
+      f.rtt_mean_us = sum / static_cast<double>(rtt.size());
+    }
     echo.Stop(SIGTERM, 10);
   }
 
@@ -237,7 +255,7 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
 // The bare thing the lock-step round trip wraps: a TCP loopback socket to another process (as a
 // TraCI client talks to its SUMO server), `cmd_bytes` out and `answer_bytes` back per round trip.
 // Returns the median and mean round trip (µs), or {-1, -1} if the socket could not be set up.
-std::pair<double, double> TcpRoundTrips(size_t cmd_bytes, size_t answer_bytes, int n) {
+std::pair<double, double> TcpRoundTrips(size_t cmd_bytes, size_t answer_bytes, int n, double work_us = 0) {
   const int ls = ::socket(AF_INET, SOCK_STREAM, 0);
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
@@ -261,7 +279,17 @@ std::pair<double, double> TcpRoundTrips(size_t cmd_bytes, size_t answer_bytes, i
     const int fd = ::accept(ls, nullptr, nullptr);
     ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
     std::vector<char> in(cmd_bytes), out(answer_bytes, 7);
-    while (full(fd, in.data(), cmd_bytes, false) && full(fd, out.data(), answer_bytes, true)) {
+    std::vector<uint64_t> walk(work_us > 0 ? (16u << 20) / sizeof(uint64_t) : 0, 1);  // as dds_peer's --work-us
+    uint64_t walked = 0;
+    size_t at = 0;
+    while (full(fd, in.data(), cmd_bytes, false)) {
+      if (work_us > 0) {
+        const auto until = Clk::now() + std::chrono::duration<double, std::micro>(work_us);
+        while (Clk::now() < until)
+          for (int k = 0; k < 64; ++k, at = (at + 8) % walk.size()) walked += walk[at];
+      }
+      out[0] = static_cast<char>(walked);  // (keeps the walk)
+      if (!full(fd, out.data(), answer_bytes, true)) break;
     }
     ::_exit(0);
   }
@@ -276,7 +304,7 @@ std::pair<double, double> TcpRoundTrips(size_t cmd_bytes, size_t answer_bytes, i
     for (int i = 0; i < n + 50 && ok; ++i) {
       const auto a = Clk::now();
       ok = full(fd, cmd.data(), cmd_bytes, true) && full(fd, answer.data(), answer_bytes, false);
-      if (i >= 50) t.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count());
+      if (i >= 50) t.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count() - work_us);
     }
     if (ok) {
       double sum = 0;
@@ -300,6 +328,9 @@ void PrintAgainst(const char* title, const char* base_name, const char* other_na
   std::printf("| lock-step DriveCommand → Observation (%.0f KB) round trip: median µs (mean) | %.0f (%.0f) | %.0f (%.0f) | %.2f |\n",
               base.obs_bytes / 1e3, base.rtt_median_us, base.rtt_mean_us, other.rtt_median_us, other.rtt_mean_us,
               other.rtt_median_us / base.rtt_median_us);
+  std::printf("| the same, answered %.0f ms after the command: median µs beyond that (mean) | %.0f (%.0f) | %.0f (%.0f) | %.2f |\n",
+              kWorkUs / 1e3, base.gap_median_us, base.gap_mean_us, other.gap_median_us, other.gap_mean_us,
+              other.gap_median_us / base.gap_median_us);
   for (size_t i = 0; i < base.rows.size() && i < other.rows.size(); ++i) {
     std::printf("| 8 MiB WeightSnapshot to %d reader(s): median ms (max) | %.2f (%.2f) | %.2f (%.2f) | %.2f |\n",
                 base.rows[i].readers, base.rows[i].median_ms, base.rows[i].max_ms, other.rows[i].median_ms, other.rows[i].max_ms,
@@ -343,6 +374,14 @@ int main(int argc, char** argv) {
     std::printf("| lock-step DriveCommand → Observation (%.0f KB), %d round trips: median µs (mean) | %.0f (%.0f) | TCP loopback to another process (as TraCI): %.0f (%.0f) | %.2f |\n",
                 plain->obs_bytes / 1e3, plain->round_trips, plain->rtt_median_us, plain->rtt_mean_us, tcp.first, tcp.second,
                 plain->rtt_median_us / tcp.first);
+    // Both sides' threads sleep while the answer is being made, as during a SUMO step: waking
+    // them is part of each round trip then (on this VM it costs more than the transfer).
+    const auto tcp_gap = TcpRoundTrips(msg::DriveCommand::getCdrSerializedSize(c), static_cast<size_t>(plain->obs_bytes),
+                                       plain->gap_round_trips, kWorkUs);
+    std::printf("| the same, answered %.0f ms after the command (the stand-in busy meanwhile, as in a SUMO step), %d round trips: "
+                "median µs beyond that (mean) | %.0f (%.0f) | TCP, the same: %.0f (%.0f) | %.2f |\n",
+                kWorkUs / 1e3, plain->gap_round_trips, plain->gap_median_us, plain->gap_mean_us, tcp_gap.first, tcp_gap.second,
+                plain->gap_median_us / tcp_gap.first);
   }
   std::printf("\n(trajectories: %d sent, %d received; receiver-side span %.3f s; writer span %.3f s)\n", kTrajectories,
               plain->received, plain->recv_s, plain->send_s);

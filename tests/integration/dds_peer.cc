@@ -48,6 +48,11 @@ int main(int argc, char** argv) {
   app.add_option("--params", params, "floats per snapshot (publish-weights)");
   app.add_option("--hold-s", hold_s, "publish-weights: seconds to stay alive after publishing");
   app.add_option("--timeout-s", timeout_s, "readers: seconds to wait for data");
+  double work_us = 0;
+  app.add_option("--work-us", work_us,
+                 "echo-observations: busy this many µs before each answer, walking a 16 MiB buffer (a simulator step's time "
+                 "and cache misses; 0 = answer at once)")
+      ->check(CLI::Range(0.0, 1e6));
   app.add_option("--readers", readers, "publish-weights: wait for this many readers before publishing");
   app.add_flag("--submit", submit, "publish-weights: write to the learner→param_server submit topic instead");
   app.add_option("--first-version", first_version, "publish-weights: version of the first snapshot");
@@ -181,11 +186,19 @@ int main(int argc, char** argv) {
     std::printf("ready\n");
     std::fflush(stdout);
     msg::DriveCommand c;
+    std::vector<uint64_t> walk(work_us > 0 ? (16u << 20) / sizeof(uint64_t) : 0, 1);
+    uint64_t walked = 0;
+    size_t at = 0;
     int answered = 0;
     auto last = std::chrono::steady_clock::now();
     while (!g_stop && std::chrono::steady_clock::now() - last < std::chrono::duration<double>(timeout_s)) {
       if (!(*r)->Wait(0.05)) continue;
       while ((*r)->Take(&c)) {
+        if (work_us > 0) {  // one cache line after another: the answer's code runs on cold caches, as after a SUMO step
+          const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double, std::micro>(work_us);
+          while (std::chrono::steady_clock::now() < until)
+            for (int k = 0; k < 64; ++k, at = (at + 8) % walk.size()) walked += walk[at];
+        }
         o.actor_id(c.actor_id());
         o.request_seq(c.request_seq());
         if (Status st = (*w)->Write(o, 5.0); !st.ok()) std::fprintf(stderr, "dds_peer: %s\n", st.ToString().c_str());
@@ -193,7 +206,7 @@ int main(int argc, char** argv) {
         last = std::chrono::steady_clock::now();
       }
     }
-    std::printf("answered %d\n", answered);
+    std::printf("answered %d (walk %llu)\n", answered, static_cast<unsigned long long>(walked));  // (printed: the walk is not optimised out)
     return 0;
   }
   std::fprintf(stderr, "dds_peer: unknown --mode '%s'\n", mode.c_str());
