@@ -127,30 +127,16 @@ void WorkerCore::Fill(const sim::StepResult& r, msg::Observation* out) {
 }
 
 namespace {
-// Every field of *o back to its default; the sequences keep their capacity (no allocation per step).
+// Every field of *o back to its default, a field added to the IDL later included (the whole
+// message is reset); only the scene's sequences are kept, emptied, for their capacity (no
+// allocation per step). A sequence missing from the list below would merely lose its capacity.
 void ClearAnswer(msg::Observation* o) {
-  o->worker_id().clear();
-  o->actor_id().clear();
-  o->request_seq(0);
-  o->episode_id(0);
-  o->step(0);
-  o->spec_hash(0);
-  msg::SceneTensors& s = o->scene();
-  s.ego().clear();
-  s.agents().clear();
-  s.agent_mask().clear();
-  s.agent_ids().clear();
-  s.road().clear();
-  s.road_mask().clear();
-  s.route().clear();
-  s.route_mask().clear();
-  o->reward(0);
-  o->done(false);
-  o->truncated(false);
-  o->done_reason().clear();
-  o->events(msg::DrivingEvents());
-  o->refusal(msg::REFUSAL_NONE);
-  o->error().clear();
+  msg::SceneTensors kept = std::move(o->scene());
+  *o = msg::Observation();
+  for (auto* v : {&kept.ego(), &kept.agents(), &kept.road(), &kept.route()}) v->clear();
+  for (auto* v : {&kept.agent_mask(), &kept.road_mask(), &kept.route_mask()}) v->clear();
+  kept.agent_ids().clear();
+  o->scene(std::move(kept));
 }
 }  // namespace
 

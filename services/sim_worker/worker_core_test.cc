@@ -246,6 +246,39 @@ TEST(WorkerCore, SimErrorEndsEpisodeWithReason) {
   EXPECT_EQ(o.episode_id(), 8u);
 }
 
+// The answer message is reused from command to command (its sequences keep their capacity):
+// nothing of one answer may show in the next.
+TEST(WorkerCore, AnAnswerCarriesNothingOfTheOneBefore) {
+  auto core = MakeCore(2);
+  msg::Observation o;
+  core->Handle(Cmd("a", msg::CMD_RESET, 1), 0, &o);
+  core->Handle(Cmd("a", msg::CMD_STEP, 2), 0, &o);
+  ASSERT_FALSE(o.scene().ego().empty());
+  core->Handle(Cmd("a", msg::CMD_STEP, 3), 0, &o);  // the injected sim error ends the episode
+  ASSERT_TRUE(o.done());
+  ASSERT_FALSE(o.done_reason().empty());
+  auto nan = Cmd("a", msg::CMD_STEP, 4);
+  nan.accel(std::nanf(""));
+  core->Handle(nan, 0, &o);  // refused: an error, and no scene, reward, end or events of the step before
+  ASSERT_FALSE(o.error().empty());
+  EXPECT_NE(o.refusal(), msg::REFUSAL_NONE);
+  EXPECT_TRUE(o.scene().ego().empty());
+  EXPECT_TRUE(o.scene().agents().empty());
+  EXPECT_TRUE(o.scene().agent_mask().empty());
+  EXPECT_FALSE(o.done());
+  EXPECT_FALSE(o.truncated());
+  EXPECT_EQ(o.done_reason(), "");
+  EXPECT_EQ(o.reward(), 0.f);
+  EXPECT_TRUE(o.events() == msg::DrivingEvents());
+  EXPECT_EQ(o.step(), 0u);
+  core->Handle(Cmd("a", msg::CMD_RESET, 5, 8), 0, &o);  // and a good answer carries no refusal
+  EXPECT_EQ(o.error(), "");
+  EXPECT_EQ(o.refusal(), msg::REFUSAL_NONE);
+  EXPECT_FALSE(o.done());
+  EXPECT_EQ(o.done_reason(), "");
+  EXPECT_FALSE(o.scene().ego().empty());
+}
+
 TEST(ScenarioCatalog, ResolvesSetsDeterministically) {
   sim::ScenarioSets s;
   s.train = {"/t/a", "/t/b", "/t/c"};
