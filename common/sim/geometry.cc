@@ -139,10 +139,8 @@ void DrivableArea::AddLane(const std::vector<Vec2>& c, double width_m) {
     const int idx = static_cast<int>(segs_.size());
     segs_.push_back({c[i], c[i + 1], width_m / 2});
     const double r = width_m / 2 + tol_;
-    const int64_t x0 = CellOf(std::min(c[i].x, c[i + 1].x) - r), x1 = CellOf(std::max(c[i].x, c[i + 1].x) + r);
-    const int64_t y0 = CellOf(std::min(c[i].y, c[i + 1].y) - r), y1 = CellOf(std::max(c[i].y, c[i + 1].y) + r);
-    for (int64_t ix = x0; ix <= x1; ++ix)
-      for (int64_t iy = y0; iy <= y1; ++iy) seg_grid_[Key(ix, iy)].push_back(idx);
+    seg_grid_.Add(idx, std::min(c[i].x, c[i + 1].x) - r, std::min(c[i].y, c[i + 1].y) - r, std::max(c[i].x, c[i + 1].x) + r,
+                  std::max(c[i].y, c[i + 1].y) + r);
   }
 }
 
@@ -155,22 +153,18 @@ void DrivableArea::AddPolygon(const std::vector<Vec2>& poly) {
     xmin = std::min(xmin, p.x); xmax = std::max(xmax, p.x);
     ymin = std::min(ymin, p.y); ymax = std::max(ymax, p.y);
   }
-  for (int64_t ix = CellOf(xmin); ix <= CellOf(xmax); ++ix)
-    for (int64_t iy = CellOf(ymin); iy <= CellOf(ymax); ++iy) poly_grid_[Key(ix, iy)].push_back(idx);
+  poly_grid_.Add(idx, xmin, ymin, xmax, ymax);
 }
 
 bool DrivableArea::Contains(const Vec2& p) const {
-  const int64_t k = Key(CellOf(p.x), CellOf(p.y));
-  if (auto it = seg_grid_.find(k); it != seg_grid_.end()) {
-    for (int i : it->second) {
+  if (const std::vector<int>* segs = seg_grid_.At(p))
+    for (int i : *segs) {
       const Seg& s = segs_[i];
       if (PointSegmentDistance(p, s.a, s.b) <= s.half_width + tol_) return true;
     }
-  }
-  if (auto it = poly_grid_.find(k); it != poly_grid_.end()) {
-    for (int i : it->second)
+  if (const std::vector<int>* polys = poly_grid_.At(p))
+    for (int i : *polys)
       if (PointInPolygon(p, polys_[i])) return true;
-  }
   return false;
 }
 

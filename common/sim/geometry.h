@@ -112,6 +112,11 @@ class BoxGrid {
   void Add(int idx, double x0, double y0, double x1, double y1);
   // Every item in a cell that meets [p − r, p + r]², sorted, each once.
   void Near(const Vec2& p, double r, std::vector<int>* out) const;
+  // The items of the cell that holds p, in the order added (nullptr: none). Allocates nothing.
+  const std::vector<int>* At(const Vec2& p) const {
+    const auto it = cells_.find(Key(CellOf(p.x), CellOf(p.y)));
+    return it == cells_.end() ? nullptr : &it->second;
+  }
   void Clear() { cells_.clear(); }
 
  private:
@@ -122,10 +127,11 @@ class BoxGrid {
 };
 
 // The drivable area: the union of car lanes (a point within half the lane width plus a tolerance
-// of its centreline) and junction polygons. A uniform grid indexes segments and polygons.
+// of its centreline) and junction polygons. Two BoxGrids index the segments and the polygons.
+// Adding is not thread-safe; the const queries may run from several threads once it is built.
 class DrivableArea {
  public:
-  explicit DrivableArea(double cell_m = 20.0, double tolerance_m = 0.3) : cell_(cell_m), tol_(tolerance_m) {}
+  explicit DrivableArea(double cell_m = 20.0, double tolerance_m = 0.3) : tol_(tolerance_m), seg_grid_(cell_m), poly_grid_(cell_m) {}
   void AddLane(const std::vector<Vec2>& centreline, double width_m);
   void AddPolygon(const std::vector<Vec2>& polygon);
   bool Contains(const Vec2& p) const;
@@ -139,15 +145,11 @@ class DrivableArea {
     Vec2 a, b;
     double half_width;
   };
-  int64_t Key(int64_t ix, int64_t iy) const { return (ix << 32) ^ (iy & 0xffffffff); }
-  int64_t CellOf(double v) const { return static_cast<int64_t>(std::floor(v / cell_)); }
-  double cell_;
   double tol_;
   size_t num_lanes_ = 0;
   std::vector<Seg> segs_;
   std::vector<std::vector<Vec2>> polys_;
-  std::unordered_map<int64_t, std::vector<int>> seg_grid_;
-  std::unordered_map<int64_t, std::vector<int>> poly_grid_;
+  BoxGrid seg_grid_, poly_grid_;
 };
 
 // The boxes a car's body sweeps where the area does not hold it, when its front follows `path`
