@@ -121,6 +121,27 @@ TEST(Geometry, DrivableAreaLanesAndJunctions) {
   EXPECT_FALSE(d.ContainsBox({{50, 0}, M_PI / 2, 4.5, 1.8}));  // across the lane: front out
 }
 
+TEST(Geometry, BoxGridNearAndAt) {
+  BoxGrid g(10.0);
+  g.Add(0, 0, 0, 5, 5);      // one cell
+  g.Add(1, -15, -1, 25, 1);  // a long thin box over cells x -2..2, y -1..0
+  g.Add(2, 100, 100, 101, 101);
+  std::vector<int> near;
+  g.Near({2, 2}, 1, &near);
+  EXPECT_EQ(near, (std::vector<int>{0, 1}));  // sorted, each once; the grid's candidates, not a distance test
+  g.Near({24, 0.5}, 0.1, &near);
+  EXPECT_EQ(near, (std::vector<int>{1}));
+  g.Near({50, 50}, 45, &near);  // cells 0..9 in both axes: 0 in cell (0, 0), 1 in (0..2, 0), 2 in (10, 10) is out
+  EXPECT_EQ(near, (std::vector<int>{0, 1}));
+  ASSERT_NE(g.At({3, 3}), nullptr);
+  EXPECT_EQ(*g.At({3, 3}), (std::vector<int>{0, 1}));
+  ASSERT_NE(g.At({-12, -0.5}), nullptr);
+  EXPECT_EQ(*g.At({-12, -0.5}), (std::vector<int>{1}));
+  EXPECT_EQ(g.At({55, 55}), nullptr);
+  g.Clear();
+  EXPECT_EQ(g.At({3, 3}), nullptr);
+}
+
 TEST(EgoModel, StepAndInverseAgree) {
   EgoOptions o;
   EgoKinematics s;
