@@ -20,6 +20,7 @@
 #include "common/sim/sumo_simulator.h"
 #include "common/sim/warm_start.h"
 #include "common/testing/testing.h"
+#include "common/testing/worker_call.h"
 #include "common/transport/dds.h"
 #include "idl/rdarPubSubTypes.h"
 
@@ -145,21 +146,9 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   double write_s = 0, answer_s = 0;  // (the steps' only: reset before them)
   auto call = [&](double timeout_s) {
     const auto sent = Clock::now();
-    if (!cmd->Write(c).ok()) return false;
-    write_s += Since(sent);
-    const auto end = Clock::now() + std::chrono::duration<double>(timeout_s);
-    while (Clock::now() < end) {
-      if (obs->Wait(0.5)) {
-        while (obs->Take(&o))
-          if (o.request_seq() == c.request_seq()) {
-            answer_s += Since(sent);
-            return o.error().empty();
-          }
-      } else if (!cmd->Write(c).ok()) {
-        return false;
-      }
-    }
-    return false;
+    if (!testing::CallWorker(*cmd, *obs, c, &o, timeout_s, 0.5, &write_s)) return false;
+    answer_s += Since(sent);
+    return o.error().empty();
   };
   c.kind(msg::CMD_RESET);
   c.scenario_set(scenario);

@@ -25,6 +25,7 @@
 
 #include "common/core/clock.h"
 #include "common/testing/testing.h"
+#include "common/testing/worker_call.h"
 #include "common/transport/dds.h"
 #include "common/transport/msg_convert.h"
 #include "idl/rdarPubSubTypes.h"
@@ -184,16 +185,8 @@ Result<Figures> Measure(const transport::ExperimentOptions& ex, int kTrajectorie
     for (int i = 0; i < n + 50; ++i) {
       c.request_seq(i + 1);
       const auto a = Clk::now();
-      RDAR_RETURN_IF_ERROR(cw->Write(c, 5));
-      bool got = false;
-      while (!got && std::chrono::duration<double>(Clk::now() - a).count() < 5) {
-        if (orr->Wait(0.5)) {
-          while (orr->Take(&o)) got = got || o.request_seq() == c.request_seq();
-        } else {
-          RDAR_RETURN_IF_ERROR(cw->Write(c, 5));  // best-effort: written again, as the actor does
-        }
-      }
-      if (!got) return Status::Timeout(fmt::format("round trip {} unanswered: {}", i, echo.ReadLog()));
+      // (best-effort: written again after 0.5 s unanswered, as the actor does)
+      if (!testing::CallWorker(*cw, *orr, c, &o, 5)) return Status::Timeout(fmt::format("round trip {} unanswered: {}", i, echo.ReadLog()));
       if (i >= 50) rtt.push_back(1e6 * std::chrono::duration<double>(Clk::now() - a).count() - work_us);  // the first 50 warm up
     }
     double sum = 0;

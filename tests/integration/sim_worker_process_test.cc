@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include "common/testing/testing.h"
+#include "common/testing/worker_call.h"
 #include "common/transport/dds.h"
 #include "idl/rdarPubSubTypes.h"
 
@@ -65,20 +66,7 @@ class Driver {
   // Sends and waits for the answer with the same (actor, request_seq), writing the command again
   // every 0.5 s while unanswered (best-effort topics, as an actor does); false on time-out.
   bool Call(const msg::DriveCommand& c, msg::Observation* out, double timeout_s = 20) {
-    if (!cmd_->Write(c).ok()) return false;
-    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-    auto resend_at = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
-    while (std::chrono::steady_clock::now() < end) {
-      if (obs_->Wait(0.1)) {
-        while (obs_->Take(out))
-          if (out->actor_id() == c.actor_id() && out->request_seq() == c.request_seq()) return true;
-      }
-      if (std::chrono::steady_clock::now() >= resend_at) {
-        if (!cmd_->Write(c).ok()) return false;
-        resend_at = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
-      }
-    }
-    return false;
+    return testing::CallWorker(*cmd_, *obs_, c, out, timeout_s);
   }
   // The first command to a worker: the worker's answer writer may not have matched our reader yet
   // when our side reports matched, so an unanswered command is sent again (new seq) a few times.
