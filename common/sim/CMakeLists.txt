@@ -1,10 +1,9 @@
 # Simulator core (no DDS): geometry, ego model, episode core, fake and SUMO simulators, scenarios.
 rdar_library(rdar_sim_core
   SOURCES geometry.cc ego_model.cc driving_rules.cc sim_options.cc episode_core.cc fake_simulator.cc abort_context.cc stale_back_lanes.cc
-          far_read_schedule.cc
   DEPS rdar_scene rdar_core)
 rdar_test(sim_core_test SOURCES geometry_test.cc core_test.cc fake_simulator_test.cc abort_context_test.cc stale_back_lanes_test.cc
-          far_read_schedule_test.cc DEPS rdar_sim_core)
+          DEPS rdar_sim_core)
 
 if(RDAR_WITH_SUMO)
   rdar_library(rdar_sim_sumo

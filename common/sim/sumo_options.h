@@ -54,10 +54,9 @@ struct SumoOptions {
   // the reach is left out after its position (same test; read_world at density 0.30 −26 % for
   // reading no further, then −22 % more for leaving out the vehicles off the junctions' lanes).
   // (libsumo context subscriptions on the ego instead of the getters were measured slower:
-  // sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.) An agent found beyond the
-  // radius, or left out beyond that reach, is not read again until it may have come within it
-  // (FarReadSchedule; the bound: the ego's displacement plus the fastest road-user type's top
-  // speed × time; test: every such read equals a full read).
+  // sim_bench in-process 0.60–0.73 of bare SUMO against 0.82–0.84.) In an episode the road users
+  // are listed from the edges within that reach of the ego (SumoSimulator::ListNear), not from the
+  // whole town. Test: every such read equals a full read of the same state.
   double read_radius_m = 250;
   // SUMO's own collision check as well (--collision.action warn, junctions included, min-gap
   // factor 0): only to read SUMO's collision list (e.g. libsumo::Simulation::getCollisions in a

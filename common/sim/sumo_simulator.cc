@@ -29,10 +29,6 @@ namespace {
 std::atomic<bool> g_instance{false};
 const char* kEgo = "rdar_ego";
 const char* kEgoType = "rdar_ego_type";
-// The largest speed factor a walking person is assumed to have (SUMO's default distribution for
-// persons is capped at 2): its top speed is its type's times this (ReadWorld's far-agent bound).
-constexpr double kMaxPersonSpeedFactor = 2.5;
-
 std::vector<Vec2> ToVec(const libsumo::TraCIPositionVector& v) {
   std::vector<Vec2> out;
   out.reserve(v.value.size());
@@ -313,9 +309,7 @@ Status SumoSimulator::BuildMap() {
   links_.clear(); lane_length_.clear(); lane_speed_.clear(); lane_width_.clear(); lane_shape_.clear();
   edge_car_lanes_.clear(); car_edges_.clear(); tls_ids_.clear(); tls_signal_of_link_.clear(); signals_.clear();
   signal_of_.clear(); types_.clear(); agent_types_.clear(); lane_preds_.clear();
-  far_speed_bound_mps_ = 0;  // from the types read from now on (TypeOf)
   person_length_max_ = vehicle_length_max_ = 0;
-  far_valid_ = false;
   near_valid_ = false;
   near_lanes_.clear();
   near_grid_.Clear();
@@ -695,7 +689,6 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   mode_ = req.mode;
   agent_types_.clear();
   junction_approach_.clear();  // the new episode's route has other junctions
-  far_valid_ = false;
   near_valid_ = false;
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   const bool go_on = req.continue_traffic && can_continue_ && req.scenario == running_scenario_ && req.mode == running_mode_ &&
@@ -775,11 +768,10 @@ const SumoSimulator::TypeInfo& SumoSimulator::TypeOf(const std::string& type_id,
   auto it = types_.find(type_id);
   if (it != types_.end()) return it->second;
   TypeInfo t;
+  // A concrete type (a road user's own): reading it draws no random number.
   t.length = libsumo::VehicleType::getLength(type_id);
   t.width = libsumo::VehicleType::getWidth(type_id);
   t.type = person ? scene::kTypePedestrian : ClassToType(libsumo::VehicleType::getVehicleClass(type_id));
-  // A concrete type (a road user's own): reading it draws no random number.
-  far_speed_bound_mps_ = std::max(far_speed_bound_mps_, libsumo::VehicleType::getMaxSpeed(type_id) * (person ? kMaxPersonSpeedFactor : 1.0));
   double& longest = person ? person_length_max_ : vehicle_length_max_;
   longest = std::max(longest, t.length);
   return types_.emplace(type_id, t).first->second;
@@ -825,7 +817,7 @@ void SumoSimulator::ListNear(const Vec2& p, double r, std::vector<std::string>* 
   }
 }
 
-void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids, bool use_schedule) {
+void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids, bool use_shortcuts) {
   w->time = libsumo::Simulation::getTime();
   w->agents.clear();
   // Agents farther than sumo.read_radius_m from the ego are not read (one position call each
@@ -859,26 +851,18 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   // `dist`: the front's distance from the ego's centre; the agent's centre is within length / 2
   // of the front, so dist − length / 2 is a lower bound of its distance.
   auto beyond_detail = [&](double dist, double length) { return dist - 0.5 * length > detail_m; };
-  // An agent found beyond that reach (a vehicle: beyond the radius) is not read again until the
-  // ego and it may together have come within it (FarReadSchedule). Their joint movement since the
-  // previous read is bounded by the ego's displacement plus the top speed of the fastest type of
-  // any road user read since the map was built (TypeOf: SUMO caps a vehicle's speed at its type's;
-  // a riding person moves with its vehicle, a walking one at its type's top speed times its speed
-  // factor, taken as at most 2.5). Every road user is read when it first appears (it is not in a
-  // schedule), and the vehicles departing in this step are typed first, so the bound covers every
-  // road user that moved since. What may jump clears the schedules: a vehicle's teleport, more than
-  // one step since the last read (the ego's insertion), a new episode. The types come from the
-  // road users themselves: asking SUMO for its type list's speeds would draw from its random
-  // number generator (a vTypeDistribution's id samples a type) and change the traffic.
-  const bool schedule = r2 > 0 && use_schedule;
+  // `shortcuts`: in an episode, the road users are listed from the edges around the ego (ListNear,
+  // below) and the vehicles beyond the detail reach off the junctions' approach lanes are left out
+  // unread; false: every road user is listed and decided by its own reads (SetCheckFarReads'
+  // reference, which must give the same world).
+  const bool shortcuts = r2 > 0 && use_shortcuts;
   const long skipped_before = far_reads_skipped_;
-  const double radius_m = r2 > 0 ? std::sqrt(r2) : 0;
   // Beyond the detail reach a vehicle matters only by right of way at a junction the next expert
   // actions may weigh (EpisodeCore::JunctionsInYieldReach): Conflicts needs it on one of the
   // junction's foe lanes, or on a lane with a link into one. Those lanes' vehicles are listed from
-  // the lanes themselves; any other vehicle beyond the reach is neither read further nor reported,
-  // and is scheduled like a far one, with its slack to the detail reach. The reference read
-  // (use_schedule false) decides by the vehicle's own lane instead, so the check compares both.
+  // the lanes themselves; any other vehicle beyond the reach is neither read further nor reported.
+  // The reference read (use_shortcuts false) decides by the vehicle's own lane instead, so the
+  // check compares both.
   const bool by_junction = r2 > 0 && core_.JunctionsInYieldReach(ego_, &yield_junctions_);
   if (by_junction) {
     // The route's junctions are this episode's: their approach lanes are found once per episode.
@@ -912,27 +896,11 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
       approach_lanes_.erase(std::unique(approach_lanes_.begin(), approach_lanes_.end()), approach_lanes_.end());
     }
     approach_vehicles_.clear();
-    if (schedule)
+    if (shortcuts)
       for (const std::string& lane : approach_lanes_)
         for (std::string& v : libsumo::Lane::getLastStepVehicleIDs(lane)) approach_vehicles_.insert(std::move(v));
   }
-  const bool near = schedule && by_junction;  // (ListNear below)
-  if (schedule && !near) {
-    const double dt = w->time - far_time_;
-    for (const std::string& id : libsumo::Simulation::getDepartedIDList())
-      if (id != kEgo) (void)type_of(id, id, false);
-    if (!far_valid_ || dt <= 0 || dt > 1.5 * opt_.step_s || libsumo::Simulation::getEndingTeleportNumber() > 0) {
-      far_vehicles_.Clear();
-      far_persons_.Clear();
-    } else {
-      const double moved = (ego_at - far_ego_).norm() + far_speed_bound_mps_ * dt;
-      far_vehicles_.Tick(moved);
-      far_persons_.Tick(moved);
-    }
-    far_valid_ = true;
-    far_time_ = w->time;
-    far_ego_ = ego_at;
-  }
+  const bool near = shortcuts && by_junction;  // (ListNear below)
   // In an episode (the junctions the expert may weigh are known), the road users are listed from
   // the edges around the ego instead (ListNear): every vehicle and person whose centre is within
   // the detail reach has its front within the reach + half the longest type of the ego's centre,
@@ -940,10 +908,8 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   // the approach vehicles may count, and they are listed too. Every road user is typed when the
   // listing starts (once per episode) and every departing one as it departs; parking starts and
   // ends are applied as they happen. A gap in the reads (more than one step) starts it afresh.
-  // Nothing far is scheduled then: far_valid_ is cleared, and a read without an episode starts
-  // the schedules afresh.
+  // Without an episode (the ego's insertion) every road user is listed.
   if (near) {
-    far_valid_ = false;
     const double dt = w->time - near_time_;
     if (!near_valid_ || dt <= 0 || dt > 1.5 * opt_.step_s) {
       parked_.clear();
@@ -976,40 +942,33 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   }
   for (const std::string& id : near ? near_vehicle_ids_ : all_vehicles()) {
     if (id == kEgo) continue;
-    if (schedule && !near && far_vehicles_.Skip(id) && !(by_junction && approach_vehicles_.count(id))) {
-      ++far_reads_skipped_;
-      continue;
-    }
     const auto p = libsumo::Vehicle::getPosition(id);
     const TypeInfo& t = type_of(id, id, false);
     const Vec2 rel = Vec2(p.x, p.y) - ego_at;
     const double dist = rel.norm();
-    if (far(rel)) {
-      if (schedule && !near) far_vehicles_.Note(id, dist - radius_m);
-      continue;
-    }
+    if (far(rel)) continue;
     // What the far test below read already (each getter is called once per agent and step).
     std::optional<double> speed, lane_pos;
     std::optional<std::string> lane;
     if (beyond_detail(dist, t.length)) {
-      if (by_junction && schedule && !approach_vehicles_.count(id)) {
-        if (!near) far_vehicles_.Note(id, dist - 0.5 * t.length - detail_m);
+      if (by_junction && shortcuts && !approach_vehicles_.count(id)) {
+        ++far_reads_skipped_;  // (left out unread: the check below compares with the reference)
         continue;
       }
       speed = libsumo::Vehicle::getSpeed(id);
       if (!core_.FarAgentMayConflict(*speed, true, 0)) continue;  // too slow, or no right of way
       lane = libsumo::Vehicle::getLaneID(id);
       if (lane->empty()) continue;
-      // (In the scheduled read a vehicle off those lanes was left out above; the reference read
+      // (With the shortcuts a vehicle off those lanes was left out above; the reference read
       // decides by its own lane.)
-      if (by_junction && !schedule && !std::binary_search(approach_lanes_.begin(), approach_lanes_.end(), *lane)) continue;
+      if (by_junction && !shortcuts && !std::binary_search(approach_lanes_.begin(), approach_lanes_.end(), *lane)) continue;
       if ((*lane)[0] != ':') {
         const auto len = lane_length_.find(*lane);
         if (len == lane_length_.end() || !links_.count(*lane)) continue;  // no next junction link: no conflict
         lane_pos = libsumo::Vehicle::getLanePosition(id);
         if (!core_.FarAgentMayConflict(*speed, false, len->second - *lane_pos)) continue;
       }
-      if (use_schedule) ++far_conflict_reads_;
+      if (use_shortcuts) ++far_conflict_reads_;
     }
     AgentState a;
     a.key = id;
@@ -1044,15 +1003,11 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     w->agents.push_back(std::move(a));
   }
   // Persons beyond the detail reach do not count (below): in an episode they are those ListNear
-  // found; else every person, with far_persons_.
+  // found; else every person.
   std::vector<std::string> all_persons;
   if (!near) all_persons = libsumo::Person::getIDList();
   const std::vector<std::string>& person_ids = near ? near_person_ids_ : all_persons;
   for (const std::string& id : person_ids) {
-    if (schedule && !near && far_persons_.Skip(id)) {
-      ++far_reads_skipped_;
-      continue;
-    }
     const auto p = libsumo::Person::getPosition(id);
     AgentState a;
     a.key = "p:" + id;
@@ -1060,10 +1015,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     const Vec2 rel = Vec2(p.x, p.y) - ego_at;
     const double dist = rel.norm();
     // A person has no lane: beyond the detail reach, no right-of-way conflict either.
-    if (far(rel) || beyond_detail(dist, t.length)) {
-      if (schedule && !near) far_persons_.Note(id, dist - std::min(radius_m, detail_m + 0.5 * t.length));
-      continue;
-    }
+    if (far(rel) || beyond_detail(dist, t.length)) continue;
     a.type = t.type;
     a.length = t.length;
     a.width = t.width;
@@ -1073,7 +1025,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     w->agents.push_back(std::move(a));
   }
   ReadSignals(&w->signals);
-  if (check_far_reads_ && schedule && far_reads_skipped_ > skipped_before) {
+  if (check_far_reads_ && shortcuts && far_reads_skipped_ > skipped_before) {
     WorldState full;
     ReadWorld(&full, vehicle_ids, false);
     auto same = [](const AgentState& x, const AgentState& y) {

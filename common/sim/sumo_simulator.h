@@ -16,7 +16,6 @@
 #include "common/core/config.h"
 #include "common/sim/command_runner.h"
 #include "common/sim/episode_core.h"
-#include "common/sim/far_read_schedule.h"
 #include "common/sim/extra_demand.h"
 #include "common/sim/simulator.h"
 #include "common/sim/state_store.h"
@@ -123,8 +122,9 @@ class SumoSimulator final : public Simulator {
   // Times this episode SUMO's record of the lanes behind the policy ego turned unsafe and was set
   // anew (stale_back_lanes.h; SumoSimulator::Step).
   int ego_back_refreshes() const { return ego_back_refreshes_; }
-  // For tests: with `on`, every read of the world that left far agents unread (FarReadSchedule)
-  // is followed by a full read of the same state; a differing agent list counts as a mismatch.
+  // For tests: with `on`, every read of the world that left road users unread (not listed near
+  // the ego, or beyond the detail reach off the junctions' approach lanes) is followed by a full
+  // read of the same state; a differing agent list counts as a mismatch.
   void SetCheckFarReads(bool on) { check_far_reads_ = on; }
   long far_read_mismatches() const { return far_read_mismatches_; }
   long far_reads_skipped() const { return far_reads_skipped_; }  // agent reads left out, in total
@@ -168,8 +168,9 @@ class SumoSimulator final : public Simulator {
   Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng, int insert_attempt) const;
   Status InsertEgo(const EpisodeRequest& r, std::mt19937_64& rng);
   // `vehicle_ids`: this step's Vehicle::getIDList when the caller has it (else read here).
-  // `use_schedule` false: far agents are read as if never seen (SetCheckFarReads' reference).
-  void ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids = nullptr, bool use_schedule = true);
+  // `use_shortcuts` false: every road user is listed and decided by its own reads, none left out
+  // unread (SetCheckFarReads' reference).
+  void ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids = nullptr, bool use_shortcuts = true);
   void ReadSignals(std::vector<scene::Control>* s) const;
   EgoKinematics ReadSumoEgo(const EgoKinematics* prev) const;
   const TypeInfo& TypeOf(const std::string& type_id, bool person);
@@ -207,13 +208,6 @@ class SumoSimulator final : public Simulator {
   // This episode's agents (vehicle id, "p:" + person id) → their entry of types_ (a type is fixed
   // for an agent's life; cleared with every Reset and map).
   std::unordered_map<std::string, const TypeInfo*> agent_types_;
-  // Far agents not read again until they may have come within reach (ReadWorld): vehicles beyond
-  // read_radius_m, persons beyond the detail reach. Cleared whenever something may have jumped.
-  FarReadSchedule far_vehicles_, far_persons_;
-  bool far_valid_ = false;  // the schedules hold the previous read's agents
-  double far_time_ = 0;     // that read's simulation time (s) and reference point
-  Vec2 far_ego_;
-  double far_speed_bound_mps_ = 0;  // the most any road user of a type read so far moves per second
   // Per junction of this episode's route (empty until ReadWorld needs them; cleared by Reset):
   // the lanes on which a vehicle may conflict there, sorted: its foe lanes and the lanes with a
   // link into one.

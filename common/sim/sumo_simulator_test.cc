@@ -642,8 +642,8 @@ TEST(SumoSimulator, RandomEgoRoutesNeedNoLaneChange) {
 
 TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   // A large dense town: most agents are far from the ego. Every agent read each step and those
-  // within 200 m (far ones not read again until they may have come near: FarReadSchedule) give
-  // the same scenes, events, rewards and expert actions. Half the cars draw their type from a
+  // within 200 m (listed from the edges around the ego, the ones beyond the detail reach off the
+  // junctions' approach lanes left out unread) give the same scenes, events, rewards and expert actions. Half the cars draw their type from a
   // vTypeDistribution, as real-city demand does: a reader that asked SUMO about the distribution
   // would draw from SUMO's random numbers and change the traffic.
   TownOptions o;
