@@ -336,8 +336,11 @@ int main(int argc, char** argv) {
 
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
   std::printf("| town.density | agents in sim | ≤60 m (uncapped, bare run) | ≤60 m (TraCI peer) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
-              "ours via DDS | TraCI getters | TraCI context sub. | TraCI stepping only (the sumo server) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+              "ours via DDS | TraCI getters | TraCI context sub. | TraCI context sub. + lanes | TraCI stepping only (the sumo server) |\n"
+              "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   std::vector<std::string> breakdown;
+  // Ours via DDS against the TraCI clients directly (steps/s ratios of the same run).
+  std::vector<std::string> against_traci;
   for (double d : levels) {
     const std::string dir = Town("grid", d, 7);
     EpisodeRequest req{dir, 1};
@@ -404,15 +407,22 @@ int main(int argc, char** argv) {
     const std::string state = sim->last_reset_state_file();
     const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters", state);
     const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context", state);
+    // The same with each vehicle's lane and lane position, which our observation is made of too.
+    const auto tl = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context-lanes", state);
     const auto ts = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "step", state);
-    std::printf("| %.2f | %d | %.0f | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) | %.0f (%.2f) |\n", d, n_sim,
-                double(near) / steps, tg.second,
+    std::printf("| %.2f | %d | %.0f | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) | %.0f (%.2f) | %.0f (%.2f) |\n", d,
+                n_sim, double(near) / steps, tg.second,
                 n ? double(agents) / n : 0.0, bare, ours, ours / bare, dds.steps_per_s, dds.steps_per_s / bare, tg.first, tg.first / bare,
-                tc.first, tc.first / bare, ts.first, ts.first / bare);
+                tc.first, tc.first / bare, tl.first, tl.first / bare, ts.first, ts.first / bare);
+    against_traci.push_back(fmt::format("| {:.2f} | {:.3f} | {:.3f} |", d, tc.first > 0 ? dds.steps_per_s / tc.first : 0.0,
+                                        tl.first > 0 ? dds.steps_per_s / tl.first : 0.0));
     std::fflush(stdout);
   }
   std::printf("\nIn-process step, ms per step: bare SUMO step, ours, and our phases (SumoSimulator's time budget):\n\n"
               "| town.density | bare | ours | phases |\n|---|---|---|---|\n");
   for (const std::string& line : breakdown) std::printf("%s\n", line.c_str());
+  std::printf("\nOurs via DDS against the TraCI clients, steps/s ratio (> 1: ours faster):\n\n"
+              "| town.density | / TraCI context sub. | / TraCI context sub. + lanes |\n|---|---|---|\n");
+  for (const std::string& line : against_traci) std::printf("%s\n", line.c_str());
   return 0;
 }

@@ -5,7 +5,10 @@
 // observation inputs: every agent's position (to filter the radius), then angle, speed and type of
 // those within it, and every traffic light's state. Mode "getters" does this with plain calls
 // (one socket round trip each, as SUMO-RL style toolkits do); mode "context" with one context
-// subscription per domain on the ego. Prints "steps_per_s X agents_in_view Y".
+// subscription per domain on the ego; mode "context-lanes" the same with each vehicle's lane and
+// lane position as well, which our observation also reads (EpisodeCore's right-of-way flag needs
+// them: SumoSimulator::ReadWorld), so that the client reads what our worker's observation is
+// made of. Prints "steps_per_s X agents_in_view Y".
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -30,7 +33,10 @@ int main(int argc, char** argv) {
   app.add_option("--warm-steps", warm);
   app.add_option("--steps", steps);
   app.add_option("--radius", radius);
-  app.add_option("--mode", mode, "getters | context | step (no reading: the sumo server's own speed through TraCI)");
+  app.add_option("--mode", mode,
+                 "getters | context | context-lanes (the vehicles' lane and lane position too) | step (no reading: the sumo "
+                 "server's own speed through TraCI)")
+      ->check(CLI::IsMember({"getters", "context", "context-lanes", "step"}));
   std::string state, begin;
   app.add_option("--load-state", state, "start from this SUMO state file (the one the bench's own episode loaded) instead of --warm-steps");
   app.add_option("--begin", begin, "with --load-state: the state's time (s, as in the file), SUMO's --begin: without it the clock starts at 0 "
@@ -66,9 +72,12 @@ int main(int argc, char** argv) {
       libtraci::Simulation::close();
       return 1;
     }
-    if (mode == "context") {
+    const bool context = mode == "context" || mode == "context-lanes";
+    if (context) {
       const std::vector<int> vars = {libsumo::VAR_POSITION, libsumo::VAR_ANGLE, libsumo::VAR_SPEED, libsumo::VAR_TYPE};
-      libtraci::Vehicle::subscribeContext("ego", libsumo::CMD_GET_VEHICLE_VARIABLE, radius, vars);
+      std::vector<int> vehicle_vars = vars;
+      if (mode == "context-lanes") vehicle_vars.insert(vehicle_vars.end(), {libsumo::VAR_LANE_ID, libsumo::VAR_LANEPOSITION});
+      libtraci::Vehicle::subscribeContext("ego", libsumo::CMD_GET_VEHICLE_VARIABLE, radius, vehicle_vars);
       libtraci::Vehicle::subscribeContext("ego", libsumo::CMD_GET_PERSON_VARIABLE, radius, vars);
     }
     const std::vector<std::string> tls = libtraci::TrafficLight::getIDList();
@@ -95,12 +104,16 @@ int main(int argc, char** argv) {
       if (gone) break;
       if (mode == "step") continue;  // the server's own speed through TraCI: no reading at all
       const auto e = libtraci::Vehicle::getPosition("ego");
-      if (mode == "context") {
+      if (context) {
         for (const auto& [id, vars] : libtraci::Vehicle::getContextSubscriptionResults("ego")) {
           if (id == "ego") continue;
           ++in_view;
           const auto* v = dynamic_cast<const libsumo::TraCIDouble*>(vars.at(libsumo::VAR_SPEED).get());
           checksum += (v ? v->value : 0.0) + size_of(vars.at(libsumo::VAR_TYPE)->getString()).first;
+          if (const auto lane = vars.find(libsumo::VAR_LANE_ID); lane != vars.end()) {
+            const auto* pos = dynamic_cast<const libsumo::TraCIDouble*>(vars.at(libsumo::VAR_LANEPOSITION).get());
+            checksum += static_cast<double>(lane->second->getString().size()) + (pos ? pos->value : 0.0);
+          }
         }
       } else {
         for (int domain = 0; domain < 2; ++domain) {
