@@ -1,6 +1,8 @@
 // Transport benchmark: Trajectory samples/s and MB/s from this process to a reader in
 // another process, and the time to deliver one 8 MB WeightSnapshot to 1 and to 4 reader processes;
-// each next to memcpy of the same bytes measured in the same run (ratio). Then the same
+// each next to memcpy of the same bytes measured in the same run (ratio). The lock-step
+// DriveCommand → Observation round trip with a stand-in worker, answered at once and 2 ms after
+// the command (as after a SUMO step), each next to a TCP socket doing the same. Then the same
 // measurements with DDS Security on (keystore made by deploy/rdar keystore: authentication,
 // access control, AES-GCM of every submessage and payload) and the cost as a same-run ratio; and the
 // same again with Fast DDS's shared-memory transport (experiment.shared_memory, off by default: see
