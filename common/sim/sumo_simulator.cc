@@ -312,6 +312,7 @@ Status SumoSimulator::BuildMap() {
   person_length_max_ = vehicle_length_max_ = 0;
   near_valid_ = false;
   near_lanes_.clear();
+  near_edge_ids_.clear();
   near_grid_.Clear();
   // Signals first: (from, to) lane pairs controlled by a light.
   tls_ids_ = libsumo::TrafficLight::getIDList();
@@ -357,11 +358,14 @@ Status SumoSimulator::BuildMap() {
   // centreline: a vehicle or a walking person within the lane's width (the striping model), a rider
   // with its vehicle; on a walking area anywhere inside its polygon, which the shape's box grown by
   // half its diagonal covers.
+  std::unordered_map<std::string, int> edge_index;  // edge id → its index in near_edge_ids_
   for (const std::string& id : lanes) {
     const std::vector<Vec2>& shape = lane_shape_[id];
     if (shape.empty()) continue;
     NearLane nl;
-    nl.edge = EdgeOfLane(id);
+    const auto [e, added] = edge_index.emplace(EdgeOfLane(id), static_cast<int>(near_edge_ids_.size()));
+    if (added) near_edge_ids_.push_back(e->first);
+    nl.edge = e->second;
     nl.x0 = nl.x1 = shape[0].x;
     nl.y0 = nl.y1 = shape[0].y;
     for (const Vec2& q : shape) {
@@ -787,27 +791,27 @@ void SumoSimulator::ReadSignals(std::vector<Control>* s) const {
   }
 }
 
-void SumoSimulator::EdgesNear(const Vec2& p, double r, std::vector<const std::string*>* edges) {
+void SumoSimulator::EdgesNear(const Vec2& p, double r, std::vector<int>* edges) {
   near_grid_.Near(p, r, &near_candidates_);
   edges->clear();
   for (int k : near_candidates_) {
     const NearLane& nl = near_lanes_[static_cast<size_t>(k)];
     const double dx = std::max({nl.x0 - p.x, 0.0, p.x - nl.x1}), dy = std::max({nl.y0 - p.y, 0.0, p.y - nl.y1});
-    if (dx * dx + dy * dy <= r * r) edges->push_back(&nl.edge);
+    if (dx * dx + dy * dy <= r * r) edges->push_back(nl.edge);
   }
-  std::sort(edges->begin(), edges->end(), [](const std::string* a, const std::string* b) { return *a < *b; });
-  edges->erase(std::unique(edges->begin(), edges->end(), [](const std::string* a, const std::string* b) { return *a == *b; }),
-               edges->end());
+  std::sort(edges->begin(), edges->end());
+  edges->erase(std::unique(edges->begin(), edges->end()), edges->end());
 }
 
 void SumoSimulator::ListNear(const Vec2& p, double r, std::vector<std::string>* vehicles, std::vector<std::string>* persons) {
   EdgesNear(p, r, &near_edges_);
   vehicles->clear();
   persons->clear();
-  for (const std::string* e : near_edges_) {
-    for (const std::string& id : libsumo::Edge::getLastStepVehicleIDs(*e))
+  for (int e : near_edges_) {
+    const std::string& edge = near_edge_ids_[static_cast<size_t>(e)];
+    for (const std::string& id : libsumo::Edge::getLastStepVehicleIDs(edge))
       if (id != kEgo) vehicles->push_back(id);
-    for (const std::string& id : libsumo::Edge::getLastStepPersonIDs(*e)) persons->push_back(id);
+    for (const std::string& id : libsumo::Edge::getLastStepPersonIDs(edge)) persons->push_back(id);
   }
   for (const std::string& id : approach_vehicles_) vehicles->push_back(id);
   for (const std::string& id : parked_) vehicles->push_back(id);
@@ -817,7 +821,7 @@ void SumoSimulator::ListNear(const Vec2& p, double r, std::vector<std::string>* 
   }
 }
 
-void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids, bool use_shortcuts) {
+void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
   w->time = libsumo::Simulation::getTime();
   w->agents.clear();
   // Agents farther than sumo.read_radius_m from the ego are not read (one position call each
@@ -834,14 +838,13 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
     agent_types_.emplace(key, &t);
     return t;
   };
-  // Every vehicle (the caller's list, or SUMO's), listed when needed.
+  // Every vehicle of SUMO's list, listed once, when needed.
   std::vector<std::string> listed;
+  bool have_list = false;
   auto all_vehicles = [&]() -> const std::vector<std::string>& {
-    if (!vehicle_ids) {
-      listed = libsumo::Vehicle::getIDList();
-      vehicle_ids = &listed;
-    }
-    return *vehicle_ids;
+    if (!have_list) listed = libsumo::Vehicle::getIDList();
+    have_list = true;
+    return listed;
   };
   // Within the radius, an agent whose centre is beyond the core's detail reach matters only if it
   // may conflict at the ego's next junction (EpisodeCore::DetailReachM, FarAgentMayConflict): a
@@ -1027,7 +1030,7 @@ void SumoSimulator::ReadWorld(WorldState* w, const std::vector<std::string>* veh
   ReadSignals(&w->signals);
   if (check_far_reads_ && shortcuts && far_reads_skipped_ > skipped_before) {
     WorldState full;
-    ReadWorld(&full, vehicle_ids, false);
+    ReadWorld(&full, false);
     auto same = [](const AgentState& x, const AgentState& y) {
       return x.key == y.key && x.centre.p.x == y.centre.p.x && x.centre.p.y == y.centre.p.y && x.speed == y.speed && x.lane == y.lane &&
              x.next_internal == y.next_internal && x.to_lane_end_m == y.to_lane_end_m;

@@ -167,10 +167,9 @@ class SumoSimulator final : public Simulator {
   std::vector<std::string> InternalLanesOf(const LinkInfo& link) const;
   Result<std::vector<std::string>> RandomRoute(std::mt19937_64& rng, int insert_attempt) const;
   Status InsertEgo(const EpisodeRequest& r, std::mt19937_64& rng);
-  // `vehicle_ids`: this step's Vehicle::getIDList when the caller has it (else read here).
   // `use_shortcuts` false: every road user is listed and decided by its own reads, none left out
   // unread (SetCheckFarReads' reference).
-  void ReadWorld(WorldState* w, const std::vector<std::string>* vehicle_ids = nullptr, bool use_shortcuts = true);
+  void ReadWorld(WorldState* w, bool use_shortcuts = true);
   void ReadSignals(std::vector<scene::Control>* s) const;
   EgoKinematics ReadSumoEgo(const EgoKinematics* prev) const;
   const TypeInfo& TypeOf(const std::string& type_id, bool person);
@@ -220,20 +219,21 @@ class SumoSimulator final : public Simulator {
   // The road users near the ego, from the edges around it (ReadWorld in an episode): every lane's
   // box, grown by how far a road user on it may be from its centreline (BuildMap), in a grid.
   struct NearLane {
-    std::string edge;
+    int edge;               // its edge's index in near_edge_ids_
     double x0, y0, x1, y1;  // the grown box
   };
   static constexpr double kNearCellM = 50.0;
   std::vector<NearLane> near_lanes_;
+  std::vector<std::string> near_edge_ids_;  // the edges of near_lanes_, each once
   BoxGrid near_grid_{kNearCellM};  // near_lanes_ indices
   std::vector<int> near_candidates_;  // EdgesNear's scratch
-  // The edges of the lanes whose grown box is within r of p, sorted by id, unique.
-  void EdgesNear(const Vec2& p, double r, std::vector<const std::string*>* edges);
+  // The edges (near_edge_ids_ indices) of the lanes whose grown box is within r of p, each once.
+  void EdgesNear(const Vec2& p, double r, std::vector<int>* edges);
   // The vehicles (but the ego) and the persons on those edges, with every approach vehicle
   // (approach_vehicles_) and every parked one (parked_), each list sorted by id as
   // Vehicle::getIDList and Person::getIDList sort them.
   void ListNear(const Vec2& p, double r, std::vector<std::string>* vehicles, std::vector<std::string>* persons);
-  std::vector<const std::string*> near_edges_;
+  std::vector<int> near_edges_;
   std::vector<std::string> near_vehicle_ids_, near_person_ids_;
   // ReadWorld's near listing: whether every road user of this episode was typed (the longest
   // types bound the query of ListNear) and the parked vehicles found, and the simulation time of

@@ -752,12 +752,13 @@ TEST(SumoSimulator, AVehicleParkedOffItsLaneNearTheEgoIsStillRead) {
       } catch (const libsumo::TraCIException&) {  // cannot brake in time: another one
       }
     }
+    const std::vector<std::string> ending = libsumo::Simulation::getParkingEndingVehiclesIDList();
     for (const std::string& id : told) {
       if (libsumo::Vehicle::getIDCount() == 0) break;
+      unparked += static_cast<int>(std::count(ending.begin(), ending.end(), id));
       try {
         const auto p = libsumo::Vehicle::getPosition(id);
         if ((libsumo::Vehicle::getStopState(id) & 2) != 0 && std::hypot(p.x - ego.x, p.y - ego.y) < 60) ++parked_near;
-        for (const std::string& v : libsumo::Simulation::getParkingEndingVehiclesIDList()) unparked += v == id;
       } catch (const libsumo::TraCIException&) {  // arrived
       }
     }

@@ -26,6 +26,7 @@
 #include <unistd.h>
 
 #include "common/core/clock.h"
+#include "common/testing/busy_work.h"
 #include "common/testing/testing.h"
 #include "common/testing/worker_call.h"
 #include "common/transport/dds.h"
@@ -274,16 +275,10 @@ std::pair<double, double> TcpRoundTrips(size_t cmd_bytes, size_t answer_bytes, i
     const int fd = ::accept(ls, nullptr, nullptr);
     ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
     std::vector<char> in(cmd_bytes), out(answer_bytes, 7);
-    std::vector<uint64_t> walk(work_us > 0 ? (16u << 20) / sizeof(uint64_t) : 0, 1);  // as dds_peer's --work-us
-    uint64_t walked = 0;
-    size_t at = 0;
+    testing::MemoryWalk walk(work_us > 0 ? 16u << 20 : 0);  // as dds_peer's --work-us
     while (full(fd, in.data(), cmd_bytes, false)) {
-      if (work_us > 0) {
-        const auto until = Clk::now() + std::chrono::duration<double, std::micro>(work_us);
-        while (Clk::now() < until)
-          for (int k = 0; k < 64; ++k, at = (at + 8) % walk.size()) walked += walk[at];
-      }
-      out[0] = static_cast<char>(walked);  // (keeps the walk)
+      walk.For(work_us);
+      out[0] = static_cast<char>(walk.sum());  // (keeps the walk)
       if (!full(fd, out.data(), answer_bytes, true)) break;
     }
     ::_exit(0);

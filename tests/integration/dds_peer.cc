@@ -11,6 +11,7 @@
 
 #include "common/core/clock.h"
 #include "common/core/log.h"
+#include "common/testing/busy_work.h"
 #include "common/transport/dds.h"
 #include "common/transport/msg_convert.h"
 #include "idl/rdarPubSubTypes.h"
@@ -186,19 +187,13 @@ int main(int argc, char** argv) {
     std::printf("ready\n");
     std::fflush(stdout);
     msg::DriveCommand c;
-    std::vector<uint64_t> walk(work_us > 0 ? (16u << 20) / sizeof(uint64_t) : 0, 1);
-    uint64_t walked = 0;
-    size_t at = 0;
+    testing::MemoryWalk walk(work_us > 0 ? 16u << 20 : 0);
     int answered = 0;
     auto last = std::chrono::steady_clock::now();
     while (!g_stop && std::chrono::steady_clock::now() - last < std::chrono::duration<double>(timeout_s)) {
       if (!(*r)->Wait(0.05)) continue;
       while ((*r)->Take(&c)) {
-        if (work_us > 0) {  // one cache line after another: the answer's code runs on cold caches, as after a SUMO step
-          const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double, std::micro>(work_us);
-          while (std::chrono::steady_clock::now() < until)
-            for (int k = 0; k < 64; ++k, at = (at + 8) % walk.size()) walked += walk[at];
-        }
+        walk.For(work_us);  // the answer's code then runs on cold caches, as after a SUMO step
         o.actor_id(c.actor_id());
         o.request_seq(c.request_seq());
         if (Status st = (*w)->Write(o, 5.0); !st.ok()) std::fprintf(stderr, "dds_peer: %s\n", st.ToString().c_str());
@@ -206,7 +201,7 @@ int main(int argc, char** argv) {
         last = std::chrono::steady_clock::now();
       }
     }
-    std::printf("answered %d (walk %llu)\n", answered, static_cast<unsigned long long>(walked));  // (printed: the walk is not optimised out)
+    std::printf("answered %d (walk %llu)\n", answered, static_cast<unsigned long long>(walk.sum()));  // (printed: the walk is not optimised out)
     return 0;
   }
   std::fprintf(stderr, "dds_peer: unknown --mode '%s'\n", mode.c_str());
