@@ -5,6 +5,13 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <thread>
+
+#include <pthread.h>
+#include <sched.h>
+
+#include "common/core/affinity.h"
 #include "common/core/budget.h"
 #include "common/core/config.h"
 #include "common/core/hash.h"
@@ -290,6 +297,47 @@ TEST(WeightsFile, EveryVersionIsListedFromItsFileName) {
   EXPECT_EQ(files[3].version, 7u);
   EXPECT_EQ(files[4].version, 0u);
   EXPECT_EQ(files[0].model, "m");
+}
+
+
+// The CPUs a thread may run on (pthread_getaffinity_np), ascending.
+std::vector<int> CpusOf(pthread_t t) {
+  cpu_set_t s;
+  CPU_ZERO(&s);
+  EXPECT_EQ(pthread_getaffinity_np(t, sizeof(s), &s), 0);
+  std::vector<int> out;
+  for (int c = 0; c < CPU_SETSIZE; ++c)
+    if (CPU_ISSET(c, &s)) out.push_back(c);
+  return out;
+}
+
+TEST(Affinity, EveryThreadPinnedAndThreadsStartedLaterInheritItThenUnpinned) {
+  const auto cpus = AllowedCpus();
+  ASSERT_TRUE(cpus.ok()) << cpus.status().ToString();
+  ASSERT_FALSE(cpus->empty());
+  // The n-th allowed CPU wraps around; a negative index is refused.
+  EXPECT_EQ(*NthAllowedCpu(0), cpus->front());
+  EXPECT_EQ(*NthAllowedCpu(static_cast<int>(cpus->size())), cpus->front());
+  EXPECT_EQ(*NthAllowedCpu(static_cast<int>(cpus->size()) - 1), cpus->back());
+  EXPECT_TRUE(NthAllowedCpu(-1).status().IsInvalidArgument());
+  EXPECT_TRUE(PinThisThreadTo(-1).IsInvalidArgument());
+  const int cpu = cpus->back();
+  // A thread that exists before the pinning, one started after it.
+  std::atomic<bool> stop{false};
+  std::thread before([&] { while (!stop) std::this_thread::yield(); });
+  const auto pinned = PinAllThreadsTo(cpu);
+  ASSERT_TRUE(pinned.ok()) << pinned.status().ToString();
+  EXPECT_GE(*pinned, 2);  // this thread and `before`
+  std::thread after([&] { while (!stop) std::this_thread::yield(); });
+  EXPECT_EQ(CpusOf(pthread_self()), std::vector<int>{cpu});
+  EXPECT_EQ(CpusOf(before.native_handle()), std::vector<int>{cpu});
+  EXPECT_EQ(CpusOf(after.native_handle()), std::vector<int>{cpu});
+  stop = true;
+  before.join();
+  after.join();
+  ASSERT_TRUE(UnpinThisThread(*cpus).ok());
+  EXPECT_EQ(CpusOf(pthread_self()), *cpus);
+  EXPECT_TRUE(UnpinThisThread({}).IsInvalidArgument());
 }
 
 }  // namespace

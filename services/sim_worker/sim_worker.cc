@@ -5,11 +5,9 @@
 // episode in flight is lost (never half-recorded, since answers are only written after the step).
 #include <filesystem>
 
-#include <pthread.h>
-#include <sched.h>
-
 #include <fmt/format.h>
 
+#include "common/core/affinity.h"
 #include "common/core/clock.h"
 #include "common/core/log.h"
 #include "common/service/reporter.h"
@@ -26,25 +24,17 @@ namespace {
 // --cpu: the CPU the simulator thread is pinned to (-1: none).
 int g_cpu = -1;
 
-// Pins the calling thread (the one that steps SUMO) to the `n`-th CPU this process may run on,
-// counted modulo their number; DDS's own threads stay free. A worker that stays on one core keeps
-// SUMO's working set in that core's caches: measured (sim_bench, density 0.30) the worker's SUMO
-// step fell from 13–20 % above the same step in one process to 3 %.
-Status PinThisThread(int n) {
-  cpu_set_t allowed;
-  CPU_ZERO(&allowed);
-  if (sched_getaffinity(0, sizeof(allowed), &allowed) != 0) return Status::Internal("sched_getaffinity failed");
-  const int count = CPU_COUNT(&allowed);
-  if (count <= 0) return Status::Internal("no CPU allowed");
-  int want = n % count, cpu = -1;
-  for (int c = 0; c < CPU_SETSIZE && cpu < 0; ++c)
-    if (CPU_ISSET(c, &allowed) && want-- == 0) cpu = c;
-  cpu_set_t one;
-  CPU_ZERO(&one);
-  CPU_SET(cpu, &one);
-  if (const int e = pthread_setaffinity_np(pthread_self(), sizeof(one), &one); e != 0)
-    return Status::Internal(fmt::format("pthread_setaffinity_np(CPU {}) failed: error {}", cpu, e));
-  log::Info("simulator thread pinned to CPU {} (--cpu {}, {} CPUs allowed)", cpu, n, count);
+// Pins the calling thread (the one that steps SUMO) and every other thread of the process (DDS's)
+// to the `n`-th CPU this process may run on, counted modulo their number. A worker that stays on one
+// core keeps SUMO's working set in that core's caches: measured (sim_bench, density 0.30) the
+// worker's SUMO step fell from 13–20 % above the same step in one process to 3 %. With DDS's
+// receive thread on the same core, a command reaches the simulator thread without waking another
+// CPU: measured (perf, ipi:ipi_send_cpu, 300 lock-step steps) the worker and its requester sent
+// 3.8 inter-processor wake-ups per step instead of 6.0 with the simulator thread alone pinned.
+Status PinWorker(int n) {
+  RDAR_ASSIGN_OR_RETURN(const int cpu, NthAllowedCpu(n));
+  RDAR_ASSIGN_OR_RETURN(const int threads, PinAllThreadsTo(cpu));
+  log::Info("simulator thread and the process's {} other threads pinned to CPU {} (--cpu {})", threads - 1, cpu, n);
   return Status::Ok();
 }
 
@@ -115,7 +105,7 @@ class SimWorkerService final : public service::Service {
 
   Status Run(const service::StopFlag& stop) override {
     if (g_cpu >= 0)
-      if (Status st = PinThisThread(g_cpu); !st.ok()) log::Warn("--cpu {} not applied: {}", g_cpu, st.ToString());
+      if (Status st = PinWorker(g_cpu); !st.ok()) log::Warn("--cpu {} not applied: {}", g_cpu, st.ToString());
     const Clock& clock = SystemClock::Get();
     msg::DriveCommand cmd;
     msg::Observation out;  // reused: scene sequences keep their capacity
@@ -217,7 +207,7 @@ int main(int argc, char** argv) {
        "scenarios, owner_timeout_s, report_period_s, town), `sim:` (backend: sumo | fake; common/sim/sim_options.h), `sumo:`, `fake:`.",
        [](CLI::App& app) {
          app.add_option("--cpu", rdar::sim_worker::g_cpu,
-                        "pin the simulator thread to the n-th CPU this process may use (modulo their number; -1: not pinned). "
+                        "pin the simulator thread, and DDS's threads with it, to the n-th CPU this process may use (modulo their number; -1: not pinned). "
                         "deploy/rdar gives each local worker its own with deploy.pin_workers")
              ->check(CLI::Range(-1, 1 << 20));
        },

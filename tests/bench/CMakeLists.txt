@@ -8,7 +8,7 @@ if(RDAR_WITH_SUMO)
   # RSS and heap over many resets (the soak's per-episode growth).
   rdar_bench(sim_memory_bench SOURCES sim_memory_bench.cc DEPS rdar_sim_sumo rdar_testing CLI11::CLI11)
   # The TraCI peer is its own process (libtracicpp beside libsumocpp in one binary is not supported).
-  rdar_bench(sim_bench_traci SOURCES sim_bench_traci.cc DEPS SUMO::libtracicpp CLI11::CLI11)
+  rdar_bench(sim_bench_traci SOURCES sim_bench_traci.cc DEPS SUMO::libtracicpp CLI11::CLI11 rdar_core)
   if(TARGET sim_worker)
     add_dependencies(sim_bench sim_worker sim_bench_traci)
   endif()

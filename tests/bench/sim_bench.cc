@@ -5,6 +5,9 @@
 // libtracicpp reading the same observation inputs, with plain getters and with a context
 // subscription); each also as a ratio to bare SUMO. `--density`: agents within 60 m of the ego per
 // town shape with the default demand (the ego follows its route with a pure-pursuit controller).
+// `--placement`: where the simulators and their clients run (free: the kernel decides, the DDS
+// worker alone pinned as deploy pins it; split: simulators on one CPU, clients on another; shared:
+// all on one CPU), the same for every column.
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -16,6 +19,7 @@
 #include <CLI/CLI.hpp>
 #include <libsumo/libsumo.h>
 
+#include "common/core/affinity.h"
 #include "common/sim/scenario_gen.h"
 #include "common/sim/sumo_simulator.h"
 #include "common/sim/warm_start.h"
@@ -119,7 +123,8 @@ struct DdsResult {
   // answer is taken (the worker's phases plus both transfers and the wake-ups).
   double request_write_ms = 0, request_to_answer_ms = 0;
 };
-DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp, int worker_cpu) {
+// `client_cpu` ≥ 0: this process's side (its thread and the DDS threads it starts) runs on that CPU.
+DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp, int worker_cpu, int client_cpu) {
   DdsResult res;
   auto ex = testing::LoopbackExperiment("simbench");
   const std::string config = ex.run_dir + "/exp.yaml";
@@ -129,6 +134,11 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
                                          ex.domain_id, ex.topic_prefix, ex.run_dir, tmp));
   testing::ChildProcess w({testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b", "--cpu=" + std::to_string(worker_cpu)},
                           ex.run_dir + "/worker.log");
+  if (client_cpu >= 0)
+    if (Status st = PinThisThreadTo(client_cpu); !st.ok()) {
+      std::fprintf(stderr, "%s\n", st.ToString().c_str());
+      return res;
+    }
   auto p = std::move(transport::Participant::Create(ex, "bench").value());
   auto cmd = std::move(p->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("b"), transport::profiles::kCommandWriter).value());
   auto obs = std::move(p->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("b"), transport::profiles::kCommandReader).value());
@@ -193,14 +203,16 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
 // The TraCI peer binary; returns steps/s and agents within the radius (uncapped).
 // `state`: the peer's sumo starts from this state file (the one this process's episode loaded)
 // instead of warming up itself.
+// `server_cpu`, `client_cpu` ≥ 0: the sumo server and the client pinned to them.
 std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<std::string>& route, int warm, int steps,
-                                    const std::string& mode, const std::string& state) {
+                                    const std::string& mode, const std::string& state, int server_cpu, int client_cpu) {
   std::string edges;
   for (const auto& e : route) edges += (edges.empty() ? "" : ",") + e;
   const std::string log = fmt::format("{}/bench_scenarios/traci_{}.log", RDAR_BINARY_DIR, mode);
   std::filesystem::remove(log);
   std::vector<std::string> argv = {std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
-                                   fmt::format("--warm-steps={}", warm), fmt::format("--steps={}", steps), "--mode=" + mode};
+                                   fmt::format("--warm-steps={}", warm), fmt::format("--steps={}", steps), "--mode=" + mode,
+                                   fmt::format("--server-cpu={}", server_cpu), fmt::format("--client-cpu={}", client_cpu)};
   if (!state.empty()) {
     argv.push_back("--load-state=" + state);
     // As our starts from it (WarmupEngine::Start): at the state's time.
@@ -310,13 +322,33 @@ int main(int argc, char** argv) {
   std::vector<std::string> shapes = {"grid", "spider", "rand"};
   int worker_cpu = 0;
   app.add_option("--worker-cpu", worker_cpu,
-                 "the DDS sim_worker's --cpu: its simulator thread pinned as deploy/rdar pins a host's first worker (default 0; -1: not pinned)");
+                 "the DDS sim_worker's --cpu: pinned as deploy/rdar pins a host's first worker (default 0; -1: not pinned)");
   std::string state_cache;
   app.add_option("--state-cache", state_cache,
                  "this process's episodes (bare and in-process) start from warm-up states in this folder, as the sim_worker's do, "
                  "and so does the TraCI peer's sumo (default: none, each warms up itself)");
   app.add_option("--shapes", shapes, "town shapes of the --density table");
+  std::string placement = "free";
+  app.add_option("--placement", placement,
+                 "free: only the DDS worker's simulator thread is pinned (--worker-cpu), everything else goes where the kernel puts it; "
+                 "split: every simulator (this process's bare and in-process SUMO, the worker, the TraCI peer's sumo server) on the "
+                 "--worker-cpu-th CPU and every client (this process's DDS side, the TraCI client) on the next one, so no column "
+                 "steps SUMO on another CPU than the others and no client shares it; shared: all of them on the --worker-cpu-th CPU")
+      ->check(CLI::IsMember({"free", "split", "shared"}));
   CLI11_PARSE(app, argc, argv);
+  const bool split = placement != "free";  // (pinned: split or shared)
+  const auto allowed = AllowedCpus();
+  int server_cpu = -1, client_cpu = -1;
+  if (split) {
+    if (!allowed.ok() || allowed->size() < 2 || worker_cpu < 0) {
+      std::fprintf(stderr, "--placement %s needs two CPUs and --worker-cpu >= 0\n", placement.c_str());
+      return 2;
+    }
+    server_cpu = (*allowed)[static_cast<size_t>(worker_cpu) % allowed->size()];
+    client_cpu = (*allowed)[static_cast<size_t>(worker_cpu + (placement == "split" ? 1 : 0)) % allowed->size()];
+    if (!PinThisThreadTo(server_cpu).ok()) return 1;
+    std::printf("placement %s: simulators on CPU %d, clients on CPU %d\n\n", placement.c_str(), server_cpu, client_cpu);
+  }
   (void)rdar::sim::SettleSumoHome();  // before any thread (sumo_home.h): unset SUMO_HOME → /usr/share/sumo; neither → Create says so
   SimOptions o;
   o.start_jitter_s = 0;  // warm-up = warmup_s exactly, so every peer starts from the same state
@@ -398,18 +430,20 @@ int main(int argc, char** argv) {
     // Through DDS from a sim_worker process (this process's SUMO idles meanwhile).
     const std::string tmp = testing::MakeTempDir("simbench_sets");
     (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
-    const DdsResult dds = StepThroughDds(dir, steps, tmp, worker_cpu);
+    if (split && !UnpinThisThread(*allowed).ok()) return 1;  // the worker is started unpinned: its --cpu counts all CPUs
+    const DdsResult dds = StepThroughDds(dir, steps, tmp, worker_cpu, client_cpu);
+    if (split && !PinThisThreadTo(server_cpu).ok()) return 1;
     breakdown.push_back(fmt::format("| {:.2f}, via DDS (the worker's phases; its SUMO step is the worker's own) | {:.3f} | {:.3f} |{} |", d, 1e3 / bare,
                                     dds.steps_per_s > 0 ? 1e3 / dds.steps_per_s : 0.0,
                                     dds.worker_budget + fmt::format(" — this process: request_write {:.3f} request_to_answer {:.3f}",
                                                                     dds.request_write_ms, dds.request_to_answer_ms)));
     // With --state-cache the peer starts from the state this process's episodes loaded.
     const std::string state = sim->last_reset_state_file();
-    const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters", state);
-    const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context", state);
+    const auto tg = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "getters", state, server_cpu, client_cpu);
+    const auto tc = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context", state, server_cpu, client_cpu);
     // The same with each vehicle's lane and lane position, which our observation is made of too.
-    const auto tl = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context-lanes", state);
-    const auto ts = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "step", state);
+    const auto tl = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "context-lanes", state, server_cpu, client_cpu);
+    const auto ts = TraciPeer(dir + "/scenario.sumocfg", route, warm, steps, "step", state, server_cpu, client_cpu);
     std::printf("| %.2f | %d | %.0f | %.0f | %.1f | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.1f (%.3f) | %.0f (%.2f) | %.0f (%.2f) | %.0f (%.2f) |\n", d,
                 n_sim, double(near) / steps, tg.second,
                 n ? double(agents) / n : 0.0, bare, ours, ours / bare, dds.steps_per_s, dds.steps_per_s / bare, tg.first, tg.first / bare,

@@ -20,6 +20,8 @@
 #include <CLI/CLI.hpp>
 #include <libsumo/libtraci.h>
 
+#include "common/core/affinity.h"
+
 using Clock = std::chrono::steady_clock;
 
 int main(int argc, char** argv) {
@@ -41,7 +43,22 @@ int main(int argc, char** argv) {
   app.add_option("--load-state", state, "start from this SUMO state file (the one the bench's own episode loaded) instead of --warm-steps");
   app.add_option("--begin", begin, "with --load-state: the state's time (s, as in the file), SUMO's --begin: without it the clock starts at 0 "
                                    "and the route files' road users due before the state's time depart again");
+  int server_cpu = -1, client_cpu = -1;
+  app.add_option("--server-cpu", server_cpu, "pin the sumo server to this CPU (an id, as taskset takes; -1: not pinned)");
+  app.add_option("--client-cpu", client_cpu, "pin this client to this CPU (-1: not pinned)");
   CLI11_PARSE(app, argc, argv);
+  // The server inherits this process's affinity when it is started: pinned to the server's CPU
+  // for the start, then this process moves to its own.
+  auto pin = [](int cpu) {
+    if (cpu < 0) return true;
+    if (const rdar::Status st = rdar::PinThisThreadTo(cpu); !st.ok()) {
+      std::fprintf(stderr, "traci peer: %s\n", st.ToString().c_str());
+      return false;
+    }
+    return true;
+  };
+  const auto allowed = rdar::AllowedCpus();
+  if (!allowed.ok() || !pin(server_cpu)) return 1;
   std::vector<std::string> edges;
   {
     std::stringstream ss(route);
@@ -54,6 +71,7 @@ int main(int argc, char** argv) {
     if (!state.empty()) cmd.insert(cmd.end(), {"--load-state", state});
     if (!begin.empty()) cmd.insert(cmd.end(), {"--begin", begin});
     libtraci::Simulation::start(cmd);
+    if (client_cpu >= 0 ? !pin(client_cpu) : server_cpu >= 0 && !rdar::UnpinThisThread(*allowed).ok()) return 1;
     if (state.empty())
       for (int i = 0; i < warm; ++i) libtraci::Simulation::step();
     std::fprintf(stderr, "traci peer: at t=%.1f s %d vehicles, %d persons, %d more loaded and not yet departed\n", libtraci::Simulation::getTime(),
