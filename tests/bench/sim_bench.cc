@@ -14,7 +14,15 @@
 #include <cstdio>
 #include <filesystem>
 #include <regex>
+#include <cerrno>
+#include <cstring>
+#include <optional>
 #include <thread>
+
+#include <fcntl.h>
+#include <poll.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <libsumo/libsumo.h>
@@ -123,81 +131,118 @@ struct DdsResult {
   // answer is taken (the worker's phases plus both transfers and the wake-ups).
   double request_write_ms = 0, request_to_answer_ms = 0;
 };
-// `client_cpu` ≥ 0: this process's side (its thread and the DDS threads it starts) runs on that CPU.
-DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp, int worker_cpu, int client_cpu) {
-  DdsResult res;
-  auto ex = testing::LoopbackExperiment("simbench");
-  const std::string config = ex.run_dir + "/exp.yaml";
-  testing::WriteFile(config, fmt::format("experiment:\n  domain_id: {}\n  topic_prefix: {}\n  run_dir: {}\nsim_worker:\n  backend: sumo\n"
-                                         "  scenarios: {}/sets.yaml\nsim:\n  start_jitter_s: 0\n  episode_steps: 100000\n"
-                                         "  events: {{terminate_on_collision: false, terminate_on_offroad: false}}\n",
-                                         ex.domain_id, ex.topic_prefix, ex.run_dir, tmp));
-  testing::ChildProcess w({testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b", "--cpu=" + std::to_string(worker_cpu)},
-                          ex.run_dir + "/worker.log");
-  if (client_cpu >= 0)
-    if (Status st = PinThisThreadTo(client_cpu); !st.ok()) {
-      std::fprintf(stderr, "%s\n", st.ToString().c_str());
-      return res;
+// A sim_worker process stepped over DDS from this process, in as many blocks of steps as asked
+// (Steps), its episode going on from one block to the next. `client_cpu` ≥ 0: this process's side
+// (its thread and the DDS threads it starts) runs on that CPU.
+class DdsStepper {
+ public:
+  DdsStepper(const std::string& scenario, const std::string& tmp, int worker_cpu, int client_cpu) {
+    ex_ = testing::LoopbackExperiment("simbench");
+    const std::string config = ex_.run_dir + "/exp.yaml";
+    testing::WriteFile(config, fmt::format("experiment:\n  domain_id: {}\n  topic_prefix: {}\n  run_dir: {}\nsim_worker:\n  backend: sumo\n"
+                                           "  scenarios: {}/sets.yaml\nsim:\n  start_jitter_s: 0\n  episode_steps: 100000\n"
+                                           "  events: {{terminate_on_collision: false, terminate_on_offroad: false}}\n",
+                                           ex_.domain_id, ex_.topic_prefix, ex_.run_dir, tmp));
+    worker_ = testing::ChildProcess({testing::BinaryPath("sim_worker"), "--config=" + config, "--id=b", "--cpu=" + std::to_string(worker_cpu)},
+                                    ex_.run_dir + "/worker.log");
+    if (client_cpu >= 0)
+      if (Status st = PinThisThreadTo(client_cpu); !st.ok()) {
+        std::fprintf(stderr, "%s\n", st.ToString().c_str());
+        return;
+      }
+    p_ = std::move(transport::Participant::Create(ex_, "bench").value());
+    cmd_ = std::move(p_->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("b"), transport::profiles::kCommandWriter).value());
+    obs_ = std::move(p_->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("b"), transport::profiles::kCommandReader).value());
+    if (!cmd_->WaitForMatched(1, 60) || !obs_->WaitForMatched(1, 60)) {
+      std::fprintf(stderr, "sim_worker did not match: %s\n", worker_.ReadLog().c_str());
+      return;
     }
-  auto p = std::move(transport::Participant::Create(ex, "bench").value());
-  auto cmd = std::move(p->MakeWriter<msg::DriveCommandPubSubType>(transport::topics::SimCommand("b"), transport::profiles::kCommandWriter).value());
-  auto obs = std::move(p->MakeReader<msg::ObservationPubSubType>(transport::topics::SimObservation("b"), transport::profiles::kCommandReader).value());
-  if (!cmd->WaitForMatched(1, 60) || !obs->WaitForMatched(1, 60)) {
-    std::fprintf(stderr, "sim_worker did not match: %s\n", w.ReadLog().c_str());
+    c_.worker_id("b");
+    c_.actor_id("bench");
+    c_.episode_id(1);
+    c_.kind(msg::CMD_RESET);
+    c_.scenario_set(scenario);
+    c_.scenario_seed(1);
+    // Twice: the first warms up from scratch and caches the state, the second starts from it, as
+    // every later episode of a deployed worker does (with --state-cache so do this process's bare
+    // and in-process runs; without it they warm up themselves).
+    for (unsigned long long seq : {1ull, 2ull}) {
+      c_.request_seq(seq);
+      if (!Call(120)) {
+        std::fprintf(stderr, "reset over DDS failed: %s %s\n", o_.error().c_str(), worker_.ReadLog().c_str());
+        return;
+      }
+    }
+    c_.kind(msg::CMD_STEP);
+    write_s_ = answer_s_ = 0;
+    ready_ = true;
+  }
+  bool ready() const { return ready_ && !done_; }
+  // Up to `n` more steps (fewer when the episode ends): their wall time in seconds.
+  double Steps(int n, int* stepped) {
+    *stepped = 0;
+    const auto t0 = Clock::now();
+    for (int i = 0; i < n && ready(); ++i) {
+      route_mask_.assign(o_.scene().route_mask().begin(), o_.scene().route_mask().end());
+      const Action a = Follow(o_.scene().ego(), o_.scene().route(), route_mask_);
+      c_.request_seq(3 + steps_);
+      c_.accel(static_cast<float>(a.accel));
+      c_.curvature(static_cast<float>(a.curvature));
+      if (!Call(30)) {
+        ready_ = false;
+        break;
+      }
+      ++steps_;
+      ++*stepped;
+      for (auto m : o_.scene().agent_mask()) agents_ += m != 0;
+      done_ = o_.done();
+    }
+    return Since(t0);
+  }
+  // Stops the worker; its time budget and this side's figures per step.
+  DdsResult Finish(double seconds) {
+    DdsResult res;
+    res.steps = steps_;
+    res.steps_per_s = seconds > 0 ? steps_ / seconds : 0;
+    res.agents = steps_ ? double(agents_) / steps_ : 0;
+    res.request_write_ms = 1e3 * write_s_ / std::max(1, steps_);
+    res.request_to_answer_ms = 1e3 * answer_s_ / std::max(1, steps_);
+    worker_.Stop(SIGTERM, 20);
+    std::smatch m;
+    const std::string log = worker_.ReadLog();
+    if (std::regex_search(log, m, std::regex("time budget, ms per env step over \\d+ env steps:([^\\n]*)"))) res.worker_budget = m[1];
     return res;
   }
-  msg::DriveCommand c;
-  c.worker_id("b");
-  c.actor_id("bench");
-  c.episode_id(1);
-  msg::Observation o;
+
+ private:
   // One request → answer; written again after each 0.5 s without its answer (best-effort topics,
   // as the actor's endpoint does; the worker answers a repeat from its last answer).
-  double write_s = 0, answer_s = 0;  // (the steps' only: reset before them)
-  auto call = [&](double timeout_s) {
+  bool Call(double timeout_s) {
     const auto sent = Clock::now();
-    if (!testing::CallWorker(*cmd, *obs, c, &o, timeout_s, 0.5, &write_s)) return false;
-    answer_s += Since(sent);
-    return o.error().empty();
-  };
-  c.kind(msg::CMD_RESET);
-  c.scenario_set(scenario);
-  c.scenario_seed(1);
-  // Twice: the first warms up from scratch and caches the state, the second starts from it, as
-  // every later episode of a deployed worker does (with --state-cache so do this process's bare
-  // and in-process runs; without it they warm up themselves).
-  for (unsigned long long seq : {1ull, 2ull}) {
-    c.request_seq(seq);
-    if (!call(120)) {
-      std::fprintf(stderr, "reset over DDS failed: %s %s\n", o.error().c_str(), w.ReadLog().c_str());
-      return res;
-    }
+    if (!testing::CallWorker(*cmd_, *obs_, c_, &o_, timeout_s, 0.5, &write_s_)) return false;
+    answer_s_ += Since(sent);
+    return o_.error().empty();
   }
-  c.kind(msg::CMD_STEP);
-  long agents = 0;
-  std::vector<uint8_t> route_mask;
-  write_s = answer_s = 0;
-  const auto t0 = Clock::now();
-  for (int i = 0; i < steps; ++i) {
-    route_mask.assign(o.scene().route_mask().begin(), o.scene().route_mask().end());
-    const Action a = Follow(o.scene().ego(), o.scene().route(), route_mask);
-    c.request_seq(3 + i);
-    c.accel(static_cast<float>(a.accel));
-    c.curvature(static_cast<float>(a.curvature));
-    if (!call(30)) break;
-    ++res.steps;
-    for (auto m : o.scene().agent_mask()) agents += m != 0;
-    if (o.done()) break;
-  }
-  res.steps_per_s = res.steps / Since(t0);
-  res.agents = res.steps ? double(agents) / res.steps : 0;
-  res.request_write_ms = 1e3 * write_s / std::max(1, res.steps);
-  res.request_to_answer_ms = 1e3 * answer_s / std::max(1, res.steps);
-  w.Stop(SIGTERM, 20);
-  std::smatch m;
-  const std::string log = w.ReadLog();
-  if (std::regex_search(log, m, std::regex("time budget, ms per env step over \\d+ env steps:([^\\n]*)"))) res.worker_budget = m[1];
-  return res;
+  transport::ExperimentOptions ex_;
+  testing::ChildProcess worker_;
+  std::unique_ptr<transport::Participant> p_;
+  std::unique_ptr<transport::Writer<msg::DriveCommandPubSubType>> cmd_;
+  std::unique_ptr<transport::Reader<msg::ObservationPubSubType>> obs_;
+  msg::DriveCommand c_;
+  msg::Observation o_;
+  std::vector<uint8_t> route_mask_;
+  double write_s_ = 0, answer_s_ = 0;  // (the steps' only: reset before them)
+  long agents_ = 0;
+  int steps_ = 0;
+  bool ready_ = false, done_ = false;
+};
+
+DdsResult StepThroughDds(const std::string& scenario, int steps, const std::string& tmp, int worker_cpu, int client_cpu) {
+  DdsStepper w(scenario, tmp, worker_cpu, client_cpu);
+  if (!w.ready()) return w.Finish(0);
+  int n = 0;
+  const double s = w.Steps(steps, &n);
+  return w.Finish(s);
 }
 
 // The TraCI peer binary; returns steps/s and agents within the radius (uncapped).
@@ -227,6 +272,147 @@ std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<st
     return {0, 0};
   }
   return {std::stod(m[1].str()), std::stod(m[2].str())};
+}
+
+// The TraCI peer served in blocks (sim_bench_traci --serve-in/--serve-out, over two FIFOs): it
+// warms up and inserts its ego once, then steps as many steps as each Block asks, timing them
+// itself. Not thread-safe.
+class TraciServe {
+ public:
+  TraciServe(const std::string& cfg, const std::vector<std::string>& route, int warm, const std::string& mode, const std::string& state,
+             int server_cpu, int client_cpu) {
+    dir_ = testing::MakeTempDir("simbench_traci_" + mode);
+    const std::string in = dir_ + "/in", out = dir_ + "/out";
+    if (mkfifo(in.c_str(), 0600) != 0 || mkfifo(out.c_str(), 0600) != 0) {
+      std::fprintf(stderr, "mkfifo in %s: %s\n", dir_.c_str(), std::strerror(errno));
+      return;
+    }
+    std::string edges;
+    for (const auto& e : route) edges += (edges.empty() ? "" : ",") + e;
+    std::vector<std::string> argv = {std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
+                                     fmt::format("--warm-steps={}", warm), "--mode=" + mode, "--serve-in=" + in, "--serve-out=" + out,
+                                     fmt::format("--server-cpu={}", server_cpu), fmt::format("--client-cpu={}", client_cpu)};
+    if (!state.empty()) {
+      argv.push_back("--load-state=" + state);
+      if (auto t = StateFileTime(state); t.ok()) argv.push_back("--begin=" + *t);
+    }
+    peer_ = testing::ChildProcess(argv, dir_ + "/peer.log");
+    // The peer opens `in` for reading once it is ready (warmed up, ego inserted), then `out`.
+    const auto deadline = Clock::now() + std::chrono::seconds(600);
+    while ((in_ = open(in.c_str(), O_WRONLY | O_NONBLOCK)) < 0) {
+      if (errno != ENXIO || !peer_.Running() || Clock::now() > deadline) {
+        std::fprintf(stderr, "traci peer (%s) not ready: %s\n", mode.c_str(), peer_.ReadLog().c_str());
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    out_ = open(out.c_str(), O_RDONLY | O_NONBLOCK);
+    ok_ = out_ >= 0;
+  }
+  ~TraciServe() {
+    if (in_ >= 0) {
+      (void)!write(in_, "0\n", 2);
+      close(in_);
+    }
+    if (out_ >= 0) close(out_);
+    if (peer_.started() && peer_.Wait(30) < 0) peer_.Stop(SIGKILL, 5);
+    std::filesystem::remove_all(dir_);
+  }
+  bool ok() const { return ok_; }
+  // `n` more steps: false if the peer failed; *seconds is its own time for them, *stepped fewer than
+  // n when the ego's route ended.
+  bool Block(int n, double* seconds, int* stepped, long* in_view) {
+    if (!ok_) return false;
+    const std::string req = std::to_string(n) + "\n";
+    if (write(in_, req.data(), req.size()) != static_cast<ssize_t>(req.size())) return ok_ = false;
+    std::string line;
+    const auto deadline = Clock::now() + std::chrono::seconds(120);
+    while (line.empty() || line.back() != '\n') {
+      pollfd pf{out_, POLLIN, 0};
+      if (poll(&pf, 1, 100) > 0) {
+        char buf[256];
+        const ssize_t k = read(out_, buf, sizeof(buf));
+        if (k > 0) line.append(buf, static_cast<size_t>(k));
+        if (k == 0 && !peer_.Running()) return ok_ = false;
+      } else if (!peer_.Running() || Clock::now() > deadline) {
+        return ok_ = false;
+      }
+    }
+    return ok_ = std::sscanf(line.c_str(), "%lf %d %ld", seconds, stepped, in_view) == 3;
+  }
+
+ private:
+  std::string dir_;
+  testing::ChildProcess peer_;
+  int in_ = -1, out_ = -1;
+  bool ok_ = false;
+};
+
+// Bare SUMO, ours via DDS and the two TraCI context clients stepped in turn, `block` steps each,
+// `rounds` times (the order rotating), so that a slow change of the machine's speed (a shared host)
+// weighs on every column alike. Prints one table row: steps/s of each over the same rounds, ours
+// against each TraCI client, and the median over rounds of ours / TraCI (each round's ratio).
+int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, const std::string& sets_dir, int warm, int block, int rounds,
+                   int worker_cpu, int server_cpu, int client_cpu, const std::optional<std::vector<int>>& restore) {
+  if (!sim.Reset(req).ok()) return 1;
+  const std::vector<std::string> route = sim.route().edges;
+  const std::string state = sim.last_reset_state_file();
+  const std::string cfg = req.scenario + "/scenario.sumocfg";
+  TraciServe tc(cfg, route, warm, "context", state, server_cpu, client_cpu);
+  TraciServe tl(cfg, route, warm, "context-lanes", state, server_cpu, client_cpu);
+  if (!tc.ok() || !tl.ok()) return 1;
+  if (restore && !UnpinThisThread(*restore).ok()) return 1;  // the worker starts unpinned: its --cpu counts all CPUs
+  DdsStepper dds(req.scenario, sets_dir, worker_cpu, client_cpu);
+  if (!dds.ready()) return 1;
+  if (restore && !PinThisThreadTo(server_cpu).ok()) return 1;
+  // Seconds and steps per column: bare, ours via DDS, TraCI context, TraCI context + lanes.
+  double secs[4] = {0, 0, 0, 0};
+  long steps[4] = {0, 0, 0, 0};
+  std::vector<double> r_ctx, r_lanes;
+  int done_rounds = 0;
+  for (int r = 0; r < rounds; ++r) {
+    double t[4] = {0, 0, 0, 0};
+    int n[4] = {0, 0, 0, 0};
+    bool ok = true;
+    for (int k = 0; k < 4 && ok; ++k) {
+      const int col = (r + k) % 4;
+      long view = 0;
+      if (col == 0) {
+        if (restore) (void)PinThisThreadTo(server_cpu);
+        const auto t0 = Clock::now();
+        for (; n[0] < block; ++n[0]) libsumo::Simulation::step();
+        t[0] = Since(t0);
+      } else if (col == 1) {
+        if (restore) (void)PinThisThreadTo(client_cpu);
+        t[1] = dds.Steps(block, &n[1]);
+        ok = n[1] == block;
+      } else {
+        ok = (col == 2 ? tc : tl).Block(block, &t[col], &n[col], &view) && n[col] == block;
+      }
+    }
+    if (!ok) break;  // (a route ended or a peer failed: the rounds so far count)
+    for (int k = 0; k < 4; ++k) secs[k] += t[k], steps[k] += n[k];
+    r_ctx.push_back(t[2] / t[1]);
+    r_lanes.push_back(t[3] / t[1]);
+    ++done_rounds;
+  }
+  if (restore) (void)PinThisThreadTo(server_cpu);
+  (void)dds.Finish(secs[1]);
+  if (done_rounds == 0) {
+    std::fprintf(stderr, "interleaved run at %.2f: no round completed\n", d);
+    return 1;
+  }
+  auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  double rate[4];
+  for (int k = 0; k < 4; ++k) rate[k] = steps[k] / secs[k];
+  std::printf("| %.2f | %d x %d | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.0f (%.2f) | %.3f | %.3f | %.3f | %.3f |\n", d, done_rounds, block, rate[0],
+              rate[1], rate[1] / rate[0], rate[2], rate[2] / rate[0], rate[3], rate[3] / rate[0], rate[1] / rate[2], median(r_ctx),
+              rate[1] / rate[3], median(r_lanes));
+  std::fflush(stdout);
+  return 0;
 }
 
 }  // namespace
@@ -335,6 +521,11 @@ int main(int argc, char** argv) {
                  "--worker-cpu-th CPU and every client (this process's DDS side, the TraCI client) on the next one, so no column "
                  "steps SUMO on another CPU than the others and no client shares it; shared: all of them on the --worker-cpu-th CPU")
       ->check(CLI::IsMember({"free", "split", "shared"}));
+  int interleave = 0, rounds = 15;
+  app.add_option("--interleave", interleave,
+                 "instead of the speed table: bare SUMO, ours via DDS and the TraCI context clients stepped in turn, this many steps "
+                 "each, --rounds times (0: off)");
+  app.add_option("--rounds", rounds, "with --interleave: rounds of blocks");
   CLI11_PARSE(app, argc, argv);
   const bool split = placement != "free";  // (pinned: split or shared)
   const auto allowed = AllowedCpus();
@@ -367,6 +558,24 @@ int main(int argc, char** argv) {
   }
 
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
+  if (interleave > 0) {
+    std::printf("Stepped in turn, blocks of %d steps: bare SUMO, ours via DDS, TraCI context sub., TraCI context sub. + lanes "
+                "(steps/s over the same rounds; ratios to bare; ours / TraCI as a ratio of rates and as the median of each round's)\n\n"
+                "| town.density | rounds x steps | bare SUMO steps/s | ours via DDS | TraCI context sub. | TraCI context sub. + lanes | "
+                "ours / TraCI context | median of rounds | ours / TraCI + lanes | median of rounds |\n|---|---|---|---|---|---|---|---|---|---|\n",
+                interleave);
+    for (double d : levels) {
+      const std::string dir = Town("grid", d, 7);
+      EpisodeRequest req{dir, 1};
+      req.episode_steps = 100000;
+      const std::string tmp = testing::MakeTempDir("simbench_sets");
+      (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
+      if (InterleavedRow(*sim, req, d, tmp, warm, interleave, rounds, worker_cpu, server_cpu, client_cpu,
+                         split ? std::optional<std::vector<int>>(*allowed) : std::nullopt) != 0)
+        return 1;
+    }
+    return 0;
+  }
   std::printf("| town.density | agents in sim | ≤60 m (uncapped, bare run) | ≤60 m (TraCI peer) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
               "ours via DDS | TraCI getters | TraCI context sub. | TraCI context sub. + lanes | TraCI stepping only (the sumo server) |\n"
               "|---|---|---|---|---|---|---|---|---|---|---|---|\n");

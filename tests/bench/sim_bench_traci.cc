@@ -8,7 +8,8 @@
 // subscription per domain on the ego; mode "context-lanes" the same with each vehicle's lane and
 // lane position as well, which our observation also reads (EpisodeCore's right-of-way flag needs
 // them: SumoSimulator::ReadWorld), so that the client reads what our worker's observation is
-// made of. Prints "steps_per_s X agents_in_view Y".
+// made of. Prints "steps_per_s X agents_in_view Y". With --serve-in/--serve-out it steps in blocks that
+// its caller asks for, so that sim_bench can alternate it with other simulators (--interleave).
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -43,6 +44,10 @@ int main(int argc, char** argv) {
   app.add_option("--load-state", state, "start from this SUMO state file (the one the bench's own episode loaded) instead of --warm-steps");
   app.add_option("--begin", begin, "with --load-state: the state's time (s, as in the file), SUMO's --begin: without it the clock starts at 0 "
                                    "and the route files' road users due before the state's time depart again");
+  std::string serve_in, serve_out;
+  app.add_option("--serve-in", serve_in, "served in blocks: read each block's step count from this file (a FIFO) instead of running --steps; "
+                                         "0 or its end stops");
+  app.add_option("--serve-out", serve_out, "with --serve-in: write each block's seconds, steps and agents in view here, one line per block");
   int server_cpu = -1, client_cpu = -1;
   app.add_option("--server-cpu", server_cpu, "pin the sumo server to this CPU (an id, as taskset takes; -1: not pinned)");
   app.add_option("--client-cpu", client_cpu, "pin this client to this CPU (-1: not pinned)");
@@ -108,9 +113,8 @@ int main(int argc, char** argv) {
     };
     long in_view = 0;
     double checksum = 0;
-    int n = 0;
-    const auto t0 = Clock::now();
-    for (; n < steps; ++n) {
+    // One step: false when the ego has left (its route ended).
+    auto one_step = [&]() {
       // One ego command per step, as our push is one moveToXY; setSpeed lets SUMO drive it along
       // the route at ≤ 8 m/s like the bench policy (a moveToXY to its own pose froze it at the
       // insertion spot, so it saw a different scene than ours).
@@ -119,8 +123,8 @@ int main(int argc, char** argv) {
       const auto arrived = libtraci::Simulation::getArrivedIDList();
       bool gone = false;
       for (const auto& a : arrived) gone |= a == "ego";
-      if (gone) break;
-      if (mode == "step") continue;  // the server's own speed through TraCI: no reading at all
+      if (gone) return false;
+      if (mode == "step") return true;  // the server's own speed through TraCI: no reading at all
       const auto e = libtraci::Vehicle::getPosition("ego");
       if (context) {
         for (const auto& [id, vars] : libtraci::Vehicle::getContextSubscriptionResults("ego")) {
@@ -149,7 +153,33 @@ int main(int argc, char** argv) {
         }
       }
       for (const auto& t : tls) checksum += static_cast<double>(libtraci::TrafficLight::getRedYellowGreenState(t).size());
+      return true;
+    };
+    if (!serve_in.empty()) {
+      // Served in blocks: each block's size is read from serve_in, its time written to serve_out.
+      std::FILE* in = std::fopen(serve_in.c_str(), "r");
+      std::FILE* out = in ? std::fopen(serve_out.c_str(), "w") : nullptr;
+      if (!in || !out) {
+        std::fprintf(stderr, "traci peer: cannot open %s / %s\n", serve_in.c_str(), serve_out.c_str());
+        libtraci::Simulation::close();
+        return 1;
+      }
+      for (int block = 0; std::fscanf(in, "%d", &block) == 1 && block > 0;) {
+        const long view_before = in_view;
+        int n = 0;
+        const auto t0 = Clock::now();
+        while (n < block && one_step()) ++n;
+        std::fprintf(out, "%.9f %d %ld\n", std::chrono::duration<double>(Clock::now() - t0).count(), n, in_view - view_before);
+        std::fflush(out);
+      }
+      std::fclose(out);
+      std::fclose(in);
+      libtraci::Simulation::close();
+      return 0;
     }
+    int n = 0;
+    const auto t0 = Clock::now();
+    while (n < steps && one_step()) ++n;
     const double s = std::chrono::duration<double>(Clock::now() - t0).count();
     libtraci::Simulation::close();
     std::printf("steps_per_s %.2f agents_in_view %.1f steps %d checksum %.0f\n", n / s, n ? double(in_view) / n : 0.0, n, checksum);
