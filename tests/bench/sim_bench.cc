@@ -348,10 +348,11 @@ class TraciServe {
   bool ok_ = false;
 };
 
-// Bare SUMO, ours via DDS and the two TraCI context clients stepped in turn, `block` steps each,
-// `rounds` times (the order rotating), so that a slow change of the machine's speed (a shared host)
-// weighs on every column alike. Prints one table row: steps/s of each over the same rounds, ours
-// against each TraCI client, and the median over rounds of ours / TraCI (each round's ratio).
+// Bare SUMO, ours via DDS, the two TraCI context clients and the sumo server stepping alone (one
+// TraCI call per block) in turn, `block` steps each, `rounds` times (the order rotating), so that a
+// slow change of the machine's speed (a shared host) weighs on every column alike. Prints one table
+// row: steps/s of each over the same rounds, ours against each TraCI client, and the median over
+// rounds of ours / TraCI (each round's ratio).
 int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, const std::string& sets_dir, int warm, int block, int rounds,
                    int worker_cpu, int server_cpu, int client_cpu, const std::optional<std::vector<int>>& restore) {
   if (!sim.Reset(req).ok()) return 1;
@@ -360,22 +361,24 @@ int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, cons
   const std::string cfg = req.scenario + "/scenario.sumocfg";
   TraciServe tc(cfg, route, warm, "context", state, server_cpu, client_cpu);
   TraciServe tl(cfg, route, warm, "context-lanes", state, server_cpu, client_cpu);
-  if (!tc.ok() || !tl.ok()) return 1;
+  TraciServe tr(cfg, route, warm, "run", state, server_cpu, client_cpu);
+  if (!tc.ok() || !tl.ok() || !tr.ok()) return 1;
   if (restore && !UnpinThisThread(*restore).ok()) return 1;  // the worker starts unpinned: its --cpu counts all CPUs
   DdsStepper dds(req.scenario, sets_dir, worker_cpu, client_cpu);
   if (!dds.ready()) return 1;
   if (restore && !PinThisThreadTo(server_cpu).ok()) return 1;
-  // Seconds and steps per column: bare, ours via DDS, TraCI context, TraCI context + lanes.
-  double secs[4] = {0, 0, 0, 0};
-  long steps[4] = {0, 0, 0, 0};
+  // Columns: bare libsumo, ours via DDS, TraCI context, TraCI context + lanes, the sumo server alone.
+  constexpr int kCols = 5;
+  double secs[kCols] = {};
+  long steps[kCols] = {};
   std::vector<double> r_ctx, r_lanes;
   int done_rounds = 0;
   for (int r = 0; r < rounds; ++r) {
-    double t[4] = {0, 0, 0, 0};
-    int n[4] = {0, 0, 0, 0};
+    double t[kCols] = {};
+    int n[kCols] = {};
     bool ok = true;
-    for (int k = 0; k < 4 && ok; ++k) {
-      const int col = (r + k) % 4;
+    for (int k = 0; k < kCols && ok; ++k) {
+      const int col = (r + k) % kCols;
       long view = 0;
       if (col == 0) {
         if (restore) (void)PinThisThreadTo(server_cpu);
@@ -387,11 +390,12 @@ int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, cons
         t[1] = dds.Steps(block, &n[1]);
         ok = n[1] == block;
       } else {
-        ok = (col == 2 ? tc : tl).Block(block, &t[col], &n[col], &view) && n[col] == block;
+        TraciServe& peer = col == 2 ? tc : col == 3 ? tl : tr;
+        ok = peer.Block(block, &t[col], &n[col], &view) && n[col] == block;
       }
     }
     if (!ok) break;  // (a route ended or a peer failed: the rounds so far count)
-    for (int k = 0; k < 4; ++k) secs[k] += t[k], steps[k] += n[k];
+    for (int k = 0; k < kCols; ++k) secs[k] += t[k], steps[k] += n[k];
     r_ctx.push_back(t[2] / t[1]);
     r_lanes.push_back(t[3] / t[1]);
     ++done_rounds;
@@ -406,11 +410,11 @@ int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, cons
     std::sort(v.begin(), v.end());
     return v[v.size() / 2];
   };
-  double rate[4];
-  for (int k = 0; k < 4; ++k) rate[k] = steps[k] / secs[k];
-  std::printf("| %.2f | %d x %d | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.0f (%.2f) | %.3f | %.3f | %.3f | %.3f |\n", d, done_rounds, block, rate[0],
-              rate[1], rate[1] / rate[0], rate[2], rate[2] / rate[0], rate[3], rate[3] / rate[0], rate[1] / rate[2], median(r_ctx),
-              rate[1] / rate[3], median(r_lanes));
+  double rate[kCols];
+  for (int k = 0; k < kCols; ++k) rate[k] = steps[k] / secs[k];
+  std::printf("| %.2f | %d x %d | %.0f | %.0f (%.2f) | %.0f (%.2f) | %.0f (%.2f) | %.0f (%.2f) | %.3f | %.3f | %.3f | %.3f |\n", d, done_rounds, block,
+              rate[0], rate[1], rate[1] / rate[0], rate[2], rate[2] / rate[0], rate[3], rate[3] / rate[0], rate[4], rate[4] / rate[0],
+              rate[1] / rate[2], median(r_ctx), rate[1] / rate[3], median(r_lanes));
   std::fflush(stdout);
   return 0;
 }
@@ -523,8 +527,8 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"free", "split", "shared"}));
   int interleave = 0, rounds = 15;
   app.add_option("--interleave", interleave,
-                 "instead of the speed table: bare SUMO, ours via DDS and the TraCI context clients stepped in turn, this many steps "
-                 "each, --rounds times (0: off)");
+                 "instead of the speed table: bare SUMO, ours via DDS, the TraCI context clients and the sumo server alone stepped "
+                 "in turn, this many steps each, --rounds times (0: off)");
   app.add_option("--rounds", rounds, "with --interleave: rounds of blocks");
   CLI11_PARSE(app, argc, argv);
   const bool split = placement != "free";  // (pinned: split or shared)
@@ -559,10 +563,12 @@ int main(int argc, char** argv) {
 
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
   if (interleave > 0) {
-    std::printf("Stepped in turn, blocks of %d steps: bare SUMO, ours via DDS, TraCI context sub., TraCI context sub. + lanes "
+    std::printf("Stepped in turn, blocks of %d steps: bare SUMO (libsumo), ours via DDS, TraCI context sub., TraCI context sub. + lanes, "
+                "and the sumo server stepping alone (one TraCI call per block: the sumo binary against libsumo) "
                 "(steps/s over the same rounds; ratios to bare; ours / TraCI as a ratio of rates and as the median of each round's)\n\n"
                 "| town.density | rounds x steps | bare SUMO steps/s | ours via DDS | TraCI context sub. | TraCI context sub. + lanes | "
-                "ours / TraCI context | median of rounds | ours / TraCI + lanes | median of rounds |\n|---|---|---|---|---|---|---|---|---|---|\n",
+                "sumo server alone | ours / TraCI context | median of rounds | ours / TraCI + lanes | median of rounds |\n"
+                "|---|---|---|---|---|---|---|---|---|---|---|\n",
                 interleave);
     for (double d : levels) {
       const std::string dir = Town("grid", d, 7);

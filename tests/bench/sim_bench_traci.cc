@@ -38,8 +38,9 @@ int main(int argc, char** argv) {
   app.add_option("--radius", radius);
   app.add_option("--mode", mode,
                  "getters | context | context-lanes (the vehicles' lane and lane position too) | step (no reading: the sumo "
-                 "server's own speed through TraCI)")
-      ->check(CLI::IsMember({"getters", "context", "context-lanes", "step"}));
+                 "server's own speed through TraCI) | run (with --serve-in: each block in one simulationStep call to its end time, "
+                 "so the server steps on its own, without a round trip per step: the sumo binary's stepping against libsumo's)")
+      ->check(CLI::IsMember({"getters", "context", "context-lanes", "step", "run"}));
   std::string state, begin;
   app.add_option("--load-state", state, "start from this SUMO state file (the one the bench's own episode loaded) instead of --warm-steps");
   app.add_option("--begin", begin, "with --load-state: the state's time (s, as in the file), SUMO's --begin: without it the clock starts at 0 "
@@ -52,6 +53,10 @@ int main(int argc, char** argv) {
   app.add_option("--server-cpu", server_cpu, "pin the sumo server to this CPU (an id, as taskset takes; -1: not pinned)");
   app.add_option("--client-cpu", client_cpu, "pin this client to this CPU (-1: not pinned)");
   CLI11_PARSE(app, argc, argv);
+  if (mode == "run" && serve_in.empty()) {
+    std::fprintf(stderr, "traci peer: --mode run needs --serve-in\n");
+    return 2;
+  }
   // The server inherits this process's affinity when it is started: pinned to the server's CPU
   // for the start, then this process moves to its own.
   auto pin = [](int cpu) {
@@ -168,7 +173,12 @@ int main(int argc, char** argv) {
         const long view_before = in_view;
         int n = 0;
         const auto t0 = Clock::now();
-        while (n < block && one_step()) ++n;
+        if (mode == "run") {
+          libtraci::Simulation::step(libtraci::Simulation::getTime() + block * step_s);
+          n = block;
+        } else {
+          while (n < block && one_step()) ++n;
+        }
         std::fprintf(out, "%.9f %d %ld\n", std::chrono::duration<double>(Clock::now() - t0).count(), n, in_view - view_before);
         std::fflush(out);
       }
