@@ -7,16 +7,17 @@
 // town shape with the default demand (the ego follows its route with a pure-pursuit controller).
 // `--placement`: where the simulators and their clients run (free: the kernel decides, the DDS
 // worker alone pinned as deploy pins it; split: simulators on one CPU, clients on another; shared:
-// all on one CPU), the same for every column.
+// all on one CPU), the same for every column. `--interleave B`: the columns stepped in turn, B steps
+// each, so that a shared host's changing speed weighs on all of them alike.
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
-#include <filesystem>
-#include <regex>
-#include <cerrno>
 #include <cstring>
+#include <filesystem>
 #include <optional>
+#include <regex>
 #include <thread>
 
 #include <fcntl.h>
