@@ -1,6 +1,7 @@
 // System benchmark: env steps/s of the deployed system (param server, learner, one
 // actor with M = 1, 2, 4 SUMO sim_workers, monitor; the learner trains throughout) against bare
-// libsumo stepping of the same towns on the same cores, measured in the same run (ratio); the
+// libsumo stepping of the same towns on the same cores, measured just before and just after each row
+// (the ratio is against their mean); the
 // policy-lag distribution seen by the learner (median, max); and the time from a snapshot's
 // publication by the learner to its use in the actor and the evaluator (median, max).
 // Configurations (--configs): A actors × M sim_workers each, evaluator on or off (default 1×2, 1×2 with
@@ -196,11 +197,15 @@ int main(int argc, char** argv) {
   struct Row {
     Config c;
     double steps_per_s, lag_med, lag_max, actor_ms_med, actor_ms_max, eval_ms_med, eval_ms_max, samples_per_s;
+    // Bare SUMO measured just before and just after the row: on a shared host whose speed changes,
+    // the row is compared with the mean of the two, and their ratio shows how far the host moved.
+    double bare_before = 0, bare_after = 0;
     std::string budget;
   };
   std::vector<Row> rows;
   for (const std::string& spec : configs) {
     const Config c = ParseConfig(spec);
+    const double bare_before = BareSumoStepsPerSecond(cfgs, 300);
     auto ex = testing::LoopbackExperiment("sysbench" + std::to_string(rows.size()));
     const std::string cfg = ex.run_dir + "/exp.yaml", jsonl = ex.run_dir + "/monitor.jsonl";
     testing::WriteFile(cfg, "experiment:\n  domain_id: " + std::to_string(ex.domain_id) + "\n  topic_prefix: " + ex.topic_prefix +
@@ -254,6 +259,8 @@ int main(int argc, char** argv) {
     Row r;
     r.c = c;
     r.steps_per_s = steps / secs;
+    r.bare_before = bare_before;
+    r.bare_after = BareSumoStepsPerSecond(cfgs, 300);
     auto lag = Collect(jsonl, "learner", "policy_lag", t0, t1);
     auto lagmax = Collect(jsonl, "learner", "policy_lag_max", t0, t1);
     auto ad = Collect(jsonl, "actor", "weights_delay_ms", t0, t1);
@@ -271,14 +278,16 @@ int main(int argc, char** argv) {
     std::printf("%s: %.1f env steps/s over %.0f s\n", c.Name().c_str(), r.steps_per_s, secs);
     std::fflush(stdout);
   }
-  const double bare = BareSumoStepsPerSecond(cfgs, 300);
-  std::printf("\nRDAR system benchmark (2 SUMO towns, learner training, %s starts; %.0f s per row; bare SUMO measured after the rows, same run)\n\n",
+  std::printf("\nRDAR system benchmark (2 SUMO towns, learner training, %s starts; %.0f s per row; bare SUMO measured just before and "
+              "just after each row, the row against their mean; after / before shows how far the host's speed moved meanwhile)\n\n",
               per_seed ? "per-seed" : "checkpoint", secs);
-  std::printf("| actors × sim_workers | env steps/s (system) | bare SUMO steps/s (1 process) | ratio | learner samples/s | policy lag median / max | snapshot→actor ms median / max | snapshot→evaluator ms median / max |\n");
-  std::printf("|---|---|---|---|---|---|---|---|\n");
+  std::printf("| actors × sim_workers | env steps/s (system) | bare SUMO steps/s (1 process) before / after | ratio | after / before | learner samples/s | policy lag median / max | snapshot→actor ms median / max | snapshot→evaluator ms median / max |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& r : rows) {
-    std::printf("| %s | %.1f | %.1f | %.3f | %.1f | %.1f / %.0f | %.1f / %.1f | %s |\n", r.c.Name().c_str(), r.steps_per_s, bare,
-                r.steps_per_s / bare, r.samples_per_s, r.lag_med, r.lag_max, r.actor_ms_med, r.actor_ms_max,
+    const double bare = 0.5 * (r.bare_before + r.bare_after);
+    std::printf("| %s | %.1f | %.1f / %.1f | %.3f | %.2f | %.1f | %.1f / %.0f | %.1f / %.1f | %s |\n", r.c.Name().c_str(), r.steps_per_s,
+                r.bare_before, r.bare_after, r.steps_per_s / bare, r.bare_after / r.bare_before, r.samples_per_s, r.lag_med, r.lag_max,
+                r.actor_ms_med, r.actor_ms_max,
                 r.c.evaluator ? fmt::format("{:.0f} / {:.0f}", r.eval_ms_med, r.eval_ms_max).c_str() : "-");
   }
   for (const auto& r : rows) std::printf("\n### Time budget, %s\n\n%s", r.c.Name().c_str(), r.budget.c_str());
