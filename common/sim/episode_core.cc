@@ -398,14 +398,22 @@ bool EpisodeCore::FarAgentMayConflict(double speed, bool internal, double to_lan
   return e.yield_horizon_s > 0 && speed >= e.yield_min_speed_mps && (internal || to_lane_end_m < speed * e.yield_horizon_s);
 }
 
-bool EpisodeCore::JunctionsInYieldReach(const EgoKinematics& next, std::vector<int>* out) const {
+bool EpisodeCore::JunctionsAhead(const EgoKinematics& next, double reach_m, std::vector<int>* out) const {
   if (!running_) return false;
   out->clear();
   // The front's arc length never decreases (Advance) and grows at most by ProjectFront's reach.
-  const double from = s_front_ - 0.2, to = s_front_ + 10.0 + 3.0 * next.speed * opt_.step_s + kYieldRangeM;
+  const double from = s_front_ - 0.2, to = s_front_ + 10.0 + 3.0 * next.speed * opt_.step_s + reach_m;
   for (size_t i = 0; i < route_.junctions.size() && route_.junctions[i].s_begin <= to + 0.2; ++i)  // sorted by s_begin
     if (route_.junctions[i].s_begin >= from) out->push_back(static_cast<int>(i));
   return true;
+}
+
+bool EpisodeCore::JunctionsInYieldReach(const EgoKinematics& next, std::vector<int>* out) const {
+  return JunctionsAhead(next, kYieldRangeM, out);
+}
+
+bool EpisodeCore::JunctionsInConflictReach(const EgoKinematics& next, std::vector<int>* out) const {
+  return JunctionsAhead(next, std::max(kYieldRangeM, static_cast<double>(opt_.scene.road_radius_m)), out);
 }
 
 bool EpisodeCore::Conflicts(const JunctionPass& j, const AgentState& a) const {

@@ -164,6 +164,12 @@ class EpisodeCore {
   // Beyond DetailReachM an agent can change the episode only if it Conflicts with one of them.
   // False (and `out` untouched) while no episode runs: then every junction may be weighed.
   bool JunctionsInYieldReach(const EgoKinematics& next, std::vector<int>* out) const;
+  // The junctions whose right of way the observation's conflict flag (the next junction within the
+  // scene's road_radius_m) or an expert action (JunctionsInYieldReach) may weigh from now until the
+  // front has advanced to `next`. An agent on none of their approach lanes (a foe lane, or a lane
+  // with a link via one) never Conflicts, whatever its lane position and route: a simulator need
+  // not read those. False (and `out` untouched) while no episode runs.
+  bool JunctionsInConflictReach(const EgoKinematics& next, std::vector<int>* out) const;
   // Ends the episode early with a reason (sim error).
   void Fail(const std::string& reason, StepResult* out);
 
@@ -187,6 +193,8 @@ class EpisodeCore {
   std::vector<std::string> Contacts(const EgoKinematics& ego, const WorldState& world) const;
 
  private:
+  // The junctions whose s_begin may come within `reach_m` of the front by `next` (JunctionsIn*Reach).
+  bool JunctionsAhead(const EgoKinematics& next, double reach_m, std::vector<int>* out) const;
   double ProjectFront(const EgoKinematics& e, double s_hint) const;
   int NextStopIndex() const;
   scene::Control StopControl(const StopLine& sl, const std::vector<scene::Control>& signals) const;

@@ -898,6 +898,16 @@ void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
       std::sort(approach_lanes_.begin(), approach_lanes_.end());
       approach_lanes_.erase(std::unique(approach_lanes_.begin(), approach_lanes_.end()), approach_lanes_.end());
     }
+    // Within the detail reach, a vehicle's lane position and route matter only on these lanes
+    // (EpisodeCore::Conflicts); elsewhere they are left unread, in the reference read as well.
+    conflict_lanes_.clear();
+    if (core_.JunctionsInConflictReach(ego_, &conflict_junctions_))
+      for (int j : conflict_junctions_) {
+        const auto& lanes = junction_approach_[static_cast<size_t>(j)];
+        conflict_lanes_.insert(conflict_lanes_.end(), lanes.begin(), lanes.end());
+      }
+    std::sort(conflict_lanes_.begin(), conflict_lanes_.end());
+    conflict_lanes_.erase(std::unique(conflict_lanes_.begin(), conflict_lanes_.end()), conflict_lanes_.end());
     approach_vehicles_.clear();
     if (shortcuts)
       for (const std::string& lane : approach_lanes_)
@@ -982,7 +992,9 @@ void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
     a.centre.p = CentreFromFront(Vec2(p.x, p.y), a.centre.yaw, a.length);
     a.speed = speed ? *speed : libsumo::Vehicle::getSpeed(id);
     a.lane = lane ? std::move(*lane) : libsumo::Vehicle::getLaneID(id);
-    if (!a.lane.empty() && a.lane[0] != ':') {
+    // (Off the approach lanes of the junctions in conflict reach, Conflicts needs neither.)
+    const bool may_conflict = !by_junction || std::binary_search(conflict_lanes_.begin(), conflict_lanes_.end(), a.lane);
+    if (may_conflict && !a.lane.empty() && a.lane[0] != ':') {
       const auto len = lane_length_.find(a.lane);
       const auto lk = links_.find(a.lane);
       if (len != lane_length_.end() && lk != links_.end()) {

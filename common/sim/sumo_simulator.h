@@ -215,6 +215,10 @@ class SumoSimulator final : public Simulator {
   // those lanes.
   std::vector<int> yield_junctions_;
   std::vector<std::string> approach_lanes_;
+  // The approach lanes of the junctions in conflict reach (EpisodeCore::JunctionsInConflictReach),
+  // sorted: only a vehicle on one of them has its lane position and route read.
+  std::vector<int> conflict_junctions_;
+  std::vector<std::string> conflict_lanes_;
   std::unordered_set<std::string> approach_vehicles_;
   // The road users near the ego, from the edges around it (ReadWorld in an episode): every lane's
   // box, grown by how far a road user on it may be from its centreline (BuildMap), in a grid.
