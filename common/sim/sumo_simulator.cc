@@ -693,6 +693,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
   mode_ = req.mode;
   agent_types_.clear();
   junction_approach_.clear();  // the new episode's route has other junctions
+  yield_lanes_.valid = conflict_lanes_.valid = false;
   near_valid_ = false;
   RecordEpisodeStart(req.scenario, req.seed, mode_ == EgoMode::kPolicy);
   const bool go_on = req.continue_traffic && can_continue_ && req.scenario == running_scenario_ && req.mode == running_mode_ &&
@@ -821,6 +822,21 @@ void SumoSimulator::ListNear(const Vec2& p, double r, std::vector<std::string>* 
   }
 }
 
+void SumoSimulator::UpdateApproachLanes(const std::vector<int>& junctions, JunctionLanes* u) const {
+  if (u->valid && u->junctions == junctions) return;
+  u->junctions = junctions;
+  u->lanes.clear();
+  for (int j : junctions) {
+    const auto& lanes = junction_approach_[static_cast<size_t>(j)];
+    u->lanes.insert(u->lanes.end(), lanes.begin(), lanes.end());
+  }
+  if (junctions.size() > 1) {  // (one junction's list is sorted and unique already)
+    std::sort(u->lanes.begin(), u->lanes.end());
+    u->lanes.erase(std::unique(u->lanes.begin(), u->lanes.end()), u->lanes.end());
+  }
+  u->valid = true;
+}
+
 void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
   w->time = libsumo::Simulation::getTime();
   w->agents.clear();
@@ -866,7 +882,7 @@ void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
   // the lanes themselves; any other vehicle beyond the reach is neither read further nor reported.
   // The reference read (use_shortcuts false) decides by the vehicle's own lane instead, so the
   // check compares both.
-  const bool by_junction = r2 > 0 && core_.JunctionsInYieldReach(ego_, &yield_junctions_);
+  const bool by_junction = r2 > 0 && core_.JunctionsInYieldReach(ego_, &reach_scratch_);
   if (by_junction) {
     // The route's junctions are this episode's: their approach lanes are found once per episode.
     const auto& junctions = core_.route().junctions;
@@ -888,29 +904,16 @@ void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
         std::sort(lanes.begin(), lanes.end());
         lanes.erase(std::unique(lanes.begin(), lanes.end()), lanes.end());
       }
+      yield_lanes_.valid = conflict_lanes_.valid = false;
     }
-    approach_lanes_.clear();
-    for (int j : yield_junctions_) {
-      const auto& lanes = junction_approach_[static_cast<size_t>(j)];
-      approach_lanes_.insert(approach_lanes_.end(), lanes.begin(), lanes.end());
-    }
-    if (yield_junctions_.size() > 1) {
-      std::sort(approach_lanes_.begin(), approach_lanes_.end());
-      approach_lanes_.erase(std::unique(approach_lanes_.begin(), approach_lanes_.end()), approach_lanes_.end());
-    }
+    UpdateApproachLanes(reach_scratch_, &yield_lanes_);
     // Within the detail reach, a vehicle's lane position and route matter only on these lanes
     // (EpisodeCore::Conflicts); elsewhere they are left unread, in the reference read as well.
-    conflict_lanes_.clear();
-    if (core_.JunctionsInConflictReach(ego_, &conflict_junctions_))
-      for (int j : conflict_junctions_) {
-        const auto& lanes = junction_approach_[static_cast<size_t>(j)];
-        conflict_lanes_.insert(conflict_lanes_.end(), lanes.begin(), lanes.end());
-      }
-    std::sort(conflict_lanes_.begin(), conflict_lanes_.end());
-    conflict_lanes_.erase(std::unique(conflict_lanes_.begin(), conflict_lanes_.end()), conflict_lanes_.end());
+    (void)core_.JunctionsInConflictReach(ego_, &reach_scratch_);  // (true: an episode runs)
+    UpdateApproachLanes(reach_scratch_, &conflict_lanes_);
     approach_vehicles_.clear();
     if (shortcuts)
-      for (const std::string& lane : approach_lanes_)
+      for (const std::string& lane : yield_lanes_.lanes)
         for (std::string& v : libsumo::Lane::getLastStepVehicleIDs(lane)) approach_vehicles_.insert(std::move(v));
   }
   const bool near = shortcuts && by_junction;  // (ListNear below)
@@ -974,7 +977,7 @@ void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
       if (lane->empty()) continue;
       // (With the shortcuts a vehicle off those lanes was left out above; the reference read
       // decides by its own lane.)
-      if (by_junction && !shortcuts && !std::binary_search(approach_lanes_.begin(), approach_lanes_.end(), *lane)) continue;
+      if (by_junction && !shortcuts && !std::binary_search(yield_lanes_.lanes.begin(), yield_lanes_.lanes.end(), *lane)) continue;
       if ((*lane)[0] != ':') {
         const auto len = lane_length_.find(*lane);
         if (len == lane_length_.end() || !links_.count(*lane)) continue;  // no next junction link: no conflict
@@ -993,7 +996,7 @@ void SumoSimulator::ReadWorld(WorldState* w, bool use_shortcuts) {
     a.speed = speed ? *speed : libsumo::Vehicle::getSpeed(id);
     a.lane = lane ? std::move(*lane) : libsumo::Vehicle::getLaneID(id);
     // (Off the approach lanes of the junctions in conflict reach, Conflicts needs neither.)
-    const bool may_conflict = !by_junction || std::binary_search(conflict_lanes_.begin(), conflict_lanes_.end(), a.lane);
+    const bool may_conflict = !by_junction || std::binary_search(conflict_lanes_.lanes.begin(), conflict_lanes_.lanes.end(), a.lane);
     if (may_conflict && !a.lane.empty() && a.lane[0] != ':') {
       const auto len = lane_length_.find(a.lane);
       const auto lk = links_.find(a.lane);

@@ -211,14 +211,22 @@ class SumoSimulator final : public Simulator {
   // the lanes on which a vehicle may conflict there, sorted: its foe lanes and the lanes with a
   // link into one.
   std::vector<std::vector<std::string>> junction_approach_;
-  // ReadWorld's scratch: the junctions in yield reach, their approach lanes, and the vehicles on
-  // those lanes.
-  std::vector<int> yield_junctions_;
-  std::vector<std::string> approach_lanes_;
-  // The approach lanes of the junctions in conflict reach (EpisodeCore::JunctionsInConflictReach),
-  // sorted: only a vehicle on one of them has its lane position and route read.
-  std::vector<int> conflict_junctions_;
-  std::vector<std::string> conflict_lanes_;
+  // Some junctions of the route (indices into junction_approach_) and their approach lanes, sorted,
+  // each once; rebuilt by UpdateApproachLanes only when the junctions change (they change a few
+  // times per episode, the reads happen every step) or junction_approach_ was rebuilt.
+  struct JunctionLanes {
+    std::vector<int> junctions;
+    std::vector<std::string> lanes;
+    bool valid = false;
+  };
+  // `u` for these `junctions`.
+  void UpdateApproachLanes(const std::vector<int>& junctions, JunctionLanes* u) const;
+  // ReadWorld's: the junctions in yield reach (EpisodeCore::JunctionsInYieldReach) with their
+  // approach lanes, and the vehicles on those lanes; the junctions in conflict reach
+  // (EpisodeCore::JunctionsInConflictReach) with theirs: only a vehicle on one of those has its
+  // lane position and route read.
+  std::vector<int> reach_scratch_;
+  JunctionLanes yield_lanes_, conflict_lanes_;
   std::unordered_set<std::string> approach_vehicles_;
   // The road users near the ego, from the edges around it (ReadWorld in an episode): every lane's
   // box, grown by how far a road user on it may be from its centreline (BuildMap), in a grid.

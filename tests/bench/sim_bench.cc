@@ -246,24 +246,32 @@ DdsResult StepThroughDds(const std::string& scenario, int steps, const std::stri
   return w.Finish(s);
 }
 
-// The TraCI peer binary; returns steps/s and agents within the radius (uncapped).
+// The TraCI peer's command line, with everything but how it is driven (--steps or --serve-*).
 // `state`: the peer's sumo starts from this state file (the one this process's episode loaded)
-// instead of warming up itself.
-// `server_cpu`, `client_cpu` ≥ 0: the sumo server and the client pinned to them.
-std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<std::string>& route, int warm, int steps,
-                                    const std::string& mode, const std::string& state, int server_cpu, int client_cpu) {
+// instead of warming up itself. `server_cpu`, `client_cpu` ≥ 0: the sumo server and the client
+// pinned to them.
+std::vector<std::string> TraciArgs(const std::string& cfg, const std::vector<std::string>& route, int warm, const std::string& mode,
+                                   const std::string& state, int server_cpu, int client_cpu) {
   std::string edges;
   for (const auto& e : route) edges += (edges.empty() ? "" : ",") + e;
-  const std::string log = fmt::format("{}/bench_scenarios/traci_{}.log", RDAR_BINARY_DIR, mode);
-  std::filesystem::remove(log);
   std::vector<std::string> argv = {std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
-                                   fmt::format("--warm-steps={}", warm), fmt::format("--steps={}", steps), "--mode=" + mode,
+                                   fmt::format("--warm-steps={}", warm), "--mode=" + mode,
                                    fmt::format("--server-cpu={}", server_cpu), fmt::format("--client-cpu={}", client_cpu)};
   if (!state.empty()) {
     argv.push_back("--load-state=" + state);
     // As our starts from it (WarmupEngine::Start): at the state's time.
     if (auto t = StateFileTime(state); t.ok()) argv.push_back("--begin=" + *t);
   }
+  return argv;
+}
+
+// The TraCI peer binary run for `steps`; returns steps/s and agents within the radius (uncapped).
+std::pair<double, double> TraciPeer(const std::string& cfg, const std::vector<std::string>& route, int warm, int steps,
+                                    const std::string& mode, const std::string& state, int server_cpu, int client_cpu) {
+  const std::string log = fmt::format("{}/bench_scenarios/traci_{}.log", RDAR_BINARY_DIR, mode);
+  std::filesystem::remove(log);
+  std::vector<std::string> argv = TraciArgs(cfg, route, warm, mode, state, server_cpu, client_cpu);
+  argv.push_back(fmt::format("--steps={}", steps));
   testing::ChildProcess t(argv, log);
   t.Wait(600);
   std::smatch m;
@@ -288,15 +296,8 @@ class TraciServe {
       std::fprintf(stderr, "mkfifo in %s: %s\n", dir_.c_str(), std::strerror(errno));
       return;
     }
-    std::string edges;
-    for (const auto& e : route) edges += (edges.empty() ? "" : ",") + e;
-    std::vector<std::string> argv = {std::string(RDAR_BINARY_DIR) + "/bench/sim_bench_traci", "--cfg=" + cfg, "--route=" + edges, "--seed=1",
-                                     fmt::format("--warm-steps={}", warm), "--mode=" + mode, "--serve-in=" + in, "--serve-out=" + out,
-                                     fmt::format("--server-cpu={}", server_cpu), fmt::format("--client-cpu={}", client_cpu)};
-    if (!state.empty()) {
-      argv.push_back("--load-state=" + state);
-      if (auto t = StateFileTime(state); t.ok()) argv.push_back("--begin=" + *t);
-    }
+    std::vector<std::string> argv = TraciArgs(cfg, route, warm, mode, state, server_cpu, client_cpu);
+    argv.insert(argv.end(), {"--serve-in=" + in, "--serve-out=" + out});
     peer_ = testing::ChildProcess(argv, dir_ + "/peer.log");
     // The peer opens `in` for reading once it is ready (warmed up, ego inserted), then `out`.
     const auto deadline = Clock::now() + std::chrono::seconds(600);
