@@ -395,6 +395,7 @@ int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, cons
         TraciServe& peer = col == 2 ? tc : col == 3 ? tl : tr;
         ok = peer.Block(block, &t[col], &n[col], &view) && n[col] == block;
       }
+      if (!ok) std::fprintf(stderr, "interleaved run at %.2f, round %d: column %d stepped %d of %d steps\n", d, r + 1, col, n[col], block);
     }
     if (!ok) break;  // (a route ended or a peer failed: the rounds so far count)
     for (int k = 0; k < kCols; ++k) secs[k] += t[k], steps[k] += n[k];
