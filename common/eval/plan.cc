@@ -327,6 +327,8 @@ Result<std::unique_ptr<sim::Simulator>> MakeEvalSimulator(const EvalOptions& o) 
   }
   if (o.state_cache) so.DefaultStateCacheDir(o.out_dir);
   RDAR_ASSIGN_OR_RETURN(auto s, sim::SumoSimulator::Create(o.sim, so));
+  // No evaluated method drives by the expert's action: the episodes read only what they observe.
+  s->SetExpert(false);
   return std::unique_ptr<sim::Simulator>(std::move(s));
 }
 

@@ -380,7 +380,7 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
   out->ego.front = FrontOf(ego_.centre, opt_.ego.length_m);
   out->ego.route_s = s_front_;
   out->ego.route_lat = route_.line.Project(out->ego.front, s_front_ - 2.0, s_front_ + 2.0).lateral;
-  out->expert_action = Expert(world);
+  out->expert_action = expert_on_ ? Expert(world) : Action{};
 }
 
 int EpisodeCore::NextJunctionIndex() const {
@@ -390,7 +390,7 @@ int EpisodeCore::NextJunctionIndex() const {
 }
 
 double EpisodeCore::DetailReachM() const {
-  return std::max({static_cast<double>(opt_.scene.agent_radius_m), kExpertHorizonM, ContactReachM(opt_)});
+  return std::max({static_cast<double>(opt_.scene.agent_radius_m), expert_on_ ? kExpertHorizonM : 0.0, ContactReachM(opt_)});
 }
 
 bool EpisodeCore::FarAgentMayConflict(double speed, bool internal, double to_lane_end_m) const {
@@ -409,6 +409,11 @@ bool EpisodeCore::JunctionsAhead(const EgoKinematics& next, double reach_m, std:
 }
 
 bool EpisodeCore::JunctionsInYieldReach(const EgoKinematics& next, std::vector<int>* out) const {
+  if (!expert_on_) {
+    if (!running_) return false;
+    out->clear();
+    return true;
+  }
   return JunctionsAhead(next, kYieldRangeM, out);
 }
 

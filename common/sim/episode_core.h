@@ -142,16 +142,24 @@ class EpisodeCore {
   // are the signal states the ego saw before the step (a crossing is judged against them).
   void Advance(const EgoKinematics& ego, const WorldState& world, const std::vector<scene::Control>& signals_before,
                const Action& applied, StepResult* out);
-  // Fills out->scene/ego/expert_action for the current state (used by Begin/Advance).
+  // Fills out->scene/ego/expert_action for the current state (used by Begin/Advance); with the
+  // expert off (set_expert) expert_action is left zero.
   void Observe(const WorldState& world, StepResult* out);
+  // Whether Observe computes the expert's action and the reaches below cover what it looks at
+  // (default on). Off (a sim_worker: its answers carry no expert action), DetailReachM is the
+  // observation's and the contact test's reach only, and JunctionsInYieldReach gives no junction:
+  // the scene, events and reward are the same, and a simulator may read fewer agents. Expert()
+  // itself then sees only what was read. Takes effect from the next Begin/Advance.
+  void set_expert(bool on) { expert_on_ = on; }
+  bool expert() const { return expert_on_; }
   Action Expert(const WorldState& world) const;
   // The next junction on the route the front has not entered (index into route.junctions, -1:
   // none), and whether `a` conflicts with the ego's passage through it (expert right of way).
   int NextJunctionIndex() const;
   bool Conflicts(const JunctionPass& j, const AgentState& a) const;
   // Centre distance from the ego's centre (m) beyond which an agent is neither observed (the
-  // scene's agent radius), followed by the expert (kExpertHorizonM) nor touched (Contacts): beyond
-  // it only Conflicts uses it. A simulator need not read more of such an agent than decides
+  // scene's agent radius), followed by the expert (kExpertHorizonM, when it is on) nor touched
+  // (Contacts): beyond it only Conflicts uses it (the expert's, when it is on). A simulator need not read more of such an agent than decides
   // FarAgentMayConflict, nor report it when that is false: the episode is the same.
   double DetailReachM() const;
   // Whether an agent beyond DetailReachM can conflict with the ego's passage through a junction:
@@ -162,7 +170,8 @@ class EpisodeCore {
   // from now until the front has advanced to `next` (the ego's state after the coming step): the
   // next junction the front has not entered, within kYieldRangeM, now or after Advance(next, …).
   // Beyond DetailReachM an agent can change the episode only if it Conflicts with one of them.
-  // False (and `out` untouched) while no episode runs: then every junction may be weighed.
+  // False (and `out` untouched) while no episode runs: then every junction may be weighed. With
+  // the expert off, none while an episode runs (true, `out` empty).
   bool JunctionsInYieldReach(const EgoKinematics& next, std::vector<int>* out) const;
   // The junctions whose right of way the observation's conflict flag (the next junction within the
   // scene's road_radius_m) or an expert action (JunctionsInYieldReach) may weigh from now until the
@@ -200,6 +209,7 @@ class EpisodeCore {
   scene::Control StopControl(const StopLine& sl, const std::vector<scene::Control>& signals) const;
 
   SimOptions opt_;
+  bool expert_on_ = true;  // set_expert
   const StaticMap* map_ = nullptr;
   RouteInfo route_;
   EgoKinematics ego_;

@@ -126,6 +126,7 @@ Result<StepResult> FakeSimulator::Reset(const EpisodeRequest& req) {
   if (!req.ego_route.empty() && !(req.ego_route.size() == 1 && req.ego_route[0] == "east"))
     return Status::NotFound(fmt::format("route edge '{}' does not exist (the fake road has one edge, 'east')", req.ego_route[0]));
   mode_ = req.mode;
+  core_.set_expert(expert_next_);
   seed_ = req.seed;
   t_ = 0;
   ego_ = EgoKinematics();
@@ -163,6 +164,7 @@ Result<StepResult> FakeSimulator::Step(const Action& action) {
 
 Result<Action> FakeSimulator::ExpertAction() const {
   if (!core_.running()) return Status::Aborted("no episode is running: call Reset first");
+  if (!core_.expert()) return Status::Aborted("the expert is off (SetExpert(false))");
   return core_.Expert(world_);
 }
 

@@ -29,6 +29,7 @@ class FakeSimulator final : public Simulator {
   Result<StepResult> Reset(const EpisodeRequest& request) override;
   Result<StepResult> Step(const Action& action) override;
   Result<Action> ExpertAction() const override;
+  void SetExpert(bool on) override { expert_next_ = on; }
   EpisodeSummary Summary() const override { return core_.summary(); }
   const scene::SceneSpec& spec() const override { return opt_.scene; }
   bool episode_running() const override { return core_.running(); }
@@ -45,6 +46,7 @@ class FakeSimulator final : public Simulator {
   StaticMap map_;
   RouteInfo route_;
   EpisodeCore core_;
+  bool expert_next_ = true;  // SetExpert: applied to core_ at the next Reset
   EgoMode mode_ = EgoMode::kPolicy;
   EgoKinematics ego_;
   WorldState world_;

@@ -73,7 +73,8 @@ struct StepResult {
   // The action that produced this transition (policy: the command; log: the inverse-model action
   // that reproduces SUMO's motion). Pair it with the *previous* observation for behaviour cloning.
   Action applied_action;
-  // The expert controller's action at this new state (sim_options.h, ExpertOptions).
+  // The expert controller's action at this new state (sim_options.h, ExpertOptions); zero with
+  // the expert off (Simulator::SetExpert).
   Action expert_action;
 };
 
@@ -107,8 +108,15 @@ class Simulator {
   // episode continues). No running episode → Aborted. A SUMO error ends the episode: the result
   // has done = true and done_reason "sim_error: <message>".
   virtual Result<StepResult> Step(const Action& action) = 0;
-  // The expert controller's action at the current state (any mode). Aborted without an episode.
+  // The expert controller's action at the current state (any mode). Aborted without an episode,
+  // or with the expert off (SetExpert).
   virtual Result<Action> ExpertAction() const = 0;
+  // Whether the simulator keeps the expert controller's view (default on): StepResult::expert_action
+  // and ExpertAction. Off, expert_action is zero and the simulator need not read the agents that
+  // only the expert looks at (EpisodeCore::set_expert): the scene, events and reward of every step
+  // are the same. A caller that never uses the expert's action (a sim_worker) turns it off. Takes
+  // effect from the next Reset. A simulator may ignore it (its expert stays on).
+  virtual void SetExpert(bool on) { (void)on; }
   virtual EpisodeSummary Summary() const = 0;
   virtual const scene::SceneSpec& spec() const = 0;
   virtual bool episode_running() const = 0;

@@ -46,8 +46,10 @@ struct SumoOptions {
   // reaches ~180 m at most: the scene radius, the expert's 80 m look-ahead, and agents within their
   // 2.5 s yield horizon of a junction ≤ 40 m ahead; so 0 or ≥ 200. Observations and events are
   // the same either way (test). Within the radius, an agent whose centre is beyond what the
-  // episode observes or follows (EpisodeCore::DetailReachM, ~80 m) matters only by right of way
-  // at a junction the expert may weigh next (EpisodeCore::JunctionsInYieldReach): a person never;
+  // episode observes or follows (EpisodeCore::DetailReachM, ~80 m; the scene's 60 m with the
+  // expert off, Simulator::SetExpert, as in a sim_worker) matters only by right of way at a
+  // junction the expert may weigh next (EpisodeCore::JunctionsInYieldReach; none with the expert
+  // off): a person never;
   // a vehicle only on one of such a junction's foe lanes or on a lane with a link into one. Those
   // lanes' vehicles are listed from the lanes (Lane::getLastStepVehicleIDs) and read as far as
   // decides whether they may conflict (speed, then lane and lane position); any other agent beyond

@@ -691,6 +691,7 @@ Result<StepResult> SumoSimulator::Reset(const EpisodeRequest& req) {
     core_.Fail("reset", &dropped);
   }
   mode_ = req.mode;
+  core_.set_expert(expert_next_);
   agent_types_.clear();
   junction_approach_.clear();  // the new episode's route has other junctions
   yield_lanes_.valid = conflict_lanes_.valid = false;
@@ -1209,6 +1210,7 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
 
 Result<Action> SumoSimulator::ExpertAction() const {
   if (!core_.running()) return Status::Aborted("no episode is running: call Reset first");
+  if (!core_.expert()) return Status::Aborted("the expert is off (SetExpert(false)): this episode read only what the observation needs");
   return core_.Expert(world_);
 }
 

@@ -43,6 +43,7 @@ class SumoSimulator final : public Simulator {
   Result<StepResult> Reset(const EpisodeRequest& request) override;
   Result<StepResult> Step(const Action& action) override;
   Result<Action> ExpertAction() const override;
+  void SetExpert(bool on) override { expert_next_ = on; }
   EpisodeSummary Summary() const override { return core_.summary(); }
   const scene::SceneSpec& spec() const override { return opt_.scene; }
   bool episode_running() const override { return core_.running(); }
@@ -186,6 +187,7 @@ class SumoSimulator final : public Simulator {
   SimOptions opt_;
   SumoOptions sumo_;
   EpisodeCore core_;
+  bool expert_next_ = true;  // SetExpert: applied to core_ at the next Reset
   std::string loaded_key_;  // scenario whose map is built
   std::unique_ptr<StaticMap> map_;
   std::unordered_map<std::string, std::vector<LinkInfo>> links_;

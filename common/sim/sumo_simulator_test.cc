@@ -723,6 +723,88 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   fs::remove_all(dir);
 }
 
+TEST(SumoSimulator, WithoutTheExpertFewerAgentsAreReadAndTheEpisodeIsTheSame) {
+  // A sim_worker's answers carry no expert action (Simulator::SetExpert(false)): its simulator
+  // leaves unread the agents only the expert looks at (60–80 m away, right-of-way traffic beyond
+  // the scene). Each seed runs with the expert on, driven by its actions, and again with it off,
+  // driven by the same actions: every step's scene (agents, slots, road, route, ego), events,
+  // reward and end must be the same, and every read of both runs equals a full read.
+  TownOptions o;
+  o.shapes = {"grid"};
+  o.density = 1.05;
+  const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_no_expert_" + std::to_string(::getpid());
+  fs::remove_all(dir);
+  auto town = GenerateTown(o, 22, dir + "/town");
+  ASSERT_TRUE(town.ok()) << town.status();
+  Sim()->SetStateCacheDir(dir + "/cache");  // identical starts
+  Sim()->SetCheckFarReads(true);
+  const long mismatches = Sim()->far_read_mismatches();
+  auto record = [](const StepResult& s, std::vector<std::vector<float>>* out) {
+    RecordStepResult(s, out);
+    out->push_back(s.scene.road);
+    out->push_back(s.scene.route);
+    out->push_back({static_cast<float>(s.step), static_cast<float>(s.truncated)});
+    std::vector<float> ids(s.scene.agent_ids.begin(), s.scene.agent_ids.end());
+    ids.insert(ids.end(), s.scene.agent_mask.begin(), s.scene.agent_mask.end());
+    out->push_back(ids);
+  };
+  long skipped_on = 0, skipped_off = 0;
+  int steps = 0;
+  for (uint64_t seed : {1, 2, 3}) {
+    std::vector<Action> actions;
+    std::vector<std::vector<float>> on, off;
+    {
+      Sim()->SetExpert(true);
+      EpisodeRequest req{town->dir, seed};
+      req.episode_steps = 120;
+      auto r = Sim()->Reset(req);
+      ASSERT_TRUE(r.ok()) << r.status();
+      record(*r, &on);
+      const long before = Sim()->far_reads_skipped();
+      StepResult last = *r;
+      for (int i = 0; i < 120 && !last.done; ++i) {
+        auto e = Sim()->ExpertAction();
+        ASSERT_TRUE(e.ok()) << e.status();
+        actions.push_back(*e);
+        auto st = Sim()->Step(*e);
+        ASSERT_TRUE(st.ok()) << st.status();
+        last = *st;
+        record(*st, &on);
+      }
+      skipped_on += Sim()->far_reads_skipped() - before;
+    }
+    {
+      Sim()->SetExpert(false);
+      EpisodeRequest req{town->dir, seed};
+      req.episode_steps = 120;
+      auto r = Sim()->Reset(req);
+      ASSERT_TRUE(r.ok()) << r.status();
+      record(*r, &off);
+      EXPECT_EQ(Sim()->ExpertAction().status().kind(), ErrorKind::kAborted) << "the expert is off: its view was not read";
+      const long before = Sim()->far_reads_skipped();
+      for (const Action& a : actions) {
+        auto st = Sim()->Step(a);
+        ASSERT_TRUE(st.ok()) << st.status();
+        EXPECT_EQ(st->expert_action.accel, 0.0);
+        EXPECT_EQ(st->expert_action.curvature, 0.0);
+        record(*st, &off);
+        if (st->done) break;
+      }
+      skipped_off += Sim()->far_reads_skipped() - before;
+    }
+    steps += static_cast<int>(actions.size());
+    ASSERT_EQ(on.size(), off.size()) << "seed " << seed;
+    for (size_t i = 0; i < on.size(); ++i) ASSERT_TRUE(on[i] == off[i]) << "seed " << seed << ", record " << i << " (7 per step)";
+  }
+  Sim()->SetExpert(true);
+  Sim()->SetCheckFarReads(false);
+  Sim()->SetStateCacheDir("");
+  EXPECT_GT(steps, 200) << "the episodes should run";
+  EXPECT_EQ(Sim()->far_read_mismatches(), mismatches) << "every read should equal a full read of the same state";
+  EXPECT_GT(skipped_off, skipped_on + 20 * steps) << "without the expert, the agents 60–80 m away should be left unread";
+  fs::remove_all(dir);
+}
+
 TEST(SumoSimulator, AVehicleParkedOffItsLaneNearTheEgoIsStillRead) {
   // A parked vehicle is on no lane's list: the near listing keeps it from the parking start to its
   // end. Vehicles near the ego are told to park off their lane 25–40 m further on for 6 s, and

@@ -112,6 +112,7 @@ class EvaluatorService final : public service::Service {
       // sim_workers' cache folder unless `sumo.state_cache_dir` names another).
       sumo.DefaultStateCacheDir(run.string());
       RDAR_ASSIGN_OR_RETURN(svc->sim_, sim::SumoSimulator::Create(so, sumo));
+      svc->sim_->SetExpert(false);  // the evaluated policy drives; the expert's action is not used
       if (!o.scenarios.empty()) {
         for (int i = 0; i < o.episodes; ++i) pairs.emplace_back(o.scenarios[i % o.scenarios.size()], i);
       } else {

@@ -82,7 +82,11 @@ WorkerCore::WorkerCore(std::string worker_id, std::unique_ptr<sim::Simulator> si
       sim_(std::move(sim)),
       catalog_(std::move(catalog)),
       owner_timeout_s_(owner_timeout_s),
-      spec_hash_(sim_->spec().Hash()) {}
+      spec_hash_(sim_->spec().Hash()) {
+  // An Observation carries no expert action: the simulator need not read what only the expert
+  // looks at (agents 60–80 m away, right-of-way traffic beyond the scene; Simulator::SetExpert).
+  sim_->SetExpert(false);
+}
 
 void WorkerCore::Refuse(const Status& s, msg::Refusal why, msg::Observation* out) {
   ++counters_.refused;
