@@ -409,12 +409,9 @@ bool EpisodeCore::JunctionsAhead(const EgoKinematics& next, double reach_m, std:
 }
 
 bool EpisodeCore::JunctionsInYieldReach(const EgoKinematics& next, std::vector<int>* out) const {
-  if (!expert_on_) {
-    if (!running_) return false;
-    out->clear();
-    return true;
-  }
-  return JunctionsAhead(next, kYieldRangeM, out);
+  if (expert_on_) return JunctionsAhead(next, kYieldRangeM, out);
+  if (running_) out->clear();
+  return running_;
 }
 
 bool EpisodeCore::JunctionsInConflictReach(const EgoKinematics& next, std::vector<int>* out) const {

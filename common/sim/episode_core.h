@@ -149,7 +149,8 @@ class EpisodeCore {
   // (default on). Off (a sim_worker: its answers carry no expert action), DetailReachM is the
   // observation's and the contact test's reach only, and JunctionsInYieldReach gives no junction:
   // the scene, events and reward are the same, and a simulator may read fewer agents. Expert()
-  // itself then sees only what was read. Takes effect from the next Begin/Advance.
+  // itself then sees only what was read. Takes effect at once: a simulator changes it only
+  // between episodes, before it reads the next one's start (SumoSimulator::Reset).
   void set_expert(bool on) { expert_on_ = on; }
   bool expert() const { return expert_on_; }
   Action Expert(const WorldState& world) const;
@@ -159,8 +160,9 @@ class EpisodeCore {
   bool Conflicts(const JunctionPass& j, const AgentState& a) const;
   // Centre distance from the ego's centre (m) beyond which an agent is neither observed (the
   // scene's agent radius), followed by the expert (kExpertHorizonM, when it is on) nor touched
-  // (Contacts): beyond it only Conflicts uses it (the expert's, when it is on). A simulator need not read more of such an agent than decides
-  // FarAgentMayConflict, nor report it when that is false: the episode is the same.
+  // (Contacts): beyond it only Conflicts uses it (the expert's, when it is on). A simulator need
+  // not read more of such an agent than decides FarAgentMayConflict, nor report it when that is
+  // false: the episode is the same.
   double DetailReachM() const;
   // Whether an agent beyond DetailReachM can conflict with the ego's passage through a junction:
   // a vehicle moving at `speed` (m/s) ≥ yield_min_speed_mps, on a junction-internal lane

@@ -62,6 +62,16 @@ std::string Town(uint64_t seed, const std::string& shape) {
   return dir;
 }
 
+// A fresh large grid town at density 1.05 (most agents far from the ego) in <dir>/town; `dir` is
+// removed first.
+Result<TownInfo> DenseTown(uint64_t seed, const std::string& dir) {
+  TownOptions o;
+  o.shapes = {"grid"};
+  o.density = 1.05;
+  fs::remove_all(dir);
+  return GenerateTown(o, seed, dir + "/town");
+}
+
 // What an episode comparison keeps of a step: the agents, the ego, reward, end and events.
 void RecordStepResult(const StepResult& s, std::vector<std::vector<float>>* out) {
   out->push_back(s.scene.agents);
@@ -646,12 +656,8 @@ TEST(SumoSimulator, ReadingOnlyNearbyAgentsGivesTheSameEpisodes) {
   // junctions' approach lanes left out unread) give the same scenes, events, rewards and expert actions. Half the cars draw their type from a
   // vTypeDistribution, as real-city demand does: a reader that asked SUMO about the distribution
   // would draw from SUMO's random numbers and change the traffic.
-  TownOptions o;
-  o.shapes = {"grid"};
-  o.density = 1.05;
   const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_read_radius_" + std::to_string(::getpid());
-  fs::remove_all(dir);
-  auto town = GenerateTown(o, 21, dir + "/town");
+  auto town = DenseTown(21, dir);
   ASSERT_TRUE(town.ok()) << town.status();
   {
     const fs::path cars = fs::path(town->dir) / "car.rou.xml";
@@ -729,12 +735,8 @@ TEST(SumoSimulator, WithoutTheExpertFewerAgentsAreReadAndTheEpisodeIsTheSame) {
   // the scene). Each seed runs with the expert on, driven by its actions, and again with it off,
   // driven by the same actions: every step's scene (agents, slots, road, route, ego), events,
   // reward and end must be the same, and every read of both runs equals a full read.
-  TownOptions o;
-  o.shapes = {"grid"};
-  o.density = 1.05;
   const std::string dir = std::string(RDAR_BINARY_DIR) + "/test_no_expert_" + std::to_string(::getpid());
-  fs::remove_all(dir);
-  auto town = GenerateTown(o, 22, dir + "/town");
+  auto town = DenseTown(22, dir);
   ASSERT_TRUE(town.ok()) << town.status();
   Sim()->SetStateCacheDir(dir + "/cache");  // identical starts
   Sim()->SetCheckFarReads(true);
@@ -751,47 +753,40 @@ TEST(SumoSimulator, WithoutTheExpertFewerAgentsAreReadAndTheEpisodeIsTheSame) {
   long skipped_on = 0, skipped_off = 0;
   int steps = 0;
   for (uint64_t seed : {1, 2, 3}) {
+    // With the expert on, its actions drive and are kept (`actions` empty); off, they are replayed.
     std::vector<Action> actions;
+    auto episode = [&](bool expert, std::vector<std::vector<float>>* out, long* skipped) {
+      Sim()->SetExpert(expert);
+      EpisodeRequest req{town->dir, seed};
+      req.episode_steps = 120;
+      auto r = Sim()->Reset(req);
+      ASSERT_TRUE(r.ok()) << r.status();
+      record(*r, out);
+      if (!expert) {
+        EXPECT_EQ(Sim()->ExpertAction().status().kind(), ErrorKind::kAborted) << "the expert is off: its view was not read";
+      }
+      const long before = Sim()->far_reads_skipped();
+      bool done = r->done;
+      for (size_t i = 0; i < (expert ? 120 : actions.size()) && !done; ++i) {
+        if (expert) {
+          auto e = Sim()->ExpertAction();
+          ASSERT_TRUE(e.ok()) << e.status();
+          actions.push_back(*e);
+        }
+        auto st = Sim()->Step(actions[i]);
+        ASSERT_TRUE(st.ok()) << st.status();
+        if (!expert) {
+          EXPECT_EQ(st->expert_action.accel, 0.0);
+          EXPECT_EQ(st->expert_action.curvature, 0.0);
+        }
+        record(*st, out);
+        done = st->done;
+      }
+      *skipped += Sim()->far_reads_skipped() - before;
+    };
     std::vector<std::vector<float>> on, off;
-    {
-      Sim()->SetExpert(true);
-      EpisodeRequest req{town->dir, seed};
-      req.episode_steps = 120;
-      auto r = Sim()->Reset(req);
-      ASSERT_TRUE(r.ok()) << r.status();
-      record(*r, &on);
-      const long before = Sim()->far_reads_skipped();
-      StepResult last = *r;
-      for (int i = 0; i < 120 && !last.done; ++i) {
-        auto e = Sim()->ExpertAction();
-        ASSERT_TRUE(e.ok()) << e.status();
-        actions.push_back(*e);
-        auto st = Sim()->Step(*e);
-        ASSERT_TRUE(st.ok()) << st.status();
-        last = *st;
-        record(*st, &on);
-      }
-      skipped_on += Sim()->far_reads_skipped() - before;
-    }
-    {
-      Sim()->SetExpert(false);
-      EpisodeRequest req{town->dir, seed};
-      req.episode_steps = 120;
-      auto r = Sim()->Reset(req);
-      ASSERT_TRUE(r.ok()) << r.status();
-      record(*r, &off);
-      EXPECT_EQ(Sim()->ExpertAction().status().kind(), ErrorKind::kAborted) << "the expert is off: its view was not read";
-      const long before = Sim()->far_reads_skipped();
-      for (const Action& a : actions) {
-        auto st = Sim()->Step(a);
-        ASSERT_TRUE(st.ok()) << st.status();
-        EXPECT_EQ(st->expert_action.accel, 0.0);
-        EXPECT_EQ(st->expert_action.curvature, 0.0);
-        record(*st, &off);
-        if (st->done) break;
-      }
-      skipped_off += Sim()->far_reads_skipped() - before;
-    }
+    episode(true, &on, &skipped_on);
+    episode(false, &off, &skipped_off);
     steps += static_cast<int>(actions.size());
     ASSERT_EQ(on.size(), off.size()) << "seed " << seed;
     for (size_t i = 0; i < on.size(); ++i) ASSERT_TRUE(on[i] == off[i]) << "seed " << seed << ", record " << i << " (7 per step)";
