@@ -71,6 +71,25 @@ if(RDAR_WITH_SUMO)
   find_package(SUMO CONFIG REQUIRED)
 endif()
 
+# The binaries that step SUMO (sim_worker, evaluator, rdar_eval, rdar_drive_record and the
+# benchmarks that compare against bare SUMO) link rdar_sumo_malloc: gperftools' tcmalloc in place
+# of glibc's malloc. SUMO allocates and frees per vehicle and step; on tcmalloc it steps 7-9 %
+# faster (docs/throughput_2026-12-25e). The learner and actor stay on glibc's, which their Eigen
+# products run faster on. common/core/malloc_info.h says at run time which one a process has.
+option(RDAR_TCMALLOC "Link the SUMO-stepping binaries with tcmalloc (Debian libgoogle-perftools-dev)" ON)
+add_library(rdar_sumo_malloc INTERFACE)
+if(RDAR_TCMALLOC)
+  pkg_check_modules(TCMALLOC IMPORTED_TARGET libtcmalloc_minimal)
+  if(TCMALLOC_FOUND)
+    # No symbol of it is referenced: keep it even where the linker drops unreferenced libraries.
+    target_link_libraries(rdar_sumo_malloc INTERFACE "-Wl,--push-state,--no-as-needed" PkgConfig::TCMALLOC "-Wl,--pop-state")
+    message(STATUS "RDAR: SUMO-stepping binaries on tcmalloc (${TCMALLOC_LINK_LIBRARIES})")
+  else()
+    message(WARNING "RDAR: libtcmalloc_minimal not found (deploy/setup.sh installs libgoogle-perftools-dev): "
+                    "the SUMO-stepping binaries use glibc's malloc and step ~8 % slower")
+  endif()
+endif()
+
 if(RDAR_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)

@@ -1,5 +1,5 @@
 # Core libraries: no DDS in any of them except transport/.
-rdar_library(rdar_core SOURCES core/status.cc core/log.cc core/config.cc core/checksum.cc core/files.cc core/affinity.cc core/weights.cc
+rdar_library(rdar_core SOURCES core/status.cc core/log.cc core/config.cc core/checksum.cc core/files.cc core/affinity.cc core/weights.cc core/malloc_info.cc
   DEPS yaml-cpp spdlog::spdlog fmt::fmt xxhash nlohmann_json::nlohmann_json)
 rdar_test(core_test SOURCES core/core_test.cc DEPS rdar_core)
 

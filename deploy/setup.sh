@@ -9,6 +9,7 @@ PACKAGES=(
   libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools default-jre-headless
   libssl-dev libfoonathan-memory-dev libtinyxml2-dev
   libeigen3-dev
+  libgoogle-perftools-dev
   sumo sumo-tools
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev

@@ -342,3 +342,23 @@ TEST(Affinity, EveryThreadPinnedAndThreadsStartedLaterInheritItThenUnpinned) {
 
 }  // namespace
 }  // namespace rdar
+
+#include <cstdlib>
+
+#include "common/core/malloc_info.h"
+
+namespace rdar {
+namespace {
+
+// The test binaries are not linked to tcmalloc (only the SUMO-stepping binaries are, through
+// rdar_sumo_malloc; the sim_worker's log is checked in sim_worker_process_test).
+TEST(MallocInfo, ATestBinaryRunsOnGlibcMallocAndSaysSo) {
+  if (const char* p = std::getenv("LD_PRELOAD"); p && *p) GTEST_SKIP() << "LD_PRELOAD=" << p;
+  const MallocInfo m = CurrentMalloc();
+  EXPECT_FALSE(m.tcmalloc);
+  EXPECT_EQ(m.name, "glibc malloc");
+  EXPECT_EQ(m.library, "");
+}
+
+}  // namespace
+}  // namespace rdar

@@ -10,6 +10,7 @@
 #include "common/core/affinity.h"
 #include "common/core/clock.h"
 #include "common/core/log.h"
+#include "common/core/malloc_info.h"
 #include "common/service/reporter.h"
 #include "common/service/service.h"
 #include "common/sim/fake_simulator.h"
@@ -99,7 +100,7 @@ class SimWorkerService final : public service::Service {
     RDAR_ASSIGN_OR_RETURN(svc->obs_, svc->participant_->MakeWriter<msg::ObservationPubSubType>(
                                          transport::topics::SimObservation(ctx.id), transport::profiles::kCommandWriter));
     RDAR_ASSIGN_OR_RETURN(svc->reporter_, service::Reporter::Create(*svc->participant_, ctx.role, ctx.id));
-    log::Info("backend {}, serving {} / {}", sim_opt.backend, svc->cmd_->topic(), svc->obs_->topic());
+    log::Info("backend {}, serving {} / {}, malloc: {}", sim_opt.backend, svc->cmd_->topic(), svc->obs_->topic(), CurrentMalloc().name);
     return std::unique_ptr<service::Service>(std::move(svc));
   }
 

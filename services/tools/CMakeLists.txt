@@ -4,7 +4,7 @@ if(RDAR_WITH_SUMO)
 endif()
 # rdar_eval: closed-loop evaluation command over worker processes, resumable, with report.
 if(RDAR_WITH_SUMO)
-  rdar_service(rdar_eval SOURCES rdar_eval.cc DEPS rdar_eval_plan rdar_worker_pool CLI11::CLI11)
+  rdar_service(rdar_eval SOURCES rdar_eval.cc DEPS rdar_eval_plan rdar_worker_pool CLI11::CLI11 rdar_sumo_malloc)
 endif()
 if(RDAR_WITH_SUMO AND TARGET eval_test)
   add_dependencies(eval_test rdar_eval)  # the resume test runs the command

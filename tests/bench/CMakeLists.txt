@@ -4,7 +4,7 @@ target_compile_definitions(transport_bench PRIVATE RDAR_BINARY_DIR="${PROJECT_BI
 rdar_bench(nn_bench SOURCES nn_bench.cc DEPS rdar_nn)
 rdar_bench(rdar_bench SOURCES rdar_bench.cc DEPS rdar_learner)
 if(RDAR_WITH_SUMO)
-  rdar_bench(sim_bench SOURCES sim_bench.cc DEPS rdar_sim_sumo rdar_testing rdar_msgconv CLI11::CLI11)
+  rdar_bench(sim_bench SOURCES sim_bench.cc DEPS rdar_sim_sumo rdar_testing rdar_msgconv CLI11::CLI11 rdar_sumo_malloc)
   # RSS and heap over many resets (the soak's per-episode growth).
   rdar_bench(sim_memory_bench SOURCES sim_memory_bench.cc DEPS rdar_sim_sumo rdar_testing CLI11::CLI11)
   # The TraCI peer is its own process (libtracicpp beside libsumocpp in one binary is not supported).
@@ -16,7 +16,7 @@ endif()
 rdar_bench(driving_bench SOURCES driving_bench.cc DEPS rdar_driving)
 if(TARGET rdar_sim_sumo)
   # The deployed system against bare SUMO.
-  rdar_bench(system_bench SOURCES system_bench.cc DEPS rdar_testing rdar_sim_sumo rdar_monitor_state CLI11::CLI11)
+  rdar_bench(system_bench SOURCES system_bench.cc DEPS rdar_testing rdar_sim_sumo rdar_monitor_state CLI11::CLI11 rdar_sumo_malloc)
   target_compile_definitions(system_bench PRIVATE RDAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
 endif()
 # Issue 19: snapshot fan-out, discovery and heartbeat traffic against the number of readers, and one

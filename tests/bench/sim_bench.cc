@@ -29,6 +29,7 @@
 #include <libsumo/libsumo.h>
 
 #include "common/core/affinity.h"
+#include "common/core/malloc_info.h"
 #include "common/sim/scenario_gen.h"
 #include "common/sim/sumo_simulator.h"
 #include "common/sim/warm_start.h"
@@ -128,6 +129,7 @@ struct DdsResult {
   double steps_per_s = 0, agents = 0;
   int steps = 0;
   std::string worker_budget;  // the sim_worker's own time budget line (ms per env step), from its log
+  std::string worker_malloc;  // the malloc the sim_worker ran on, from its log
   // This process's side of a step, ms per step: writing the request, and from its write until the
   // answer is taken (the worker's phases plus both transfers and the wake-ups).
   double request_write_ms = 0, request_to_answer_ms = 0;
@@ -212,6 +214,7 @@ class DdsStepper {
     std::smatch m;
     const std::string log = worker_.ReadLog();
     if (std::regex_search(log, m, std::regex("time budget, ms per env step over \\d+ env steps:([^\\n]*)"))) res.worker_budget = m[1];
+    if (std::regex_search(log, m, std::regex("malloc: ([^\\n]*)"))) res.worker_malloc = m[1];
     return res;
   }
 
@@ -356,7 +359,8 @@ class TraciServe {
 // row: steps/s of each over the same rounds, ours against each TraCI client, and the median over
 // rounds of ours / TraCI (each round's ratio).
 int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, const std::string& sets_dir, int warm, int block, int rounds,
-                   int worker_cpu, int server_cpu, int client_cpu, const std::optional<std::vector<int>>& restore) {
+                   int worker_cpu, int server_cpu, int client_cpu, const std::optional<std::vector<int>>& restore,
+                   std::string* worker_malloc) {
   if (!sim.Reset(req).ok()) return 1;
   const std::vector<std::string> route = sim.route().edges;
   const std::string state = sim.last_reset_state_file();
@@ -404,7 +408,7 @@ int InterleavedRow(SumoSimulator& sim, const EpisodeRequest& req, double d, cons
     ++done_rounds;
   }
   if (restore) (void)PinThisThreadTo(server_cpu);
-  (void)dds.Finish(secs[1]);
+  *worker_malloc = dds.Finish(secs[1]).worker_malloc;
   if (done_rounds == 0) {
     std::fprintf(stderr, "interleaved run at %.2f: no round completed\n", d);
     return 1;
@@ -533,7 +537,24 @@ int main(int argc, char** argv) {
                  "instead of the speed table: bare SUMO, ours via DDS, the TraCI context clients and the sumo server alone stepped "
                  "in turn, this many steps each, --rounds times (0: off)");
   app.add_option("--rounds", rounds, "with --interleave: rounds of blocks");
+  std::string traci_malloc = "installed";
+  app.add_option("--traci-malloc", traci_malloc,
+                 "installed: the TraCI peers' sumo server runs on the malloc it is built with (glibc's), as a user runs it; ours: "
+                 "on this process's malloc too (LD_PRELOAD of it), so that only the code differs from ours")
+      ->check(CLI::IsMember({"installed", "ours"}));
   CLI11_PARSE(app, argc, argv);
+  const MallocInfo own_malloc = CurrentMalloc();
+  if (traci_malloc == "ours") {
+    if (own_malloc.library.empty()) {
+      std::fprintf(stderr, "--traci-malloc ours: this process runs on %s, not on a preloadable library; it is the installed one\n",
+                   own_malloc.name.c_str());
+      return 2;
+    }
+    // Every child inherits it: the TraCI peers and their sumo servers (and the sim_worker, which is linked to it anyway).
+    ::setenv("LD_PRELOAD", own_malloc.library.c_str(), 1);
+  }
+  std::printf("malloc: bare SUMO and ours in process (this process) on %s; the TraCI peers' sumo server on %s\n\n", own_malloc.name.c_str(),
+              traci_malloc == "ours" ? (own_malloc.name + " (preloaded, --traci-malloc ours)").c_str() : "the installed one (glibc's)");
   const bool split = placement != "free";  // (pinned: split or shared)
   const auto allowed = AllowedCpus();
   int server_cpu = -1, client_cpu = -1;
@@ -565,6 +586,7 @@ int main(int argc, char** argv) {
   }
 
   const int warm = static_cast<int>(o.warmup_s / o.step_s);
+  std::string worker_malloc;  // (from the sim_worker's log)
   if (interleave > 0) {
     std::printf("Stepped in turn, blocks of %d steps: bare SUMO (libsumo), ours via DDS, TraCI context sub., TraCI context sub. + lanes, "
                 "and the sumo server stepping alone (one TraCI call per block: the sumo binary against libsumo) "
@@ -580,9 +602,10 @@ int main(int argc, char** argv) {
       const std::string tmp = testing::MakeTempDir("simbench_sets");
       (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
       if (InterleavedRow(*sim, req, d, tmp, warm, interleave, rounds, worker_cpu, server_cpu, client_cpu,
-                         split ? std::optional<std::vector<int>>(*allowed) : std::nullopt) != 0)
+                         split ? std::optional<std::vector<int>>(*allowed) : std::nullopt, &worker_malloc) != 0)
         return 1;
     }
+    std::printf("\nthe sim_worker ran on %s\n", worker_malloc.c_str());
     return 0;
   }
   std::printf("| town.density | agents in sim | ≤60 m (uncapped, bare run) | ≤60 m (TraCI peer) | observed (cap 128) | bare SUMO steps/s | ours in-process | "
@@ -650,6 +673,7 @@ int main(int argc, char** argv) {
     (void)WriteScenarioSets(ScenarioSets{{dir}, {}}, tmp + "/sets.yaml");
     if (split && !UnpinThisThread(*allowed).ok()) return 1;  // the worker is started unpinned: its --cpu counts all CPUs
     const DdsResult dds = StepThroughDds(dir, steps, tmp, worker_cpu, client_cpu);
+    worker_malloc = dds.worker_malloc;
     if (split && !PinThisThreadTo(server_cpu).ok()) return 1;
     breakdown.push_back(fmt::format("| {:.2f}, via DDS (the worker's phases; its SUMO step is the worker's own) | {:.3f} | {:.3f} |{} |", d, 1e3 / bare,
                                     dds.steps_per_s > 0 ? 1e3 / dds.steps_per_s : 0.0,
@@ -676,5 +700,6 @@ int main(int argc, char** argv) {
   std::printf("\nOurs via DDS against the TraCI clients, steps/s ratio (> 1: ours faster):\n\n"
               "| town.density | / TraCI context sub. | / TraCI context sub. + lanes |\n|---|---|---|\n");
   for (const std::string& line : against_traci) std::printf("%s\n", line.c_str());
+  std::printf("\nthe sim_worker ran on %s\n", worker_malloc.c_str());
   return 0;
 }

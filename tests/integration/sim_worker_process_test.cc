@@ -106,6 +106,8 @@ TEST(SimWorkerProcess, FakeBackendProtocol) {
     Driver d(e.ex, "3");
     ASSERT_TRUE(d.WaitMatched(20)) << w.ReadLog();
     ASSERT_TRUE(d.WaitHealth([](const msg::Health& h) { return h.owner().empty(); }, 10)) << w.ReadLog();
+    // The worker says which malloc it steps on: tcmalloc when the build found it (rdar_sumo_malloc).
+    EXPECT_NE(w.ReadLog().find(RDAR_SUMO_ON_TCMALLOC ? "malloc: tcmalloc" : "malloc: glibc malloc"), std::string::npos) << w.ReadLog();
 
     msg::Observation o;
     ASSERT_TRUE(d.FirstCall([&] { return d.Make("actorA", msg::CMD_RESET, 41); }, &o)) << w.ReadLog();
