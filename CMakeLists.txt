@@ -73,7 +73,7 @@ endif()
 
 # The binaries that step SUMO (sim_worker, evaluator, rdar_eval, rdar_drive_record and the
 # benchmarks that compare against bare SUMO) link rdar_sumo_malloc: gperftools' tcmalloc in place
-# of glibc's malloc. SUMO allocates and frees per vehicle and step; on tcmalloc it steps 7-9 %
+# of glibc's malloc. SUMO allocates and frees per vehicle and step; on tcmalloc it steps 8-9 %
 # faster (docs/throughput_2026-12-25e). The learner and actor stay on glibc's, which their Eigen
 # products run faster on. common/core/malloc_info.h says at run time which one a process has.
 option(RDAR_TCMALLOC "Link the SUMO-stepping binaries with tcmalloc (Debian libgoogle-perftools-dev)" ON)
