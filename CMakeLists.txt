@@ -78,11 +78,13 @@ endif()
 # products run faster on. common/core/malloc_info.h says at run time which one a process has.
 option(RDAR_TCMALLOC "Link the SUMO-stepping binaries with tcmalloc (Debian libgoogle-perftools-dev)" ON)
 add_library(rdar_sumo_malloc INTERFACE)
+set(RDAR_SUMO_ON_TCMALLOC OFF)  # whether rdar_sumo_malloc links tcmalloc (sim_worker_process_test checks the worker's log)
 if(RDAR_TCMALLOC)
   pkg_check_modules(TCMALLOC IMPORTED_TARGET libtcmalloc_minimal)
   if(TCMALLOC_FOUND)
     # No symbol of it is referenced: keep it even where the linker drops unreferenced libraries.
     target_link_libraries(rdar_sumo_malloc INTERFACE "-Wl,--push-state,--no-as-needed" PkgConfig::TCMALLOC "-Wl,--pop-state")
+    set(RDAR_SUMO_ON_TCMALLOC ON)
     message(STATUS "RDAR: SUMO-stepping binaries on tcmalloc (${TCMALLOC_LINK_LIBRARIES})")
   else()
     message(WARNING "RDAR: libtcmalloc_minimal not found (deploy/setup.sh installs libgoogle-perftools-dev): "

@@ -383,6 +383,12 @@ void EpisodeCore::Observe(const WorldState& world, StepResult* out) {
   out->expert_action = expert_on_ ? Expert(world) : Action{};
 }
 
+Result<Action> EpisodeCore::CheckedExpert(const WorldState& world) const {
+  if (!running_) return Status::Aborted("no episode is running: call Reset first");
+  if (!expert_on_) return Status::Aborted("the expert is off (SetExpert(false)): this episode read only what the observation needs");
+  return Expert(world);
+}
+
 int EpisodeCore::NextJunctionIndex() const {
   for (size_t i = 0; i < route_.junctions.size(); ++i)
     if (route_.junctions[i].s_begin >= s_front_ - 0.2) return static_cast<int>(i);

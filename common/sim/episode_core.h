@@ -154,6 +154,9 @@ class EpisodeCore {
   void set_expert(bool on) { expert_on_ = on; }
   bool expert() const { return expert_on_; }
   Action Expert(const WorldState& world) const;
+  // Simulator::ExpertAction for a simulator whose world is `world`: Expert(world), or Aborted when
+  // no episode runs or the expert is off (its view was not read).
+  Result<Action> CheckedExpert(const WorldState& world) const;
   // The next junction on the route the front has not entered (index into route.junctions, -1:
   // none), and whether `a` conflicts with the ego's passage through it (expert right of way).
   int NextJunctionIndex() const;

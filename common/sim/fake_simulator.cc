@@ -162,10 +162,6 @@ Result<StepResult> FakeSimulator::Step(const Action& action) {
   return out;
 }
 
-Result<Action> FakeSimulator::ExpertAction() const {
-  if (!core_.running()) return Status::Aborted("no episode is running: call Reset first");
-  if (!core_.expert()) return Status::Aborted("the expert is off (SetExpert(false))");
-  return core_.Expert(world_);
-}
+Result<Action> FakeSimulator::ExpertAction() const { return core_.CheckedExpert(world_); }
 
 }  // namespace rdar::sim

@@ -1208,11 +1208,7 @@ Result<StepResult> SumoSimulator::Step(const Action& action) {
   return out;
 }
 
-Result<Action> SumoSimulator::ExpertAction() const {
-  if (!core_.running()) return Status::Aborted("no episode is running: call Reset first");
-  if (!core_.expert()) return Status::Aborted("the expert is off (SetExpert(false)): this episode read only what the observation needs");
-  return core_.Expert(world_);
-}
+Result<Action> SumoSimulator::ExpertAction() const { return core_.CheckedExpert(world_); }
 
 Result<RouteThrough> SumoSimulator::FindRouteThrough(Control c, double run_up_m) const {
   if (!map_) return Status::Aborted("no scenario loaded");

@@ -11,11 +11,7 @@ foreach(t IN ITEMS param_server_process_test sim_worker_process_test e2e_test mu
 endforeach()
 if(TARGET sim_worker_process_test)
   # Whether the sim_worker is linked to tcmalloc (rdar_sumo_malloc, top CMakeLists.txt): its log must say so.
-  if(TCMALLOC_FOUND)
-    target_compile_definitions(sim_worker_process_test PRIVATE RDAR_SUMO_ON_TCMALLOC=1)
-  else()
-    target_compile_definitions(sim_worker_process_test PRIVATE RDAR_SUMO_ON_TCMALLOC=0)
-  endif()
+  target_compile_definitions(sim_worker_process_test PRIVATE RDAR_SUMO_ON_TCMALLOC=$<BOOL:${RDAR_SUMO_ON_TCMALLOC}>)
 endif()
 rdar_test(evaluator_hot_reload_test SOURCES evaluator_hot_reload_test.cc DEPS rdar_testing rdar_msgconv rdar_model TIMEOUT 300)
 # learner.init_weights: the first submitted snapshot is the file's; bad files refused in one line; a checkpoint wins.
